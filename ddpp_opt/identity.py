@@ -1,0 +1,318 @@
+"""The pole-placement identity (1.8)-(1.19) as a linear regression problem.
+
+From the window ``X0 = [x0(i) ... x0(i+N)]``, ``U0 = [u0(i) ... u0(i+N-1)]`` (1.9)-(1.10) write
+``Y1 = X0 P1`` (the shifted states) and ``Y0 = X0 P2`` (1.11). The identity (1.8),
+``T Y1 = A_d T Y0 + B_d U0 - B_d F Y0``, is linear in ``eta = [t_1 ... t_n f_1 ... f_m]^T``
+(1.16) (the rows of T and F stacked): ``X eta = U`` with X and U of (1.17)-(1.18).
+
+Multi-input extension (beyond the dissertation, which treats m = 1). The identity forces
+``T B = B_d`` and ``T (A + B F) T^-1 = A_d``. When the controllability indices are unequal
+(``n = q m + r`` with ``0 < r < m``, e.g. n = 3, m = 2) the pairs reachable from (A_d, B_d) by
+such (T, F) form a set of codimension ``d = r (m - r)``: the subspace of inputs with the shorter
+chains is an invariant, so a generic plant has *no* exact solution for any fixed B_d. The
+library therefore lets the reference input be ``B_d W`` with ``W = I + L Z S^T`` (S spans the
+target's short-chain inputs, L its complement, Z is r x (m - r)): ``d`` extra unknowns appended to
+eta (:func:`coupling_columns`). Then ``T B = B_d W``, ``F = W^-1 F~`` and eig(A + B F) = eig(A_d)
+still hold, and for m = 1 or equal indices nothing changes. The exact solutions then form an
+affine family of dimension ``d`` (the stabilizer of the pair under this group,
+:func:`family_dim`); every member with nonsingular T places the poles exactly and yields the same
+(A, B), but their conditioning differs, so the formulations pick the member with the
+best-conditioned T (:func:`best_member`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property, lru_cache
+
+import numpy as np
+import scipy.optimize
+
+from .errors import DimensionError, RankDeficientError
+from .prefilter import apply_prefilter
+from .target import Target
+from .validate import as_int
+
+__all__ = [
+    "IdentityProblem",
+    "kron_system",
+    "recover",
+    "family_dim",
+    "best_member",
+    "data_rank",
+    "coupling_bases",
+    "coupling_columns",
+]
+
+
+def kron_system(
+    Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, Ad: np.ndarray, Bd: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Build the regression matrix (1.17) and vector (1.18) exactly as printed.
+
+    ``X = S1 kron (X0 P1)^T + S2 kron (X0 P2)^T`` with ``S1 = [I_n 0]``, ``S2 = [-A_d B_d]``
+    (1.13), and ``U = (B_d kron U0^T) vec(I_m)``.
+
+    Parameters
+    ----------
+    Y1, Y0 : ndarray, shape (n, N)
+        ``X0 P1`` and ``X0 P2`` (possibly prefiltered, (3.13)).
+    U0 : ndarray, shape (m, N)
+    Ad, Bd : ndarray
+        The reference model.
+
+    Returns
+    -------
+    X : ndarray, shape (n N, (n + m) n)
+    U : ndarray, shape (n N,)
+    """
+    n, m = Bd.shape
+    S1 = np.hstack([np.eye(n), np.zeros((n, m))])
+    S2 = np.hstack([-Ad, Bd])
+    X = np.kron(S1, Y1.T) + np.kron(S2, Y0.T)
+    U = np.kron(Bd, U0.T) @ np.eye(m).reshape(-1, order="F")
+    return X, U
+
+
+@lru_cache(maxsize=64)
+def coupling_bases(target: Target) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal bases ``(L, S)`` of the long- and short-chain input subspaces of the target.
+
+    With generic controllability indices (``q + 1`` for r inputs, ``q`` for ``m - r``), S is
+    ``{w : A_d^q B_d w in span(B_d, ..., A_d^(q-1) B_d)}`` (dimension ``m - r``) and L its
+    orthogonal complement. Both are empty (``m x 0``) when all indices are equal or the indices
+    are not of that generic two-level kind.
+    """
+    n, m = target.n, target.m
+    Ad, Bd = target.Ad, target.Bd
+    q, r = divmod(n, m)
+    empty = np.zeros((m, 0))
+    if r == 0:
+        return empty, empty
+    K = np.hstack([np.linalg.matrix_power(Ad, j) @ Bd for j in range(q)])
+    Qk = np.linalg.svd(K, full_matrices=False)[0][:, : q * m]
+    R = np.linalg.matrix_power(Ad, q) @ Bd
+    R = R - Qk @ (Qk.T @ R)
+    _, sv, Vt = np.linalg.svd(R)
+    sv = np.concatenate([sv, np.zeros(m - sv.size)])
+    short = sv <= 1e-9 * max(1.0, float(np.linalg.norm(Ad, 2))) ** q
+    if short.sum() != m - r:
+        return empty, empty
+    return Vt[~short].T, Vt[short].T
+
+
+def coupling_columns(U0: np.ndarray, target: Target) -> np.ndarray:
+    """Columns of the input-coupling unknowns ``Z`` (one per entry, row-major), nN x d.
+
+    The identity with reference input ``B_d W`` and ``W = I + L Z S^T`` reads
+    ``X eta - vec(B_d L Z S^T U0) = U``; the column of ``Z[a, b]`` is
+    ``-vec(B_d L[:, a] (S[:, b]^T U0))`` in the row order of (1.17).
+    """
+    L, S = coupling_bases(target)
+    cols = [-np.outer(target.Bd @ L[:, a], S[:, b] @ U0).ravel()
+            for a in range(L.shape[1]) for b in range(S.shape[1])]
+    return np.column_stack(cols) if cols else np.zeros((target.n * U0.shape[1], 0))
+
+
+def recover(eta: np.ndarray, target: Target) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                      np.ndarray, np.ndarray]:
+    """Split eta into T, F (1.14), (1.16) and recover the model (1.19).
+
+    ``A = T^-1 (A_d T - B_d F~)``, ``B = T^-1 B_d W``, ``F = W^-1 F~`` where ``W = I`` unless
+    eta carries input-coupling unknowns (multi-input, unequal indices; see the module
+    docstring). Solved with ``numpy.linalg.solve``; the caller checks ``cond(T)`` first.
+
+    Returns
+    -------
+    T, F, A, B, W : ndarray
+    """
+    n, m = target.n, target.m
+    T = eta[: n * n].reshape(n, n)
+    Ft = eta[n * n : n * n + m * n].reshape(m, n)
+    L, S = coupling_bases(target)
+    LZS = L @ eta[n * n + m * n :].reshape(L.shape[1], S.shape[1]) @ S.T
+    W = np.eye(m) + LZS
+    F = Ft - LZS @ Ft  # W^-1 = I - L Z S^T because S^T L = 0
+    AB = np.linalg.solve(T, np.hstack([target.Ad @ T - target.Bd @ Ft, target.Bd @ W]))
+    return T, F, AB[:, :n], AB[:, n:], W
+
+
+@lru_cache(maxsize=64)
+def family_dim(target: Target) -> int:
+    """Dimension of the exact-solution family of the identity for plants equivalent to
+    ``target`` (with the input coupling of :func:`coupling_columns`).
+
+    The nullity of ``(S, G, Z) -> (S B_d - B_d L Z S_c^T, S A_d - A_d S + B_d G)``: zero for
+    m = 1 and for equal controllability indices, ``r (m - r)`` for the generic indices when
+    ``n = q m + r``.
+    """
+    n, m = target.n, target.m
+    Ad, Bd = target.Ad, target.Bd
+    L, Sc = coupling_bases(target)
+    eye = np.eye(n)
+    # vec (row-major) of S Bd, S Ad - Ad S, Bd G, Bd L Z Sc^T as linear maps of the unknowns
+    Zmap = -np.kron(Bd @ L, Sc)
+    L_ = np.block([
+        [np.kron(eye, Bd.T), np.zeros((n * m, m * n)), Zmap],
+        [np.kron(eye, Ad.T) - np.kron(Ad, eye), np.kron(Bd, eye), np.zeros((n * n, Zmap.shape[1]))],
+    ])
+    sv = np.linalg.svd(L_, compute_uv=False)
+    return int(L_.shape[1] - np.sum(sv > 1e-9 * sv[0]))
+
+
+def _log_cond(T: np.ndarray) -> float:
+    s = np.linalg.svd(T, compute_uv=False)
+    return float(np.log(s[0]) - np.log(s[-1])) if s[-1] > 0 else np.inf
+
+
+def best_member(eta0: np.ndarray, basis: np.ndarray, n: int) -> np.ndarray:
+    """Pick ``eta = eta0 + basis @ z`` with the best-conditioned ``T`` (minimum ``cond(T)``).
+
+    A small smooth minimisation over ``z`` (BFGS on ``log cond(T)``) from ``z = 0`` and a few
+    fixed starting points (deterministic); used only when the family dimension is positive.
+    """
+    d = basis.shape[1]
+    if d == 0:
+        return eta0
+
+    def f(z: np.ndarray) -> float:
+        with np.errstate(all="ignore"):
+            val = _log_cond((eta0 + basis @ z)[: n * n].reshape(n, n))
+        return val if np.isfinite(val) else 1e6
+
+    scale = max(1.0, float(np.linalg.norm(eta0)))
+    starts = [np.zeros(d)] + [scale * s for s in np.random.default_rng(0).standard_normal((4, d))]
+    best = min((scipy.optimize.minimize(f, z0, method="BFGS") for z0 in starts),
+               key=lambda r: r.fun)
+    return eta0 + basis @ best.x
+
+
+def data_rank(Y0: np.ndarray, U0: np.ndarray, rtol: float = 1e-10) -> int:
+    """Numerical rank of ``[X0 P2; U0]`` for the rank test (4.1) (rows scaled to unit norm)."""
+    W = np.vstack([Y0, U0])
+    norms = np.linalg.norm(W, axis=1)
+    W = W / np.where(norms > 0, norms, 1.0)[:, None]
+    sv = np.linalg.svd(W, compute_uv=False)
+    return int(np.sum(sv > rtol * max(sv[0], np.finfo(float).tiny)))
+
+
+@dataclass(frozen=True, eq=False)
+class IdentityProblem:
+    """The identity (1.8) for one data window, ready for a regression formulation.
+
+    Build it with :meth:`from_window`; ``X`` and ``U`` (1.17)-(1.18) are formed on first use.
+
+    Attributes
+    ----------
+    Y1, Y0 : ndarray, shape (n, N')
+        ``X0 P1`` and ``X0 P2``, prefiltered by (3.13) when ``prefilter`` is set
+        (``N' = N - M + 1``).
+    U0 : ndarray, shape (m, N')
+        The inputs, prefiltered likewise.
+    target : Target
+    prefilter : int or None
+        FIR order M of (3.11).
+    raw : tuple of ndarray
+        The unfiltered ``(X0, U0)`` window (for formulations with their own noise model).
+    """
+
+    Y1: np.ndarray
+    Y0: np.ndarray
+    U0: np.ndarray
+    target: Target
+    prefilter: int | None = None
+    raw: tuple[np.ndarray, np.ndarray] | None = None
+
+    @classmethod
+    def from_window(cls, X0: np.ndarray, U0: np.ndarray, target: Target,
+                    prefilter: int | None = None) -> IdentityProblem:
+        """Set up the identity from ``X0`` (n x (N+1)) and ``U0`` (m x N), (1.9)-(1.13).
+
+        Raises
+        ------
+        DimensionError
+            Shapes inconsistent with each other or with the target.
+        InvalidParameterError
+            Prefilter order outside ``[1, N - n - m + 1]`` (fewer filtered columns than the
+            ``n + m`` the rank test (4.1) needs).
+        RankDeficientError
+            Fewer than ``n + m`` samples, or ``rank [X0 P2; U0] < n + m`` (4.1).
+        """
+        n, m = target.n, target.m
+        if X0.shape[0] != n or U0.shape[0] != m:
+            raise DimensionError(
+                f"target: data have n = {X0.shape[0]}, m = {U0.shape[0]} but the reference "
+                f"model has n = {n}, m = {m}")
+        N = U0.shape[1]
+        if X0.shape[1] != N + 1:
+            raise DimensionError(f"X0: expected {N + 1} columns for {N} inputs, got {X0.shape}")
+        if N < n + m:
+            raise RankDeficientError(
+                f"length: the window needs at least n + m = {n + m} samples for the rank test "
+                f"(4.1), got N = {N}")
+        Y1, Y0, Uf = X0[:, 1:], X0[:, :-1], U0
+        if prefilter is not None:
+            M = as_int("prefilter", prefilter, lo=1, hi=N - n - m + 1)
+            Y1, Y0, Uf = (apply_prefilter(a, M) for a in (Y1, Y0, Uf))
+        rank = data_rank(Y0, Uf)
+        if rank < n + m:
+            raise RankDeficientError(
+                f"window: rank [X0 P2; U0] = {rank}, the rank test (4.1) needs n + m = {n + m}; "
+                f"the data are not exciting enough (add excitation v or use a longer window)")
+        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0))
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.target.n
+
+    @property
+    def m(self) -> int:
+        """Number of inputs."""
+        return self.target.m
+
+    @property
+    def N(self) -> int:
+        """Number of (filtered) columns."""
+        return self.Y0.shape[1]
+
+    @property
+    def p(self) -> int:
+        """Number of unknowns: ``(n + m) n`` plus the input-coupling entries, if any."""
+        L, S = coupling_bases(self.target)
+        return (self.n + self.m) * self.n + L.shape[1] * S.shape[1]
+
+    @cached_property
+    def XU(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(X, U)`` of (1.17)-(1.18), with the input-coupling columns appended when the
+        target has unequal controllability indices (see the module docstring)."""
+        X, U = kron_system(self.Y1, self.Y0, self.U0, self.target.Ad, self.target.Bd)
+        C = coupling_columns(self.U0, self.target)
+        return (np.hstack([X, C]) if C.shape[1] else X), U
+
+    @cached_property
+    def svd(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Thin SVD ``(U, s, Vt)`` of X (1.17)."""
+        return np.linalg.svd(self.XU[0], full_matrices=False)
+
+    @cached_property
+    def cond_X(self) -> float:
+        """``sigma_1 / sigma_{p-d}`` of X: its conditioning off the solution family."""
+        s = self.svd[1]
+        small = s[self.p - self.family_dim - 1]
+        return float(s[0] / small) if small > 0 else np.inf
+
+    @cached_property
+    def family_dim(self) -> int:
+        """Dimension of the exact-solution family (see :func:`family_dim`)."""
+        return family_dim(self.target)
+
+    @cached_property
+    def rank(self) -> int:
+        """``rank [X0 P2; U0]`` of the (filtered) window, (4.1)."""
+        return data_rank(self.Y0, self.U0)
+
+    def residual(self, eta: np.ndarray) -> float:
+        """``||X eta - U||_2``."""
+        X, U = self.XU
+        return float(np.linalg.norm(X @ eta - U))

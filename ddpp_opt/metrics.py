@@ -1,0 +1,136 @@
+"""The dissertation's error measures (2.18)-(2.21), (3.36)-(3.39).
+
+Norms are spectral (2-)norms: with them the printed matrices (3.31)-(3.32) reproduce Table
+3.1's initial column (dA1 = 0.5317, dB1 = 0.0025). Eigenvalues are paired as the dissertation
+does (both sets sorted like MATLAB ``sort``: by magnitude, ties by phase in (-pi, pi]) or, with
+``pairing="optimal"``, by the one-to-one pairing that minimises the largest distance.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from .validate import as_int, as_matrix, as_poles, check_choice
+
+__all__ = [
+    "matlab_sort",
+    "model_error",
+    "eig_distance",
+    "pole_error",
+    "eig_error",
+    "spectral_radius",
+    "impulse_error",
+    "evaluate",
+    "METRICS",
+]
+
+METRICS = ("dlambda_Ad", "dA", "dB", "dlambda_A", "dG")
+"""Metric keys of :func:`evaluate`, in Table 3.1 order."""
+
+
+def matlab_sort(values: Any) -> np.ndarray:
+    """Sort complex values like MATLAB ``sort``: by magnitude, ties by angle in (-pi, pi].
+
+    Real values (including ``-0.0`` imaginary parts) get angle 0 or pi, as in MATLAB.
+    """
+    v = np.asarray(values, dtype=complex).ravel()
+    v = np.where(v.imag == 0, v.real + 0j, v)  # -0.0j would give angle -pi
+    return v[np.lexsort((np.angle(v), np.abs(v)))]
+
+
+def eig_distance(a: Any, b: Any, pairing: str = "sorted") -> float:
+    """Largest distance between paired elements of two equally long sets of eigenvalues.
+
+    ``pairing="sorted"`` pairs them after :func:`matlab_sort` (the dissertation's reading of
+    (2.19), (3.36), (3.38)); ``"optimal"`` uses the bottleneck assignment (the pairing that
+    minimises the largest distance), which is never larger.
+    """
+    check_choice("pairing", pairing, ("sorted", "optimal"))
+    a = np.asarray(a, dtype=complex).ravel()
+    b = np.asarray(b, dtype=complex).ravel()
+    if a.size != b.size:
+        from .errors import DimensionError
+
+        raise DimensionError(f"eigenvalues: expected equal counts, got {a.size} and {b.size}")
+    if pairing == "sorted":
+        return float(np.max(np.abs(matlab_sort(a) - matlab_sort(b))))
+    D = np.abs(a[:, None] - b[None, :])
+    for thr in np.unique(D):  # smallest threshold admitting a perfect matching
+        rows, cols = linear_sum_assignment(D > thr)
+        if not (D[rows, cols] > thr).any():
+            return float(thr)
+    return float(D.max())  # pragma: no cover - the largest threshold always admits one
+
+
+def model_error(estimate: Any, true: Any) -> float:
+    """``||estimate - true||_2``, (2.18) and (3.37) (spectral norm)."""
+    E = as_matrix("estimate", estimate)
+    T = as_matrix("true", true, rows=E.shape[0], cols=E.shape[1])
+    return float(np.linalg.norm(E - T, 2))
+
+
+def pole_error(A: Any, B: Any, F: Any, poles: Any, pairing: str = "sorted") -> float:
+    """``max_j |lambda_j(A + B F) - p_j|``, (2.19) and (3.36), with (A, B) the true plant."""
+    A = as_matrix("A", A)
+    B = as_matrix("B", B, rows=A.shape[0])
+    F = as_matrix("F", F, rows=B.shape[1], cols=A.shape[0])
+    p = as_poles("poles", poles, n=A.shape[0])
+    return eig_distance(np.linalg.eigvals(A + B @ F), p, pairing)
+
+
+def eig_error(A_true: Any, A_est: Any, pairing: str = "sorted") -> float:
+    """``max_j |lambda_j(A) - lambda_j(A~)|``, (3.38)."""
+    A = as_matrix("A_true", A_true)
+    E = as_matrix("A_est", A_est, rows=A.shape[0], cols=A.shape[1])
+    return eig_distance(np.linalg.eigvals(A), np.linalg.eigvals(E), pairing)
+
+
+def spectral_radius(M: Any) -> float:
+    """``rho(M) = max_j |lambda_j(M)|``, (2.21)."""
+    return float(np.max(np.abs(np.linalg.eigvals(as_matrix("M", M)))))
+
+
+def impulse_error(A_est: Any, B_est: Any, A: Any, B: Any, steps: int = 10) -> float:
+    """``sqrt(sum_{k=0}^{steps} ||x_est(k) - x(k)||^2)``, (3.39).
+
+    ``x(k)`` is the impulse response of ``(zI - A)^-1 B`` read as ``x(k) = A^k B`` (the state
+    after an input impulse at ``k = -1``); for several inputs the norm is the Frobenius norm
+    of the ``n x m`` response.
+    """
+    A = as_matrix("A", A)
+    B = as_matrix("B", B, rows=A.shape[0])
+    Ae = as_matrix("A_est", A_est, rows=A.shape[0], cols=A.shape[1])
+    Be = as_matrix("B_est", B_est, rows=B.shape[0], cols=B.shape[1])
+    steps = as_int("steps", steps, lo=0)
+    total, x, xe = 0.0, B.copy(), Be.copy()
+    for _ in range(steps + 1):
+        total += float(np.sum((xe - x) ** 2))
+        x, xe = A @ x, Ae @ xe
+    return float(np.sqrt(total))
+
+
+def evaluate(F: Any, A_est: Any, B_est: Any, A: Any, B: Any, poles: Any,
+             pairing: str = "sorted") -> dict[str, float]:
+    """All Table 3.1 metrics of an estimate (F, A_est, B_est) against the true (A, B).
+
+    Returns
+    -------
+    dict
+        ``dlambda_Ad`` (3.36), ``dA``, ``dB`` (3.37), ``dlambda_A`` (3.38), ``dG`` (3.39).
+        Non-finite estimates give ``inf`` entries.
+    """
+    Ae, Be, Fm = (np.asarray(a, dtype=float) for a in (A_est, B_est, F))
+    out = {"dlambda_Ad": np.inf, "dA": np.inf, "dB": np.inf, "dlambda_A": np.inf, "dG": np.inf}
+    if np.isfinite(Fm).all():
+        out["dlambda_Ad"] = pole_error(A, B, Fm, poles, pairing)
+    if np.isfinite(Ae).all() and np.isfinite(Be).all():
+        out["dA"] = model_error(Ae, A)
+        out["dB"] = model_error(Be, B)
+        out["dlambda_A"] = eig_error(A, Ae, pairing)
+        with np.errstate(over="ignore", invalid="ignore"):
+            g = impulse_error(Ae, Be, A, B) if np.isfinite(Ae).all() else np.inf
+        out["dG"] = g if np.isfinite(g) else np.inf
+    return out

@@ -1,0 +1,52 @@
+"""Regression formulations of the identity and their registry.
+
+Adding a formulation = one new file with a :class:`Formulation` subclass + one line in
+``REGISTRY``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..errors import InvalidParameterError
+from .base import Formulation, Solution
+from .ls import LS
+from .tls import TLS
+from .two_step import TwoStep
+
+__all__ = ["Formulation", "Solution", "REGISTRY", "resolve", "LS", "TLS", "TwoStep"]
+
+REGISTRY: dict[str, type[Formulation]] = {
+    LS.name: LS,
+    TLS.name: TLS,
+    TwoStep.name: TwoStep,
+}
+
+
+def resolve(method: str | Formulation, options: dict[str, Any] | None = None) -> Formulation:
+    """Return the formulation for a registry name (with options) or an instance.
+
+    Raises
+    ------
+    InvalidParameterError
+        Unknown name (the message lists the valid ones), unknown or bad options, or options
+        given together with an instance.
+    """
+    options = dict(options or {})
+    if isinstance(method, Formulation):
+        if options:
+            raise InvalidParameterError(
+                f"options: {sorted(options)} given with a formulation instance; set them on "
+                f"the instance instead")
+        return method
+    if not isinstance(method, str) or method not in REGISTRY:
+        raise InvalidParameterError(
+            f"method: unknown formulation {method!r}; valid: {', '.join(sorted(REGISTRY))}")
+    cls = REGISTRY[method]
+    valid = sorted(f for f in cls.__dataclass_fields__)
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise InvalidParameterError(
+            f"options: unknown option(s) {unknown} for method '{method}'; valid: "
+            f"{', '.join(valid) if valid else '(none)'}")
+    return cls(**options)

@@ -1,0 +1,38 @@
+"""Least squares: ``min ||X eta - U||_2`` for the identity (1.15)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from ..identity import IdentityProblem, best_member
+from ..result import Status
+from .base import Formulation, Solution
+
+
+@dataclass(frozen=True)
+class LS(Formulation):
+    """Ordinary least squares on (1.15), the method of [5] and Table 3.1 (a)-(b).
+
+    Solved through the SVD of X. When the solution family has dimension d > 0 (multi-input,
+    unequal controllability indices) the d weakest right singular directions are that family:
+    the solution is the truncated-SVD (rank p - d) solution plus the member of the family with
+    the best-conditioned T (:func:`ddpp_opt.identity.best_member`). With d = 0 this is plain
+    ``lstsq``.
+    """
+
+    name: ClassVar[str] = "ls"
+    backends: ClassVar[tuple[str, ...]] = ("numpy",)
+
+    def solve_numpy(self, problem: IdentityProblem) -> Solution:
+        """Solve with numpy's SVD."""
+        _, U = problem.XU
+        Us, s, Vt = problem.svd
+        r = problem.p - problem.family_dim
+        if s[r - 1] <= np.finfo(float).eps * s[0] * max(Us.shape):
+            return Solution(None, Status.DEGENERATE,
+                            f"the regression matrix has rank < {r} (cond {s[0] / s[r - 1]:.3g})")
+        eta0 = Vt[:r].T @ ((Us[:, :r].T @ U) / s[:r])
+        return Solution(best_member(eta0, Vt[r:].T, problem.n))

@@ -1,0 +1,61 @@
+"""The conventional two-step baseline of section 1.2: identify (A, B), then place the poles."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from ..identity import IdentityProblem
+from ..result import Status
+from .base import Formulation, Solution
+
+
+def model_based_gain(A: np.ndarray, B: np.ndarray, problem: IdentityProblem) -> np.ndarray:
+    """F with ``eig(A + B F) = eig(A_d)`` from the model-based identity.
+
+    Solves ``T A - A_d T + B_d F = 0``, ``T B = B_d`` (the identity (1.8) for a known model) in
+    the least-squares sense; used when ``scipy.signal.place_poles`` refuses (pole
+    multiplicity above rank B).
+    """
+    n, m = problem.n, problem.m
+    Ad, Bd = problem.target.Ad, problem.target.Bd
+    eye = np.eye(n)
+    L = np.block([
+        [np.kron(eye, B.T), np.zeros((n * m, m * n))],
+        [np.kron(eye, A.T) - np.kron(Ad, eye), np.kron(Bd, eye)],
+    ])
+    rhs = np.concatenate([Bd.ravel(), np.zeros(n * n)])
+    eta = np.linalg.lstsq(L, rhs, rcond=None)[0]
+    return eta[n * n:].reshape(m, n)
+
+
+@dataclass(frozen=True)
+class TwoStep(Formulation):
+    """Identify ``[A B]`` by least squares from the same window, then place the poles.
+
+    ``[A B] = X0 P1 [X0 P2; U0]^+`` (the model (1.1) fitted to the window), then
+    ``scipy.signal.place_poles`` gives K for ``A - B K`` and ``F = -K`` (sign convention
+    ``u = F x + v``). If place_poles refuses (a pole repeated more than rank B times), the
+    model-based identity gives F instead. No T is produced.
+    """
+
+    name: ClassVar[str] = "two-step"
+    backends: ClassVar[tuple[str, ...]] = ("numpy",)
+
+    def solve_numpy(self, problem: IdentityProblem) -> Solution:
+        """Solve with numpy lstsq and scipy place_poles."""
+        from scipy.signal import place_poles
+
+        n = problem.n
+        W = np.vstack([problem.Y0, problem.U0])
+        AB = np.linalg.lstsq(W.T, problem.Y1.T, rcond=None)[0].T
+        A, B = AB[:, :n], AB[:, n:]
+        message = "solved (scipy place_poles, F = -K)"
+        try:
+            F = -place_poles(A, B, problem.target.poles).gain_matrix
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            F = model_based_gain(A, B, problem)
+            message = f"solved (model-based identity; place_poles refused: {exc})"
+        return Solution(None, Status.OPTIMAL, message, F=F, A=A, B=B)

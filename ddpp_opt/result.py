@@ -1,0 +1,193 @@
+"""Result types: the solver-independent :class:`Status` and the :class:`Placement`."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .errors import IllPosedError
+
+if TYPE_CHECKING:
+    from .target import Target
+
+__all__ = ["Status", "Timings", "Placement"]
+
+
+class Status(str, enum.Enum):
+    """Outcome of a placement, the same for every formulation and backend.
+
+    Each backend maps its solver's native status onto these values (as CVXPY's
+    ``STATUS_MAP`` does).
+    """
+
+    OPTIMAL = "optimal"
+    """Solved; F, A, B are valid."""
+    INACCURATE = "inaccurate"
+    """Solved with reduced accuracy (a warning is issued); F, A, B are returned."""
+    SINGULAR_T = "singular_t"
+    """T is singular or too ill-conditioned for (1.19); A, B are NaN."""
+    DEGENERATE = "degenerate"
+    """The formulation has no solution for these data (e.g. TLS with V22 ~ 0)."""
+    INFEASIBLE = "infeasible"
+    """The constraints of the formulation cannot be met."""
+    UNBOUNDED = "unbounded"
+    """The problem is unbounded."""
+    MAX_ITER = "max_iter"
+    """The solver stopped at its iteration or time limit."""
+    SOLVER_ERROR = "solver_error"
+    """The solver failed numerically."""
+
+    @property
+    def ok(self) -> bool:
+        """True for statuses that come with a usable gain and model."""
+        return self in (Status.OPTIMAL, Status.INACCURATE)
+
+
+@dataclass(frozen=True)
+class Timings:
+    """Wall-clock seconds of one placement.
+
+    Attributes
+    ----------
+    setup : float
+        Building the problem (data blocks, Kronecker system, solver objects).
+    solve : float
+        The solver call(s).
+    total : float
+        Everything inside :func:`ddpp_opt.place`, including validation and recovery.
+    """
+
+    setup: float = 0.0
+    solve: float = 0.0
+    total: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Placement:
+    """The result of :func:`ddpp_opt.place`: gain, identified model and diagnostics.
+
+    Attributes
+    ----------
+    F : ndarray, shape (m, n)
+        The pole-placement gain (``u = F x + v``, closed loop ``A + B F``).
+    A, B : ndarray
+        The identified model (1.19); NaN when ``status`` is not ok.
+    T : ndarray or None
+        The transformation (1.5) (None for formulations without one, e.g. ``two-step``).
+    eta : ndarray or None
+        The regression unknowns (1.16).
+    poles : ndarray
+        ``eig(A + B F)`` of the identified model (NaN when not ok). By (1.19) this equals
+        the target's poles whenever T is nonsingular; it says nothing about the true plant.
+    target : Target
+        The reference model used.
+    status : Status
+    message : str
+        Human-readable explanation of the status.
+    residual : float
+        ``||X eta - U||_2`` of the (prefiltered) identity; NaN without eta.
+    rank, rank_needed : int
+        ``rank [X0 P2; U0]`` of the window and the ``n + m`` that (4.1) requires.
+    cond_X : float
+        Condition number of the regression matrix (1.17) on the complement of the solution
+        family (``sigma_1 / sigma_{p-d}``).
+    cond_T : float
+        Condition number of T (inf if singular, NaN without T).
+    family_dim : int
+        Dimension d of the exact-solution family (multi-input, unequal controllability
+        indices); 0 when the solution is unique.
+    method, backend : str
+        Formulation name and backend used.
+    formulation : object
+        The formulation configuration (a frozen dataclass).
+    prefilter : int or None
+        FIR order M of (3.11), if used.
+    window : tuple of int
+        ``(start, length)`` = ``(i, N)`` of (1.9)-(1.10).
+    timings : Timings
+    info : dict
+        Backend-specific extras (iterations, solver name, ...).
+    """
+
+    F: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    T: np.ndarray | None
+    eta: np.ndarray | None
+    poles: np.ndarray
+    target: Target
+    status: Status
+    message: str
+    residual: float
+    rank: int
+    rank_needed: int
+    cond_X: float
+    cond_T: float
+    family_dim: int
+    method: str
+    backend: str
+    formulation: Any
+    prefilter: int | None
+    window: tuple[int, int]
+    timings: Timings
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """True when the status comes with a usable gain and model."""
+        return self.status.ok
+
+    def raise_for_status(self) -> Placement:
+        """Return self if ok, else raise :class:`~ddpp_opt.errors.IllPosedError`."""
+        if not self.ok:
+            raise IllPosedError(f"placement failed with status '{self.status.value}': "
+                                f"{self.message}")
+        return self
+
+    def to_statespace(self, h: float | None = None) -> Any:
+        """The identified model as a python-control ``StateSpace`` (discrete, period ``h``).
+
+        ``C = I`` (all states measured), ``D = 0``. ``h = None`` gives ``dt = True``
+        (discrete, unspecified period).
+
+        Raises
+        ------
+        ImportError
+            python-control is not installed (``pip install control``).
+        IllPosedError
+            The placement has no valid model.
+        """
+        import control
+
+        from .validate import as_float
+
+        self.raise_for_status()
+        dt: float | bool = True if h is None else as_float("h", h, lo=0.0, lo_open=True)
+        n, m = self.B.shape
+        return control.ss(self.A, self.B, np.eye(n), np.zeros((n, m)), dt)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-serialisable dictionary of the gain, model and diagnostics."""
+
+        def mat(a: np.ndarray | None) -> Any:
+            if a is None:
+                return None
+            return [[float(v) if np.isfinite(v) else None for v in row] for row in a]
+
+        def num(x: float) -> float | None:
+            return float(x) if np.isfinite(x) else None
+
+        return {
+            "F": mat(self.F), "A": mat(self.A), "B": mat(self.B), "T": mat(self.T),
+            "poles": [[float(p.real), float(p.imag)] for p in self.poles],
+            "status": self.status.value, "message": self.message,
+            "residual": num(self.residual), "rank": self.rank, "rank_needed": self.rank_needed,
+            "cond_X": num(self.cond_X), "cond_T": num(self.cond_T),
+            "family_dim": self.family_dim, "method": self.method, "backend": self.backend,
+            "prefilter": self.prefilter, "window": list(self.window),
+            "timings": {"setup": self.timings.setup, "solve": self.timings.solve,
+                        "total": self.timings.total},
+        }

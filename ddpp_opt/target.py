@@ -1,0 +1,200 @@
+"""The reference model (A_d, B_d) of (1.4) whose eigenvalues are the prescribed poles."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import DimensionError, InvalidParameterError, UnstablePoleWarning
+from .validate import as_int, as_matrix, as_poles, check_controllable
+
+__all__ = ["Target", "block_sizes"]
+
+
+def block_sizes(n: int, m: int) -> list[int]:
+    """Controllability indices of a generic n-state, m-input pair (as equal as possible).
+
+    A generic controllable pair has indices ``ceil(n/m)`` and ``floor(n/m)``, the larger ones
+    first. The identity (1.8) has an exact solution only if (A_d, B_d) and the plant are
+    feedback-equivalent, i.e. share these indices, so :meth:`Target.from_poles` uses them.
+    """
+    q, r = divmod(n, m)
+    return [q + 1] * r + [q] * (m - r)
+
+
+def _companion(poles: np.ndarray) -> np.ndarray:
+    """Controllable canonical form: ones on the superdiagonal, last row ``-a_n ... -a_1``."""
+    k = poles.size
+    coeffs = np.real(np.poly(poles))  # [1, a_1, ..., a_k]
+    C = np.eye(k, k, 1)
+    C[-1, :] = -coeffs[:0:-1]
+    return C
+
+
+def _group(poles: np.ndarray, sizes: list[int]) -> list[list[complex]] | None:
+    """Split a self-conjugate set into self-conjugate groups of the given sizes.
+
+    Complex pairs go first into the blocks with the most room; repeated poles are spread over
+    different blocks where possible. Returns ``None`` when no split exists (e.g. two complex
+    pairs for block sizes (2, 1, 1)).
+    """
+    pairs = sorted((p for p in poles if p.imag > 0), key=lambda p: (-abs(p), p.real))
+    reals = sorted((p.real for p in poles if p.imag == 0), key=lambda r: (-abs(r), r))
+    groups: list[list[complex]] = [[] for _ in sizes]
+    room = list(sizes)
+
+    def place(items: list[complex], width: int) -> bool:
+        for item in items:
+            order = sorted(range(len(sizes)),
+                           key=lambda b: (room[b] < width, item in groups[b], -room[b]))
+            b = order[0]
+            if room[b] < width:
+                return False
+            groups[b] += [item, np.conj(item)] if width == 2 else [item]
+            room[b] -= width
+        return True
+
+    if not place(pairs, 2) or not place([complex(r) for r in reals], 1):
+        return None
+    return groups
+
+
+@dataclass(frozen=True, eq=False)
+class Target:
+    """Reference model ``x_d(k+1) = A_d x_d(k) + B_d v(k)`` (1.4) with ``eig(A_d)`` = poles.
+
+    Parameters
+    ----------
+    Ad : array_like, shape (n, n)
+    Bd : array_like, shape (n, m)
+        A controllable pair; ``Bd`` of full column rank.
+
+    Raises
+    ------
+    DimensionError
+        Inconsistent shapes.
+    UncontrollableError
+        (Ad, Bd) not controllable.
+
+    Warns
+    -----
+    UnstablePoleWarning
+        An eigenvalue of ``Ad`` lies on or outside the unit circle.
+    """
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+
+    def __post_init__(self) -> None:
+        Ad = as_matrix("Ad", self.Ad)
+        n = Ad.shape[0]
+        if Ad.shape != (n, n):
+            raise DimensionError(f"Ad: expected a square matrix, got shape {Ad.shape}")
+        Bd = as_matrix("Bd", self.Bd, rows=n)
+        if Bd.shape[1] > n:
+            raise DimensionError(f"Bd: expected at most n = {n} columns, got shape {Bd.shape}")
+        if np.linalg.matrix_rank(Bd) < Bd.shape[1]:
+            raise InvalidParameterError(f"Bd: expected full column rank {Bd.shape[1]}")
+        check_controllable("(Ad, Bd)", Ad, Bd)
+        for a in (Ad, Bd):
+            a.setflags(write=False)
+        object.__setattr__(self, "Ad", Ad)
+        object.__setattr__(self, "Bd", Bd)
+        outside = [p for p in self.poles if abs(p) >= 1.0 - 1e-12]
+        if outside:
+            warnings.warn(f"Ad: poles on or outside the unit circle: {outside}",
+                          UnstablePoleWarning, stacklevel=3)
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.Ad.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Number of inputs."""
+        return self.Bd.shape[1]
+
+    @property
+    def poles(self) -> np.ndarray:
+        """Eigenvalues of ``Ad``."""
+        return np.linalg.eigvals(self.Ad)
+
+    @classmethod
+    def from_poles(cls, poles: Sequence[complex] | np.ndarray, m: int = 1) -> Target:
+        """Build a reference model with the given poles for an ``m``-input plant.
+
+        For ``m = 1`` this is the controllable canonical form (used in (4.3)): ``Ad`` has ones
+        on the superdiagonal and the negated characteristic coefficients in its last row,
+        ``Bd = e_n``. For ``m >= 2`` it is a block-diagonal controllable form: the poles are
+        split into self-conjugate groups whose sizes are the generic controllability indices
+        (:func:`block_sizes`), each group a companion block with its own input. If the poles
+        cannot be split that way (complex pairs that do not fit), the blocks are chained into
+        one companion matrix with the same input structure. Repeated poles of any multiplicity
+        are allowed; repeats are spread over different blocks where possible.
+
+        Parameters
+        ----------
+        poles : sequence of complex
+            A self-conjugate set; its size is the number of states ``n``.
+        m : int
+            Number of inputs, ``1 <= m <= n``.
+
+        Raises
+        ------
+        InvalidParameterError
+            Poles not self-conjugate, ``m`` out of range, or no block form exists.
+        """
+        p = as_poles("poles", poles)
+        n = p.size
+        m = as_int("m", m, lo=1, hi=n)
+        sizes = block_sizes(n, m)
+        groups = _group(p, sizes)
+        Ad = np.zeros((n, n))
+        Bd = np.zeros((n, m))
+        offsets = np.cumsum([0] + sizes)
+        if groups is not None:
+            for j, g in enumerate(groups):
+                a, b = offsets[j], offsets[j + 1]
+                Ad[a:b, a:b] = _companion(np.array(g))
+                Bd[b - 1, j] = 1.0
+            return cls(Ad, Bd)
+        return cls(*_chained(p, sizes))
+
+    def __repr__(self) -> str:
+        return f"Target(n={self.n}, m={self.m}, poles={np.round(self.poles, 6).tolist()})"
+
+
+def _chained(p: np.ndarray, sizes: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Brunovsky pair with the given indices whose chains are linked into one companion chain.
+
+    The last row of every block but the last feeds the first state of the next block, and the
+    last row of the last block holds the characteristic coefficients of all poles, so
+    ``eig(Ad)`` = poles for any self-conjugate set; ``Ad = A0 + B0 G`` is a state feedback of
+    the Brunovsky pair (A0, B0), hence (Ad, Bd) is controllable with the same indices.
+    """
+    n, m = sum(sizes), len(sizes)
+    Ad = _companion(p)
+    Bd = np.zeros((n, m))
+    for j, end in enumerate(np.cumsum(sizes)):
+        Bd[end - 1, j] = 1.0
+    return Ad, Bd
+
+
+def as_target(value: Any, m: int, n: int) -> Target:
+    """Return ``value`` as a :class:`Target` for an ``n``-state, ``m``-input plant.
+
+    ``value`` is a Target or a self-conjugate set of ``n`` poles.
+    """
+    if isinstance(value, Target):
+        if (value.n, value.m) != (n, m):
+            raise DimensionError(
+                f"target: expected a reference model with n = {n}, m = {m} (from the data), "
+                f"got n = {value.n}, m = {value.m}")
+        return value
+    poles = as_poles("poles", value, n=n)
+    return Target.from_poles(poles, m)

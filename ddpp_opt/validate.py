@@ -1,0 +1,244 @@
+"""The one place where user input is checked and converted.
+
+Every public function of ddpp_opt passes its arguments through these helpers, so that a bad
+input always raises a :class:`~ddpp_opt.errors.DDPPError` subclass whose message names the
+argument, says what was expected and what was received.
+"""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .errors import DimensionError, InvalidParameterError, NonFiniteError, UncontrollableError
+
+__all__ = [
+    "as_matrix",
+    "as_vector",
+    "as_poles",
+    "as_int",
+    "as_float",
+    "as_rng",
+    "check_controllable",
+    "check_choice",
+]
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, np.ndarray):
+        return f"array of shape {value.shape} and dtype {value.dtype}"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def as_matrix(
+    name: str,
+    value: Any,
+    *,
+    rows: int | None = None,
+    cols: int | None = None,
+    allow_nan: bool = False,
+    allow_vector: bool = False,
+) -> np.ndarray:
+    """Return ``value`` as a 2-D float64 array, checking shape and finiteness.
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in error messages.
+    value : array_like
+        The input.
+    rows, cols : int, optional
+        Required number of rows / columns.
+    allow_nan : bool
+        Accept NaN entries (infinities are still rejected). Used for logged data with dropouts.
+    allow_vector : bool
+        Accept a 1-D array and read it as a single row (``1 x k``).
+
+    Raises
+    ------
+    DimensionError
+        Wrong number of dimensions or shape.
+    NonFiniteError
+        NaN (unless allowed) or infinite entries.
+    InvalidParameterError
+        Not numeric.
+    """
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(
+            f"{name}: expected a real numeric array, got {_describe(value)}"
+        ) from exc
+    if arr.ndim == 1 and allow_vector:
+        arr = arr.reshape(1, -1)
+    if arr.ndim != 2:
+        raise DimensionError(f"{name}: expected a 2-D array, got {arr.ndim}-D shape {arr.shape}")
+    if rows is not None and arr.shape[0] != rows:
+        raise DimensionError(f"{name}: expected {rows} rows, got shape {arr.shape}")
+    if cols is not None and arr.shape[1] != cols:
+        raise DimensionError(f"{name}: expected {cols} columns, got shape {arr.shape}")
+    bad = np.isinf(arr) if allow_nan else ~np.isfinite(arr)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise NonFiniteError(
+            f"{name}: expected finite values, found {arr[r, c]} at [{r}, {c}] "
+            f"({int(bad.sum())} non-finite entries)"
+        )
+    return arr
+
+
+def as_vector(name: str, value: Any, *, size: int | None = None, finite: bool = True) -> np.ndarray:
+    """Return ``value`` as a 1-D float64 array of optional length ``size``."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(
+            f"{name}: expected a real numeric vector, got {_describe(value)}"
+        ) from exc
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1:
+        raise DimensionError(f"{name}: expected a 1-D vector, got shape {arr.shape}")
+    if size is not None and arr.size != size:
+        raise DimensionError(f"{name}: expected {size} entries, got {arr.size}")
+    if finite and not np.isfinite(arr).all():
+        raise NonFiniteError(f"{name}: expected finite values, got {arr.tolist()}")
+    return arr
+
+
+def as_poles(name: str, value: Any, *, n: int | None = None, tol: float = 1e-9) -> np.ndarray:
+    """Return a self-conjugate set of poles as a complex 1-D array.
+
+    Conjugate partners are made exactly conjugate (the pair's mean is used), real poles get a
+    zero imaginary part.
+
+    Raises
+    ------
+    DimensionError
+        Wrong count (``n`` given) or not 1-D.
+    InvalidParameterError
+        Not self-conjugate within ``tol`` (relative to ``max(1, |p|)``).
+    NonFiniteError
+        NaN or infinite entries.
+    """
+    try:
+        arr = np.asarray(value, dtype=complex)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(
+            f"{name}: expected a sequence of real or complex poles, got {_describe(value)}"
+        ) from exc
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1 or arr.size == 0:
+        raise DimensionError(f"{name}: expected a non-empty 1-D sequence, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise NonFiniteError(f"{name}: expected finite poles, got {arr.tolist()}")
+    if n is not None and arr.size != n:
+        raise DimensionError(f"{name}: expected {n} poles (one per state), got {arr.size}")
+    scale = np.maximum(1.0, np.abs(arr))
+    real = np.abs(arr.imag) <= tol * scale
+    out = arr.copy()
+    out[real] = out[real].real
+    cplx = np.flatnonzero(~real)
+    used = np.zeros(arr.size, dtype=bool)
+    for i in cplx:
+        if used[i] or arr[i].imag < 0:
+            continue
+        cands = [j for j in cplx if not used[j] and j != i and arr[j].imag < 0]
+        dist = [abs(arr[j] - np.conj(arr[i])) for j in cands]
+        if not cands or min(dist) > tol * scale[i]:
+            raise InvalidParameterError(
+                f"{name}: the poles must form a self-conjugate set; {arr[i]} has no conjugate "
+                f"partner in {arr.tolist()}"
+            )
+        j = cands[int(np.argmin(dist))]
+        mean = 0.5 * (arr[i] + np.conj(arr[j]))
+        out[i], out[j] = mean, np.conj(mean)
+        used[i] = used[j] = True
+    unpaired = [arr[k] for k in cplx if not used[k]]
+    if unpaired:
+        raise InvalidParameterError(
+            f"{name}: the poles must form a self-conjugate set; {unpaired[0]} has no conjugate "
+            f"partner in {arr.tolist()}"
+        )
+    return out
+
+
+def as_int(name: str, value: Any, *, lo: int | None = None, hi: int | None = None) -> int:
+    """Return ``value`` as an int in ``[lo, hi]`` (bounds inclusive, ``None`` = open)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise InvalidParameterError(f"{name}: expected an integer, got {_describe(value)}")
+    value = int(value)
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        lo_s = "-inf" if lo is None else str(lo)
+        hi_s = "inf" if hi is None else str(hi)
+        raise InvalidParameterError(f"{name}: expected an integer in [{lo_s}, {hi_s}], got {value}")
+    return value
+
+
+def as_float(
+    name: str,
+    value: Any,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+) -> float:
+    """Return ``value`` as a finite float in the given range."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise InvalidParameterError(f"{name}: expected a real number, got {_describe(value)}")
+    value = float(value)
+    if not np.isfinite(value):
+        raise NonFiniteError(f"{name}: expected a finite number, got {value}")
+    if lo is not None and (value < lo or (lo_open and value == lo)):
+        op = ">" if lo_open else ">="
+        raise InvalidParameterError(f"{name}: expected a number {op} {lo}, got {value}")
+    if hi is not None and value > hi:
+        raise InvalidParameterError(f"{name}: expected a number <= {hi}, got {value}")
+    return value
+
+
+def as_rng(name: str, value: Any) -> np.random.Generator:
+    """Return a ``numpy.random.Generator`` from a seed, a Generator or ``None``."""
+    if isinstance(value, np.random.Generator):
+        return value
+    if value is None or (isinstance(value, numbers.Integral) and not isinstance(value, bool)):
+        if value is not None and int(value) < 0:
+            raise InvalidParameterError(f"{name}: expected a non-negative seed, got {value}")
+        return np.random.default_rng(value)
+    raise InvalidParameterError(
+        f"{name}: expected an int seed, a numpy.random.Generator or None, got {_describe(value)}"
+    )
+
+
+def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
+    """Check that ``value`` is one of ``choices``; the message lists the valid ones."""
+    if not isinstance(value, str) or value not in choices:
+        raise InvalidParameterError(
+            f"{name}: unknown value {_describe(value)}; valid: {', '.join(sorted(choices))}"
+        )
+    return value
+
+
+def check_controllable(name: str, A: np.ndarray, B: np.ndarray, *, tol: float = 1e-9) -> None:
+    """Raise :class:`UncontrollableError` unless (A, B) is controllable (PBH test).
+
+    For each eigenvalue ``s`` of ``A``, ``[A - s I, B]`` must have full row rank; the test uses
+    the smallest singular value relative to the norm of ``[A, B]``.
+    """
+    n = A.shape[0]
+    scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]), 2)))
+    for s in np.linalg.eigvals(A):
+        sv = np.linalg.svd(np.hstack([A - s * np.eye(n), B]), compute_uv=False)
+        if sv[-1] <= tol * scale:
+            raise UncontrollableError(
+                f"{name}: the pair is not controllable; the mode at {s:.6g} cannot be moved "
+                f"(PBH: smallest singular value {sv[-1]:.3g})"
+            )
