@@ -291,9 +291,25 @@ class IdentityProblem:
         return (np.hstack([X, C]) if C.shape[1] else X), U
 
     @cached_property
+    def R(self) -> np.ndarray:
+        """Upper-triangular ``(p+1) x (p+1)`` factor of the thin QR of ``[X U]``.
+
+        Every formulation that only needs ``[X U]^T [X U]`` (LS, TLS, ridge, ...) works on R:
+        ``||X eta - U||^2 = ||R[:p, :p] eta - R[:p, p]||^2 + R[p, p]^2`` and ``[X U]`` and R
+        share their singular values and right singular vectors. When X has fewer rows than
+        columns, R is padded with zero rows.
+        """
+        X, U = self.XU
+        R = np.linalg.qr(np.column_stack([X, U]), mode="r")
+        if R.shape[0] < self.p + 1:
+            R = np.vstack([R, np.zeros((self.p + 1 - R.shape[0], self.p + 1))])
+        return R
+
+    @cached_property
     def svd(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Thin SVD ``(U, s, Vt)`` of X (1.17)."""
-        return np.linalg.svd(self.XU[0], full_matrices=False)
+        """SVD ``(U, s, Vt)`` of ``R[:p, :p]``: the singular values and right singular
+        vectors of X (1.17)."""
+        return np.linalg.svd(self.R[: self.p, : self.p])
 
     @cached_property
     def cond_X(self) -> float:
@@ -313,6 +329,6 @@ class IdentityProblem:
         return data_rank(self.Y0, self.U0)
 
     def residual(self, eta: np.ndarray) -> float:
-        """``||X eta - U||_2``."""
-        X, U = self.XU
-        return float(np.linalg.norm(X @ eta - U))
+        """``||X eta - U||_2`` (computed from R)."""
+        R, p = self.R, self.p
+        return float(np.hypot(np.linalg.norm(R[:p, :p] @ eta - R[:p, p]), R[p, p]))

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .validate import as_int, as_matrix, as_poles, check_choice
+from .validate import as_float, as_int, as_matrix, as_poles, check_choice
 
 __all__ = [
     "matlab_sort",
@@ -93,28 +93,39 @@ def spectral_radius(M: Any) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(as_matrix("M", M)))))
 
 
-def impulse_error(A_est: Any, B_est: Any, A: Any, B: Any, steps: int = 10) -> float:
+def impulse_error(A_est: Any, B_est: Any, A: Any, B: Any, steps: int = 10,
+                  h: float | None = None) -> float:
     """``sqrt(sum_{k=0}^{steps} ||x_est(k) - x(k)||^2)``, (3.39).
 
-    ``x(k)`` is the impulse response of ``(zI - A)^-1 B`` read as ``x(k) = A^k B`` (the state
-    after an input impulse at ``k = -1``); for several inputs the norm is the Frobenius norm
-    of the ``n x m`` response.
+    Two readings of the impulse response of ``G(z) = (zI - A)^-1 B`` (C = I):
+
+    * ``h = None``: ``x(k) = A^k B``, the state after a unit input impulse at ``k = -1``.
+    * ``h`` given: MATLAB's ``impulse`` for a discrete system with sample time h, the response to
+      a unit-*area* pulse: ``x(0) = 0``, ``x(k) = A^(k-1) B / h``. This is the reading that
+      reproduces Table 3.1 (initial dG1 = 42.333 from the printed (3.31)-(3.32) with h = 0.1;
+      ``h = None`` gives 8.2), see docs/readings.md.
+
+    For several inputs the norm is the Frobenius norm of the ``n x m`` response.
     """
     A = as_matrix("A", A)
     B = as_matrix("B", B, rows=A.shape[0])
     Ae = as_matrix("A_est", A_est, rows=A.shape[0], cols=A.shape[1])
     Be = as_matrix("B_est", B_est, rows=B.shape[0], cols=B.shape[1])
     steps = as_int("steps", steps, lo=0)
-    total, x, xe = 0.0, B.copy(), Be.copy()
-    for _ in range(steps + 1):
+    scale = 1.0 if h is None else 1.0 / as_float("h", h, lo=0.0, lo_open=True)
+    total, x, xe = 0.0, B * scale, Be * scale
+    for _ in range(steps + (0 if h is None else -1) + 1):
         total += float(np.sum((xe - x) ** 2))
         x, xe = A @ x, Ae @ xe
     return float(np.sqrt(total))
 
 
 def evaluate(F: Any, A_est: Any, B_est: Any, A: Any, B: Any, poles: Any,
-             pairing: str = "sorted") -> dict[str, float]:
+             pairing: str = "sorted", h: float | None = None) -> dict[str, float]:
     """All Table 3.1 metrics of an estimate (F, A_est, B_est) against the true (A, B).
+
+    ``h`` selects the reading of dG (see :func:`impulse_error`); pass the sampling period to
+    compare with the dissertation's tables.
 
     Returns
     -------
@@ -131,6 +142,6 @@ def evaluate(F: Any, A_est: Any, B_est: Any, A: Any, B: Any, poles: Any,
         out["dB"] = model_error(Be, B)
         out["dlambda_A"] = eig_error(A, Ae, pairing)
         with np.errstate(over="ignore", invalid="ignore"):
-            g = impulse_error(Ae, Be, A, B) if np.isfinite(Ae).all() else np.inf
+            g = impulse_error(Ae, Be, A, B, h=h)
         out["dG"] = g if np.isfinite(g) else np.inf
     return out

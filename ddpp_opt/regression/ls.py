@@ -16,11 +16,12 @@ from .base import Formulation, Solution
 class LS(Formulation):
     """Ordinary least squares on (1.15), the method of [5] and Table 3.1 (a)-(b).
 
-    Solved through the SVD of X. When the solution family has dimension d > 0 (multi-input,
-    unequal controllability indices) the d weakest right singular directions are that family:
-    the solution is the truncated-SVD (rank p - d) solution plus the member of the family with
-    the best-conditioned T (:func:`ddpp_opt.identity.best_member`). With d = 0 this is plain
-    ``lstsq``.
+    Solved through the SVD of the column-equilibrated R factor of ``[X U]``
+    (:attr:`IdentityProblem.R`; the LS solution does not depend on column scaling, its
+    accuracy does). When the solution family has dimension d > 0 (multi-input, unequal
+    controllability indices) the d weakest singular directions are that family: the solution is
+    the truncated (rank p - d) solution plus the member with the best-conditioned T
+    (:func:`ddpp_opt.identity.best_member`). With d = 0 this is plain least squares.
     """
 
     name: ClassVar[str] = "ls"
@@ -28,11 +29,14 @@ class LS(Formulation):
 
     def solve_numpy(self, problem: IdentityProblem) -> Solution:
         """Solve with numpy's SVD."""
-        _, U = problem.XU
-        Us, s, Vt = problem.svd
-        r = problem.p - problem.family_dim
-        if s[r - 1] <= np.finfo(float).eps * s[0] * max(Us.shape):
+        p = problem.p
+        R11, c = problem.R[:p, :p], problem.R[:p, p]
+        norms = np.linalg.norm(R11, axis=0)
+        scale = 1.0 / np.where(norms > 0, norms, 1.0)
+        Us, s, Vt = np.linalg.svd(R11 * scale)
+        r = p - problem.family_dim
+        if s[r - 1] <= np.finfo(float).eps * s[0] * p:
             return Solution(None, Status.DEGENERATE,
                             f"the regression matrix has rank < {r} (cond {s[0] / s[r - 1]:.3g})")
-        eta0 = Vt[:r].T @ ((Us[:, :r].T @ U) / s[:r])
-        return Solution(best_member(eta0, Vt[r:].T, problem.n))
+        eta0 = scale * (Vt[:r].T @ ((Us[:, :r].T @ c) / s[:r]))
+        return Solution(best_member(eta0, scale[:, None] * Vt[r:].T, problem.n))

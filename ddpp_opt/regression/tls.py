@@ -30,8 +30,7 @@ class TLS(Formulation):
 
     def solve_numpy(self, problem: IdentityProblem) -> Solution:
         """Solve with numpy's SVD of the augmented matrix."""
-        X, U = problem.XU
-        _, _, Vt = np.linalg.svd(np.column_stack([X, U]), full_matrices=False)
+        _, _, Vt = np.linalg.svd(problem.R)  # same right singular vectors as [X U] (3.8)
         d = problem.family_dim
         W = Vt[-(d + 1):].T  # (p + 1) x (d + 1)
         w = W[-1]

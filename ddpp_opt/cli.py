@@ -1,0 +1,173 @@
+"""The ``ddpp`` command line.
+
+Every command accepts ``--json``: it then prints exactly one JSON object on stdout (also on
+error: ``{"error": "..."}``) and nothing else there. Errors exit with code 2 and one line on
+stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from .errors import DDPPError, InvalidParameterError
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of exiting, so ``--json`` errors stay JSON."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise InvalidParameterError(f"{self.prog}: {message}")
+
+
+def parse_poles(text: str) -> list[complex]:
+    """Parse ``"0.8, 0.9, 0.9+0.05j, 0.9-0.05j"`` into a list of complex numbers."""
+    try:
+        return [complex(p.replace(" ", "")) for p in text.split(",") if p.strip()]
+    except ValueError as exc:
+        raise InvalidParameterError(
+            f"--poles: expected comma-separated numbers like '0.8,0.9+0.05j', got {text!r}"
+        ) from exc
+
+
+def parse_options(items: Sequence[str]) -> dict[str, Any]:
+    """Parse ``KEY=VALUE`` pairs; values are read as JSON when possible (numbers, lists)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise InvalidParameterError(f"--option: expected KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def _matrix_table(name: str, M: np.ndarray) -> str:
+    rows = [" ".join(f"{v: .6g}".rjust(13) for v in row) for row in np.atleast_2d(M)]
+    return f"{name} =\n" + "\n".join("  " + r for r in rows)
+
+
+# ---------------------------------------------------------------------------- commands
+
+def _cmd_place(args: argparse.Namespace) -> dict[str, Any]:
+    from .data import load
+    from .place import place
+
+    kwargs: dict[str, Any] = {}
+    if args.states or args.inputs:
+        kwargs = {"states": _split(args.states), "inputs": _split(args.inputs)}
+    traj = load(args.data, **kwargs)
+    result = place(traj, parse_poles(args.poles), method=args.method, prefilter=args.prefilter,
+                   start=args.start, length=args.length, backend=args.backend,
+                   **parse_options(args.option))
+    out = result.summary()
+    out["states"], out["inputs"] = list(traj.state_names), list(traj.input_names)
+    if not args.json:
+        lines = [f"method {result.method} ({result.backend}), window i = {result.window[0]}, "
+                 f"N = {result.window[1]}, prefilter {result.prefilter or '-'}",
+                 f"status: {result.status.value} ({result.message})",
+                 _matrix_table("F", result.F), _matrix_table("A", result.A),
+                 _matrix_table("B", result.B),
+                 f"rank [X0 P2; U0] = {result.rank} (needs {result.rank_needed}), "
+                 f"cond X = {result.cond_X:.3g}, cond T = {result.cond_T:.3g}, "
+                 f"family dim = {result.family_dim}, residual = {result.residual:.3g}"]
+        print("\n".join(lines))
+    return out
+
+
+def _cmd_derive(args: argparse.Namespace) -> dict[str, Any]:
+    from .mechanics.robot import derive
+
+    model = derive(args.model, args.preset, args.h)
+    out = {"A": model.A.tolist(), "B": model.B.tolist(), "h": model.h,
+           "states": list(model.states), "inputs": list(model.inputs),
+           "model": args.model, "preset": args.preset}
+    if not args.json:
+        print(f"{args.model}, preset {args.preset}, h = {model.h} s (zero-order hold)")
+        print("states: " + ", ".join(model.states) + "; inputs: " + ", ".join(model.inputs))
+        print(_matrix_table("A", model.A))
+        print(_matrix_table("B", model.B))
+        print("eig(A) = " + ", ".join(f"{e:.6g}" for e in np.linalg.eigvals(model.A)))
+    return out
+
+
+def _split(text: str | None) -> list[str] | None:
+    return None if text is None else [s.strip() for s in text.split(",") if s.strip()]
+
+
+def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], dict[str, Any]]]]:
+    parser = _Parser(prog="ddpp", description="Data-driven pole placement (ddpp_opt).")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+    commands: dict[str, Callable[[argparse.Namespace], dict[str, Any]]] = {}
+
+    p = sub.add_parser("place", help="place poles from logged data (CSV or NPZ)")
+    p.add_argument("data", help="trajectory file (.csv with x:/u: columns, or .npz)")
+    p.add_argument("--poles", required=True, help="comma-separated poles, e.g. 0.8,0.9+0.05j")
+    p.add_argument("--method", default="ls", help="formulation name (default ls)")
+    p.add_argument("--backend", default=None, help="backend (default: the formulation's)")
+    p.add_argument("--prefilter", type=int, default=None, help="FIR prefilter order M (3.11)")
+    p.add_argument("--start", type=int, default=0, help="window start i (1.9)")
+    p.add_argument("--length", type=int, default=None, help="window length N (1.9)")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="formulation option (repeatable)")
+    p.add_argument("--states", help="CSV state columns (for headers without x: prefixes)")
+    p.add_argument("--inputs", help="CSV input columns (for headers without u: prefixes)")
+    commands["place"] = _cmd_place
+
+    p = sub.add_parser("derive", help="derive a robot model symbolically and discretize it")
+    p.add_argument("model", help="robot-3d or robot-2d")
+    p.add_argument("--preset", default=None, help="parameter preset (e.g. chapter3, chapter2)")
+    p.add_argument("--h", type=float, default=None, help="sampling period in seconds")
+    commands["derive"] = _cmd_derive
+
+    for p in sub.choices.values():
+        p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    return parser, commands
+
+
+def _json_safe(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.ndarray):
+        return _json_safe(obj.tolist())
+    return obj
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``ddpp`` command; returns the exit code (0 ok, 2 error)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    want_json = "--json" in argv
+    parser, commands = _build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return 2
+        out = commands[args.command](args)
+    except (DDPPError, OSError) as exc:
+        if want_json:
+            print(json.dumps({"error": str(exc)}))
+        print(f"ddpp: error: {exc}", file=sys.stderr)
+        return 2
+    if want_json:
+        print(json.dumps(_json_safe(out), allow_nan=False))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

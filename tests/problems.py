@@ -1,0 +1,65 @@
+"""Reference problems shared by the tests: random closed loops and the printed Chapter 3 data."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import place_poles
+
+from ddpp_opt import Trajectory
+
+# (3.31) as printed, except A1[3, 1]: the print's 3.5299 is a typo for 3.5399. Evidence
+# (tests/test_metrics.py): with 3.5399, ||A1(3.32) - A1||_2 = 0.5317 = Table 3.1's initial dA1
+# and max eig(A1) = 1.7838 = section 3.3.2's "unstable eigenvalue"; with 3.5299 they are
+# 0.5388 and 1.7831.
+A1 = np.array([[1, 0.1719, 0.0226, 0.0830],
+               [0, 1.1722, 0.0113, 0.0944],
+               [0, 3.5363, 0.1388, 1.0332],
+               [0, 3.5399, 0.1386, 1.0336]])
+A1_PRINTED_ENTRY = 3.5299
+B1 = np.array([[0.0641], [-0.0094], [0.7131], [-0.1148]])
+A2 = np.array([[1, 0.0113], [0, 0.0001]])
+B2 = np.array([[0.0306], [0.3450]])
+# (3.32): the uncertain model
+A1u = np.array([[1, 0.1897, 0.0218, 0.0844],
+                [0, 1.1900, 0.0115, 0.0947],
+                [0, 3.9115, 0.1408, 1.0489],
+                [0, 3.9151, 0.1407, 1.0492]])
+B1u = np.array([[0.0648], [-0.0095], [0.7115], [-0.1165]])
+A2u = np.array([[1, 0.0103], [0, 0.0001]])
+B2u = np.array([[0.0310], [0.3450]])
+LAMBDA1 = np.array([6.0355e-5, 0.5253, 0.5745, 0.7630])  # (3.33)
+LAMBDA2 = np.array([6.0426e-5, 0.7835])  # (3.34)
+F1 = np.array([[1.5216, 124.181, 2.3915, 18.3089]])  # (3.35)
+F2 = np.array([[-6.2764, -0.0646]])
+
+
+def spread_poles(rng: np.random.Generator, n: int, gap: float = 0.08) -> np.ndarray:
+    """n real poles in (-0.9, 0.9), pairwise at least ``gap`` apart (well-conditioned)."""
+    while True:
+        p = np.sort(rng.uniform(-0.9, 0.9, n))
+        if n == 1 or np.min(np.diff(p)) >= min(gap, 1.6 / (2 * n)):
+            return p
+
+
+def random_closed_loop(n: int, m: int, seed: int, K: int | None = None, rho: float | None = None,
+                       noise: float = 0.0):
+    """A random controllable plant under a random stabilising feedback with uniform excitation.
+
+    Returns ``(A, B, F0, traj)``; ``rho`` sets the plant's spectral radius (default random in
+    [0.5, 1.3], so unstable plants are included).
+    """
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    A *= (rho or rng.uniform(0.5, 1.3)) / max(abs(np.linalg.eigvals(A)))
+    B = rng.standard_normal((n, m))
+    F0 = -place_poles(A, B, spread_poles(rng, n) * 0.7).gain_matrix
+    K = K or 12 * (n + m)
+    x = np.zeros((n, K + 1))
+    x[:, 0] = rng.standard_normal(n)
+    v = rng.uniform(-1, 1, (m, K))
+    u = np.zeros((m, K))
+    for k in range(K):
+        u[:, k] = F0 @ x[:, k] + v[:, k]
+        x[:, k + 1] = A @ x[:, k] + B @ u[:, k]
+    xm = x + noise * rng.standard_normal(x.shape)
+    return A, B, F0, Trajectory(xm, u, v, x_true=x)

@@ -1,0 +1,102 @@
+"""The identity (1.8)-(1.19): Kronecker form, recovery, family dimension, rank test (4.1)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from problems import random_closed_loop
+
+from ddpp_opt import IdentityProblem, Target
+from ddpp_opt.errors import DimensionError, RankDeficientError
+from ddpp_opt.identity import family_dim, kron_system, recover
+from ddpp_opt.regression import TLS
+
+
+def test_kron_system_equals_the_matrix_identity_1_12():
+    """X eta - U is the transposed (1.12) residual stacked column by column."""
+    rng = np.random.default_rng(0)
+    n, m, N = 3, 2, 7
+    Y1, Y0, U0 = rng.standard_normal((n, N)), rng.standard_normal((n, N)), rng.standard_normal((m, N))
+    Ad, Bd = rng.standard_normal((n, n)), rng.standard_normal((n, m))
+    T, F = rng.standard_normal((n, n)), rng.standard_normal((m, n))
+    X, U = kron_system(Y1, Y0, U0, Ad, Bd)
+    assert X.shape == (n * N, (n + m) * n) and U.shape == (n * N,)
+    eta = np.concatenate([T.ravel(), F.ravel()])  # (1.16): rows t_i, then rows f_j
+    S1 = np.hstack([np.eye(n), np.zeros((n, m))])
+    S2 = np.hstack([-Ad, Bd])
+    TF = np.vstack([T, F])
+    lhs = S1 @ TF @ Y1 + S2 @ TF @ Y0 - Bd @ U0  # (1.12) residual, n x N
+    assert np.allclose(X @ eta - U, lhs.T.reshape(-1, order="F"))
+
+
+def test_recover_1_19():
+    A, B, _, traj = random_closed_loop(3, 1, seed=0)
+    t = Target.from_poles([0.1, 0.2, 0.3])
+    problem = IdentityProblem.from_window(*traj.window(), t)
+    eta = np.linalg.lstsq(*problem.XU, rcond=None)[0]
+    T, F, Ae, Be, W = recover(eta, t)
+    assert np.allclose(Ae, np.linalg.solve(T, t.Ad @ T - t.Bd @ F))
+    assert np.allclose(Be, np.linalg.solve(T, t.Bd)) and np.allclose(W, 1)
+    assert np.allclose(Ae, A) and np.allclose(Be, B)
+    # T maps the closed loop onto the reference model: T (A + B F) T^-1 = Ad (1.3)-(1.5)
+    assert np.allclose(T @ (A + B @ F) @ np.linalg.inv(T), t.Ad)
+
+
+@pytest.mark.parametrize("n,m,d", [(2, 1, 0), (4, 1, 0), (4, 2, 0), (3, 2, 1), (5, 2, 1),
+                                   (4, 3, 2), (5, 3, 2), (6, 3, 0), (8, 3, 2)])
+def test_family_dimension_r_times_m_minus_r(n, m, d):
+    t = Target.from_poles(np.linspace(-0.8, 0.8, n), m)
+    assert family_dim(t) == d
+    # and the regression matrix of exact data has exactly that null space
+    A, B, _, traj = random_closed_loop(n, m, seed=1)
+    s = IdentityProblem.from_window(*traj.window(), t).svd[1]
+    assert np.sum(s < 1e-10 * s[0]) == d
+
+
+def test_unequal_indices_need_the_input_coupling():
+    """n = 3, m = 2: the printed identity (fixed B_d) has no exact solution for a random plant."""
+    A, B, _, traj = random_closed_loop(3, 2, seed=0)
+    t = Target.from_poles([0.2, 0.5, 0.7], 2)
+    problem = IdentityProblem.from_window(*traj.window(), t)
+    X, U = kron_system(problem.Y1, problem.Y0, problem.U0, t.Ad, t.Bd)
+    printed_residual = np.linalg.norm(X @ np.linalg.lstsq(X, U, rcond=None)[0] - U)
+    Xa, _ = problem.XU
+    coupled_residual = np.linalg.norm(Xa @ np.linalg.lstsq(Xa, U, rcond=None)[0] - U)
+    assert printed_residual > 1e-3 * np.linalg.norm(U)
+    assert coupled_residual < 1e-10 * np.linalg.norm(U)
+
+
+def test_rank_test_4_1_and_4_3_square_case():
+    """(4.3): in canonical form with N = n + m, X is nonsingular iff (4.1) holds."""
+    A, B, F0, traj = random_closed_loop(3, 1, seed=2)
+    t = Target.from_poles([0.1, 0.2, 0.3])
+    problem = IdentityProblem.from_window(*traj.window(0, 4), t)
+    assert problem.rank == 4 and abs(np.linalg.det(problem.XU[0])) > 1e-12
+    X0, U0 = np.zeros((3, 5)), np.zeros((1, 4))
+    X0[:, 0] = [1.0, -0.3, 0.2]
+    for k in range(4):  # no excitation: u = F0 x, so rank [X0 P2; U0] = 3
+        U0[:, k] = F0 @ X0[:, k]
+        X0[:, k + 1] = A @ X0[:, k] + B @ U0[:, k]
+    X, _ = kron_system(X0[:, 1:], X0[:, :-1], U0, t.Ad, t.Bd)
+    assert np.linalg.matrix_rank(X) < X.shape[0]
+    with pytest.raises(RankDeficientError, match="rank .* = 3"):
+        IdentityProblem.from_window(X0, U0, t)
+
+
+def test_tls_v22_zero_is_degenerate():
+    """A state that is always zero leaves T's column free: V22 = 0 (3.7) has no solution."""
+    rng = np.random.default_rng(3)
+    Y1, Y0 = rng.standard_normal((2, 2, 10))
+    Y1[0] = Y0[0] = 0.0
+    t = Target.from_poles([0.1, 0.2])
+    problem = IdentityProblem(Y1, Y0, rng.standard_normal((1, 10)), t)
+    sol = TLS().solve(problem)
+    assert sol.status.value == "degenerate" and "V22" in sol.message
+
+
+def test_window_shape_errors():
+    t = Target.from_poles([0.1, 0.2])
+    with pytest.raises(DimensionError, match="X0: expected 6 columns"):
+        IdentityProblem.from_window(np.zeros((2, 5)), np.zeros((1, 5)), t)
+    with pytest.raises(DimensionError, match="target: data have n = 3"):
+        IdentityProblem.from_window(np.zeros((3, 6)), np.zeros((1, 5)), t)

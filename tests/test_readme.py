@@ -1,0 +1,27 @@
+"""The README's first two commands are what CI and users run."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def readme_commands() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"```bash\n(.*?)```", text, re.S)
+    assert block, "README must start with a bash block holding the two commands"
+    return [line.strip() for line in block.group(1).splitlines() if line.strip()]
+
+
+def test_readme_starts_with_main_job_and_test_command():
+    cmds = readme_commands()
+    assert len(cmds) == 2
+    assert (ROOT / "README.md").read_text().index("```bash") < 200  # first thing after the title
+    assert "pytest" in cmds[1] and "pytest" not in cmds[0]
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert readme_commands()[1] in [line.strip() for line in ci]
