@@ -214,6 +214,9 @@ class IdentityProblem:
         FIR order M of (3.11).
     raw : tuple of ndarray
         The unfiltered ``(X0, U0)`` window (for formulations with their own noise model).
+    V0 : ndarray or None, shape (m, N)
+        The unfiltered excitation ``v(i) ... v(i+N-1)`` of (1.2) when the trajectory records
+        it (instruments for ``iv``).
     """
 
     Y1: np.ndarray
@@ -222,10 +225,12 @@ class IdentityProblem:
     target: Target
     prefilter: int | None = None
     raw: tuple[np.ndarray, np.ndarray] | None = None
+    V0: np.ndarray | None = None
 
     @classmethod
     def from_window(cls, X0: np.ndarray, U0: np.ndarray, target: Target,
-                    prefilter: int | None = None) -> IdentityProblem:
+                    prefilter: int | None = None, V0: np.ndarray | None = None
+                    ) -> IdentityProblem:
         """Set up the identity from ``X0`` (n x (N+1)) and ``U0`` (m x N), (1.9)-(1.13).
 
         Raises
@@ -259,7 +264,9 @@ class IdentityProblem:
             raise RankDeficientError(
                 f"window: rank [X0 P2; U0] = {rank}, the rank test (4.1) needs n + m = {n + m}; "
                 f"the data are not exciting enough (add excitation v or use a longer window)")
-        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0))
+        if V0 is not None and V0.shape != U0.shape:
+            raise DimensionError(f"V0: expected shape {U0.shape} like U0, got {V0.shape}")
+        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0), V0)
 
     @property
     def n(self) -> int:

@@ -96,7 +96,8 @@ def place(
         k = int(start) + int(np.flatnonzero(np.isnan(X0).any(axis=0))[0])
         raise NonFiniteError(f"traj: the window holds a dropped (NaN) state sample at k = {k}")
     tgt = as_target(target, traj.m, traj.n)
-    problem = IdentityProblem.from_window(X0, U0, tgt, prefilter)
+    V0 = None if traj.v is None else traj.v[:, int(start): int(start) + U0.shape[1]]
+    problem = IdentityProblem.from_window(X0, U0, tgt, prefilter, V0)
     setup = time.perf_counter() - t0
     with np.errstate(all="ignore"):
         try:
