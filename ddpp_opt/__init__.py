@@ -30,7 +30,21 @@ from .target import Target as Target
 __version__ = "0.1.0"
 
 __all__ = [
-    "DDPPError", "Formulation", "IdentityProblem", "LS", "Placement", "REGISTRY", "Status",
-    "TLS", "Target", "Timings", "Trajectory", "TwoStep", "errors", "fir_matrix", "load",
-    "metrics", "place",
+    "LS",
+    "REGISTRY",
+    "TLS",
+    "DDPPError",
+    "Formulation",
+    "IdentityProblem",
+    "Placement",
+    "Status",
+    "Target",
+    "Timings",
+    "Trajectory",
+    "TwoStep",
+    "errors",
+    "fir_matrix",
+    "load",
+    "metrics",
+    "place",
 ]

@@ -72,14 +72,14 @@ def _cmd_place(args: argparse.Namespace) -> dict[str, Any]:
     out = result.summary()
     out["states"], out["inputs"] = list(traj.state_names), list(traj.input_names)
     if not args.json:
-        lines = [f"method {result.method} ({result.backend}), window i = {result.window[0]}, "
-                 f"N = {result.window[1]}, prefilter {result.prefilter or '-'}",
+        lines = [(f"method {result.method} ({result.backend}), window i = {result.window[0]}, "
+                 f"N = {result.window[1]}, prefilter {result.prefilter or '-'}"),
                  f"status: {result.status.value} ({result.message})",
                  _matrix_table("F", result.F), _matrix_table("A", result.A),
                  _matrix_table("B", result.B),
-                 f"rank [X0 P2; U0] = {result.rank} (needs {result.rank_needed}), "
+                 (f"rank [X0 P2; U0] = {result.rank} (needs {result.rank_needed}), "
                  f"cond X = {result.cond_X:.3g}, cond T = {result.cond_T:.3g}, "
-                 f"family dim = {result.family_dim}, residual = {result.residual:.3g}"]
+                 f"family dim = {result.family_dim}, residual = {result.residual:.3g}")]
         print("\n".join(lines))
     return out
 
@@ -98,6 +98,28 @@ def _cmd_derive(args: argparse.Namespace) -> dict[str, Any]:
         print(_matrix_table("B", model.B))
         print("eig(A) = " + ", ".join(f"{e:.6g}" for e in np.linalg.eigvals(model.A)))
     return out
+
+
+def _cmd_compare(args: argparse.Namespace) -> dict[str, Any]:
+    from pathlib import Path
+
+    from . import study
+
+    spec = study.load_spec(args.spec)
+    out = Path(args.out) if args.out else Path("results") / Path(args.spec).stem
+    show = not args.json and sys.stderr.isatty()
+    result = study.run_study(spec, seeds=args.seeds, workers=args.workers,
+                             scheduler=args.scheduler, out=out, progress=show)
+    paths = study.write_outputs(result, out, figures=not args.no_figures)
+    if not args.json:
+        print(study.markdown_table(result))
+        print(f"{result.computed} units computed, {result.cached} from cache, "
+              f"{result.wall_s:.1f} s; outputs in {out}/ ({len(paths)} files)")
+    cols = [{k: row[k] for k in ("label", "subsystem", "sweep", "median", "q25", "q75",
+                                 "printed", "failed")} for row in study.summarize(result)]
+    return {"title": spec.title, "columns": cols, "seeds": result.seeds,
+            "wall_s": result.wall_s, "computed": result.computed, "cached": result.cached,
+            "out": str(out), "files": [str(p) for p in paths]}
 
 
 def _split(text: str | None) -> list[str] | None:
@@ -128,6 +150,15 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
     p.add_argument("--preset", default=None, help="parameter preset (e.g. chapter3, chapter2)")
     p.add_argument("--h", type=float, default=None, help="sampling period in seconds")
     commands["derive"] = _cmd_derive
+
+    p = sub.add_parser("compare", help="run a formulation comparison study (TOML spec)")
+    p.add_argument("spec", help="study specification, e.g. formulations/table-3-1.toml")
+    p.add_argument("--seeds", type=int, default=None, help="number of seeds (default: spec's)")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://...)")
+    p.add_argument("--out", default=None, help="output folder (default results/SPEC)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    commands["compare"] = _cmd_compare
 
     for p in sub.choices.values():
         p.add_argument("--json", action="store_true", help="print one JSON object on stdout")

@@ -17,7 +17,7 @@ import numpy as np
 from .errors import DimensionError, InvalidParameterError
 from .validate import as_float, as_int, as_matrix
 
-__all__ = ["Trajectory", "load", "load_npz", "load_csv"]
+__all__ = ["Trajectory", "load", "load_csv", "load_npz"]
 
 
 def _names(name: str, value: Any, count: int, prefix: str) -> tuple[str, ...]:

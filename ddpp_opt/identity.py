@@ -35,13 +35,13 @@ from .validate import as_int
 
 __all__ = [
     "IdentityProblem",
-    "kron_system",
-    "recover",
-    "family_dim",
     "best_member",
-    "data_rank",
     "coupling_bases",
     "coupling_columns",
+    "data_rank",
+    "family_dim",
+    "kron_system",
+    "recover",
 ]
 
 

@@ -16,15 +16,15 @@ from scipy.optimize import linear_sum_assignment
 from .validate import as_float, as_int, as_matrix, as_poles, check_choice
 
 __all__ = [
+    "METRICS",
+    "eig_distance",
+    "eig_error",
+    "evaluate",
+    "impulse_error",
     "matlab_sort",
     "model_error",
-    "eig_distance",
     "pole_error",
-    "eig_error",
     "spectral_radius",
-    "impulse_error",
-    "evaluate",
-    "METRICS",
 ]
 
 METRICS = ("dlambda_Ad", "dA", "dB", "dlambda_A", "dG")

@@ -6,7 +6,7 @@ import numpy as np
 
 from .validate import as_int
 
-__all__ = ["fir_matrix", "apply_prefilter"]
+__all__ = ["apply_prefilter", "fir_matrix"]
 
 
 def fir_matrix(N: int, M: int) -> np.ndarray:

@@ -13,7 +13,7 @@ from .errors import IllPosedError
 if TYPE_CHECKING:
     from .target import Target
 
-__all__ = ["Status", "Timings", "Placement"]
+__all__ = ["Placement", "Status", "Timings"]
 
 
 class Status(str, enum.Enum):

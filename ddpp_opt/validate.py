@@ -16,14 +16,14 @@ import numpy as np
 from .errors import DimensionError, InvalidParameterError, NonFiniteError, UncontrollableError
 
 __all__ = [
-    "as_matrix",
-    "as_vector",
-    "as_poles",
-    "as_int",
     "as_float",
+    "as_int",
+    "as_matrix",
+    "as_poles",
     "as_rng",
-    "check_controllable",
+    "as_vector",
     "check_choice",
+    "check_controllable",
 ]
 
 

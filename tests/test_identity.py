@@ -48,14 +48,14 @@ def test_family_dimension_r_times_m_minus_r(n, m, d):
     t = Target.from_poles(np.linspace(-0.8, 0.8, n), m)
     assert family_dim(t) == d
     # and the regression matrix of exact data has exactly that null space
-    A, B, _, traj = random_closed_loop(n, m, seed=1)
+    _A, _B, _, traj = random_closed_loop(n, m, seed=1)
     s = IdentityProblem.from_window(*traj.window(), t).svd[1]
     assert np.sum(s < 1e-10 * s[0]) == d
 
 
 def test_unequal_indices_need_the_input_coupling():
     """n = 3, m = 2: the printed identity (fixed B_d) has no exact solution for a random plant."""
-    A, B, _, traj = random_closed_loop(3, 2, seed=0)
+    _A, _B, _, traj = random_closed_loop(3, 2, seed=0)
     t = Target.from_poles([0.2, 0.5, 0.7], 2)
     problem = IdentityProblem.from_window(*traj.window(), t)
     X, U = kron_system(problem.Y1, problem.Y0, problem.U0, t.Ad, t.Bd)

@@ -115,7 +115,7 @@ def test_singular_t_is_a_status_and_raises_when_asked():
 
 def test_placement_to_statespace_and_summary():
     control = pytest.importorskip("control")
-    A, B, _, traj = random_closed_loop(2, 1, seed=4)
+    A, _B, _, traj = random_closed_loop(2, 1, seed=4)
     p = place(traj, [0.3, 0.4])
     sys = p.to_statespace(0.1)
     assert isinstance(sys, control.StateSpace) and sys.dt == 0.1
@@ -180,7 +180,7 @@ def test_rank_deficient_window_names_ranks():
 
 
 def test_nan_in_window_is_rejected_outside_is_fine():
-    A, B, _, traj = random_closed_loop(2, 1, seed=0, K=40)
+    A, _B, _, traj = random_closed_loop(2, 1, seed=0, K=40)
     x = traj.x.copy()
     x[0, 35] = np.nan
     t = Trajectory(x, traj.u)

@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def readme_commands() -> list[str]:
     text = (ROOT / "README.md").read_text()
-    block = re.search(r"```bash\n(.*?)```", text, re.S)
+    block = re.search(r"```bash\n(.*?)```", text, re.DOTALL)
     assert block, "README must start with a bash block holding the two commands"
     return [line.strip() for line in block.group(1).splitlines() if line.strip()]
 

@@ -14,7 +14,7 @@ from .ls import LS
 from .tls import TLS
 from .two_step import TwoStep
 
-__all__ = ["Formulation", "Solution", "REGISTRY", "resolve", "LS", "TLS", "TwoStep"]
+__all__ = ["LS", "REGISTRY", "TLS", "Formulation", "Solution", "TwoStep", "resolve"]
 
 REGISTRY: dict[str, type[Formulation]] = {
     LS.name: LS,

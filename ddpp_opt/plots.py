@@ -1,0 +1,145 @@
+"""Figures. The only module that imports matplotlib; it draws results and knows nothing of how
+they were computed (it receives summaries, records and trajectories)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .metrics import METRICS
+
+__all__ = ["online_figures", "pole_map", "responses", "study_figures", "sweep_curves"]
+
+LABELS = {"dlambda_Ad": r"$\delta\lambda(A_d)$", "dA": r"$\Delta A$", "dB": r"$\Delta B$",
+          "dlambda_A": r"$\delta\lambda(A)$", "dG": r"$\Delta G$"}
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def pole_map(ax: Any, target: np.ndarray, poles: dict[str, np.ndarray], title: str = "") -> None:
+    """Fig. 2.7 / 3.5 style: prescribed poles '+', obtained closed-loop poles per label."""
+    t = np.linspace(0, 2 * np.pi, 200)
+    ax.plot(np.cos(t), np.sin(t), color="0.8", lw=0.8)
+    markers = iter(".oxsd^v<>")
+    for label, p in poles.items():
+        if len(p):
+            ax.plot(p.real, p.imag, next(markers), ms=4, mfc="none", label=label, alpha=0.6)
+    ax.plot(target.real, target.imag, "k+", ms=12, mew=2, label="prescribed")
+    ax.set_xlabel("Re")
+    ax.set_ylabel("Im")
+    ax.set_title(title)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(fontsize=7)
+
+
+def responses(trajs: dict[str, Any], path: Path) -> Path:
+    """Fig. 2.3 / 3.4 style: measured states and inputs against time, one column per run."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, len(trajs), figsize=(5 * len(trajs), 6), squeeze=False)
+    for j, (label, tr) in enumerate(trajs.items()):
+        h = tr.h or 1.0
+        t = h * np.arange(tr.x.shape[1])
+        for i, name in enumerate(tr.state_names):
+            axes[0, j].plot(t, tr.x[i], lw=0.8, label=name)
+        for i, name in enumerate(tr.input_names):
+            axes[1, j].plot(t[:-1], tr.u[i], lw=0.8, label=name)
+        axes[0, j].set_title(label)
+        axes[0, j].legend(fontsize=7)
+        axes[1, j].legend(fontsize=7)
+        axes[1, j].set_xlabel("t [s]")
+    axes[0, 0].set_ylabel("x")
+    axes[1, 0].set_ylabel("u")
+    return _save(fig, path)
+
+
+def sweep_curves(summary: list[dict[str, Any]], parameter: str, path: Path,
+                 subsystem: str) -> Path:
+    """Fig. 2.6 style: median (and interquartile band) of each metric against the sweep."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(4 * len(METRICS), 3.5))
+    labels = list(dict.fromkeys(r["label"] for r in summary))
+    for ax, metric in zip(axes, METRICS):
+        for label in labels:
+            rows = [r for r in summary if r["label"] == label and r["subsystem"] == subsystem]
+            x = np.array([r["sweep"] for r in rows], float)
+            med = np.array([r["median"][metric] for r in rows])
+            ax.plot(x, med, "o-", ms=3, label=label)
+            ax.fill_between(x, [r["q25"][metric] for r in rows], [r["q75"][metric] for r in rows],
+                            alpha=0.2)
+        ax.set_yscale("log")
+        ax.set_xlabel(parameter)
+        ax.set_title(LABELS[metric])
+    axes[0].legend(fontsize=7)
+    return _save(fig, path)
+
+
+def study_figures(summary: list[dict[str, Any]], records: list[dict[str, Any]], spec: Any,
+                  trajs: dict[str, Any], root: Path) -> list[Path]:
+    """All figures of a comparison study: pole maps per subsystem, responses, sweep curves."""
+    plt = _plt()
+    paths = [responses(trajs, root / "responses.png")]
+    for sub in spec.subsystems:
+        name = sub["name"]
+        if spec.sweep is not None:
+            paths.append(sweep_curves(summary, spec.sweep["parameter"],
+                                      root / f"sweep-{name}.png", name))
+            continue
+        target = np.array([complex(*p) for p in sub["poles"]])
+        poles: dict[str, list[complex]] = {}
+        for rec in records:
+            label = spec.columns[rec["unit"][0]].label
+            pts = rec["subsystems"][name]["poles"]
+            poles.setdefault(label, []).extend(complex(*p) for p in pts)
+        fig, ax = plt.subplots(figsize=(6, 5))
+        pole_map(ax, target, {k: np.array(v) for k, v in poles.items()},
+                 f"{spec.title}: subsystem {name}")
+        paths.append(_save(fig, root / f"poles-{name}.png"))
+    return paths
+
+
+def online_figures(runs: list[dict[str, Any]], root: Path) -> list[Path]:
+    """Figs. 4.2-4.5 style: states, identification errors and gain error against time."""
+    plt = _plt()
+    paths = []
+    for run in runs:
+        t = np.asarray(run["t"])
+        fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
+        x = np.asarray(run["x"])
+        for i, name in enumerate(run["states"]):
+            axes[0, 0].plot(t, x[i], lw=0.8, label=name)
+        axes[0, 0].set_title("states (measured)")
+        axes[0, 0].legend(fontsize=7)
+        for key, label in (("dA", r"$\Delta A$"), ("dB", r"$\Delta B$"),
+                           ("dlambda", r"$\delta\lambda$")):
+            axes[0, 1].semilogy(t, np.asarray(run[key]), lw=0.8, label=label)
+        axes[0, 1].set_title("identification errors")
+        axes[0, 1].legend(fontsize=7)
+        axes[1, 0].semilogy(t, np.asarray(run["F_err"]), lw=0.8)
+        axes[1, 0].set_title(r"$\|F(k) - F_0\|$")
+        axes[1, 1].plot(t, np.asarray(run["x_norm"]), lw=0.8)
+        axes[1, 1].set_title(r"$\|x(k)\|$")
+        for ax in axes[1]:
+            ax.set_xlabel("t [s]")
+        fig.suptitle(run["label"])
+        paths.append(_save(fig, root / f"online-{_slug(run['label'])}.png"))
+    return paths
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "-" for c in text.lower()).strip("-")
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return path

@@ -1,0 +1,249 @@
+"""Closed-loop simulation of linear and nonlinear plants under ``u = F x_meas + v``.
+
+Every plant exposes ``n``, ``m``, ``h`` and ``step(x, u) -> x_next`` (one sampling period with
+the input held, numpy in and out), so that callers such as the online update can drive a plant
+one sample at a time with a changing gain. :class:`NonlinearPlant` imports CasADi only when it
+is constructed; ``import ddpp_opt.simulate`` does not need CasADi.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from .data import Trajectory
+from .errors import DimensionError, InvalidParameterError, NonFiniteError
+from .validate import as_float, as_int, as_matrix, as_rng, as_vector
+
+__all__ = ["LinearPlant", "NonlinearPlant", "Plant", "simulate"]
+
+
+class Plant(Protocol):
+    """What :func:`simulate` needs from a plant."""
+
+    n: int
+    m: int
+    h: float | None
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Advance the state by one sampling period with the input ``u`` held."""
+        ...
+
+
+@dataclass(frozen=True, eq=False)
+class LinearPlant:
+    """Discrete-time linear plant ``x(k+1) = A x(k) + B u(k)``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    h : float, optional
+        Sampling period [s] (recorded on the trajectory only).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    h: float | None = None
+
+    def __post_init__(self) -> None:
+        A = as_matrix("A", self.A)
+        A = as_matrix("A", A, cols=A.shape[0])
+        B = as_matrix("B", self.B, rows=A.shape[0], allow_vector=A.shape[0] == 1)
+        h = None if self.h is None else as_float("h", self.h, lo=0.0, lo_open=True)
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "B", B)
+        object.__setattr__(self, "h", h)
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.A.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Number of inputs."""
+        return self.B.shape[1]
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Return ``A x + B u``."""
+        return self.A @ np.asarray(x, float) + self.B @ np.asarray(u, float)
+
+
+class NonlinearPlant:
+    """Continuous-time plant ``xdot = f(x, u)`` sampled with a zero-order hold.
+
+    One sampling period is integrated with the input held by ``substeps`` fixed steps of the
+    classical fourth-order Runge-Kutta method (RK4), unrolled into one CasADi ``SX`` Function
+    that is built once at construction and called through CasADi's low-overhead buffer
+    interface (about 35 us per sample for the 3-D robot at ``h = 0.1`` with 40 substeps, 5 us
+    for the 2-D robot at ``h = 0.01``).
+
+    A fixed-step method was chosen over a CasADi (CVODES) integrator because its cost per
+    sample is small and constant, it is deterministic, and its error is set by the step size
+    alone. The default step ``max_step = 2.5e-3`` s keeps the integration error far below the
+    linearization error of the robot models: the undamped 3-D robot conserves its energy to
+    better than 1e-8 (relative) over 10 s, and the damped fast yaw mode (about -92 1/s for the
+    chapter-3 robot, ``|lambda dt| = 0.23``) is integrated to about 1e-6 relative per step.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        ``xdot = f(x, u)`` with ``x`` of shape ``(n, 1)`` and ``u`` of shape ``(m, 1)``.
+    h : float
+        Sampling period [s].
+    substeps : int, optional
+        Number of RK4 steps per period (default ``ceil(h / max_step)``).
+    max_step : float
+        Largest RK4 step when ``substeps`` is not given.
+
+    Raises
+    ------
+    InvalidParameterError
+        ``f`` is not a two-input CasADi Function, or a bad ``h``/``substeps``/``max_step``.
+    """
+
+    def __init__(self, f: Any, h: float, *, substeps: int | None = None,
+                 max_step: float = 2.5e-3) -> None:
+        import casadi as ca
+
+        if not isinstance(f, ca.Function) or f.n_in() != 2:
+            raise InvalidParameterError(
+                f"f: expected a casadi.Function f(x, u) -> xdot, got {type(f).__name__}")
+        self.h = as_float("h", h, lo=0.0, lo_open=True)
+        max_step = as_float("max_step", max_step, lo=0.0, lo_open=True)
+        if substeps is None:
+            substeps = max(1, math.ceil(self.h / max_step - 1e-9))
+        self.substeps = as_int("substeps", substeps, lo=1)
+        self.n, self.m = f.size1_in(0), f.size1_in(1)
+        if f.size1_out(0) != self.n or f.size1_in(0) < 1:
+            raise DimensionError(f"f: output has {f.size1_out(0)} rows, expected {self.n}")
+        self.f = f
+        x, u = ca.SX.sym("x", self.n), ca.SX.sym("u", self.m)
+        dt, xk = self.h / self.substeps, x
+        for _ in range(self.substeps):
+            k1 = f(xk, u)
+            k2 = f(xk + dt / 2 * k1, u)
+            k3 = f(xk + dt / 2 * k2, u)
+            k4 = f(xk + dt * k3, u)
+            xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.step_function = ca.Function("step", [x, u], [xk], ["x", "u"], ["x_next"])
+        self._bind()
+
+    def _bind(self) -> None:
+        # Preallocated numpy buffers bound to the Function (casadi.Function.buffer).
+        self._x, self._u, self._out = np.zeros(self.n), np.zeros(self.m), np.zeros(self.n)
+        self._buf, self._eval = self.step_function.buffer()
+        self._buf.set_arg(0, memoryview(self._x))
+        self._buf.set_arg(1, memoryview(self._u))
+        self._buf.set_res(0, memoryview(self._out))
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Integrate one sampling period from ``x`` with ``u`` held; return the next state."""
+        self._x[:] = x
+        self._u[:] = u
+        self._eval()
+        return self._out.copy()
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"f": self.f, "h": self.h, "substeps": self.substeps,
+                "step_function": self.step_function}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.f, self.h, self.substeps = state["f"], state["h"], state["substeps"]
+        self.step_function = state["step_function"]
+        self.n, self.m = self.f.size1_in(0), self.f.size1_in(1)
+        self._bind()
+
+    def __repr__(self) -> str:
+        return f"NonlinearPlant(n={self.n}, m={self.m}, h={self.h}, substeps={self.substeps})"
+
+
+def simulate(
+    plant: Plant,
+    F: Any,
+    v: Any,
+    x0: Any,
+    *,
+    noise_std: Any = None,
+    rng: int | np.random.Generator | None = None,
+    state_names: tuple[str, ...] | None = None,
+    input_names: tuple[str, ...] | None = None,
+) -> Trajectory:
+    """Simulate the closed loop ``u(k) = F x_meas(k) + v(k)`` (1.2) with measurement noise.
+
+    ``x_meas(k) = x_true(k) + eps(k)`` (3.1) with ``eps_i(k) ~ N(0, noise_std_i^2)``; the
+    plant is advanced one sample with ``u(k)`` held.
+
+    Parameters
+    ----------
+    plant : LinearPlant or NonlinearPlant
+        Anything with ``n``, ``m``, ``h`` and ``step(x, u)``.
+    F : array_like, shape (m, n)
+        State-feedback gain (sign convention ``u = F x``, closed loop ``A + B F``).
+    v : array_like, shape (m, K)
+        Excitation; a 1-D array is read as ``1 x K``.
+    x0 : array_like, shape (n,)
+        Initial true state.
+    noise_std : float or array_like of shape (n,), optional
+        Standard deviation of the measurement noise per state channel (zeros allowed).
+    rng : int, numpy.random.Generator or None
+        Source of the noise draws (used only when ``noise_std`` is given).
+    state_names, input_names : tuple of str, optional
+        Channel names for the trajectory.
+
+    Returns
+    -------
+    Trajectory
+        ``x`` the measured states (n x (K+1)), ``x_true``, ``u``, ``v``, ``h = plant.h``.
+
+    Raises
+    ------
+    DimensionError
+        Shapes of ``F``, ``v``, ``x0`` or ``noise_std`` inconsistent with the plant.
+    InvalidParameterError
+        Negative ``noise_std``, bad ``rng`` or a plant without ``step``.
+    NonFiniteError
+        Non-finite inputs, or the state became non-finite (diverging closed loop).
+    """
+    if not all(hasattr(plant, a) for a in ("n", "m", "step")):
+        raise InvalidParameterError(
+            f"plant: expected an object with n, m and step(x, u), got {type(plant).__name__}")
+    n, m = int(plant.n), int(plant.m)
+    F = as_matrix("F", F, rows=m, cols=n, allow_vector=m == 1)
+    v = as_matrix("v", v, rows=m, allow_vector=True)
+    K = v.shape[1]
+    if K < 1:
+        raise DimensionError(f"v: expected at least one sample (column), got shape {v.shape}")
+    x = as_vector("x0", x0, size=n)
+    gen = as_rng("rng", rng)
+    if noise_std is None:
+        eps = np.zeros((n, K + 1))
+    else:
+        std = as_vector("noise_std", noise_std)
+        if std.size == 1:
+            std = np.full(n, std[0])
+        if std.size != n:
+            raise DimensionError(f"noise_std: expected 1 or {n} entries, got {std.size}")
+        if (std < 0).any():
+            raise InvalidParameterError(f"noise_std: expected values >= 0, got {std.tolist()}")
+        eps = std[:, None] * gen.standard_normal((n, K + 1))
+    xt = np.empty((n, K + 1))
+    u = np.empty((m, K))
+    xt[:, 0] = x
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(K):
+            u[:, k] = F @ (xt[:, k] + eps[:, k]) + v[:, k]
+            xt[:, k + 1] = plant.step(xt[:, k], u[:, k])
+            if not np.isfinite(xt[:, k + 1]).all():
+                raise NonFiniteError(
+                    f"plant: the state became non-finite at sample {k + 1} of {K} "
+                    "(diverging closed loop?)")
+    meta: dict[str, Any] = {"plant": type(plant).__name__}
+    if noise_std is not None:
+        meta["noise_std"] = std.tolist()
+    return Trajectory(xt + eps, u, v, getattr(plant, "h", None), xt,
+                      tuple(state_names or ()), tuple(input_names or ()), meta)

@@ -1,0 +1,668 @@
+"""Monte Carlo formulation comparisons declared in TOML (``formulations/*.toml``).
+
+A spec names a plant (a mechanics preset, simulated nonlinearly, or a linear ``A, B``), an
+experiment (initial gain, x0, excitation, per-channel noise, steps), a data window, one or more
+subsystems (states, inputs, target poles, initial model) and the columns to compare (formulation,
+options, prefilter, backend, and per-column overrides of noise, excitation or window). An
+optional ``[sweep]`` repeats every column over the values of one parameter (``window.start``,
+``window.length`` or ``noise_scale``).
+
+Every (column, sweep value, seed) is one independent unit: it simulates its data from the seed
+(the same seed gives the same excitation and noise in every column, so columns are compared on
+the same data), runs the placement per subsystem and returns the metrics. Units run in local
+worker processes by default, or on a Dask cluster; each finished unit is cached as a JSON file
+(written atomically) under the output folder, so a killed run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomllib
+
+from .errors import DDPPError, SpecError
+from .metrics import METRICS
+
+__all__ = [
+    "Spec",
+    "StudyResult",
+    "Unit",
+    "load_spec",
+    "parse_spec",
+    "run_study",
+    "run_unit",
+    "summarize",
+]
+
+SWEEP_PARAMETERS = ("window.start", "window.length", "noise_scale")
+EXCITATIONS = ("uniform", "gaussian", "chirp", "prbs")
+
+
+# ------------------------------------------------------------------------------- spec parsing
+
+def _get(d: dict[str, Any], key: str, path: str, kind: Any, default: Any = ...) -> Any:
+    """``d[key]`` checked against ``kind``; SpecError names ``path.key`` on any problem."""
+    full = f"{path}.{key}" if path else key
+    if key not in d:
+        if default is ...:
+            raise SpecError(f"{full}: missing required key")
+        return default
+    value = d[key]
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if float in kinds and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+        names = " or ".join(k.__name__ for k in kinds)
+        raise SpecError(f"{full}: expected {names}, got {type(value).__name__} {value!r}")
+    return value
+
+
+def _matrix(d: dict[str, Any], key: str, path: str, default: Any = ...) -> np.ndarray | None:
+    value = _get(d, key, path, list, default)
+    if value is None:
+        return None
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise SpecError(f"{path}.{key}: expected a numeric array, got {value!r}") from exc
+    if not np.isfinite(arr).all():
+        raise SpecError(f"{path}.{key}: expected finite numbers")
+    return arr
+
+
+def _unknown(d: dict[str, Any], allowed: Iterable[str], path: str) -> None:
+    extra = sorted(set(d) - set(allowed))
+    if extra:
+        raise SpecError(f"{path or 'spec'}: unknown key(s) {extra}; valid: "
+                        f"{', '.join(sorted(allowed))}")
+
+
+def _excitation(d: dict[str, Any], path: str) -> dict[str, Any]:
+    kind = _get(d, "kind", path, str)
+    if kind not in EXCITATIONS:
+        raise SpecError(f"{path}.kind: unknown excitation {kind!r}; valid: {', '.join(EXCITATIONS)}")
+    allowed = {"uniform": ("low", "high"), "gaussian": ("std", "mean"),
+               "chirp": ("f0", "f1", "amplitude", "phase"), "prbs": ("amplitude", "order", "hold")}
+    _unknown(d, ("kind",) + allowed[kind], path)
+    return dict(d)
+
+
+@dataclass(frozen=True)
+class Column:
+    """One compared formulation (a column of the table)."""
+
+    label: str
+    method: str
+    options: dict[str, Any] = field(default_factory=dict)
+    prefilter: int | None = None
+    backend: str | None = None
+    noise: bool = True
+    excitation: dict[str, Any] | None = None
+    window: dict[str, int] = field(default_factory=dict)
+    printed: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    def config(self) -> dict[str, Any]:
+        """Everything that determines this column's numbers (for the cache key)."""
+        return {"method": self.method, "options": self.options, "prefilter": self.prefilter,
+                "backend": self.backend, "noise": self.noise, "excitation": self.excitation,
+                "window": self.window}
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A parsed, validated study specification (see :func:`parse_spec`)."""
+
+    title: str
+    seeds: int
+    plant: dict[str, Any]
+    experiment: dict[str, Any]
+    window: dict[str, int]
+    subsystems: list[dict[str, Any]]
+    columns: list[Column]
+    sweep: dict[str, Any] | None = None
+    pairing: str = "sorted"
+    source: str = ""
+
+    def base(self) -> dict[str, Any]:
+        """The part shared by all columns (for the cache key)."""
+        return {"plant": self.plant, "experiment": self.experiment, "window": self.window,
+                "subsystems": self.subsystems, "pairing": self.pairing}
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and validate a TOML study specification.
+
+    Raises
+    ------
+    SpecError
+        Unreadable file, bad TOML, or an invalid entry (the message names the key).
+    """
+    try:
+        raw = tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise SpecError(f"spec: cannot read {path}: {exc.strerror or exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"spec: {path} is not valid TOML: {exc}") from exc
+    return parse_spec(raw, str(path))
+
+
+def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
+    """Validate a spec dictionary (as read from TOML) and return a :class:`Spec`.
+
+    Raises
+    ------
+    SpecError
+        The first problem found, naming its key (e.g. ``column[2].method``).
+    """
+    from .regression import REGISTRY, resolve
+
+    _unknown(raw, ("title", "seeds", "plant", "experiment", "window", "subsystem", "column",
+                   "sweep", "pairing", "description"), "")
+    title = _get(raw, "title", "", str, Path(source).stem)
+    seeds = _get(raw, "seeds", "", int, 20)
+    if seeds < 1:
+        raise SpecError(f"seeds: expected a positive integer, got {seeds}")
+    pairing = _get(raw, "pairing", "", str, "sorted")
+    if pairing not in ("sorted", "optimal"):
+        raise SpecError(f"pairing: expected 'sorted' or 'optimal', got {pairing!r}")
+
+    plant = dict(_get(raw, "plant", "", dict))
+    if "model" in plant:
+        _unknown(plant, ("model", "preset", "h"), "plant")
+        _get(plant, "model", "plant", str)
+        _get(plant, "preset", "plant", str)
+        _get(plant, "h", "plant", float)
+        n_states, n_inputs = None, None
+    else:
+        _unknown(plant, ("A", "B", "h"), "plant")
+        A, B = _matrix(plant, "A", "plant"), _matrix(plant, "B", "plant")
+        assert A is not None and B is not None
+        if A.ndim != 2 or A.shape[0] != A.shape[1] or B.ndim != 2 or B.shape[0] != A.shape[0]:
+            raise SpecError(f"plant.B: expected A square and B with {A.shape[0]} rows, got "
+                            f"shapes {A.shape} and {B.shape}")
+        plant["h"] = _get(plant, "h", "plant", float, 1.0)
+        n_states, n_inputs = B.shape
+
+    exp = dict(_get(raw, "experiment", "", dict))
+    _unknown(exp, ("steps", "x0", "gain", "noise_std", "excitation"), "experiment")
+    _get(exp, "steps", "experiment", int)
+    for key in ("x0", "gain", "noise_std"):
+        _matrix(exp, key, "experiment", None)
+    exp["excitation"] = _excitation(_get(exp, "excitation", "experiment", dict),
+                                    "experiment.excitation")
+    gain = np.array(exp.get("gain", []), float)
+    if n_states is not None and gain.size and gain.shape != (n_inputs, n_states):
+        raise SpecError(f"experiment.gain: expected shape ({n_inputs}, {n_states}), got "
+                        f"{gain.shape}")
+
+    window = dict(_get(raw, "window", "", dict, {}))
+    _unknown(window, ("start", "length"), "window")
+    for key in window:
+        _get(window, key, "window", int)
+
+    subs = []
+    raw_subs = _get(raw, "subsystem", "", list, None)
+    if raw_subs is None:
+        raw_subs = [{"name": "1", "poles": _get(raw, "poles", "", list)}]
+    for i, s in enumerate(raw_subs):
+        path = f"subsystem[{i}]"
+        if not isinstance(s, dict):
+            raise SpecError(f"{path}: expected a table")
+        _unknown(s, ("name", "states", "inputs", "poles", "initial_A", "initial_B"), path)
+        sub = {"name": str(_get(s, "name", path, (str, int), str(i + 1))),
+               "states": _get(s, "states", path, list, None),
+               "inputs": _get(s, "inputs", path, list, None),
+               "poles": [_pole(p, f"{path}.poles") for p in _get(s, "poles", path, list)]}
+        for key in ("initial_A", "initial_B"):
+            arr = _matrix(s, key, path, None)
+            sub[key] = None if arr is None else arr.tolist()
+        subs.append(sub)
+
+    columns = []
+    for i, c in enumerate(_get(raw, "column", "", list)):
+        path = f"column[{i}]"
+        if not isinstance(c, dict):
+            raise SpecError(f"{path}: expected a table")
+        _unknown(c, ("label", "method", "options", "prefilter", "backend", "noise", "excitation",
+                     "window", "printed"), path)
+        method = _get(c, "method", path, str)
+        options = dict(_get(c, "options", path, dict, {}))
+        if method != "initial":
+            if method not in REGISTRY:
+                raise SpecError(f"{path}.method: unknown formulation {method!r}; valid: "
+                                f"initial, {', '.join(sorted(REGISTRY))}")
+            try:
+                form = resolve(method, options)
+                form.check_backend(c.get("backend"))
+            except DDPPError as exc:
+                raise SpecError(f"{path}: {exc}") from exc
+        win = dict(_get(c, "window", path, dict, {}))
+        _unknown(win, ("start", "length"), f"{path}.window")
+        exc_ = c.get("excitation")
+        columns.append(Column(
+            label=_get(c, "label", path, str, method), method=method, options=options,
+            prefilter=_get(c, "prefilter", path, int, None),
+            backend=_get(c, "backend", path, str, None), noise=_get(c, "noise", path, bool, True),
+            excitation=None if exc_ is None else _excitation(
+                _get(c, "excitation", path, dict), f"{path}.excitation"),
+            window=win, printed=_printed(c, path)))
+    if not columns:
+        raise SpecError("column: expected at least one [[column]]")
+
+    sweep = raw.get("sweep")
+    if sweep is not None:
+        _unknown(_get(raw, "sweep", "", dict), ("parameter", "values"), "sweep")
+        par = _get(sweep, "parameter", "sweep", str)
+        if par not in SWEEP_PARAMETERS:
+            raise SpecError(f"sweep.parameter: unknown {par!r}; valid: "
+                            f"{', '.join(SWEEP_PARAMETERS)}")
+        values = _get(sweep, "values", "sweep", list)
+        if not values or not all(isinstance(v, (int, float)) for v in values):
+            raise SpecError("sweep.values: expected a non-empty list of numbers")
+        sweep = {"parameter": par, "values": values}
+    return Spec(title, seeds, plant, exp, window, subs, columns, sweep, pairing, source)
+
+
+def _pole(value: Any, path: str) -> list[float]:
+    """A pole as ``[re, im]`` (TOML has no complex numbers: a number or a 2-list)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return [float(value), 0.0]
+    if (isinstance(value, list) and len(value) == 2
+            and all(isinstance(v, (int, float)) for v in value)):
+        return [float(value[0]), float(value[1])]
+    raise SpecError(f"{path}: expected a number or [re, im], got {value!r}")
+
+
+def _printed(c: dict[str, Any], path: str) -> dict[str, dict[str, float]]:
+    printed = _get(c, "printed", path, dict, {})
+    out = {}
+    for sub, vals in printed.items():
+        if not isinstance(vals, dict):
+            raise SpecError(f"{path}.printed.{sub}: expected a table of metric values")
+        _unknown(vals, METRICS, f"{path}.printed.{sub}")
+        out[str(sub)] = {k: float(_get(vals, k, f"{path}.printed.{sub}", float)) for k in vals}
+    return out
+
+
+# ------------------------------------------------------------------------------- running
+
+@dataclass(frozen=True)
+class Unit:
+    """One independent piece of work: a column at a sweep value for one seed."""
+
+    column: int
+    sweep: int | None
+    seed: int
+
+
+@lru_cache(maxsize=8)
+def _plant(plant_json: str) -> tuple[Any, np.ndarray, np.ndarray, float, tuple[str, ...]]:
+    """``(plant, A_lin, B_lin, h, state names)`` for a plant spec (cached per process)."""
+    from .simulate import LinearPlant
+
+    plant = json.loads(plant_json)
+    if "model" in plant:
+        from .mechanics.robot import derive
+
+        model = derive(plant["model"], plant["preset"], plant["h"])
+        return model.plant, model.A, model.B, model.h, tuple(model.states)
+    A, B = np.array(plant["A"], float), np.array(plant["B"], float)
+    return LinearPlant(A, B, plant["h"]), A, B, float(plant["h"]), ()
+
+
+def _signal(exc: dict[str, Any], m: int, K: int, h: float, rng: np.random.Generator) -> np.ndarray:
+    from . import signals
+
+    kind = exc["kind"]
+    args = {k: v for k, v in exc.items() if k != "kind"}
+    if kind == "chirp":
+        return signals.chirp(m, K, h, **args)
+    return getattr(signals, kind)(m, K, **args, rng=rng)
+
+
+@lru_cache(maxsize=16)
+def _experiment(plant_json: str, exp_json: str, seed: int) -> Any:
+    """Simulate one experiment (cached per process: columns share data for the same seed)."""
+    from .simulate import simulate
+
+    plant, _A, B, h, names = _plant(plant_json)
+    exp = json.loads(exp_json)
+    n, m = B.shape
+    steps = int(exp["steps"])
+    rng_v, rng_e = (np.random.default_rng([seed, k]) for k in (0, 1))
+    v = _signal(exp["excitation"], m, steps, h, rng_v)
+    gain = np.array(exp.get("gain") or np.zeros((m, n)), float)
+    x0 = np.array(exp.get("x0") or np.zeros(n), float)
+    noise = exp.get("noise_std")
+    return simulate(plant, gain, v, x0, noise_std=noise, rng=rng_e,
+                    state_names=names or None)
+
+
+def _unit_setup(spec: Spec, unit: Unit) -> tuple[dict[str, Any], dict[str, int]]:
+    """The experiment and window of a unit (column overrides, then the sweep value)."""
+    col = spec.columns[unit.column]
+    exp = dict(spec.experiment)
+    if col.excitation is not None:
+        exp["excitation"] = col.excitation
+    window = {**spec.window, **col.window}
+    scale = 1.0
+    if spec.sweep is not None and unit.sweep is not None:
+        par, value = spec.sweep["parameter"], spec.sweep["values"][unit.sweep]
+        if par == "noise_scale":
+            scale = float(value)
+        else:
+            window[par.split(".")[1]] = int(value)
+    noise = exp.get("noise_std")
+    exp["noise_std"] = (None if not col.noise or noise is None or scale == 0
+                        else (np.array(noise, float) * scale).tolist())
+    return exp, window
+
+
+def run_unit(spec: Spec, unit: Unit) -> dict[str, Any]:
+    """Run one unit; returns ``{"unit": ..., "subsystems": {name: {...}}}`` (JSON-ready).
+
+    Per subsystem: ``metrics`` (:data:`ddpp_opt.metrics.METRICS`, inf when the placement
+    failed), ``status``, ``F`` and ``poles`` (the true closed-loop eigenvalues
+    ``eig(A + B F)`` as ``[re, im]``).
+    """
+    from . import metrics
+    from .data import Trajectory
+    from .place import place
+
+    col = spec.columns[unit.column]
+    exp, window = _unit_setup(spec, unit)
+    plant_json = json.dumps(spec.plant, sort_keys=True)
+    _, A_lin, B_lin, h, _ = _plant(plant_json)
+    traj = _experiment(plant_json, json.dumps(exp, sort_keys=True), unit.seed)
+    gain = np.array(exp.get("gain") or np.zeros(B_lin.shape[::-1]), float)
+    out: dict[str, Any] = {"unit": [unit.column, unit.sweep, unit.seed], "subsystems": {}}
+    for sub in spec.subsystems:
+        st = sub["states"] or list(range(A_lin.shape[0]))
+        inp = sub["inputs"] or list(range(B_lin.shape[1]))
+        A, B = A_lin[np.ix_(st, st)], B_lin[np.ix_(st, inp)]
+        poles = np.array([complex(*p) for p in sub["poles"]])
+        status, message = "optimal", ""
+        if col.method == "initial":
+            if sub["initial_A"] is None or sub["initial_B"] is None:
+                raise SpecError(f"subsystem {sub['name']}: the 'initial' column needs "
+                                "initial_A and initial_B")
+            F = gain[np.ix_(inp, st)]
+            Ae, Be = np.array(sub["initial_A"]), np.array(sub["initial_B"])
+        else:
+            sub_traj = Trajectory(traj.x[st], traj.u[inp], None if traj.v is None else
+                                  traj.v[inp], traj.h)
+            p = place(sub_traj, poles, method=col.method, prefilter=col.prefilter,
+                      backend=col.backend, start=window.get("start", 0),
+                      length=window.get("length"), **col.options)
+            F, Ae, Be = p.F, p.A, p.B
+            status, message = p.status.value, p.message
+        vals = metrics.evaluate(F, Ae, Be, A, B, poles, pairing=spec.pairing, h=h)
+        cl = np.linalg.eigvals(A + B @ F) if np.isfinite(F).all() else []
+        out["subsystems"][sub["name"]] = {
+            "metrics": vals, "status": status, "message": message,
+            "F": np.where(np.isfinite(F), F, np.nan).tolist(),
+            "poles": [[float(z.real), float(z.imag)] for z in cl],
+        }
+    return out
+
+
+def _cache_path(root: Path, spec: Spec, unit: Unit) -> Path:
+    col = spec.columns[unit.column]
+    key = json.dumps({"base": spec.base(), "column": col.config(), "sweep": spec.sweep},
+                     sort_keys=True, default=str)
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
+    sweep = "" if unit.sweep is None else f"-s{unit.sweep}"
+    return root / "cache" / digest / f"seed{unit.seed}{sweep}.json"
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+@dataclass
+class StudyResult:
+    """Outcome of :func:`run_study`.
+
+    Attributes
+    ----------
+    spec : Spec
+    records : list of dict
+        One per unit (see :func:`run_unit`), in unit order.
+    seeds : int
+    wall_s : float
+        Wall time of the run (cached units cost nothing).
+    computed, cached : int
+        Units computed in this run and units read from the cache.
+    """
+
+    spec: Spec
+    records: list[dict[str, Any]]
+    seeds: int
+    wall_s: float
+    computed: int
+    cached: int
+
+    def rows(self) -> list[dict[str, Any]]:
+        """Tidy rows: one per seed x column x sweep value x subsystem x metric."""
+        out = []
+        for rec in self.records:
+            c, s, seed = rec["unit"]
+            col = self.spec.columns[c]
+            sweep = None if s is None or self.spec.sweep is None else self.spec.sweep["values"][s]
+            for sub, res in rec["subsystems"].items():
+                for metric, value in res["metrics"].items():
+                    out.append({"seed": seed, "column": col.label, "sweep": sweep,
+                                "subsystem": sub, "metric": metric, "value": value,
+                                "status": res["status"]})
+        return out
+
+
+def _progress(total: int, enabled: bool) -> Callable[[int], None]:
+    start = time.perf_counter()
+
+    def update(done: int) -> None:
+        if not enabled:
+            return
+        frac = done / max(total, 1)
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r[{bar:<30s}] {done}/{total} units, "
+                         f"{time.perf_counter() - start:5.1f} s")
+        if done == total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return update
+
+
+def run_study(
+    spec: Spec,
+    *,
+    seeds: int | None = None,
+    workers: int = 1,
+    scheduler: str | Any | None = None,
+    out: str | Path | None = None,
+    progress: bool = False,
+) -> StudyResult:
+    """Run every column x sweep value x seed of ``spec``.
+
+    Parameters
+    ----------
+    spec : Spec
+    seeds : int, optional
+        Number of seeds (0 ... seeds-1); default the spec's.
+    workers : int
+        Local worker processes (1 = run in this process).
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address (``tcp://...``) or client: run the units on that cluster
+        instead of local processes (needs ``dask[distributed]``).
+    out : path, optional
+        Output folder; finished units are cached under ``out/cache`` and reused.
+    progress : bool
+        Draw a progress bar on stderr.
+
+    Returns
+    -------
+    StudyResult
+    """
+    from .validate import as_int
+
+    seeds = spec.seeds if seeds is None else as_int("seeds", seeds, lo=1)
+    workers = as_int("workers", workers, lo=1)
+    sweeps: list[int | None] = (list(range(len(spec.sweep["values"]))) if spec.sweep
+                                else [None])
+    units = [Unit(c, s, seed) for seed in range(seeds) for s in sweeps
+             for c in range(len(spec.columns))]
+    root = None if out is None else Path(out)
+    records: dict[Unit, dict[str, Any]] = {}
+    todo = []
+    for u in units:
+        path = None if root is None else _cache_path(root, spec, u)
+        if path is not None and path.exists():
+            try:
+                records[u] = json.loads(path.read_text())
+                continue
+            except (OSError, json.JSONDecodeError):
+                pass  # a damaged cache entry is recomputed
+        todo.append(u)
+    t0 = time.perf_counter()
+    update = _progress(len(units), progress)
+    done = len(records)
+    update(done)
+
+    def finish(u: Unit, rec: dict[str, Any]) -> None:
+        nonlocal done
+        records[u] = rec
+        if root is not None:
+            _write_atomic(_cache_path(root, spec, u), json.dumps(rec))
+        done += 1
+        update(done)
+
+    if scheduler is not None:
+        _run_dask(spec, todo, scheduler, finish)
+    elif workers > 1 and len(todo) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(run_unit, spec, u): u for u in todo}
+            from concurrent.futures import as_completed
+
+            for fut in as_completed(futures):
+                finish(futures[fut], fut.result())
+    else:
+        for u in todo:
+            finish(u, run_unit(spec, u))
+    return StudyResult(spec, [records[u] for u in units], seeds, time.perf_counter() - t0,
+                       len(todo), len(units) - len(todo))
+
+
+def _run_dask(spec: Spec, todo: list[Unit], scheduler: Any,
+              finish: Callable[[Unit, dict[str, Any]], None]) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise DDPPError("scheduler: Dask is not installed (pip install 'dask[distributed]')"
+                        ) from exc
+    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    try:
+        futures = client.map(run_unit, [spec] * len(todo), todo, pure=False)
+        index = {f.key: u for f, u in zip(futures, todo)}
+        for fut in as_completed(futures):
+            finish(index[fut.key], fut.result())
+    finally:
+        if client is not scheduler:
+            client.close()
+
+
+# ------------------------------------------------------------------------------- summaries
+
+def summarize(result: StudyResult) -> list[dict[str, Any]]:
+    """Median and quartiles per column x sweep value x subsystem and metric.
+
+    Returns a list of ``{"label", "subsystem", "sweep", "median", "q25", "q75", "printed",
+    "failed"}`` in spec order; ``failed`` counts placements whose status was not ok.
+    """
+    groups: dict[tuple[int, int | None, str], list[dict[str, Any]]] = {}
+    for rec in result.records:
+        c, s, _ = rec["unit"]
+        for sub, res in rec["subsystems"].items():
+            groups.setdefault((c, s, sub), []).append(res)
+    out = []
+    for (c, s, sub), runs in groups.items():
+        col = result.spec.columns[c]
+        stats: dict[str, dict[str, float]] = {"median": {}, "q25": {}, "q75": {}}
+        for metric in METRICS:
+            vals = np.array([r["metrics"][metric] for r in runs], float)
+            q25, med, q75 = np.percentile(vals, [25, 50, 75])
+            stats["median"][metric], stats["q25"][metric], stats["q75"][metric] = med, q25, q75
+        out.append({"label": col.label, "subsystem": sub,
+                    "sweep": None if s is None or result.spec.sweep is None
+                    else result.spec.sweep["values"][s],
+                    **stats, "printed": col.printed.get(sub, {}),
+                    "failed": sum(r["status"] not in ("optimal", "inaccurate") for r in runs)})
+    return out
+
+
+def markdown_table(result: StudyResult) -> str:
+    """Medians with interquartile ranges, the printed values alongside where given."""
+    summary = summarize(result)
+    lines = [f"## {result.spec.title}", "",
+             f"Medians over {result.seeds} seeds [25%, 75%]; printed values in *italics*.", ""]
+    sweep = result.spec.sweep is not None
+    head = ["column", "subsystem"] + (["sweep"] if sweep else []) + list(METRICS)
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in summary:
+        cells = [row["label"], row["subsystem"]] + ([str(row["sweep"])] if sweep else [])
+        for metric in METRICS:
+            cell = (f"{row['median'][metric]:.4g} [{row['q25'][metric]:.3g}, "
+                    f"{row['q75'][metric]:.3g}]")
+            if metric in row["printed"]:
+                cell += f" *{row['printed'][metric]:g}*"
+            cells.append(cell)
+        if row["failed"]:
+            cells[0] += f" ({row['failed']} failed)"
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(result: StudyResult, out: str | Path, figures: bool = True) -> list[Path]:
+    """Write ``results.csv`` (tidy), ``table.md`` and the PNG figures into ``out``."""
+    import csv
+    import io
+
+    root = Path(out)
+    root.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    rows = result.rows()
+    writer = csv.DictWriter(buf, fieldnames=["seed", "column", "sweep", "subsystem", "metric",
+                                             "value", "status"])
+    writer.writeheader()
+    writer.writerows(rows)
+    _write_atomic(root / "results.csv", buf.getvalue())
+    _write_atomic(root / "table.md", markdown_table(result))
+    paths = [root / "results.csv", root / "table.md"]
+    if figures:
+        from . import plots
+
+        spec = result.spec
+        plant_json = json.dumps(spec.plant, sort_keys=True)
+        responses = {}
+        for c, col in enumerate(spec.columns):  # seed 0 of every distinct experiment
+            exp, _ = _unit_setup(spec, Unit(c, None, 0))
+            key = json.dumps(exp, sort_keys=True)
+            name = (col.excitation or exp["excitation"])["kind"] + (
+                " + noise" if exp["noise_std"] else "")
+            responses.setdefault(name, _experiment(plant_json, key, 0))
+        paths += plots.study_figures(summarize(result), result.records, spec, responses, root)
+    return paths
