@@ -8,12 +8,11 @@ from typing import Any
 
 import numpy as np
 
-from .metrics import METRICS
-
 __all__ = ["online_figures", "pole_map", "responses", "study_figures", "sweep_curves"]
 
 LABELS = {"dlambda_Ad": r"$\delta\lambda(A_d)$", "dA": r"$\Delta A$", "dB": r"$\Delta B$",
-          "dlambda_A": r"$\delta\lambda(A)$", "dG": r"$\Delta G$"}
+          "dlambda_A": r"$\delta\lambda(A)$", "dG": r"$\Delta G$",
+          "dF": r"$\|F - F_0\| / \|F_0\|$", "x_max": r"$\max \|x(k)\|$"}
 
 
 def _plt() -> Any:
@@ -65,9 +64,11 @@ def sweep_curves(summary: list[dict[str, Any]], parameter: str, path: Path,
                  subsystem: str) -> Path:
     """Fig. 2.6 style: median (and interquartile band) of each metric against the sweep."""
     plt = _plt()
-    fig, axes = plt.subplots(1, len(METRICS), figsize=(4 * len(METRICS), 3.5))
+    shown = [k for k in LABELS if any(k in r["median"] for r in summary)]
+    fig, axes = plt.subplots(1, len(shown), figsize=(4 * len(shown), 3.5), squeeze=False)
+    axes = axes[0]
     labels = list(dict.fromkeys(r["label"] for r in summary))
-    for ax, metric in zip(axes, METRICS):
+    for ax, metric in zip(axes, shown):
         for label in labels:
             rows = [r for r in summary if r["label"] == label and r["subsystem"] == subsystem]
             x = np.array([r["sweep"] for r in rows], float)

@@ -46,6 +46,10 @@ __all__ = [
 ]
 
 SWEEP_PARAMETERS = ("window.start", "window.length", "noise_scale")
+STUDY_METRICS = METRICS + ("dF", "x_max")
+"""Table 3.1's metrics, plus ``dF = ||F - F_ideal|| / ||F_ideal||`` (single-input
+subsystems: the ideal gain of the true linearization is unique; NaN otherwise) and
+``x_max = max_k ||x(k)||`` over the window (Fig. 2.6)."""
 EXCITATIONS = ("uniform", "gaussian", "chirp", "prbs")
 
 
@@ -290,7 +294,7 @@ def _printed(c: dict[str, Any], path: str) -> dict[str, dict[str, float]]:
     for sub, vals in printed.items():
         if not isinstance(vals, dict):
             raise SpecError(f"{path}.printed.{sub}: expected a table of metric values")
-        _unknown(vals, METRICS, f"{path}.printed.{sub}")
+        _unknown(vals, STUDY_METRICS, f"{path}.printed.{sub}")
         out[str(sub)] = {k: float(_get(vals, k, f"{path}.printed.{sub}", float)) for k in vals}
     return out
 
@@ -384,7 +388,8 @@ def run_unit(spec: Spec, unit: Unit) -> dict[str, Any]:
     exp, window = _unit_setup(spec, unit)
     plant_json = json.dumps(spec.plant, sort_keys=True)
     _, A_lin, B_lin, h, _ = _plant(plant_json)
-    traj = _experiment(plant_json, json.dumps(exp, sort_keys=True), unit.seed)
+    traj = (None if col.method == "initial"
+            else _experiment(plant_json, json.dumps(exp, sort_keys=True), unit.seed))
     gain = np.array(exp.get("gain") or np.zeros(B_lin.shape[::-1]), float)
     out: dict[str, Any] = {"unit": [unit.column, unit.sweep, unit.seed], "subsystems": {}}
     for sub in spec.subsystems:
@@ -400,6 +405,7 @@ def run_unit(spec: Spec, unit: Unit) -> dict[str, Any]:
             F = gain[np.ix_(inp, st)]
             Ae, Be = np.array(sub["initial_A"]), np.array(sub["initial_B"])
         else:
+            assert traj is not None
             sub_traj = Trajectory(traj.x[st], traj.u[inp], None if traj.v is None else
                                   traj.v[inp], traj.h)
             p = place(sub_traj, poles, method=col.method, prefilter=col.prefilter,
@@ -408,6 +414,15 @@ def run_unit(spec: Spec, unit: Unit) -> dict[str, Any]:
             F, Ae, Be = p.F, p.A, p.B
             status, message = p.status.value, p.message
         vals = metrics.evaluate(F, Ae, Be, A, B, poles, pairing=spec.pairing, h=h)
+        F_ideal = _ideal_gain(A, B, poles)
+        vals["dF"] = (float(np.linalg.norm(F - F_ideal) / np.linalg.norm(F_ideal))
+                      if F_ideal is not None and np.isfinite(F).all() else
+                      (np.inf if F_ideal is not None else np.nan))
+        if traj is not None:
+            i0, N = window.get("start", 0), window.get("length") or traj.K - window.get("start", 0)
+            vals["x_max"] = float(np.max(np.linalg.norm(traj.x[st, i0:i0 + N + 1], axis=0)))
+        else:
+            vals["x_max"] = np.nan
         cl = np.linalg.eigvals(A + B @ F) if np.isfinite(F).all() else []
         out["subsystems"][sub["name"]] = {
             "metrics": vals, "status": status, "message": message,
@@ -415,6 +430,22 @@ def run_unit(spec: Spec, unit: Unit) -> dict[str, Any]:
             "poles": [[float(z.real), float(z.imag)] for z in cl],
         }
     return out
+
+
+def _ideal_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray | None:
+    """The unique single-input gain with eig(A + B F) = poles (from the model-based
+    identity, which also handles repeated poles); None for several inputs (not unique)."""
+    if B.shape[1] != 1:
+        return None
+    from .regression.two_step import model_based_gain
+    from .target import Target
+
+    return model_based_gain(A, B, Target.from_poles(poles, 1))
+
+
+def run_units(spec: Spec, units: list[Unit]) -> list[dict[str, Any]]:
+    """Run several units in this process (units of one seed share their simulations)."""
+    return [run_unit(spec, u) for u in units]
 
 
 def _cache_path(root: Path, spec: Spec, unit: Unit) -> Path:
@@ -551,23 +582,29 @@ def run_study(
         done += 1
         update(done)
 
+    groups: dict[tuple[int, int | None], list[Unit]] = {}
+    for u in todo:  # one task per seed and sweep value: its columns share the simulations
+        groups.setdefault((u.seed, u.sweep), []).append(u)
+    tasks = list(groups.values())
     if scheduler is not None:
-        _run_dask(spec, todo, scheduler, finish)
-    elif workers > 1 and len(todo) > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(run_unit, spec, u): u for u in todo}
-            from concurrent.futures import as_completed
+        _run_dask(spec, tasks, scheduler, finish)
+    elif workers > 1 and len(tasks) > 1:
+        from concurrent.futures import as_completed
 
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(run_units, spec, t): t for t in tasks}
             for fut in as_completed(futures):
-                finish(futures[fut], fut.result())
+                for u, rec in zip(futures[fut], fut.result()):
+                    finish(u, rec)
     else:
-        for u in todo:
-            finish(u, run_unit(spec, u))
+        for t in tasks:
+            for u in t:
+                finish(u, run_unit(spec, u))
     return StudyResult(spec, [records[u] for u in units], seeds, time.perf_counter() - t0,
                        len(todo), len(units) - len(todo))
 
 
-def _run_dask(spec: Spec, todo: list[Unit], scheduler: Any,
+def _run_dask(spec: Spec, tasks: list[list[Unit]], scheduler: Any,
               finish: Callable[[Unit, dict[str, Any]], None]) -> None:
     try:
         from distributed import Client, as_completed
@@ -576,10 +613,11 @@ def _run_dask(spec: Spec, todo: list[Unit], scheduler: Any,
                         ) from exc
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
     try:
-        futures = client.map(run_unit, [spec] * len(todo), todo, pure=False)
-        index = {f.key: u for f, u in zip(futures, todo)}
+        futures = client.map(run_units, [spec] * len(tasks), tasks, pure=False)
+        index = {f.key: t for f, t in zip(futures, tasks)}
         for fut in as_completed(futures):
-            finish(index[fut.key], fut.result())
+            for u, rec in zip(index[fut.key], fut.result()):
+                finish(u, rec)
     finally:
         if client is not scheduler:
             client.close()
@@ -602,8 +640,10 @@ def summarize(result: StudyResult) -> list[dict[str, Any]]:
     for (c, s, sub), runs in groups.items():
         col = result.spec.columns[c]
         stats: dict[str, dict[str, float]] = {"median": {}, "q25": {}, "q75": {}}
-        for metric in METRICS:
-            vals = np.array([r["metrics"][metric] for r in runs], float)
+        for metric in STUDY_METRICS:
+            vals = np.array([r["metrics"].get(metric, np.nan) for r in runs], float)
+            if np.isnan(vals).all():
+                continue
             q25, med, q75 = np.percentile(vals, [25, 50, 75])
             stats["median"][metric], stats["q25"][metric], stats["q75"][metric] = med, q25, q75
         out.append({"label": col.label, "subsystem": sub,
@@ -620,11 +660,15 @@ def markdown_table(result: StudyResult) -> str:
     lines = [f"## {result.spec.title}", "",
              f"Medians over {result.seeds} seeds [25%, 75%]; printed values in *italics*.", ""]
     sweep = result.spec.sweep is not None
-    head = ["column", "subsystem"] + (["sweep"] if sweep else []) + list(METRICS)
+    shown = [k for k in STUDY_METRICS if any(k in r["median"] for r in summary)]
+    head = ["column", "subsystem"] + (["sweep"] if sweep else []) + shown
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in summary:
         cells = [row["label"], row["subsystem"]] + ([str(row["sweep"])] if sweep else [])
-        for metric in METRICS:
+        for metric in shown:
+            if metric not in row["median"]:
+                cells.append("-")
+                continue
             cell = (f"{row['median'][metric]:.4g} [{row['q25'][metric]:.3g}, "
                     f"{row['q75'][metric]:.3g}]")
             if metric in row["printed"]:

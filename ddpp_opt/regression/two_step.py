@@ -9,18 +9,19 @@ import numpy as np
 
 from ..identity import IdentityProblem
 from ..result import Status
+from ..target import Target
 from .base import Formulation, Solution
 
 
-def model_based_gain(A: np.ndarray, B: np.ndarray, problem: IdentityProblem) -> np.ndarray:
+def model_based_gain(A: np.ndarray, B: np.ndarray, target: Target) -> np.ndarray:
     """F with ``eig(A + B F) = eig(A_d)`` from the model-based identity.
 
     Solves ``T A - A_d T + B_d F = 0``, ``T B = B_d`` (the identity (1.8) for a known model) in
     the least-squares sense; used when ``scipy.signal.place_poles`` refuses (pole
     multiplicity above rank B).
     """
-    n, m = problem.n, problem.m
-    Ad, Bd = problem.target.Ad, problem.target.Bd
+    n, m = target.n, target.m
+    Ad, Bd = target.Ad, target.Bd
     eye = np.eye(n)
     L = np.block([
         [np.kron(eye, B.T), np.zeros((n * m, m * n))],
@@ -56,6 +57,6 @@ class TwoStep(Formulation):
         try:
             F = -place_poles(A, B, problem.target.poles).gain_matrix
         except (ValueError, np.linalg.LinAlgError) as exc:
-            F = model_based_gain(A, B, problem)
+            F = model_based_gain(A, B, problem.target)
             message = f"solved (model-based identity; place_poles refused: {exc})"
         return Solution(None, Status.OPTIMAL, message, F=F, A=A, B=B)

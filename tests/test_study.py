@@ -1,0 +1,190 @@
+"""Comparison studies: spec validation, the Table 3.1 and chapter 2 reproductions, caching,
+Dask, outputs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ddpp_opt import study
+from ddpp_opt.cli import main
+from ddpp_opt.errors import SpecError
+
+ROOT = Path(__file__).resolve().parent.parent
+SPECS = ROOT / "formulations"
+
+SMALL = """
+title = "small"
+seeds = 3
+[plant]
+A = [[1.1, 0.1], [0.0, 0.9]]
+B = [[0.0], [1.0]]
+h = 0.1
+[experiment]
+steps = 60
+gain = [[-0.5, -0.5]]
+noise_std = [1e-3, 1e-3]
+excitation = { kind = "uniform", low = -1.0, high = 1.0 }
+[window]
+start = 5
+length = 40
+[[subsystem]]
+name = "1"
+poles = [0.3, 0.4]
+[[column]]
+label = "LS"
+method = "ls"
+[[column]]
+label = "TLS+PF"
+method = "tls"
+prefilter = 3
+"""
+
+
+def small(tmp_path: Path, text: str = SMALL) -> Path:
+    path = tmp_path / "small.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("edit,match", [
+    (('method = "ls"', 'method = "lss"'), r"column\[0\]\.method: unknown formulation 'lss'"),
+    (("steps = 60\n", ""), r"experiment\.steps: missing required key"),
+    (("seeds = 3", 'seeds = "three"'), "seeds: expected int, got str"),
+    (("prefilter = 3", "prefilter = 3\nfoo = 1"), r"column\[1\]: unknown key\(s\) \['foo'\]"),
+    (('kind = "uniform"', 'kind = "sine"'), r"experiment\.excitation\.kind: unknown excitation"),
+    (("h = 0.1", "h = 0.1\n[sweep]\nparameter = 'x'\nvalues = [1]"), "sweep.parameter"),
+    (("poles = [0.3, 0.4]", "poles = [0.3, 'a']"), r"subsystem\[0\]\.poles"),
+    (('method = "ls"', 'method = "ls"\noptions = { lam = 1 }'), r"column\[0\]: options"),
+])
+def test_bad_specs_name_the_key(tmp_path, edit, match):
+    path = small(tmp_path, SMALL.replace(*edit, 1))
+    with pytest.raises(SpecError, match=match):
+        study.load_spec(path)
+
+
+def test_bad_spec_cli_one_line_exit_2(tmp_path, capsys):
+    path = small(tmp_path, SMALL.replace('method = "ls"', 'method = "lss"'))
+    assert main(["compare", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "column[0].method" in err[0] and "Traceback" not in err[0]
+    assert main(["compare", str(path), "--json"]) == 2
+    out = capsys.readouterr().out
+    assert "column[0].method" in json.loads(out)["error"]
+    assert main(["compare", str(tmp_path / "missing.toml"), "--json"]) == 2
+    assert "cannot read" in json.loads(capsys.readouterr().out)["error"]
+
+
+def test_outputs_and_json(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["compare", str(small(tmp_path)), "--out", str(out), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["seeds"] == 3 and d["computed"] == 6 and len(d["columns"]) == 2
+    col = d["columns"][0]
+    assert set(col) >= {"label", "subsystem", "median", "q25", "q75", "printed"}
+    assert set(col["median"]) >= {"dlambda_Ad", "dA", "dB", "dlambda_A", "dG"}
+    assert col["q25"]["dA"] <= col["median"]["dA"] <= col["q75"]["dA"]
+    rows = (out / "results.csv").read_text().splitlines()
+    assert len(rows) == 1 + 3 * 2 * 1 * len(study.STUDY_METRICS)
+    assert "| TLS+PF | 1 |" in (out / "table.md").read_text()
+    for png in ("poles-1.png", "responses.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cache_resumes_without_recomputing(tmp_path):
+    spec = study.load_spec(small(tmp_path))
+    first = study.run_study(spec, seeds=2, out=tmp_path / "o")
+    assert (first.computed, first.cached) == (4, 0)
+    more = study.run_study(spec, seeds=3, out=tmp_path / "o")
+    assert (more.computed, more.cached) == (2, 4)
+    fresh = study.run_study(spec, seeds=3)
+    assert more.records == json.loads(json.dumps(fresh.records))
+    cache = sorted((tmp_path / "o" / "cache").rglob("*.json"))
+    cache[0].write_text("{broken")  # a damaged entry is recomputed, not trusted
+    assert study.run_study(spec, seeds=3, out=tmp_path / "o").computed == 1
+
+
+def test_killed_run_resumes(tmp_path):
+    spec = small(tmp_path, SMALL.replace("seeds = 3", "seeds = 400"))
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "ddpp_opt.cli", "compare", str(spec), "--out", str(out),
+           "--json", "--no-figures"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while time.time() < deadline and len(list(out.rglob("seed*.json"))) < 20:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = len(list(out.rglob("seed*.json")))
+    assert 20 <= done < 800
+    res = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    d = json.loads(res.stdout)
+    assert d["cached"] >= done and d["computed"] + d["cached"] == 800
+
+
+def test_workers_and_dask_give_the_same_numbers(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec = study.load_spec(small(tmp_path))
+    local = study.run_study(spec, seeds=3)
+    pool = study.run_study(spec, seeds=3, workers=2)
+    assert pool.records == local.records
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            dask = study.run_study(spec, seeds=3, scheduler=client)
+    assert dask.records == local.records
+
+
+def rows_by(summary, label, sub="1", sweep=None):
+    return next(r for r in summary if r["label"] == label and r["subsystem"] == sub
+                and r["sweep"] == sweep)
+
+
+@pytest.mark.slow
+def test_table_3_1_reproduction_100_seeds():
+    """Table 3.1 from the nonlinear 3D robot: (b)-(d) within 25% of the print (subsystem 1),
+    (a) of the printed order, (e) chirp at least 3x worse than (d), initial within rounding."""
+    spec = study.load_spec(SPECS / "table-3-1.toml")
+    summary = study.summarize(study.run_study(spec, seeds=100, workers=2))
+    for label in ("(b) LS", "(c) TLS", "(d) TLS+PF"):
+        row = rows_by(summary, label)
+        for metric in ("dlambda_Ad", "dA", "dB"):
+            assert row["median"][metric] == pytest.approx(row["printed"][metric], rel=0.25), \
+                (label, metric)
+    a = rows_by(summary, "(a) LS noiseless")["median"]["dlambda_Ad"]
+    assert 1e-4 < a < 1e-2
+    e = rows_by(summary, "(e) TLS+PF chirp")["median"]["dlambda_Ad"]
+    assert e >= 3 * rows_by(summary, "(d) TLS+PF")["median"]["dlambda_Ad"]
+    init = rows_by(summary, "initial")
+    for metric, tol in (("dA", 5e-5), ("dB", 2e-4), ("dlambda_A", 5e-4), ("dlambda_Ad", 2e-4)):
+        assert init["median"][metric] == pytest.approx(init["printed"][metric], abs=tol)
+    assert init["median"]["dG"] == pytest.approx(42.333, rel=0.03)
+
+
+def test_chapter_2_intervals():
+    """Fig. 2.6 noiseless: F_90 within 1e-3 of F_0, model errors falling with i; noise
+    degrades the identification (section 2.3, Fig. 2.9)."""
+    spec = study.load_spec(SPECS / "chapter-2-intervals.toml")
+    summary = study.summarize(study.run_study(spec, seeds=2))
+    clean = {i: rows_by(summary, "LS noiseless", "robot", i)["median"] for i in (10, 50, 90)}
+    assert clean[90]["dF"] <= 1e-3
+    for metric in ("dA", "dB"):
+        assert clean[10][metric] > clean[50][metric] > clean[90][metric]
+    assert clean[10]["dF"] > 0.1 and clean[10]["x_max"] > clean[90]["x_max"]
+    noisy = rows_by(summary, "LS noisy", "robot", 90)["median"]
+    assert noisy["dA"] > 1e3 * clean[90]["dA"] and noisy["dF"] > 1e2 * clean[90]["dF"]
+
+
+@pytest.mark.parametrize("spec", sorted(SPECS.glob("*.toml")))
+def test_shipped_specs_parse(spec):
+    if spec.name.startswith("chapter-4"):
+        pytest.skip("online run spec (ddpp online)")
+    parsed = study.load_spec(spec)
+    assert parsed.columns and parsed.subsystems
