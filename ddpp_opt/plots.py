@@ -24,20 +24,29 @@ def _plt() -> Any:
     return plt
 
 
-def pole_map(ax: Any, target: np.ndarray, poles: dict[str, np.ndarray], title: str = "") -> None:
-    """Fig. 2.7 / 3.5 style: prescribed poles '+', obtained closed-loop poles per label."""
+def pole_map(ax: Any, target: np.ndarray, poles: dict[str, np.ndarray], title: str = "",
+             radius: float = 1.25) -> None:
+    """Fig. 2.7 / 3.5 style: prescribed poles '+', obtained closed-loop poles per label.
+
+    The view is the disc of ``radius`` around the origin (the unit circle is drawn); the
+    legend counts the poles outside it.
+    """
     t = np.linspace(0, 2 * np.pi, 200)
     ax.plot(np.cos(t), np.sin(t), color="0.8", lw=0.8)
     markers = iter(".oxsd^v<>")
     for label, p in poles.items():
         if len(p):
-            ax.plot(p.real, p.imag, next(markers), ms=4, mfc="none", label=label, alpha=0.6)
+            out = int(np.sum(np.abs(p) > radius))
+            ax.plot(p.real, p.imag, next(markers), ms=4, mfc="none", alpha=0.6,
+                    label=label + (f" ({out} outside view)" if out else ""))
+    ax.set_xlim(-radius, radius)
+    ax.set_ylim(-radius, radius)
     ax.plot(target.real, target.imag, "k+", ms=12, mew=2, label="prescribed")
     ax.set_xlabel("Re")
     ax.set_ylabel("Im")
-    ax.set_title(title)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=7)
+    ax.set_title(title, fontsize=9)
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7, loc="lower left")
 
 
 def responses(trajs: dict[str, Any], path: Path) -> Path:

@@ -20,6 +20,15 @@ def test_readme_starts_with_main_job_and_test_command():
     assert len(cmds) == 2
     assert (ROOT / "README.md").read_text().index("```bash") < 200  # first thing after the title
     assert "pytest" in cmds[1] and "pytest" not in cmds[0]
+    assert cmds[0].endswith("ddpp compare formulations/table-3-1.toml")
+
+
+def test_readme_python_tour_runs():
+    """The API tour in the README is executable and gives a Table 3.1 (d)-like result."""
+    code = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.DOTALL)[0]
+    scope: dict = {}
+    exec(code, scope)
+    assert scope["p"].ok and 0 < scope["p"].cond_T < 1e6
 
 
 def test_ci_runs_exactly_the_readme_test_command():

@@ -135,10 +135,10 @@ def test_workers_and_dask_give_the_same_numbers(tmp_path):
     local = study.run_study(spec, seeds=3)
     pool = study.run_study(spec, seeds=3, workers=2)
     assert pool.records == local.records
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                                  dashboard_address=None) as cluster:
-        with distributed.Client(cluster) as client:
-            dask = study.run_study(spec, seeds=3, scheduler=client)
+    with (distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                   dashboard_address=None) as cluster,
+          distributed.Client(cluster) as client):
+        dask = study.run_study(spec, seeds=3, scheduler=client)
     assert dask.records == local.records
 
 
