@@ -166,7 +166,8 @@ class Trajectory:
             cols.append(("t", self.h * np.arange(self.K + 1)))
         cols += [(f"x:{s}", self.x[i]) for i, s in enumerate(self.state_names)]
         pad = np.full(1, np.nan)
-        cols += [(f"u:{s}", np.concatenate([self.u[i], pad])) for i, s in enumerate(self.input_names)]
+        cols += [(f"u:{s}", np.concatenate([self.u[i], pad]))
+                 for i, s in enumerate(self.input_names)]
         if self.v is not None:
             cols += [(f"v:{s}", np.concatenate([self.v[i], pad]))
                      for i, s in enumerate(self.input_names)]

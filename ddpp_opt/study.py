@@ -95,7 +95,8 @@ def _unknown(d: dict[str, Any], allowed: Iterable[str], path: str) -> None:
 def _excitation(d: dict[str, Any], path: str) -> dict[str, Any]:
     kind = _get(d, "kind", path, str)
     if kind not in EXCITATIONS:
-        raise SpecError(f"{path}.kind: unknown excitation {kind!r}; valid: {', '.join(EXCITATIONS)}")
+        raise SpecError(f"{path}.kind: unknown excitation {kind!r}; valid: "
+                        f"{', '.join(EXCITATIONS)}")
     allowed = {"uniform": ("low", "high"), "gaussian": ("std", "mean"),
                "chirp": ("f0", "f1", "amplitude", "phase"), "prbs": ("amplitude", "order", "hold")}
     _unknown(d, ("kind",) + allowed[kind], path)

@@ -16,7 +16,8 @@ def test_kron_system_equals_the_matrix_identity_1_12():
     """X eta - U is the transposed (1.12) residual stacked column by column."""
     rng = np.random.default_rng(0)
     n, m, N = 3, 2, 7
-    Y1, Y0, U0 = rng.standard_normal((n, N)), rng.standard_normal((n, N)), rng.standard_normal((m, N))
+    Y1, Y0 = rng.standard_normal((2, n, N))
+    U0 = rng.standard_normal((m, N))
     Ad, Bd = rng.standard_normal((n, n)), rng.standard_normal((n, m))
     T, F = rng.standard_normal((n, n)), rng.standard_normal((m, n))
     X, U = kron_system(Y1, Y0, U0, Ad, Bd)
