@@ -31,7 +31,7 @@ import scipy.optimize
 from .errors import DimensionError, RankDeficientError
 from .prefilter import apply_prefilter
 from .target import Target
-from .validate import as_int
+from .validate import as_int, check_choice
 
 __all__ = [
     "IdentityProblem",
@@ -42,7 +42,14 @@ __all__ = [
     "family_dim",
     "kron_system",
     "recover",
+    "compress",
+    "structured_gram",
+    "STRUCTURES",
 ]
+
+STRUCTURES = ("auto", "dense", "compressed", "normal")
+"""How :attr:`IdentityProblem.R` is computed (see there)."""
+AUTO_COMPRESS_ENTRIES = 1_000_000
 
 
 def kron_system(
@@ -160,6 +167,58 @@ def family_dim(target: Target) -> int:
     return int(L_.shape[1] - np.sum(sv > 1e-9 * sv[0]))
 
 
+def compress(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Replace the N samples by r = 2n + m pseudo-samples with the same Gram matrix.
+
+    With the thin QR ``[Y1; Y0; U0]^T = Q R_w``, every row block of ``[X U]`` (1.17)-(1.18) is
+    ``Q`` times the same block built from ``R_w^T``, so ``[X U] = (I_n kron Q) [X~ U~]``:
+    ``[X U]`` and ``[X~ U~]`` share their R factor, singular values and right singular vectors,
+    i.e. every LS / TLS / ridge solution, while ``X~`` has ``n r`` rows instead of ``n N``.
+    The rows of the stacked blocks are scaled to unit norm for the QR (and scaled back), which
+    keeps channels of very different magnitude accurate. Cost O(N r^2).
+    """
+    n = Y1.shape[0]
+    W = np.vstack([Y1, Y0, U0])
+    norms = np.linalg.norm(W, axis=1)
+    d = np.where(norms > 0, norms, 1.0)[:, None]
+    Wc = np.linalg.qr((W / d).T, mode="r").T * d
+    return Wc[:n], Wc[n: 2 * n], Wc[2 * n:]
+
+
+def structured_gram(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Target
+                    ) -> np.ndarray:
+    """``[X C U]^T [X C U]`` from the n x n data Gram blocks, without forming X (1.17).
+
+    With ``S1 = [I 0]``, ``S2 = [-A_d B_d]`` (1.13) and ``G_ab = Y_a Y_b^T``:
+    ``X^T X = S1^T S1 kron G11 + S1^T S2 kron G10 + S2^T S1 kron G01 + S2^T S2 kron G00``,
+    ``X^T U = vec_r(S1^T B_d (Y1 U0^T)^T + S2^T B_d (Y0 U0^T)^T)``,
+    ``U^T U = trace(B_d U0 U0^T B_d^T)``, and likewise for the input-coupling columns C.
+    Cost O(N (2n + m)^2) + O(p^2); the normal-equations path squares the condition number.
+    """
+    n, m = target.n, target.m
+    Ad, Bd = target.Ad, target.Bd
+    W = np.vstack([Y1, Y0, U0])
+    Z = W @ W.T
+    G11, G10, G00 = Z[:n, :n], Z[:n, n: 2 * n], Z[n: 2 * n, n: 2 * n]
+    H1, H0, Guu = Z[:n, 2 * n:], Z[n: 2 * n, 2 * n:], Z[2 * n:, 2 * n:]
+    S1 = np.hstack([np.eye(n), np.zeros((n, m))])
+    S2 = np.hstack([-Ad, Bd])
+    XX = (np.kron(S1.T @ S1, G11) + np.kron(S1.T @ S2, G10) + np.kron(S2.T @ S1, G10.T)
+          + np.kron(S2.T @ S2, G00))
+    XU = ((S1.T @ Bd) @ H1.T + (S2.T @ Bd) @ H0.T).ravel()
+    UU = float(np.trace(Bd @ Guu @ Bd.T))
+    L, Sc = coupling_bases(target)
+    if L.shape[1]:
+        BL = Bd @ L
+        XC = -(np.kron(S1.T @ BL, H1 @ Sc) + np.kron(S2.T @ BL, H0 @ Sc))
+        CC = np.kron(BL.T @ BL, Sc.T @ Guu @ Sc)
+        CU = -(BL.T @ Bd @ Guu @ Sc).ravel()
+        XX = np.block([[XX, XC], [XC.T, CC]])
+        XU = np.concatenate([XU, CU])
+    return np.block([[XX, XU[:, None]], [XU[None, :], np.array([[UU]])]])
+
+
 def _log_cond(T: np.ndarray) -> float:
     s = np.linalg.svd(T, compute_uv=False)
     return float(np.log(s[0]) - np.log(s[-1])) if s[-1] > 0 else np.inf
@@ -212,6 +271,14 @@ class IdentityProblem:
     target : Target
     prefilter : int or None
         FIR order M of (3.11).
+    structure : {"auto", "dense", "compressed", "normal"}
+        How :attr:`R` is computed: ``"dense"`` QR of the explicit ``[X U]``; ``"compressed"``
+        QR after :func:`compress` (exact, O(N (2n+m)^2)); ``"normal"`` Cholesky of
+        :func:`structured_gram` (fastest, squares the condition number; falls back to
+        ``"compressed"`` if the Gram matrix is not numerically positive definite); ``"auto"``
+        compresses when the explicit ``[X U]`` would hold more than ``AUTO_COMPRESS_ENTRIES``
+        (10^6) entries and ``N > 2 (2n + m)``, and uses the dense path otherwise (below that size
+        the dense QR takes milliseconds and is the most accurate on noiseless data).
     raw : tuple of ndarray
         The unfiltered ``(X0, U0)`` window (for formulations with their own noise model).
     V0 : ndarray or None, shape (m, N)
@@ -226,11 +293,12 @@ class IdentityProblem:
     prefilter: int | None = None
     raw: tuple[np.ndarray, np.ndarray] | None = None
     V0: np.ndarray | None = None
+    structure: str = "auto"
 
     @classmethod
     def from_window(cls, X0: np.ndarray, U0: np.ndarray, target: Target,
-                    prefilter: int | None = None, V0: np.ndarray | None = None
-                    ) -> IdentityProblem:
+                    prefilter: int | None = None, V0: np.ndarray | None = None,
+                    structure: str = "auto") -> IdentityProblem:
         """Set up the identity from ``X0`` (n x (N+1)) and ``U0`` (m x N), (1.9)-(1.13).
 
         Raises
@@ -266,7 +334,8 @@ class IdentityProblem:
                 f"the data are not exciting enough (add excitation v or use a longer window)")
         if V0 is not None and V0.shape != U0.shape:
             raise DimensionError(f"V0: expected shape {U0.shape} like U0, got {V0.shape}")
-        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0), V0)
+        check_choice("structure", structure, STRUCTURES)
+        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0), V0, structure)
 
     @property
     def n(self) -> int:
@@ -304,9 +373,25 @@ class IdentityProblem:
         Every formulation that only needs ``[X U]^T [X U]`` (LS, TLS, ridge, ...) works on R:
         ``||X eta - U||^2 = ||R[:p, :p] eta - R[:p, p]||^2 + R[p, p]^2`` and ``[X U]`` and R
         share their singular values and right singular vectors. When X has fewer rows than
-        columns, R is padded with zero rows.
+        columns, R is padded with zero rows. ``structure`` selects how it is computed.
         """
-        X, U = self.XU
+        mode = self.structure
+        if mode == "auto":
+            big = self.n * self.N * (self.p + 1) > AUTO_COMPRESS_ENTRIES
+            mode = "compressed" if big and self.N > 2 * (2 * self.n + self.m) else "dense"
+        if mode == "normal":
+            try:
+                G = structured_gram(self.Y1, self.Y0, self.U0, self.target)
+                return np.linalg.cholesky(G).T
+            except np.linalg.LinAlgError:
+                mode = "compressed"
+        if mode == "compressed":
+            Y1, Y0, U0 = compress(self.Y1, self.Y0, self.U0)
+            X, U = kron_system(Y1, Y0, U0, self.target.Ad, self.target.Bd)
+            C = coupling_columns(U0, self.target)
+            X = np.hstack([X, C]) if C.shape[1] else X
+        else:
+            X, U = self.XU
         R = np.linalg.qr(np.column_stack([X, U]), mode="r")
         if R.shape[0] < self.p + 1:
             R = np.vstack([R, np.zeros((self.p + 1 - R.shape[0], self.p + 1))])

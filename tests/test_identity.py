@@ -101,3 +101,31 @@ def test_window_shape_errors():
         IdentityProblem.from_window(np.zeros((2, 5)), np.zeros((1, 5)), t)
     with pytest.raises(DimensionError, match="target: data have n = 3"):
         IdentityProblem.from_window(np.zeros((3, 6)), np.zeros((1, 5)), t)
+
+
+@pytest.mark.parametrize("n,m", [(3, 1), (3, 2), (4, 2), (5, 3)])
+def test_structured_paths_give_the_same_R(n, m):
+    """compress / structured_gram (issue 7) are exact rewrites of [X U]^T [X U]."""
+    from dataclasses import replace
+
+    _, _, _, traj = random_closed_loop(n, m, seed=4, K=200, noise=1e-3)
+    t = Target.from_poles(np.linspace(-0.7, 0.7, n), m)
+    problem = IdentityProblem.from_window(*traj.window(), t, prefilter=3)
+    X, U = problem.XU
+    G = np.column_stack([X, U]).T @ np.column_stack([X, U])
+    for structure in ("dense", "compressed", "normal"):
+        R = replace(problem, structure=structure).R
+        assert np.allclose(R.T @ R, G, rtol=0, atol=1e-12 * np.abs(G).max()), structure
+    from ddpp_opt.identity import structured_gram
+
+    assert np.allclose(structured_gram(problem.Y1, problem.Y0, problem.U0, t), G,
+                       rtol=0, atol=1e-12 * np.abs(G).max())
+
+
+def test_structure_choice_is_validated():
+    from ddpp_opt.errors import InvalidParameterError
+
+    _, _, _, traj = random_closed_loop(2, 1, seed=0)
+    with pytest.raises(InvalidParameterError, match="structure: unknown value 'sparse'"):
+        IdentityProblem.from_window(*traj.window(), Target.from_poles([0.1, 0.2]),
+                                    structure="sparse")
