@@ -122,6 +122,54 @@ def _cmd_compare(args: argparse.Namespace) -> dict[str, Any]:
             "out": str(out), "files": [str(p) for p in paths]}
 
 
+def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
+    from pathlib import Path
+
+    from . import bench
+
+    if args.quick:
+        sizes = [(4, 1, 100), (4, 2, 400), (8, 2, 1000)]
+        repeats = 1
+    else:
+        sizes = ([(n, m, N) for n in (4, 8, 16, 32) for m in (1, 2, 4) for N in (100, 1000, 10000)
+                  if m <= n] + [(20, 4, 2000)])
+        repeats = args.repeats
+    show = not args.json and sys.stderr.isatty()
+
+    def progress(msg: str) -> None:
+        if show:
+            sys.stderr.write(f"\r{msg:60s}")
+            sys.stderr.flush()
+
+    cases = bench.run(sizes, repeats=repeats, progress=progress)
+    if show:
+        sys.stderr.write("\n")
+    table = bench.markdown(cases)
+    slopes = bench.slopes(cases)
+    acc = bench.acceptance(cases)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        import csv
+        import dataclasses
+
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "bench.md").write_text(f"{bench.blas_threads()}\n\n{table}")
+        with open(out / "bench.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow([f.name for f in dataclasses.fields(bench.Case)])
+            for c in cases:
+                w.writerow([getattr(c, f.name) for f in dataclasses.fields(bench.Case)])
+        bench.plot(cases, out / "bench.png")
+    if not args.json:
+        print(bench.blas_threads())
+        print(table)
+        print("log-log slope of time vs N:", {k: round(v, 2) for k, v in slopes.items()})
+        if acc:
+            print("n=20, m=4, N=2000:", acc)
+    return {"blas": bench.blas_threads(), "cases": [c.__dict__ for c in cases],
+            "slopes": slopes, "acceptance": acc}
+
+
 def _split(text: str | None) -> list[str] | None:
     return None if text is None else [s.strip() for s in text.split(",") if s.strip()]
 
@@ -159,6 +207,12 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
     p.add_argument("--out", default=None, help="output folder (default results/SPEC)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     commands["compare"] = _cmd_compare
+
+    p = sub.add_parser("bench", help="benchmark the structured solvers against dense ones")
+    p.add_argument("--quick", action="store_true", help="a few small sizes (CI smoke test)")
+    p.add_argument("--repeats", type=int, default=3, help="repeats per measurement")
+    p.add_argument("--out", default=None, help="write bench.md, bench.csv, bench.png here")
+    commands["bench"] = _cmd_bench
 
     for p in sub.choices.values():
         p.add_argument("--json", action="store_true", help="print one JSON object on stdout")

@@ -424,3 +424,45 @@ class IdentityProblem:
         """``||X eta - U||_2`` (computed from R)."""
         R, p = self.R, self.p
         return float(np.hypot(np.linalg.norm(R[:p, :p] @ eta - R[:p, p]), R[p, p]))
+
+
+def solve_triangular_ls(R: np.ndarray, p: int, rcond_min: float = 1e-13) -> np.ndarray | None:
+    """LS solution ``R[:p, :p]^-1 R[:p, p]`` from the R factor, or None when ``R[:p, :p]`` is
+    too ill-conditioned (LAPACK ``dtrcon`` estimate below ``rcond_min``) for a triangular solve.
+    O(p^2); the structured backends use it instead of an SVD."""
+    from scipy.linalg import lapack, solve_triangular
+
+    R11 = np.ascontiguousarray(R[:p, :p])
+    rcond, info = lapack.dtrcon(R11, norm="1", uplo="U", diag="N")
+    if info != 0 or not rcond >= rcond_min:
+        return None
+    return solve_triangular(R11, R[:p, p])
+
+
+def smallest_right_singular(R: np.ndarray, k: int = 1, iters: int = 60,
+                            tol: float = 1e-13) -> np.ndarray | None:
+    """The k right singular vectors of the square triangular R for its smallest singular values.
+
+    Subspace inverse iteration with ``R^T R`` through two triangular solves per step (O(p^2)),
+    re-orthonormalised by QR; returns None if it does not converge (the caller falls back to a
+    full SVD). Used by the structured TLS (3.7)-(3.8).
+    """
+    from scipy.linalg import solve_triangular
+
+    q = R.shape[0]
+    R = R.copy()
+    diag = np.abs(np.diag(R))
+    floor = np.finfo(float).eps * max(float(diag.max()), np.finfo(float).tiny)
+    R[np.diag_indices(q)] = np.where(diag < floor, np.copysign(floor, np.diag(R) + 0.0),
+                                     np.diag(R))  # exact zeros: shift to eps
+    V = np.linalg.qr(np.random.default_rng(0).standard_normal((q, k)))[0]
+    for _ in range(iters):
+        W = solve_triangular(R, solve_triangular(R, V, trans="T"))
+        if not np.isfinite(W).all():
+            return None
+        V_new = np.linalg.qr(W)[0]
+        # converged when the subspace no longer moves
+        if np.linalg.norm(V_new - V @ (V.T @ V_new)) <= tol * np.sqrt(k):
+            return V_new
+        V = V_new
+    return None
