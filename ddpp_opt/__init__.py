@@ -17,8 +17,12 @@ from .errors import DDPPError as DDPPError
 from .identity import IdentityProblem as IdentityProblem
 from .place import place as place
 from .prefilter import fir_matrix as fir_matrix
+from .regression import EIV as EIV
+from .regression import IV as IV
 from .regression import LS as LS
 from .regression import REGISTRY as REGISTRY
+from .regression import Ridge as Ridge
+from .regression import StableT as StableT
 from .regression import TLS as TLS
 from .regression import Formulation as Formulation
 from .regression import TwoStep as TwoStep
@@ -30,8 +34,12 @@ from .target import Target as Target
 __version__ = "0.1.0"
 
 __all__ = [
+    "EIV",
+    "IV",
     "LS",
     "REGISTRY",
+    "Ridge",
+    "StableT",
     "TLS",
     "DDPPError",
     "Formulation",

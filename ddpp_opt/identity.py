@@ -241,7 +241,8 @@ def best_member(eta0: np.ndarray, basis: np.ndarray, n: int) -> np.ndarray:
 
     scale = max(1.0, float(np.linalg.norm(eta0)))
     starts = [np.zeros(d)] + [scale * s for s in np.random.default_rng(0).standard_normal((4, d))]
-    best = min((scipy.optimize.minimize(f, z0, method="BFGS") for z0 in starts),
+    best = min((scipy.optimize.minimize(f, z0, method="BFGS",
+                                                   options={"gtol": 1e-10}) for z0 in starts),
                key=lambda r: r.fun)
     return eta0 + basis @ best.x
 

@@ -133,7 +133,8 @@ def traj():
 
 
 @pytest.mark.parametrize("kwargs,exc,match", [
-    ({"method": "lsq"}, InvalidParameterError, "method: unknown formulation 'lsq'; valid: ls"),
+    ({"method": "lsq"}, InvalidParameterError, "method: unknown formulation 'lsq'; valid: .*ls"),
+    ({"name": "x"}, InvalidParameterError, r"options: unknown option\(s\) \['name'\]"),
     ({"backend": "gurobi"}, InvalidParameterError, "backend: 'ls' does not support"),
     ({"lam": 1.0}, InvalidParameterError, r"options: unknown option\(s\) \['lam'\]"),
     ({"prefilter": 0}, InvalidParameterError, "prefilter: expected an integer in"),

@@ -6,20 +6,30 @@ Adding a formulation = one new file with a :class:`Formulation` subclass + one l
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 from ..errors import InvalidParameterError
 from .base import Formulation, Solution
+from .eiv import EIV
+from .iv import IV
 from .ls import LS
+from .ridge import Ridge
+from .stable_t import StableT
 from .tls import TLS
 from .two_step import TwoStep
 
-__all__ = ["LS", "REGISTRY", "TLS", "Formulation", "Solution", "TwoStep", "resolve"]
+__all__ = ["EIV", "IV", "LS", "REGISTRY", "TLS", "Formulation", "Ridge", "Solution", "StableT",
+           "TwoStep", "resolve"]
 
 REGISTRY: dict[str, type[Formulation]] = {
     LS.name: LS,
     TLS.name: TLS,
     TwoStep.name: TwoStep,
+    Ridge.name: Ridge,
+    StableT.name: StableT,
+    EIV.name: EIV,
+    IV.name: IV,
 }
 
 
@@ -43,7 +53,7 @@ def resolve(method: str | Formulation, options: dict[str, Any] | None = None) ->
         raise InvalidParameterError(
             f"method: unknown formulation {method!r}; valid: {', '.join(sorted(REGISTRY))}")
     cls = REGISTRY[method]
-    valid = sorted(f for f in cls.__dataclass_fields__)
+    valid = sorted(f.name for f in dataclasses.fields(cls))
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise InvalidParameterError(

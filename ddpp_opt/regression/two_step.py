@@ -7,29 +7,18 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..identity import IdentityProblem
+from ..backends.numpy_ import model_identity
+from ..identity import IdentityProblem, recover
 from ..result import Status
 from ..target import Target
 from .base import Formulation, Solution
 
 
 def model_based_gain(A: np.ndarray, B: np.ndarray, target: Target) -> np.ndarray:
-    """F with ``eig(A + B F) = eig(A_d)`` from the model-based identity.
-
-    Solves ``T A - A_d T + B_d F = 0``, ``T B = B_d`` (the identity (1.8) for a known model) in
-    the least-squares sense; used when ``scipy.signal.place_poles`` refuses (pole
-    multiplicity above rank B).
-    """
-    n, m = target.n, target.m
-    Ad, Bd = target.Ad, target.Bd
-    eye = np.eye(n)
-    L = np.block([
-        [np.kron(eye, B.T), np.zeros((n * m, m * n))],
-        [np.kron(eye, A.T) - np.kron(Ad, eye), np.kron(Bd, eye)],
-    ])
-    rhs = np.concatenate([Bd.ravel(), np.zeros(n * n)])
-    eta = np.linalg.lstsq(L, rhs, rcond=None)[0]
-    return eta[n * n:].reshape(m, n)
+    """F with ``eig(A + B F) = eig(A_d)`` from the model-based identity
+    (:func:`~ddpp_opt.backends.numpy_.model_identity`, recovered by (1.19)); used when
+    ``scipy.signal.place_poles`` refuses (pole multiplicity above rank B)."""
+    return recover(model_identity(A, B, target), target)[1]
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,263 @@
+"""Errors-in-variables (structured TLS) with the noise model (3.1)-(3.6), solved with IPOPT.
+
+The measured states are ``x0(k) = x(k) + eps(k)`` (3.1) with independent noise of standard
+deviation ``sigma_i`` in channel i, the inputs u are known exactly (they were computed from the
+measurements, (1.2)), and the plant is exactly linear. The identity (3.3) then holds for
+``X0 - E``; equivalently the true states obey ``x(k+1) = A x(k) + B u(k)`` (3.14). The
+maximum-likelihood estimate is
+
+.. math::
+
+    \\min_{A, B, E} \\sum_k \\sum_i \\varepsilon_i(k)^2 / \\sigma_i^2 \\quad \\text{s.t.} \\quad
+    (X_0 - E) P_1 = A (X_0 - E) P_2 + B U_0,
+
+a structured total least squares problem: the correction of ``[X dU]`` in (3.5)-(3.6) is
+built from E alone (``dU = 0``) instead of being an arbitrary matrix as in TLS (3.7)-(3.8).
+
+Parametrization: ``(A, B, Z)`` with ``E = diag(sigma) Z`` (noise in units of its standard
+deviation), constraints scaled to the same units. In ``(A, B)`` the constraints are the plant
+equations: bilinear in ``(A, Z)``, banded in time (sample k couples ``z(k)`` and ``z(k + 1)``
+only; CasADi passes the sparse exact Hessian and Jacobian to IPOPT) and with entries of order
+one. ``(T, F, E)`` has the same structure, but through T, which is badly conditioned for these
+plants (cond T = 2.3e3 for Table 3.1), and its constraint Jacobian is singular at ``T = 0``.
+``(T, F)`` follow from the fitted model by the model-based identity ``T A - A_d T + B_d F = 0``,
+``T B = B_d W`` (:func:`~ddpp_opt.backends.numpy_.model_identity`, with the input coupling W of :mod:`ddpp_opt.identity`).
+
+Channels with ``sigma_i = 0`` are exact: their rows of E are 0 and are eliminated. Their rows of
+the state equation then cannot all stay hard constraints: with 2 of 4 channels exact the window
+of Table 3.1 gives 1600 equations for 822 unknowns, consistent only because the data are exact
+(IPOPT stops with ``Not_Enough_Degrees_Of_Freedom``; the Jacobian is rank-deficient on the whole
+feasible set). Each exact row instead gets an equation error ``gamma w_i(k)`` with ``w`` in the
+objective, ``gamma = exact_tol * min_j sigma_j`` over the noisy channels: a process noise far
+below the measurement noise. As ``exact_tol -> 0`` this is the hard constraint; the estimate
+moves by ``~0.3 exact_tol^2`` of its own error (Table 3.1: 2.5e-4 of dA1 at the default
+``exact_tol = 0.03``). All rows are then equality constraints whose Jacobian has full row rank
+(``-I`` in ``z(k + 1)``, resp. in ``w(k)``). The same error as a penalty ``||r_i||^2 / gamma^2``
+in the objective is equivalent but stiffer: IPOPT needs more iterations and fails
+(``Error_In_Step_Computation``) from some starts.
+
+The fit uses the raw (unfiltered) window ``problem.raw``: the prefilter (3.11) correlates the
+noise in time, which this noise model does not describe. The prefilter serves the initial
+guess only (by default the LS fit of (1.1) to the prefiltered window, dA1 ~ 0.02 on Table 3.1,
+from which IPOPT needs 4-5 iterations; from the TLS + PF model (dA1 ~ 2) it needs 7-10, from
+``A = B = 0`` 6-8).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..backends.numpy_ import model_identity, two_step_model
+from ..errors import DimensionError, InvalidParameterError
+from ..identity import IdentityProblem, recover
+from ..result import Status
+from ..target import Target
+from ..validate import as_float, as_int, as_vector, check_choice
+from .base import Formulation, Solution
+from .tls import TLS
+
+__all__ = ["EIV", "eiv_fit"]
+
+
+def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
+                max_iter: int) -> Any:
+    """IPOPT for the EIV problem in ``(A, B, Z, W)``.
+
+    The parameter is ``(vec X0, vec U0, 1 / sigma (noisy channels), 1 / gamma)``.
+    """
+    from ..backends.casadi_ import casadi, ipopt_options
+
+    ca = casadi()
+    noisy = [i for i in range(n) if free[i]]
+    exact = [i for i in range(n) if not free[i]]
+    A, B = ca.SX.sym("A", n, n), ca.SX.sym("B", n, m)
+    Z = ca.SX.sym("Z", len(noisy), N + 1)  # noise of the noisy channels / sigma
+    W = ca.SX.sym("W", len(exact), N)  # equation error of the exact rows / gamma
+    X0, U0 = ca.SX.sym("X0", n, N + 1), ca.SX.sym("U0", m, N)
+    inv_sigma, inv_gamma = ca.SX.sym("inv_sigma", len(noisy)), ca.SX.sym("inv_gamma")
+    # x(k) = x0(k) - sigma_i z_i(k) (3.1); exact channels as measured
+    Xt = ca.vertcat(*[X0[i, :] - Z[noisy.index(i), :] / inv_sigma[noisy.index(i)] if free[i]
+                      else X0[i, :] for i in range(n)])
+    Rk = Xt[:, 1:] - ca.mtimes(A, Xt[:, :-1]) - ca.mtimes(B, U0)  # (3.14), n x N
+    g = ca.vertcat(*[Rk[i, :] * inv_sigma[noisy.index(i)] if free[i]
+                     else Rk[i, :] * inv_gamma - W[exact.index(i), :] for i in range(n)])
+    nlp = {"x": ca.vertcat(ca.vec(A), ca.vec(B), ca.vec(Z), ca.vec(W)),
+           "p": ca.vertcat(ca.vec(X0), ca.vec(U0), inv_sigma, inv_gamma),
+           "f": ca.sumsqr(Z) + ca.sumsqr(W), "g": ca.vec(g)}
+    return ca.nlpsol("eiv", "ipopt", nlp, ipopt_options(tol=tol, max_iter=max_iter))
+
+
+def eiv_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarray,
+            B0: np.ndarray, *, exact_tol: float = 0.03, tol: float = 1e-8,
+            max_iter: int = 200) -> dict[str, Any]:
+    """Fit (A, B) to a raw window by the EIV problem of this module, from ``(A0, B0)``.
+
+    The IPOPT solver is built once per ``(n, m, N, noisy channels, tol, max_iter)`` and reused
+    (:func:`ddpp_opt.backends.casadi_.get_solver`); the data enter as parameters.
+
+    Parameters
+    ----------
+    X0 : ndarray, shape (n, N + 1)
+    U0 : ndarray, shape (m, N)
+    noise_std : ndarray, shape (n,)
+        Standard deviation per state channel, >= 0, not all zero.
+    A0, B0 : ndarray
+        The initial model.
+    exact_tol, tol, max_iter
+        See :class:`EIV`.
+
+    Returns
+    -------
+    dict
+        ``A``, ``B``, ``E`` (n x (N + 1) estimated noise), ``result``
+        (:class:`~ddpp_opt.backends.casadi_.NLPResult`), ``setup`` (seconds to fetch or build
+        the solver), ``built`` (bool).
+    """
+    from ..backends import casadi_ as cb
+
+    n, m = B0.shape
+    N = U0.shape[1]
+    free = tuple(bool(s > 0) for s in noise_std)
+    sig = noise_std[list(free)]
+    key = ("eiv", n, m, N, free, tol, max_iter)
+    solver, setup, built = cb.get_solver(
+        key, lambda: _eiv_solver(n, m, N, free, tol, max_iter))
+    p = np.concatenate([X0.ravel("F"), U0.ravel("F"), 1.0 / sig,
+                        [1.0 / (exact_tol * sig.min())]])
+    x0 = np.concatenate([A0.ravel("F"), B0.ravel("F"),
+                         np.zeros(len(sig) * (N + 1) + (n - len(sig)) * N)])
+    res = cb.solve_nlp(solver, x0, p)
+    A = res.x[: n * n].reshape(n, n, order="F")
+    B = res.x[n * n: n * n + n * m].reshape(n, m, order="F")
+    E = np.zeros((n, N + 1))
+    z = res.x[n * n + n * m: n * n + n * m + len(sig) * (N + 1)]
+    E[list(free)] = sig[:, None] * z.reshape(len(sig), N + 1, order="F")
+    return {"A": A, "B": B, "E": E, "result": res, "setup": setup, "built": built}
+
+
+@dataclass(frozen=True)
+class EIV(Formulation):
+    """Errors-in-variables / structured TLS for measurement noise (3.1)-(3.6), with IPOPT.
+
+    Solves the maximum-likelihood problem of the module docstring on the raw window, started
+    from a model fitted to the prefiltered window, and returns eta from the model-based
+    identity (:func:`~ddpp_opt.backends.numpy_.model_identity`), so that :func:`ddpp_opt.place` recovers the fitted (A, B) by
+    (1.19). ``Placement.info["E"]`` holds the estimated measurement noise (n x (N + 1)).
+
+    Parameters
+    ----------
+    noise_std : sequence of float, optional
+        Standard deviation of the measurement noise per state channel (length n, >= 0, not all
+        zero); zeros mark exact channels. Default: the same in every channel (then the
+        weighting is plain ``||E||_F^2``). Table 3.1: ``[1e-3, 0, 0, 1e-4]``.
+    init : {"ls", "tls"}
+        Initial model: the least-squares fit of (1.1) to the prefiltered window (default; 4-5
+        IPOPT iterations on Table 3.1), or TLS (3.7) on the prefiltered window recovered by
+        (1.19) (Table 3.1 (d); 7-10 iterations). Falls back to the other when it fails (e.g.
+        a singular T).
+    init_prefilter : int
+        FIR order M (3.11) for the initial guess when ``place`` was called without
+        ``prefilter`` (clipped to what the window allows).
+    exact_tol : float
+        ``gamma / min sigma``, in (0, 1]: the equation error allowed in the rows of exact
+        channels instead of hard constraints (module docstring).
+    tol : float
+        IPOPT tolerance.
+    max_iter : int
+        IPOPT iteration limit (``Status.MAX_ITER`` beyond).
+    """
+
+    name: ClassVar[str] = "eiv"
+    backends: ClassVar[tuple[str, ...]] = ("casadi",)
+
+    noise_std: tuple[float, ...] | None = None
+    init: str = "ls"
+    init_prefilter: int = 6
+    exact_tol: float = 0.03
+    tol: float = 1e-8
+    max_iter: int = 200
+
+    def __post_init__(self) -> None:
+        if self.noise_std is not None:
+            std = as_vector("noise_std", self.noise_std)
+            if (std < 0).any() or not (std > 0).any():
+                raise InvalidParameterError(
+                    f"noise_std: expected standard deviations >= 0, not all zero, got "
+                    f"{std.tolist()}")
+            object.__setattr__(self, "noise_std", tuple(float(s) for s in std))
+        check_choice("init", self.init, ("tls", "ls"))
+        as_int("init_prefilter", self.init_prefilter, lo=1)
+        as_float("exact_tol", self.exact_tol, lo=0.0, hi=1.0, lo_open=True)
+        as_float("tol", self.tol, lo=0.0, lo_open=True)
+        as_int("max_iter", self.max_iter, lo=1)
+
+    def _std(self, n: int) -> np.ndarray:
+        if self.noise_std is None:
+            return np.ones(n)
+        if len(self.noise_std) != n:
+            raise DimensionError(
+                f"noise_std: expected {n} entries (one per state channel), got "
+                f"{len(self.noise_std)}")
+        return np.asarray(self.noise_std)
+
+    def initial_model(self, problem: IdentityProblem) -> tuple[np.ndarray, np.ndarray] | None:
+        """(A0, B0) from TLS or LS on the prefiltered window (None if both fail)."""
+        X0, U0 = problem.raw if problem.raw is not None else (None, None)
+        pre = problem
+        if problem.prefilter is None and X0 is not None:
+            n, m, N = problem.n, problem.m, U0.shape[1]
+            M = min(self.init_prefilter, N - n - m + 1)
+            if M > 1:
+                try:
+                    pre = IdentityProblem.from_window(X0, U0, problem.target, M)
+                except ValueError:  # the prefiltered window fails the rank test (4.1)
+                    pre = problem
+
+        def tls() -> tuple[np.ndarray, np.ndarray] | None:
+            sol = TLS().solve_numpy(pre)
+            if sol.eta is None or np.linalg.cond(sol.eta[: pre.n**2].reshape(pre.n, pre.n)) > 1e12:
+                return None
+            _, _, A0, B0, _ = recover(sol.eta, pre.target)
+            return A0, B0
+
+        def ls() -> tuple[np.ndarray, np.ndarray] | None:
+            A0, B0 = two_step_model(pre)
+            return (A0, B0) if np.isfinite(A0).all() and np.isfinite(B0).all() else None
+
+        first, second = (tls, ls) if self.init == "tls" else (ls, tls)
+        return first() or second()
+
+    def solve_casadi(self, problem: IdentityProblem) -> Solution:
+        """Solve with CasADi + IPOPT (exact sparse Hessian; the solver is cached per size).
+
+        ``setup`` is the initial model plus fetching (or, once per size, building) the solver;
+        ``solve`` is the IPOPT call plus the model-based identity.
+        """
+        t0 = time.perf_counter()
+        std = self._std(problem.n)
+        if problem.raw is None:
+            raise InvalidParameterError(
+                "problem: eiv needs the raw window (build it with IdentityProblem.from_window)")
+        X0, U0 = problem.raw
+        with np.errstate(all="ignore"):
+            start = self.initial_model(problem)
+        init_time = time.perf_counter() - t0
+        if start is None:
+            return Solution(None, Status.SOLVER_ERROR,
+                            "eiv: no initial model (TLS and LS on the prefiltered window failed)",
+                            setup=init_time)
+        fit = eiv_fit(X0, U0, std, *start, exact_tol=self.exact_tol, tol=self.tol,
+                      max_iter=self.max_iter)
+        res = fit["result"]
+        info = {**res.info, "cached": not fit["built"], "E": fit["E"]}
+        setup, t1 = init_time + fit["setup"], time.perf_counter()
+        if not res.status.ok:
+            return Solution(None, res.status, res.message, setup=setup, solve=res.seconds,
+                            info=info)
+        eta = model_identity(fit["A"], fit["B"], problem.target)
+        return Solution(eta, res.status, res.message, setup=setup,
+                        solve=res.seconds + time.perf_counter() - t1, info=info)

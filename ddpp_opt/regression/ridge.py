@@ -1,0 +1,201 @@
+"""Ridge regression towards a prior: ``min ||X eta - U||^2 + lam ||W (eta - eta_prior)||^2``.
+
+The prior ``eta_prior = (T0, F0)`` (1.16) usually comes from the model that was available before
+the experiment, e.g. the uncertain model (3.32) with the initial gain (3.35): T0 solves the
+model-based identity ``T0 (A0 + B0 F0) = A_d T0``, ``T0 B0 = B_d``
+(:func:`~ddpp_opt.backends.numpy_.model_identity`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..backends import cvxpy_
+from ..backends.numpy_ import equilibrate, model_identity, rank_message
+from ..errors import DimensionError, InvalidParameterError
+from ..identity import IdentityProblem
+from ..result import Status
+from ..validate import as_float, as_matrix, as_vector
+from .base import Solution
+from .constrained import GainBounded, solve_compressed, timed
+from .ls import LS
+
+__all__ = ["Ridge", "as_prior", "prior_eta"]
+
+
+def _freeze(a: np.ndarray) -> tuple:
+    return tuple(map(tuple, a)) if a.ndim == 2 else tuple(a)
+
+
+def as_prior(value: Any) -> tuple | None:
+    """Validate a ``prior=`` option and freeze it (hashable, comparable).
+
+    Accepted: None; a vector ``eta_prior`` of length p (T row-major, then F, then any
+    input-coupling entries); a model ``(A0, B0)``; a model with gain ``(A0, B0, F0)``.
+
+    Returns
+    -------
+    tuple or None
+        ``("eta", values)`` or ``("model", A0, B0, F0 or None)`` with nested tuples.
+
+    Raises
+    ------
+    DimensionError, NonFiniteError, InvalidParameterError
+    """
+    if value is None:
+        return None
+    if isinstance(value, tuple) and value and isinstance(value[0], str) \
+            and value[0] in ("eta", "model"):
+        return value  # already frozen
+    if isinstance(value, (tuple, list)) and len(value) in (2, 3) \
+            and all(np.ndim(v) == 2 for v in value):
+        A0 = as_matrix("prior[0] (A0)", value[0])
+        A0 = as_matrix("prior[0] (A0)", A0, cols=A0.shape[0])
+        B0 = as_matrix("prior[1] (B0)", value[1], rows=A0.shape[0])
+        F0 = None
+        if len(value) == 3:
+            F0 = _freeze(as_matrix("prior[2] (F0)", value[2], rows=B0.shape[1],
+                                   cols=A0.shape[0]))
+        return ("model", _freeze(A0), _freeze(B0), F0)
+    try:
+        eta = as_vector("prior", value)
+    except DimensionError as exc:
+        raise InvalidParameterError(
+            "prior: expected None, a vector eta_prior, (A0, B0) or (A0, B0, F0)") from exc
+    return ("eta", _freeze(eta))
+
+
+def prior_eta(prior: tuple | None, problem: IdentityProblem) -> np.ndarray:
+    """The prior as a vector of length p for ``problem`` (zeros when None).
+
+    A model ``(A0, B0[, F0])`` gives the unknowns ``(T0, F0~, Z0)`` of the model-based identity
+    (:func:`~ddpp_opt.backends.numpy_.model_identity`).
+
+    Raises
+    ------
+    DimensionError
+        The prior does not fit the sizes of the problem.
+    """
+    p, n, m = problem.p, problem.n, problem.m
+    if prior is None:
+        return np.zeros(p)
+    if prior[0] == "eta":
+        eta = np.array(prior[1])
+        if eta.size != p:
+            raise DimensionError(f"prior: expected eta_prior with p = {p} entries for n = {n}, "
+                                 f"m = {m}, got {eta.size}")
+        return eta
+    A0, B0 = np.array(prior[1]), np.array(prior[2])
+    F0 = None if prior[3] is None else np.array(prior[3])
+    if B0.shape != (n, m):
+        raise DimensionError(f"prior: the model has n = {B0.shape[0]}, m = {B0.shape[1]}, the "
+                             f"data n = {n}, m = {m}")
+    return model_identity(A0, B0, problem.target, F0)
+
+
+@dataclass(frozen=True)
+class Ridge(GainBounded):
+    """Ridge (Tikhonov) regression of the identity towards a prior.
+
+    ``min_eta ||X eta - U||^2 + lam ||W (eta - eta_prior)||^2`` with ``W = diag(weight)``
+    (1.15)-(1.18). ``lam -> 0`` gives least squares (``lam = 0`` *is* :class:`LS`,
+    including its choice of family member when d > 0); ``lam > 0`` makes the solution unique
+    and, for d > 0, picks the member closest to the prior. Note that ``||X eta - U||^2`` grows
+    with the window length and the data amplitude, so choose ``lam`` relative to
+    ``||X||_2^2`` (the square of the largest singular value).
+
+    Parameters
+    ----------
+    lam : float
+        ``>= 0``.
+    prior : array_like or tuple, optional
+        ``eta_prior`` (length p), an initial model ``(A0, B0)`` (T0 and F0 from the model-based
+        identity) or ``(A0, B0, F0)`` (the given gain, e.g. (3.35), and T0 for it); None
+        shrinks towards 0.
+    weight : array_like, optional
+        Nonnegative diagonal of W (length p); default all ones.
+    f_max, f_norm_max, f_norm, solver
+        Gain bounds and CVXPY solver (:class:`~ddpp_opt.regression.constrained.GainBounded`).
+
+    Notes
+    -----
+    numpy: the stacked system ``[R11; sqrt(lam) W] eta = [c; sqrt(lam) W eta_prior]`` by
+    column-equilibrated least squares (R11, c from :attr:`IdentityProblem.R`). cvxpy: the QR
+    factor of that stack (p rows, so the compiled problem is the one of ``ls``), with optional
+    gain bounds.
+    """
+
+    name: ClassVar[str] = "ridge"
+    backends: ClassVar[tuple[str, ...]] = ("numpy", "cvxpy")
+
+    lam: float = 1e-3
+    prior: Any = None
+    weight: Any = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "lam", as_float("lam", self.lam, lo=0.0))
+        object.__setattr__(self, "prior", as_prior(self.prior))
+        if self.weight is not None:
+            w = as_vector("weight", self.weight)
+            if (w < 0).any():
+                raise InvalidParameterError(f"weight: expected nonnegative values, got "
+                                            f"{w.tolist()}")
+            object.__setattr__(self, "weight", _freeze(w))
+
+    def _stack(self, problem: IdentityProblem) -> tuple[np.ndarray, np.ndarray]:
+        p = problem.p
+        w = np.ones(p) if self.weight is None else np.array(self.weight)
+        if w.size != p:
+            raise DimensionError(f"weight: expected p = {p} entries, got {w.size}")
+        sw = np.sqrt(self.lam) * w
+        A = np.vstack([problem.R[:p, :p], np.diag(sw)])
+        b = np.concatenate([problem.R[:p, p], sw * prior_eta(self.prior, problem)])
+        return A, b
+
+    @staticmethod
+    def _lstsq(A: np.ndarray, b: np.ndarray) -> Solution:
+        scale = equilibrate(A)
+        y, _, rank, _ = np.linalg.lstsq(A * scale, b, rcond=None)
+        if rank < A.shape[1]:
+            return Solution(None, Status.DEGENERATE,
+                            f"the stacked ridge matrix has rank {rank} < p = {A.shape[1]} "
+                            f"(zero weights on unidentifiable directions?)")
+        return Solution(scale * y)
+
+    def solve_numpy(self, problem: IdentityProblem) -> Solution:
+        """Closed form by least squares on the stacked system."""
+        if self.lam == 0.0:
+            return LS().solve_numpy(problem)
+        return self._lstsq(*self._stack(problem))
+
+    def solve_cvxpy(self, problem: IdentityProblem) -> Solution:
+        """Solve on CVXPY (Clarabel by default), with optional gain bounds."""
+        t0 = time.perf_counter()
+        if self.lam == 0.0:
+            return LS(f_max=self.f_max, f_norm_max=self.f_norm_max, f_norm=self.f_norm,
+                      solver=self.solver).solve_cvxpy(problem)
+        bounds = self._bound_structure(problem)
+        A, b = self._stack(problem)
+        p = problem.p
+        R = np.linalg.qr(np.column_stack([A, b]), mode="r")  # 2p rows -> p, as for LS
+        A, b = R[:p, :p], R[:p, p]
+        scale = equilibrate(A)
+        ref = None
+        if bounds:  # the unbounded solution: reference of the bound test (and the rank test)
+            ref = self._lstsq(A, b)
+            if ref.eta is None:
+                return ref
+        else:
+            message = rank_message(np.linalg.svd(A * scale, compute_uv=False), problem.p)
+            if message:
+                return Solution(None, Status.DEGENERATE, message)
+        E = np.diag(scale)
+        structure = cvxpy_.Structure(A.shape[0], problem.p, problem.n, problem.m, **bounds)
+        values = {"A": A * scale, "b": b, **self._bound_values(problem, E)}
+        _, sol = solve_compressed(problem, structure, values, E, 0.0, self.solver)
+        return timed(self._check_bounds(problem, sol, None if ref is None else ref.eta), t0)
