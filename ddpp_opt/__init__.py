@@ -15,6 +15,8 @@ from .data import Trajectory as Trajectory
 from .data import load as load
 from .errors import DDPPError as DDPPError
 from .identity import IdentityProblem as IdentityProblem
+from .online import OnlineEstimator as OnlineEstimator
+from .online import OnlineStep as OnlineStep
 from .place import place as place
 from .prefilter import fir_matrix as fir_matrix
 from .regression import EIV as EIV
@@ -37,6 +39,8 @@ __all__ = [
     "EIV",
     "IV",
     "LS",
+    "OnlineEstimator",
+    "OnlineStep",
     "REGISTRY",
     "Ridge",
     "StableT",

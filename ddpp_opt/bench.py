@@ -105,13 +105,13 @@ def _paths(x: np.ndarray, u: np.ndarray, method: str) -> dict[str, Callable[[], 
             return -v[:-1] / v[-1]  # (3.7)
         return tls
 
-    def structured(structure: str) -> Callable[[], Callable[[], Any]]:
+    def structured(backend: str) -> Callable[[], Callable[[], Any]]:
         def setup() -> Callable[[], Any]:
-            problem = IdentityProblem(x[:, 1:], x[:, :-1], u, target, structure=structure)
-            return lambda: form.solve_numpy(replace(problem)).eta
+            problem = IdentityProblem(x[:, 1:], x[:, :-1], u, target)
+            return lambda: form.solve(problem, backend).eta
         return setup
 
-    return {"dense": dense, "compressed": structured("compressed"),
+    return {"dense": dense, "structured": structured("structured"),
             "normal": structured("normal")}
 
 
@@ -182,7 +182,7 @@ def acceptance(cases: list[Case]) -> dict[str, Any]:
         if "dense" not in sel:
             continue
         d = sel["dense"]
-        for path in ("compressed", "normal"):
+        for path in ("structured", "normal"):
             c = sel[path]
             out[f"{method}/{path}"] = {
                 "speedup": (d.setup[1] + d.solve[1]) / (c.setup[1] + c.solve[1]),

@@ -170,6 +170,42 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
             "slopes": slopes, "acceptance": acc}
 
 
+def _cmd_online(args: argparse.Namespace) -> dict[str, Any]:
+    from pathlib import Path
+
+    from . import online
+
+    spec = online.load_spec(args.spec)
+    out = Path(args.out) if args.out else Path("results") / Path(args.spec).stem
+    runs = online.run_spec(spec)
+    files: list[str] = []
+    if not args.no_figures:
+        from .plots import online_figures
+
+        out.mkdir(parents=True, exist_ok=True)
+        files = [str(p) for p in online_figures(runs, out)]
+    summaries = [r["summary"] for r in runs]
+    if not args.json:
+        head = (f"{'run':44s} {'first k':>7s} {'tilt':>6s} {'rho>1s':>7s} {'rms/ideal':>9s} "
+                f"{'F err':>9s} held")
+        print(spec["title"])
+        print(head)
+        def num(value: Any, width: int, fmt: str) -> str:
+            return "-".rjust(width) if value is None else f"{value:{width}{fmt}}"
+
+        for s in summaries:
+            ratio = (s["state_rms_last"] / s["state_rms_ideal_last"]
+                     if s["state_rms_last"] is not None and s["state_rms_ideal_last"] else None)
+            held = ", ".join(f"{k} {v}" for k, v in s["held"].items() if v)
+            print(f"{s['label'][:44]:44s} {s['first_update_k']!s:>7s} "
+                  f"{num(s['max_tilt_deg'], 6, '.2f')} {num(s['rho_true_max_settled'], 7, '.4f')} "
+                  f"{'diverged' if ratio is None else num(ratio, 9, '.3f'):>9s} "
+                  f"{num(s['final_F_rel_error'], 9, '.3g')} {held}")
+        if files:
+            print(f"{len(files)} figures in {out}/")
+    return {"title": spec["title"], "runs": summaries, "out": str(out), "files": files}
+
+
 def _split(text: str | None) -> list[str] | None:
     return None if text is None else [s.strip() for s in text.split(",") if s.strip()]
 
@@ -207,6 +243,12 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
     p.add_argument("--out", default=None, help="output folder (default results/SPEC)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     commands["compare"] = _cmd_compare
+
+    p = sub.add_parser("online", help="real-time data-driven pole placement runs (chapter 4)")
+    p.add_argument("spec", help="run specification, e.g. formulations/chapter-4-online.toml")
+    p.add_argument("--out", default=None, help="output folder (default results/SPEC)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    commands["online"] = _cmd_online
 
     p = sub.add_parser("bench", help="benchmark the structured solvers against dense ones")
     p.add_argument("--quick", action="store_true", help="a few small sizes (CI smoke test)")

@@ -186,6 +186,38 @@ def compress(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray
     return Wc[:n], Wc[n: 2 * n], Wc[2 * n:]
 
 
+def _system_matrix(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Target
+                   ) -> np.ndarray:
+    """``[X C U]`` (1.17)-(1.18) with the coupling columns, written into one Fortran array.
+
+    The Kronecker blocks ``S1[i, j] Y1^T + S2[i, j] Y0^T`` are filled by one ``einsum`` into a
+    view of the result, so no full-size temporaries are made (issue 7: memory).
+    """
+    n, m = target.n, target.m
+    N = Y1.shape[1]
+    C = coupling_columns(U0, target)
+    p0, d = (n + m) * n, C.shape[1]
+    M = np.empty((n * N, p0 + d + 1), order="F")
+    S = np.stack([np.hstack([np.eye(n), np.zeros((n, m))]), np.hstack([-target.Ad, target.Bd])])
+    # row i N + k, column j n + a: a view [k, i, a, j] of the first p0 (contiguous) columns
+    view = M[:, :p0].reshape((N, n, n, n + m), order="F")
+    np.einsum("sij,sak->kiaj", S, np.stack([Y1, Y0]), out=view)
+    M[:, p0: p0 + d] = C
+    M[:, -1] = (target.Bd @ U0).ravel()  # (1.18): vec(U0^T Bd^T), state-major
+    return M
+
+
+def _r_factor(M: np.ndarray) -> np.ndarray:
+    """Upper-triangular R of ``M = Q R`` by LAPACK ``dgeqrf`` on the Fortran-ordered M, in
+    place: no copy of M."""
+    from scipy.linalg import lapack
+
+    qr, _, _, info = lapack.dgeqrf(M, overwrite_a=True)
+    if info != 0:  # pragma: no cover - LAPACK argument error
+        raise np.linalg.LinAlgError(f"dgeqrf failed with info = {info}")
+    return np.triu(qr[: min(M.shape)])
+
+
 def structured_gram(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Target
                     ) -> np.ndarray:
     """``[X C U]^T [X C U]`` from the n x n data Gram blocks, without forming X (1.17).
@@ -381,19 +413,23 @@ class IdentityProblem:
             big = self.n * self.N * (self.p + 1) > AUTO_COMPRESS_ENTRIES
             mode = "compressed" if big and self.N > 2 * (2 * self.n + self.m) else "dense"
         if mode == "normal":
-            try:
-                G = structured_gram(self.Y1, self.Y0, self.U0, self.target)
-                return np.linalg.cholesky(G).T
+            G = structured_gram(self.Y1, self.Y0, self.U0, self.target)
+            p = self.p
+            try:  # Cholesky of X^T X only: [X U] itself is singular for noiseless data
+                R11 = np.linalg.cholesky(G[:p, :p]).T
             except np.linalg.LinAlgError:
                 mode = "compressed"
-        if mode == "compressed":
-            Y1, Y0, U0 = compress(self.Y1, self.Y0, self.U0)
-            X, U = kron_system(Y1, Y0, U0, self.target.Ad, self.target.Bd)
-            C = coupling_columns(U0, self.target)
-            X = np.hstack([X, C]) if C.shape[1] else X
-        else:
-            X, U = self.XU
-        R = np.linalg.qr(np.column_stack([X, U]), mode="r")
+            else:
+                from scipy.linalg import solve_triangular
+
+                r12 = solve_triangular(R11, G[:p, p], trans="T")
+                R = np.zeros((p + 1, p + 1))
+                R[:p, :p], R[:p, p] = R11, r12
+                R[p, p] = np.sqrt(max(G[p, p] - r12 @ r12, 0.0))
+                return R
+        blocks = (compress(self.Y1, self.Y0, self.U0) if mode == "compressed"
+                  else (self.Y1, self.Y0, self.U0))
+        R = _r_factor(_system_matrix(*blocks, self.target))
         if R.shape[0] < self.p + 1:
             R = np.vstack([R, np.zeros((self.p + 1 - R.shape[0], self.p + 1))])
         return R

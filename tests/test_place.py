@@ -211,3 +211,23 @@ def test_place_raises_only_ddpp_errors(n, m, K, scale, seed, method, prefilter, 
     assert isinstance(p.status, Status)
     if p.ok:
         assert np.isfinite(p.F).all() and np.isfinite(p.A).all()
+
+
+@pytest.mark.parametrize("method", ["ls", "tls"])
+@pytest.mark.parametrize("n,m", [(4, 1), (3, 2), (4, 2), (5, 3)])
+def test_structured_backends_agree_with_numpy(method, n, m):
+    """Issue 7: backend='structured' (compressed QR) and 'normal' (Gram identities) give the
+    numpy solution on noisy data. With a family (d > 0) the member is the minimiser of the
+    flat function cond(T), found to ~1e-7 in eta; the model and cond(T) agree closely."""
+    _, _, _, traj = random_closed_loop(n, m, seed=3, K=300, noise=1e-3)
+    poles = spread_poles(np.random.default_rng(9), n)
+    ref = place(traj, poles, method=method)
+    for backend in ("structured", "normal"):
+        p = place(traj, poles, method=method, backend=backend)
+        assert p.backend == backend and p.ok
+        assert rel(p.A, ref.A) <= 1e-9 and rel(p.B, ref.B) <= 1e-9, backend
+        if p.family_dim == 0:
+            assert rel(p.eta, ref.eta) <= 1e-9, backend
+        else:
+            assert rel(p.eta, ref.eta) <= 1e-5, backend
+            assert p.cond_T == pytest.approx(ref.cond_T, rel=1e-9), backend

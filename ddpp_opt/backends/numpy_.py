@@ -146,3 +146,30 @@ def two_step_model(problem: IdentityProblem) -> tuple[np.ndarray, np.ndarray]:
     W = np.vstack([problem.Y0, problem.U0])
     AB = np.linalg.lstsq(W.T, problem.Y1.T, rcond=None)[0].T
     return AB[:, : problem.n], AB[:, problem.n:]
+
+
+def ls_fast(problem: IdentityProblem) -> tuple[np.ndarray | None, str]:
+    """Least squares through a triangular solve on R (O(p^2) after R), for the structured
+    backends; falls back to :func:`ls_split` (SVD) when the solution family is not trivial or
+    ``R[:p, :p]`` is ill-conditioned. Returns ``(eta, message)``."""
+    from ..identity import solve_triangular_ls
+
+    if problem.family_dim == 0:
+        eta = solve_triangular_ls(problem.R, problem.p)
+        if eta is not None:
+            return eta, "solved (triangular solve on R)"
+    split = ls_split(problem)
+    return split.eta, split.message
+
+
+def tls_subspace_fast(problem: IdentityProblem) -> np.ndarray:
+    """The d + 1 right singular vectors of R for its smallest singular values (d the family
+    dimension), by inverse iteration (:func:`~ddpp_opt.identity.smallest_right_singular`),
+    with a full SVD as fallback; the TLS subspace of (3.8)."""
+    from ..identity import smallest_right_singular
+
+    k = problem.family_dim + 1
+    W = smallest_right_singular(problem.R, k)
+    if W is None:
+        W = np.linalg.svd(problem.R)[2][-k:].T
+    return W

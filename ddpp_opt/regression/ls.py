@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import numpy as np
 
 from ..backends import cvxpy_
-from ..backends.numpy_ import equilibrate, ls_split, rank_message
+from ..backends.numpy_ import equilibrate, ls_fast, ls_split, rank_message
 from ..identity import IdentityProblem
 from ..result import Status
 from .base import Solution
@@ -32,7 +32,9 @@ class LS(GainBounded):
     for d > 0 the unknowns are restricted to the complement of the family
     (``eta = D V_r y + e_f``) and the family part ``e_f`` is the move of :func:`best_member`
     from the numpy truncated solution (a non-convex step, done once in numpy), so both backends
-    return the same member. The gain bounds ``f_max`` / ``f_norm_max``
+    return the same member. ``backend="structured"`` and ``"normal"`` compute R without
+    forming X (:attr:`IdentityProblem.structure`) and solve by a triangular solve. The gain
+    bounds ``f_max`` / ``f_norm_max``
     (:mod:`~ddpp_opt.regression.constrained`) select the CVXPY backend.
 
     Parameters
@@ -43,7 +45,7 @@ class LS(GainBounded):
     """
 
     name: ClassVar[str] = "ls"
-    backends: ClassVar[tuple[str, ...]] = ("numpy", "cvxpy")
+    backends: ClassVar[tuple[str, ...]] = ("numpy", "cvxpy", "structured", "normal")
 
     def solve_numpy(self, problem: IdentityProblem) -> Solution:
         """Solve with numpy's SVD."""
@@ -51,6 +53,17 @@ class LS(GainBounded):
         if split.eta is None:
             return Solution(None, Status.DEGENERATE, split.message)
         return Solution(split.eta)
+
+    def solve_structured(self, problem: IdentityProblem) -> Solution:
+        """Compressed-QR R factor (never forms X) and a triangular solve (issue 7)."""
+        eta, message = ls_fast(replace(problem, structure="compressed"))
+        return Solution(eta, Status.OPTIMAL if eta is not None else Status.DEGENERATE, message)
+
+    def solve_normal(self, problem: IdentityProblem) -> Solution:
+        """Normal equations from the Kronecker Gram identities, Cholesky, triangular solve:
+        the fastest path; it squares the condition number of X (issue 7)."""
+        eta, message = ls_fast(replace(problem, structure="normal"))
+        return Solution(eta, Status.OPTIMAL if eta is not None else Status.DEGENERATE, message)
 
     def solve_cvxpy(self, problem: IdentityProblem) -> Solution:
         """Solve with CVXPY (Clarabel by default) on the compressed R factor."""

@@ -9,12 +9,13 @@ casadi backend maximises the equivalent whitened quotient with IPOPT (:meth:`TLS
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
 import scipy.linalg
 
+from ..backends.numpy_ import tls_subspace_fast
 from ..identity import IdentityProblem, best_member
 from ..result import Status
 from .base import Formulation, Solution
@@ -70,16 +71,29 @@ class TLS(Formulation):
     ``eta`` at infinity) gives ``Status.DEGENERATE``.
 
     Backends: ``numpy`` (SVD of the R factor, which shares the right singular vectors with
-    ``[X U]``) and ``casadi`` (IPOPT on the reduced problem, see :meth:`solve_casadi`).
+    ``[X U]``), ``casadi`` (IPOPT on the reduced problem, see :meth:`solve_casadi`), and
+    ``structured`` / ``normal`` (R without forming X, inverse iteration; issue 7).
     """
 
     name: ClassVar[str] = "tls"
-    backends: ClassVar[tuple[str, ...]] = ("numpy", "casadi")
+    backends: ClassVar[tuple[str, ...]] = ("numpy", "casadi", "structured", "normal")
 
     def solve_numpy(self, problem: IdentityProblem) -> Solution:
         """Solve with numpy's SVD of the augmented matrix."""
         _, _, Vt = np.linalg.svd(problem.R)  # same right singular vectors as [X U] (3.8)
         return _from_subspace(Vt[-(problem.family_dim + 1):].T, problem)
+
+    def solve_structured(self, problem: IdentityProblem) -> Solution:
+        """Compressed-QR R factor (never forms X), smallest singular vectors by inverse
+        iteration (issue 7)."""
+        problem = replace(problem, structure="compressed")
+        return _from_subspace(tls_subspace_fast(problem), problem)
+
+    def solve_normal(self, problem: IdentityProblem) -> Solution:
+        """Cholesky factor of the Kronecker-identity Gram matrix, inverse iteration: the
+        fastest path; it squares the condition number (issue 7)."""
+        problem = replace(problem, structure="normal")
+        return _from_subspace(tls_subspace_fast(problem), problem)
 
     def solve_casadi(self, problem: IdentityProblem) -> Solution:
         """Minimise the reduced TLS objective with IPOPT (exact Hessian), started from LS.

@@ -1,0 +1,1193 @@
+"""Real-time data-driven pole placement (chapter 4): the gain and model updated every sample.
+
+:class:`OnlineEstimator` receives one sample at a time, ``update(x(k), u(k-1))``, and returns the
+gain ``F(k)`` for ``u(k) = F(k) x(k) + v(k)`` and the model ``(A(k), B(k))`` (1.19). Variants:
+
+``"algorithm1"``
+    Algorithm 1 exactly: the square window ``N = n + m`` (X of (1.17) is square), solved by
+    LU, ``eta = X^-1 U`` (4.2), when X is numerically nonsingular, else the previous gain and
+    model are held. For the controllable canonical form ``det X != 0`` iff the rank test (4.1)
+    holds (4.3).
+``"window-ls"``, ``"window-tls"``
+    A sliding window of ``window`` transitions (optionally FIR-prefiltered, (3.11)), solved by
+    least squares or total least squares (3.7)-(3.8).
+``"forgetting-ls"``, ``"forgetting-tls"``
+    Exponentially weighted least squares / TLS with forgetting factor ``forgetting``.
+
+Recommended: ``"window-tls"`` with its defaults (N = 200, the history check, the innovation
+gate). On the chapter-4 robot with noise on the angles, the square window of Algorithm 1 is
+conditioned around 1e7 and yields destabilizing gains; least squares over a long window is
+biased by the noise in X (errors in variables) towards a destabilizing gain; TLS over a long
+window is consistent enough and stays stable. The forgetting variant is as accurate at the
+end but slow to forget the large nonlinear start-up transient (its weight decays as
+``lambda^k`` while its amplitude is 100 times larger), so its gain is off by 60-110 % for the
+first 10 s; a sliding window drops it after N samples.
+
+Data. A transition ``z_j = [x(j); u(j); x(j+1)]`` contributes the n rows ``z_j^T L_i``
+(i = 1 ... n) to ``[X U]`` of (1.17)-(1.18), with fixed matrices ``L_i`` built once from
+``(A_d, B_d)`` (a preallocated index map). So ``[X U] = Z L`` for the window's rows Z (one
+matmul into a preallocated block, rows permuted), and the R factor of ``[X U]`` follows from the
+``(2n+m) x (2n+m)`` R factor of the window: ``R = qr(qr(Z) L)``. The forgetting variant updates
+R in place by one QR of ``[sqrt(lambda) R; z^T L]``. LAPACK is called directly
+(``scipy.linalg.lapack``), the condition number is LAPACK's 1-norm estimate (``dgecon`` /
+``dtrcon``), and TLS is inverse iteration on R warm-started from the previous sample instead of
+an SVD. Nothing but a few small temporaries is allocated per sample.
+
+Safeguards. A candidate is rejected and the previous gain and model are held when there are too
+few samples (``warmup``), X is numerically singular (``singular``: reciprocal condition below
+``p eps``, the floating-point reading of ``rank(X) == n N`` in Algorithm 1) or ill-conditioned
+(``ill_conditioned``: ``cond > cond_max``), T of (1.19) is singular (``singular_T``), a sample
+is non-finite (``nonfinite``: a dropped sample; the feedback then uses the model's one-step
+prediction), a sample's prediction error is far beyond its running RMS (``outlier``: a sensor
+burst), or an independent check says the new gain is destabilizing (``unstable``:
+``rho(A_ref + B_ref F) >= rho_max``). The model identified from the same window cannot serve as
+that check, since ``eig(A + B F) = eig(A_d)`` holds for it by construction (1.19);
+``check="history"`` uses a least-squares fit of ``[A B]`` over a longer, exponentially weighted
+history (factor ``history``), ``check="previous"`` the previously accepted model. Every hold is
+counted by kind (:attr:`OnlineEstimator.held`); no non-finite gain is ever returned.
+
+:func:`run_online` closes the loop around a (nonlinear) plant, :func:`tracking_errors`
+computes the quantities of Figs. 4.2-4.5, (2.18), (2.19), (2.21) against the plant's own
+linearization, and :func:`run_spec` runs the TOML specification of ``ddpp online``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.linalg import lapack
+
+from .errors import DimensionError, InvalidParameterError, SpecError
+from .identity import family_dim
+from .metrics import matlab_sort
+from .target import Target, as_target
+from .validate import as_float, as_int, as_matrix, as_poles, as_rng, as_vector, check_choice
+
+__all__ = [
+    "HOLD_REASONS",
+    "VARIANTS",
+    "OnlineEstimator",
+    "OnlineRun",
+    "OnlineStep",
+    "ideal_gain",
+    "measurement_noise",
+    "parse_spec",
+    "run_online",
+    "run_spec",
+    "load_spec",
+    "summarize",
+    "tracking_errors",
+]
+
+VARIANTS = ("algorithm1", "window-ls", "window-tls", "forgetting-ls", "forgetting-tls")
+"""Estimator variants (see the module docstring)."""
+
+HOLD_REASONS = ("warmup", "singular", "ill_conditioned", "singular_T", "nonfinite", "outlier",
+                "unstable")
+"""Kinds of hold events counted by :attr:`OnlineEstimator.held`."""
+
+CHECKS = ("none", "previous", "history")
+_EPS = np.finfo(float).eps
+_TINY = np.finfo(float).tiny
+_GATE_LAMBDA = 0.99  # memory of the innovation gate's running scale (about 100 samples)
+_GATE_MIN = 25  # accepted samples before the gate acts
+_GATE_PATIENCE = 100  # outliers in a row after which the gate restarts
+_TLS_WARM_ITERATIONS = 3  # bound on the TLS inverse iterations per sample from a warm start
+_HIST_EARLY = 100  # samples folded one at a time into the history model, ...
+_HIST_BATCH = 10  # ... then in batches of this many (the reference model is that old at most)
+
+
+@dataclass(frozen=True, eq=False)
+class OnlineStep:
+    """What :meth:`OnlineEstimator.update` returns for sample k.
+
+    Attributes
+    ----------
+    F : ndarray, shape (m, n)
+        The gain ``F(k)`` to apply, ``u(k) = F(k) x(k) + v(k)`` (read-only; always finite).
+    A, B : ndarray
+        The model ``(A(k), B(k))`` of (1.19) (read-only).
+    status : {"updated", "held"}
+        Whether this sample produced a new gain and model or the previous ones were held.
+    reason : str
+        ``"updated"`` or the kind of hold (one of :data:`HOLD_REASONS`).
+    cond : float
+        Condition estimate of X (1.17) for this window (NaN when nothing was solved).
+    k : int
+        Sample index (0 for the first call).
+    x : ndarray, shape (n,)
+        State to feed back: the measurement, or when it is non-finite, the one-step prediction
+        ``A x(k-1) + B u(k-1)`` of the reference model of the check (of the accepted model
+        without a history check; the last finite state before any model was accepted).
+    """
+
+    F: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    status: str
+    reason: str
+    cond: float
+    k: int
+    x: np.ndarray
+
+    @property
+    def accepted(self) -> bool:
+        """True when this sample produced a new gain and model."""
+        return self.status == "updated"
+
+    @property
+    def held(self) -> bool:
+        """True when the previous gain and model were kept."""
+        return self.status == "held"
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def _row_maps(target: Target) -> np.ndarray:
+    """``L = [L_1 ... L_n]`` of shape ``(2n+m, n (p+1))``: row ``(i, j)`` of ``[X U]``
+    (1.17)-(1.18) is ``z_j^T L_i`` for ``z_j = [x(j); u(j); x(j+1)]``.
+
+    So ``(Z L).reshape(-1, p + 1)`` holds the rows of ``[X U]`` for the samples (rows) of Z,
+    ordered ``(j, i)`` instead of the ``(i, j)`` of the Kronecker form (a row permutation,
+    which changes no solution and no condition number).
+    """
+    n, m = target.n, target.m
+    p = (n + m) * n
+    S1 = np.hstack([np.eye(n), np.zeros((n, m))])  # (1.13)
+    S2 = np.hstack([-target.Ad, target.Bd])
+    L = np.zeros((n, 2 * n + m, p + 1))
+    for i in range(n):
+        for a in range(n + m):
+            for b in range(n):
+                L[i, b, a * n + b] = S2[i, a]  # X0 P2 = x(j)
+                L[i, n + m + b, a * n + b] = S1[i, a]  # X0 P1 = x(j+1)
+        L[i, n: n + m, p] = target.Bd[i]  # U = (B_d kron U0^T) vec I_m
+    return L.transpose(1, 0, 2).reshape(2 * n + m, n * (p + 1)).copy()
+
+
+def _rho2(M: np.ndarray) -> float:
+    """Squared spectral radius (2.21) of a small matrix (or of its transpose)."""
+    wr, wi = lapack.dgeev(M, compute_vl=0, compute_vr=0)[:2]
+    return max(a * a + b * b for a, b in zip(wr.tolist(), wi.tolist()))
+
+
+class OnlineEstimator:
+    """Recursive data-driven pole placement: Algorithm 1 and its variants.
+
+    Parameters
+    ----------
+    target : Target or sequence of complex
+        The reference model (A_d, B_d), or the n prescribed poles (controllable canonical form
+        for ``m = 1``, :meth:`Target.from_poles`).
+    variant : str
+        One of :data:`VARIANTS`.
+    m : int
+        Number of inputs (used only when ``target`` is given as poles).
+    window : int, optional
+        Window length N of the ``window-*`` variants (default 200; at least ``n + m``).
+        ``algorithm1`` always uses ``N = n + m``.
+    prefilter : int, optional
+        Order M of the moving-average prefilter (3.11) for the ``window-*`` and
+        ``forgetting-*`` variants: each transition is replaced by the mean of the last M
+        (a linear combination of transitions satisfies the identity as well).
+    forgetting : float, optional
+        Forgetting factor lambda in (0, 1] of the ``forgetting-*`` variants (default 0.99:
+        a memory of about 100 samples).
+    cond_max : float
+        Windows with ``cond(X) > cond_max`` are held (``ill_conditioned``).
+    t_cond_max : float
+        T of (1.19) with a larger condition estimate is treated as singular.
+    check : {"none", "previous", "history"}, optional
+        Independent stability check of a new gain (default ``"none"`` for ``algorithm1``,
+        ``"history"`` otherwise).
+    history : float
+        Forgetting factor of the history model of ``check="history"`` (default 0.995: a
+        memory of about 200 samples, twice that of the default ``forgetting``).
+    rho_max : float
+        A new gain with ``rho(A_ref + B_ref F) >= rho_max`` is held (``unstable``) unless it
+        is better than the gain in use. The default 0.98 leaves a margin for the error of the
+        reference model.
+    gate : float or None, optional
+        Innovation gate: a sample whose one-step prediction error under the accepted model
+        exceeds ``gate`` times its running RMS in some channel is not used for identification
+        (``outlier``). Default ``"auto"``: None (off) for ``algorithm1``, 6 otherwise.
+    F_init, A_init, B_init : array_like, optional
+        The initial gain and model ``F(0), A(0), B(0)`` (default zeros, as in section 4.3).
+        A given ``A_init, B_init`` serves ``check="previous"`` and the prediction of dropped
+        samples until the first update.
+
+    Attributes
+    ----------
+    F, A, B : ndarray
+        The gain and model in use (read-only arrays, replaced on every accepted update).
+    k : int
+        Samples received.
+    held : dict of str to int
+        Hold events by kind (:data:`HOLD_REASONS`).
+    updates : int
+        Accepted updates.
+    first_update_k : int or None
+        Sample of the first accepted update.
+
+    Raises
+    ------
+    InvalidParameterError
+        Unknown variant or check, an option that does not apply to the variant, a value out
+        of range, or a multi-input target whose identity has no unique solution.
+    DimensionError
+        Initial gain or model of the wrong shape.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> A = np.array([[1.1, 0.1], [0.0, 0.9]]); B = np.array([[0.0], [1.0]])
+    >>> est = OnlineEstimator([0.5, 0.6], "algorithm1")
+    >>> rng = np.random.default_rng(0); x = np.zeros(2); u = None
+    >>> for k in range(10):
+    ...     step = est.update(x, u)
+    ...     u = step.F @ x + rng.uniform(-1, 1, 1)
+    ...     x = A @ x + B @ u
+    >>> est.first_update_k
+    3
+    >>> bool(np.allclose(np.sort(np.linalg.eigvals(A + B @ step.F)), [0.5, 0.6]))
+    True
+    """
+
+    def __init__(self, target: Target | Any, variant: str = "algorithm1", *, m: int = 1,
+                 window: int | None = None, prefilter: int | None = None,
+                 forgetting: float | None = None, cond_max: float = 1e10,
+                 t_cond_max: float = 1e12, check: str | None = None, history: float = 0.995,
+                 rho_max: float = 0.98, gate: float | None | str = "auto", F_init: Any = None,
+                 A_init: Any = None, B_init: Any = None) -> None:
+        check_choice("variant", variant, VARIANTS)
+        if isinstance(target, Target):
+            tgt = target
+        else:
+            poles = as_poles("target", target)
+            tgt = as_target(poles, as_int("m", m, lo=1, hi=poles.size), poles.size)
+        if family_dim(tgt) > 0:
+            raise InvalidParameterError(
+                f"target: the identity has a {family_dim(tgt)}-dimensional family of solutions "
+                f"for n = {tgt.n}, m = {tgt.m} (unequal controllability indices); the online "
+                "update needs a unique solution (m = 1 or m dividing n)")
+        n, m = tgt.n, tgt.m
+        kind, _, method = variant.partition("-")
+        given = {"window": window, "prefilter": prefilter, "forgetting": forgetting}
+        allowed = {"algorithm1": (), "window": ("window", "prefilter"),
+                   "forgetting": ("forgetting", "prefilter")}[kind]
+        for name, value in given.items():
+            if value is not None and name not in allowed:
+                raise InvalidParameterError(
+                    f"{name}: not an option of variant {variant!r} (its options: "
+                    f"{', '.join(allowed) or 'none; the window is square, N = n + m'})")
+        self.target, self.variant, self.n, self.m = tgt, variant, n, m
+        self._kind, self._tls = kind, method == "tls"
+        N = {"algorithm1": n + m, "forgetting": 0}.get(kind) if kind != "window" else \
+            as_int("window", 200 if window is None else window, lo=n + m)
+        self.window = N if kind != "forgetting" else None
+        self.prefilter = None if prefilter is None else as_int("prefilter", prefilter, lo=1)
+        self.forgetting = None if kind != "forgetting" else as_float(
+            "forgetting", 0.99 if forgetting is None else forgetting, lo=0.0, hi=1.0,
+            lo_open=True)
+        self.cond_max = as_float("cond_max", cond_max, lo=1.0)
+        self.t_cond_max = as_float("t_cond_max", t_cond_max, lo=1.0)
+        default_check = "none" if kind == "algorithm1" else "history"
+        self.check = check_choice("check", default_check if check is None else check, CHECKS)
+        self.history = as_float("history", history, lo=0.0, hi=1.0, lo_open=True)
+        self.rho_max = as_float("rho_max", rho_max, lo=0.0, lo_open=True)
+        if gate == "auto":
+            gate = None if kind == "algorithm1" else 6.0
+        self.gate = None if gate is None else as_float("gate", gate, lo=1.0)
+        self._init = (
+            np.zeros((m, n)) if F_init is None else as_matrix(
+                "F_init", F_init, rows=m, cols=n, allow_vector=m == 1),
+            np.zeros((n, n)) if A_init is None else as_matrix("A_init", A_init, rows=n, cols=n),
+            np.zeros((n, m)) if B_init is None else as_matrix("B_init", B_init, rows=n, cols=m),
+        )
+        self._model_given = A_init is not None and B_init is not None
+        # Preallocated data blocks (nothing below is reallocated per step).
+        q, p = 2 * n + m, (n + m) * n
+        self._q, self._p = q, p
+        self._L = _row_maps(tgt)  # [X U] rows = z_j^T L_i
+        self._Ad, self._Bd = np.array(tgt.Ad), np.array(tgt.Bd)
+        self._z = np.zeros(q)
+        self._ring = np.zeros((N or 1, q))  # window rows z_j (any order)
+        self._ZL = np.zeros((max(1, min(N, q)), n * (p + 1)))  # rows (or R_z of them) times L
+        self._Rz = np.zeros((q, q))
+        self._pf = np.zeros((self.prefilter or 1, q))  # last M raw transitions
+        self._pf_w = np.full(self.prefilter or 1, 1.0 / (self.prefilter or 1))
+        lam = self.forgetting or 1.0
+        self._stack = np.zeros((p + 1 + n, p + 1))  # [sqrt(lambda) R; new rows] (forgetting)
+        self._rows_z = self._stack[p + 1:].reshape(-1)  # a view
+        self._mask = math.sqrt(lam) * np.triu(np.ones((p + 1, p + 1)))
+        b, lam_h = _HIST_BATCH, self.history
+        self._hstack = np.zeros((q + b, q))  # [lambda_h^(b/2) R_h; weighted new rows]
+        self._hmask = {1: math.sqrt(lam_h) * np.triu(np.ones((q, q))),
+                       b: math.sqrt(lam_h ** b) * np.triu(np.ones((q, q)))}
+        self._hweight = np.sqrt(lam_h ** np.arange(b - 1, -1, -1.0))[:, None]  # by age
+        self._triu = np.triu(np.ones((q, q)))
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget all data; back to the initial gain and model (k = 0)."""
+        self.F, self.A, self.B = (_frozen(a.copy()) for a in self._init)
+        self.k = 0
+        self.held = {r: 0 for r in HOLD_REASONS}
+        self.updates = 0
+        self.first_update_k: int | None = None
+        self._x_prev: np.ndarray | None = None  # last feedback state (measured or predicted)
+        self._x_prev_ok = False  # whether it is a finite measurement
+        self._count = 0  # transitions in the data (after the prefilter)
+        self._pos = 0
+        self._pf_count = 0
+        self._hist_count = 0
+        self._hist_pos = 0
+        self._theta: np.ndarray | None = None  # last [A_ref B_ref]^T of the check
+        self._gate_s2 = [0.0] * self.n  # running mean square prediction error per channel
+        self._gate_count = 0
+        self._gate_run = 0  # outliers in a row
+        self._w: np.ndarray | None = None  # TLS warm start
+        self._R = None  # R factor of [X U] (upper triangle of a dgeqrf result)
+        self._Rh = None  # R factor of the history data
+        for a in (self._ring, self._stack, self._hstack):
+            a[:] = 0.0
+
+    # ------------------------------------------------------------------ one sample
+    def update(self, x: Any, u_prev: Any = None) -> OnlineStep:
+        """Take the measurement ``x(k)`` and the input ``u(k-1)``; return ``F(k)``, ``A(k)``,
+        ``B(k)`` (one pass of the body of Algorithm 1).
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            Measured state ``x0(k)``; NaN entries mark a dropped sample (held, ``nonfinite``).
+        u_prev : array_like, shape (m,), optional
+            The input ``u(k-1)`` applied since the previous sample (ignored at k = 0).
+
+        Returns
+        -------
+        OnlineStep
+
+        Raises
+        ------
+        DimensionError
+            ``x`` or ``u_prev`` of the wrong size, or ``u_prev`` missing for k >= 1.
+        """
+        n, m = self.n, self.m
+        xk = np.array(x, dtype=float).reshape(-1)
+        if xk.size != n:
+            raise DimensionError(f"x: expected {n} entries, got {xk.size}")
+        k = self.k
+        self.k = k + 1
+        x_ok = math.isfinite(float(xk @ xk))
+        if self._x_prev is None:
+            return self._finish(xk, x_ok, None, "warmup", math.nan, k)
+        if u_prev is None:
+            raise DimensionError("u_prev: expected the input u(k-1) for k >= 1, got None")
+        uk = np.asarray(u_prev, dtype=float).reshape(-1)
+        if uk.size != m:
+            raise DimensionError(f"u_prev: expected {m} entries, got {uk.size}")
+        if not (x_ok and self._x_prev_ok and math.isfinite(float(uk @ uk))):
+            return self._finish(xk, x_ok, uk, "nonfinite", math.nan, k)
+        z = self._z
+        z[:n] = self._x_prev
+        z[n: n + m] = uk
+        z[n + m:] = xk
+        if self.gate is not None and self.updates and self._outlier(xk, z):
+            return self._finish(xk, x_ok, uk, "outlier", math.nan, k)
+        if self.check == "history":
+            self._history_add(z)
+        reason, cond, F, A, B = self._solve() if self._push(z) else \
+            ("warmup", math.nan, None, None, None)
+        if reason == "updated" and self.check != "none" and not self._stable(F):
+            reason = "unstable"
+        if reason == "updated":
+            self.F, self.A, self.B = _frozen(F), _frozen(A), _frozen(B)
+        return self._finish(xk, x_ok, uk, reason, cond, k)
+
+    def _finish(self, xk: np.ndarray, x_ok: bool, uk: np.ndarray | None, reason: str,
+                cond: float, k: int) -> OnlineStep:
+        if x_ok:
+            x_fb = xk
+        elif self._x_prev is None:
+            x_fb = np.zeros(self.n)
+        elif self._has_model() and uk is not None and math.isfinite(float(uk @ uk)):
+            x_fb = self._predict(np.concatenate([self._x_prev, uk]))
+        else:
+            x_fb = self._x_prev.copy()
+        self._x_prev, self._x_prev_ok = x_fb, x_ok
+        if reason == "updated":
+            self.updates += 1
+            if self.first_update_k is None:
+                self.first_update_k = k
+        else:
+            self.held[reason] += 1
+        x_fb.setflags(write=False)
+        status = "updated" if reason == "updated" else "held"
+        return OnlineStep(self.F, self.A, self.B, status, reason, cond, k, x_fb)
+
+    # ------------------------------------------------------------------ data
+    def _outlier(self, xk: np.ndarray, z: np.ndarray) -> bool:
+        """Innovation gate: is the one-step prediction error ``e = x(k) - x_hat(k)``
+        (:meth:`_predict`) beyond ``gate`` running RMS values in some channel (exponentially
+        weighted over the accepted samples, with a clipped, robust update)? Outliers are not
+        used for identification; after ``_GATE_PATIENCE`` outliers in a row the gate restarts
+        (the plant changed). Plain floats: faster than numpy calls for a few channels."""
+        e2 = [v * v for v in (xk - self._predict(z)).tolist()]
+        s2 = self._gate_s2
+        g2 = self.gate * self.gate
+        restart = self._gate_count == 0 or self._gate_run >= _GATE_PATIENCE
+        if not restart and self._gate_count >= _GATE_MIN:
+            for a, s, x in zip(e2, s2, xk.tolist()):
+                if a > g2 * s + 1e-16 * x * x:  # (floor: rounding errors of exact data)
+                    self._gate_run += 1
+                    return True
+        if restart:
+            self._gate_s2 = [a + _TINY for a in e2]
+            self._gate_count = 0
+        else:
+            lam = _GATE_LAMBDA
+            self._gate_s2 = [lam * s + (1.0 - lam) * min(a, g2 * s) + _TINY
+                             for a, s in zip(e2, s2)]
+        self._gate_count += 1
+        self._gate_run = 0
+        return False
+
+    def _predict(self, z: np.ndarray) -> np.ndarray:
+        """One-step prediction ``A x(k-1) + B u(k-1)`` from ``z[:n+m] = [x(k-1); u(k-1)]``
+        with the history model of the check when there is one (a least-squares predictor),
+        else with the accepted model."""
+        n, m = self.n, self.m
+        theta = self._theta
+        if theta is not None:
+            return z[: n + m] @ theta
+        return self.A @ z[:n] + self.B @ z[n: n + m]
+
+    def _history_add(self, z: np.ndarray) -> None:
+        """Fold a transition into the exponentially weighted history of ``check="history"``:
+        ``R_h <- qr([lambda_h^(b/2) R_h; weighted rows])``, one sample at a time for the first
+        ``_HIST_EARLY`` samples, then in batches of ``_HIST_BATCH`` (one QR per batch); the
+        reference model is refreshed after each fold."""
+        q = self._q
+        S = self._hstack
+        S[q + self._hist_pos] = z
+        self._hist_pos += 1
+        self._hist_count += 1
+        b = 1 if self._hist_count <= _HIST_EARLY else _HIST_BATCH
+        if self._hist_pos < b:
+            return
+        S[q: q + b] *= self._hweight[-b:]
+        if self._Rh is not None:
+            np.multiply(self._Rh[:q], self._hmask[b], out=S[:q])
+        self._Rh = lapack.dgeqrf(S[: q + b])[0]
+        self._hist_pos = 0
+        self._theta = self._reference()
+
+    def _has_model(self) -> bool:
+        """A model to predict with or check against: accepted, or given as A_init, B_init."""
+        return bool(self.updates) or self._model_given
+
+    def _push(self, z: np.ndarray) -> bool:
+        """Store one transition (the prefiltered one when asked); True when X can be formed."""
+        if self.prefilter:
+            M = self.prefilter
+            self._pf[self._pf_count % M] = z
+            self._pf_count += 1
+            if self._pf_count < M:
+                return False
+            z = self._pf_w @ self._pf  # (3.11): the mean of the last M transitions
+        if self._kind == "forgetting":
+            # rows of [X U] for z, appended to sqrt(lambda) R; the QR restores the triangle
+            S = self._stack
+            if self._R is not None:
+                np.multiply(self._R[: self._p + 1], self._mask, out=S[: self._p + 1])
+            np.dot(z, self._L, out=self._rows_z)  # the n new rows of [X U]
+            self._R = lapack.dgeqrf(S)[0]
+        else:
+            self._ring[self._pos] = z
+            self._pos = (self._pos + 1) % self._ring.shape[0]
+        self._count += 1
+        return self._count >= self.n + self.m
+
+    def _solve(self) -> tuple[str, float, Any, Any, Any]:
+        """Solve the identity (1.15) for the current data; returns (reason, cond, F, A, B)."""
+        p = self._p
+        if self._kind == "algorithm1":
+            XU = np.matmul(self._ring, self._L, out=self._ZL[: self.n + self.m])
+            XU = XU.reshape(p, p + 1)  # [X U] of (1.17)-(1.18), rows permuted
+            X = XU[:, :p]
+            lu, piv, info = lapack.dgetrf(X)
+            rcond = lapack.dgecon(lu, lapack.dlange("1", X), norm="1")[0] if info == 0 else 0.0
+            verdict = self._verdict(rcond)
+            if verdict:
+                return verdict, _inv(rcond), None, None, None
+            eta = lapack.dgetrs(lu, piv, XU[:, p])[0]  # (4.2): eta = X^-1 U
+        else:
+            if self._kind == "window":
+                rows = self._ring[: min(self._count, self._ring.shape[0])]
+                r = min(rows.shape[0], self._q)
+                if rows.shape[0] > self._q:  # compress the window to its R factor first
+                    rows = np.multiply(lapack.dgeqrf(rows)[0][:r], self._triu[:r],
+                                       out=self._Rz[:r])
+                ZL = np.matmul(rows, self._L, out=self._ZL[:r])  # stacked rows (R_z) L_i
+                self._R = lapack.dgeqrf(ZL.reshape(-1, p + 1))[0]  # same R as [X U]
+            R = self._R[: p + 1]
+            rcond = lapack.dtrcon(R[:p, :p], norm="1")[0]
+            verdict = self._verdict(rcond)
+            if verdict:
+                return verdict, _inv(rcond), None, None, None
+            eta = lapack.dtrtrs(R[:p, :p], R[:p, p])[0]  # least squares
+            if self._tls and R.shape[0] > p:  # (p rows: [X U] is p x (p+1), TLS = LS)
+                eta = self._tls_solve(R, eta)
+        if not math.isfinite(float(eta @ eta)):
+            return "nonfinite", _inv(rcond), None, None, None
+        return self._recover(eta, _inv(rcond))
+
+    def _verdict(self, rcond: float) -> str:
+        """The nonsingularity test: ``singular`` for a reciprocal condition estimate below
+        ``p eps`` (the floating-point reading of ``rank(X) == n N`` in Algorithm 1),
+        ``ill_conditioned`` for ``cond > cond_max``, else ``""``."""
+        if not rcond > self._p * _EPS:
+            return "singular"
+        return "ill_conditioned" if rcond * self.cond_max < 1.0 else ""
+
+    def _tls_solve(self, R: np.ndarray, eta_ls: np.ndarray) -> np.ndarray:
+        """TLS (3.7)-(3.8): the smallest right singular vector ``[eta; -1]`` of ``[X U]`` (of its
+        R factor) by inverse iteration ``w <- (R^T R)^-1 w`` to convergence, warm-started from
+        the previous sample's vector (typically two iterations; from the LS solution at a cold
+        start). The error shrinks by ``(s_{p+1} / s_p)^2`` per iteration; when that ratio is
+        close to 1 (barely identifiable data) a warm start stops after ``_TLS_WARM_ITERATIONS``
+        and the next samples continue (tracking). NaN when the TLS solution does not exist
+        (``V22 ~ 0``)."""
+        p = self._p
+        cold = self._w is None
+        w = np.append(eta_ls, -1.0) if cold else self._w
+        w = w / math.sqrt(float(w @ w))
+        for _ in range(50 if cold else _TLS_WARM_ITERATIONS):
+            y = lapack.dtrtrs(R, lapack.dtrtrs(R, w, trans=1)[0])[0]
+            nrm = math.sqrt(float(y @ y))
+            if not 0.0 < nrm < math.inf:  # exact data: R singular, LS is exact
+                self._w = None
+                return eta_ls
+            y /= nrm if y[p] * w[p] >= 0 else -nrm
+            converged = float(w @ y) > 1.0 - 1e-15
+            w = y
+            if converged:
+                break
+        if abs(w[p]) < 1e3 * _EPS:
+            self._w = None
+            return np.full(p, np.nan)
+        self._w = w
+        return w[:p] / -w[p]
+
+    def _recover(self, eta: np.ndarray, cond: float) -> tuple[str, float, Any, Any, Any]:
+        """(1.19): ``A = T^-1 (A_d T - B_d F)``, ``B = T^-1 B_d``."""
+        n = self.n
+        T = eta[: n * n].reshape(n, n)
+        F = eta[n * n:].reshape(self.m, n)
+        lu, piv, info = lapack.dgetrf(T)
+        if info != 0:
+            return "singular_T", cond, None, None, None
+        Ti = lapack.dgetri(lu, piv)[0]  # n x n inverse (no multi-RHS triangular solve)
+        if not lapack.dlange("1", T) * lapack.dlange("1", Ti) <= self.t_cond_max:  # cond_1(T)
+            return "singular_T", cond, None, None, None
+        B = Ti @ self._Bd
+        return "updated", cond, F, Ti @ (self._Ad @ T) - B @ F, B
+
+    def _stable(self, F: np.ndarray) -> bool:
+        """The independent check: accept F when ``rho(A_ref + B_ref F) < rho_max``, or when it
+        is better than the gain in use (so that a poor reference model or a tight
+        ``rho_max`` cannot freeze an unstable initial gain such as F(0) = 0)."""
+        theta = self._theta if self.check == "history" else self._reference()
+        if theta is None:
+            return True
+        n = self.n
+        rho2 = _rho2(theta[:n] + F.T @ theta[n:])  # (A + B F)^T = A^T + F^T B^T
+        return rho2 < self.rho_max ** 2 or rho2 < _rho2(theta[:n] + self.F.T @ theta[n:])
+
+    def _reference(self) -> np.ndarray | None:
+        """``[A_ref B_ref]^T`` of the stability check, or None before a model exists."""
+        n, m = self.n, self.m
+        if self.check == "previous":
+            return np.vstack([self.A.T, self.B.T]) if self._has_model() else None
+        if self.check != "history" or self._hist_count < n + m:
+            return None
+        R11 = self._Rh[: n + m, : n + m]
+        if not lapack.dtrcon(R11, norm="1")[0] > (n + m) * _EPS:
+            return None
+        Ri = np.multiply(lapack.dtrtri(R11)[0], self._triu[: n + m, : n + m])
+        return Ri @ self._Rh[: n + m, n + m: self._q]  # least squares [A B]^T
+
+    def reference_model(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The model ``(A_ref, B_ref)`` of the stability check: the previously accepted one
+        (``check="previous"``) or the least-squares fit ``[A B] = X0 P1 [X0 P2; U0]^+`` over the
+        exponentially weighted history (``check="history"``); None before one exists."""
+        theta = self._reference()
+        return None if theta is None else (theta[: self.n].T.copy(), theta[self.n:].T.copy())
+
+    def __repr__(self) -> str:
+        opts = {"window": self.window if self._kind == "window" else None,
+                "prefilter": self.prefilter, "forgetting": self.forgetting, "check": self.check}
+        text = ", ".join(f"{k}={v}" for k, v in opts.items() if v is not None)
+        return f"OnlineEstimator({self.variant!r}, n={self.n}, m={self.m}, {text})"
+
+
+def _inv(rcond: float) -> float:
+    return 1.0 / rcond if rcond > 0 else math.inf
+
+
+# ---------------------------------------------------------------------- closed loop
+
+def ideal_gain(A: Any, B: Any, poles: Any) -> np.ndarray:
+    """The model-based pole-placement gain ``F0`` with ``eig(A + B F0)`` = poles.
+
+    SciPy's ``place_poles`` returns K for ``A - B K``; this returns ``F0 = -K`` (sign
+    convention ``u = F x + v``). Used as the reference of ``||F(k) - F0||`` (Figs. 4.3, 4.5).
+
+    Raises
+    ------
+    DimensionError, InvalidParameterError
+        Bad shapes or poles.
+    """
+    from scipy.signal import place_poles
+
+    A = as_matrix("A", A)
+    A = as_matrix("A", A, cols=A.shape[0])
+    B = as_matrix("B", B, rows=A.shape[0])
+    p = as_poles("poles", poles, n=A.shape[0])
+    try:
+        K = place_poles(A, B, p).gain_matrix
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise InvalidParameterError(f"poles: scipy place_poles failed: {exc}") from exc
+    return -np.asarray(K)
+
+
+def measurement_noise(n: int, K: int, std: Any, *, dropout: float = 0.0,
+                      burst: tuple[int, int, float] | None = None,
+                      rng: int | np.random.Generator | None = None) -> np.ndarray:
+    """Additive measurement errors ``eps(k)`` (3.1) for samples ``k = 0 ... K``.
+
+    Parameters
+    ----------
+    n, K : int
+        Number of states and of steps (the result has ``K + 1`` columns).
+    std : float or array_like of shape (n,)
+        Standard deviation of the Gaussian noise per channel (zeros allowed).
+    dropout : float
+        Fraction of samples (columns) replaced by NaN, drawn at random (never sample 0).
+    burst : (start, stop, std), optional
+        Samples ``start <= k < stop`` get additional Gaussian noise of this standard deviation
+        on every channel with ``std > 0`` (on all channels if none).
+    rng : int, numpy.random.Generator or None
+
+    Returns
+    -------
+    ndarray, shape (n, K + 1)
+    """
+    n, K = as_int("n", n, lo=1), as_int("K", K, lo=1)
+    s = as_vector("std", std)
+    s = np.full(n, s[0]) if s.size == 1 else s
+    if s.size != n:
+        raise DimensionError(f"std: expected 1 or {n} entries, got {s.size}")
+    if (s < 0).any():
+        raise InvalidParameterError(f"std: expected values >= 0, got {s.tolist()}")
+    dropout = as_float("dropout", dropout, lo=0.0, hi=1.0)
+    gen = as_rng("rng", rng)
+    eps = s[:, None] * gen.standard_normal((n, K + 1))
+    if burst is not None:
+        if not isinstance(burst, (tuple, list)) or len(burst) != 3:
+            raise InvalidParameterError(f"burst: expected (start, stop, std), got {burst!r}")
+        b0 = as_int("burst start", burst[0], lo=0, hi=K + 1)
+        b1 = as_int("burst stop", burst[1], lo=b0, hi=K + 1)
+        bs = as_float("burst std", burst[2], lo=0.0)
+        chans = s > 0 if (s > 0).any() else np.ones(n, bool)
+        eps[np.ix_(chans, np.arange(b0, b1))] += bs * gen.standard_normal((chans.sum(), b1 - b0))
+    if dropout > 0:
+        drop = gen.random(K + 1) < dropout
+        drop[0] = False
+        eps[:, drop] = np.nan
+    return eps
+
+
+@dataclass(frozen=True, eq=False)
+class OnlineRun:
+    """A closed-loop run under the online update (see :func:`run_online`).
+
+    Attributes
+    ----------
+    x : ndarray, shape (n, K+1)
+        True states.
+    x_meas : ndarray, shape (n, K+1)
+        Measured states (NaN where a sample was dropped).
+    u, v : ndarray, shape (m, K)
+        Applied inputs ``u(k) = F(k) x_fb(k) + v(k)`` and excitation.
+    F : ndarray, shape (K, m, n)
+        Gains ``F(k)``.
+    A, B : ndarray, shape (K, n, n) and (K, n, m)
+        Models ``(A(k), B(k))``.
+    accepted : ndarray of bool, shape (K,)
+    reasons : list of str
+        ``OnlineStep.reason`` per step.
+    cond : ndarray, shape (K,)
+    held : dict of str to int
+        Hold events by kind.
+    first_update_k : int or None
+    h : float or None
+    steps : int
+        Steps simulated (K, or fewer if the state diverged).
+    diverged_k : int or None
+        Sample at which the true state left ``x_max`` or became non-finite.
+    wall_s : float
+        Wall time of the loop.
+    """
+
+    x: np.ndarray
+    x_meas: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    F: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    accepted: np.ndarray
+    reasons: list[str]
+    cond: np.ndarray
+    held: dict[str, int]
+    first_update_k: int | None
+    h: float | None
+    steps: int
+    diverged_k: int | None = None
+    wall_s: float = 0.0
+
+
+def run_online(plant: Any, estimator: OnlineEstimator | None, v: Any, x0: Any, *,
+               noise: Any = None, F: Any = None, x_max: float = 1e6) -> OnlineRun:
+    """Close the loop ``u(k) = F(k) x_meas(k) + v(k)`` with the online update (Algorithm 1).
+
+    At every sample the estimator receives ``x_meas(k) = x(k) + eps(k)`` and ``u(k-1)`` and
+    returns ``F(k)``; the plant is advanced one period with ``u(k)`` held.
+
+    Parameters
+    ----------
+    plant : object
+        Anything with ``n``, ``m``, ``h`` and ``step(x, u)`` (:mod:`ddpp_opt.simulate`).
+    estimator : OnlineEstimator or None
+        The online update (``reset()`` is called first). ``None`` runs the fixed gain ``F``
+        (the ideal-gain reference run).
+    v : array_like, shape (m, K)
+        Excitation; a 1-D array is read as ``1 x K``.
+    x0 : array_like, shape (n,)
+        Initial true state.
+    noise : array_like, shape (n, K+1), optional
+        Additive measurement errors (:func:`measurement_noise`); NaN marks a dropped sample.
+    F : array_like, shape (m, n), optional
+        The fixed gain when ``estimator`` is None (default zeros).
+    x_max : float
+        The run stops when ``||x(k)||_inf`` exceeds this (or is non-finite).
+
+    Returns
+    -------
+    OnlineRun
+
+    Raises
+    ------
+    DimensionError, InvalidParameterError
+        Shapes inconsistent with the plant.
+    """
+    if not all(hasattr(plant, a) for a in ("n", "m", "step")):
+        raise InvalidParameterError(
+            f"plant: expected an object with n, m and step(x, u), got {type(plant).__name__}")
+    n, m = int(plant.n), int(plant.m)
+    v = as_matrix("v", v, rows=m, allow_vector=True)
+    K = v.shape[1]
+    x = as_vector("x0", x0, size=n)
+    eps = np.zeros((n, K + 1)) if noise is None else as_matrix(
+        "noise", noise, rows=n, cols=K + 1, allow_nan=True)
+    x_max = as_float("x_max", x_max, lo=0.0, lo_open=True)
+    if estimator is not None:
+        if not isinstance(estimator, OnlineEstimator):
+            raise InvalidParameterError(
+                f"estimator: expected an OnlineEstimator or None, got {type(estimator).__name__}")
+        if (estimator.n, estimator.m) != (n, m):
+            raise DimensionError(f"estimator: built for n = {estimator.n}, m = {estimator.m}, "
+                                 f"the plant has n = {n}, m = {m}")
+        estimator.reset()
+        Fk = estimator.F
+    else:
+        Fk = np.zeros((m, n)) if F is None else as_matrix("F", F, rows=m, cols=n,
+                                                          allow_vector=m == 1)
+    xs, xm = np.full((n, K + 1), np.nan), np.full((n, K + 1), np.nan)
+    us = np.zeros((m, K))
+    Fs, As, Bs = np.zeros((K, m, n)), np.zeros((K, n, n)), np.zeros((K, n, m))
+    accepted, cond = np.zeros(K, bool), np.full(K, np.nan)
+    reasons: list[str] = []
+    xs[:, 0] = x
+    u_prev = None
+    diverged = None
+    steps = K
+    t0 = time.perf_counter()
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(K):
+            meas = x + eps[:, k]
+            xm[:, k] = meas
+            if estimator is not None:
+                st = estimator.update(meas, u_prev)
+                Fk, x_fb = st.F, st.x
+                As[k], Bs[k] = st.A, st.B
+                accepted[k], cond[k] = st.accepted, st.cond
+                reasons.append(st.reason)
+            else:
+                x_fb = meas if np.isfinite(meas).all() else (xm[:, k - 1] if k else x)
+            Fs[k] = Fk
+            uk = Fk @ x_fb + v[:, k]
+            if not np.isfinite(uk).all():  # cannot happen with a finite F and x_fb
+                uk = v[:, k].copy()
+            us[:, k] = uk
+            u_prev = uk
+            x = plant.step(x, uk)
+            xs[:, k + 1] = x
+            if not (np.abs(x).max() <= x_max):
+                diverged, steps = k + 1, k + 1
+                break
+    wall = time.perf_counter() - t0
+    xm[:, steps] = xs[:, steps] + eps[:, steps]
+    held = dict(estimator.held) if estimator is not None else {r: 0 for r in HOLD_REASONS}
+    first = estimator.first_update_k if estimator is not None else None
+    return OnlineRun(xs[:, : steps + 1], xm[:, : steps + 1], us[:, :steps], v[:, :steps],
+                     Fs[:steps], As[:steps], Bs[:steps], accepted[:steps], reasons,
+                     cond[:steps], held, first, getattr(plant, "h", None), steps, diverged,
+                     wall)
+
+
+def _sorted_eigs(M: np.ndarray) -> np.ndarray:
+    """Eigenvalues of a stack of matrices, each row sorted like MATLAB ``sort``."""
+    e = np.linalg.eigvals(M)
+    e = np.where(e.imag == 0, e.real + 0j, e)
+    order = np.lexsort((np.angle(e), np.abs(e)), axis=-1)
+    return np.take_along_axis(e, order, axis=-1)
+
+
+def tracking_errors(run: OnlineRun, A: Any, B: Any, F0: Any, poles: Any) -> dict[str, np.ndarray]:
+    """Per-step errors of Figs. 4.3 / 4.5 against the plant's linearization ``(A, B)``.
+
+    Returns
+    -------
+    dict of str to ndarray, each of length ``run.steps``
+        ``dA``, ``dB``: (2.18) ``||A(k) - A||_2``, ``||B(k) - B||_2``; ``dlambda``: (2.19)
+        ``max_j |lambda_j(A + B F(k)) - p_j|`` (MATLAB-sorted pairing, as
+        :func:`ddpp_opt.metrics.pole_error`); ``rho``: (2.21) ``rho(A + B F(k))``;
+        ``F_err``: ``||F(k) - F0||_2``; ``x_norm``: ``||x(k)||_2`` of the true state.
+    """
+    A = as_matrix("A", A)
+    n = A.shape[0]
+    A = as_matrix("A", A, cols=n)
+    B = as_matrix("B", B, rows=n)
+    F0 = as_matrix("F0", F0, rows=B.shape[1], cols=n, allow_vector=B.shape[1] == 1)
+    target = matlab_sort(as_poles("poles", poles, n=n))
+    cl = A[None] + B[None] @ run.F
+    lam = _sorted_eigs(cl)
+    return {
+        "dA": np.linalg.norm(run.A - A[None], 2, axis=(1, 2)),
+        "dB": np.linalg.norm(run.B - B[None], 2, axis=(1, 2)),
+        "dlambda": np.abs(lam - target[None]).max(axis=1),
+        "rho": np.abs(lam).max(axis=1),
+        "F_err": np.linalg.norm(run.F - F0[None], 2, axis=(1, 2)),
+        "x_norm": np.linalg.norm(run.x[:, : run.steps], axis=0),
+    }
+
+
+# ---------------------------------------------------------------------- TOML runs (ddpp online)
+
+_SPEC_KEYS = ("title", "description", "plant", "experiment", "run")
+_PLANT_KEYS = ("model", "preset", "h")
+_EXPERIMENT_KEYS = ("duration", "x0", "poles", "excitation", "noise_states", "seed", "settle",
+                    "last")
+_RUN_KEYS = ("label", "variant", "noise_std", "options", "dropout", "burst", "seed")
+_X_MAX = 1e3  # a spec run stops when a state exceeds this (the robot has long fallen over)
+_OPTION_KEYS = ("window", "prefilter", "forgetting", "cond_max", "t_cond_max", "check",
+                "history", "rho_max", "gate")
+
+
+def _get(d: dict[str, Any], key: str, path: str, kind: Any, default: Any = ...) -> Any:
+    """``d[key]`` checked against ``kind``; SpecError names ``path.key``."""
+    full = f"{path}.{key}" if path else key
+    if key not in d:
+        if default is ...:
+            raise SpecError(f"{full}: missing required key")
+        return default
+    value = d[key]
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if float in kinds and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+        names = " or ".join(k.__name__ for k in kinds)
+        raise SpecError(f"{full}: expected {names}, got {type(value).__name__} {value!r}")
+    return value
+
+
+def _unknown(d: dict[str, Any], allowed: tuple[str, ...], path: str) -> None:
+    extra = sorted(set(d) - set(allowed))
+    if extra:
+        raise SpecError(f"{path or 'spec'}: unknown key(s) {extra}; valid: "
+                        f"{', '.join(sorted(allowed))}")
+
+
+def _numbers(value: Any, path: str, size: int | None = None) -> list[float]:
+    if not isinstance(value, list) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise SpecError(f"{path}: expected a list of numbers, got {value!r}")
+    if size is not None and len(value) != size:
+        raise SpecError(f"{path}: expected {size} numbers, got {len(value)}")
+    if not all(math.isfinite(v) for v in value):
+        raise SpecError(f"{path}: expected finite numbers, got {value!r}")
+    return [float(v) for v in value]
+
+
+def load_spec(path: str | Path) -> dict[str, Any]:
+    """Read and validate the TOML specification of ``ddpp online`` (see :func:`parse_spec`).
+
+    Raises
+    ------
+    SpecError
+        Unreadable file, bad TOML, or an invalid entry (the message names the key).
+    """
+    import tomllib
+
+    try:
+        raw = tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise SpecError(f"spec: cannot read {path}: {exc.strerror or exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"spec: {path} is not valid TOML: {exc}") from exc
+    return parse_spec(raw, str(path))
+
+
+def parse_spec(raw: dict[str, Any], source: str = "") -> dict[str, Any]:
+    """Validate an online-run specification (as read from TOML).
+
+    Layout: ``[plant]`` (``model``, ``preset``, ``h``: a mechanics preset, simulated
+    nonlinearly), ``[experiment]`` (``duration`` [s], ``x0``, ``poles`` (numbers or
+    ``[re, im]`` pairs), ``excitation = {low, high}`` (uniform v), ``noise_states`` (state
+    names the noise acts on), ``seed``, ``settle`` [s] and ``last`` [s] of the summary) and one
+    ``[[run]]`` table per run (``label``, ``variant``, ``noise_std``, ``options`` (estimator
+    options), ``dropout``, ``burst = {start, duration, std}`` (times in s), ``seed``).
+
+    Returns
+    -------
+    dict
+        The normalized spec.
+
+    Raises
+    ------
+    SpecError
+        The first problem found, naming its key (e.g. ``run[2].variant``).
+    """
+    from .mechanics.robot import MODELS, PRESETS, STATES_2D, STATES_3D
+
+    if not isinstance(raw, dict):
+        raise SpecError(f"spec: expected a table, got {type(raw).__name__}")
+    _unknown(raw, _SPEC_KEYS, "")
+    title = _get(raw, "title", "", str, Path(source).stem or "online")
+    plant = dict(_get(raw, "plant", "", dict))
+    _unknown(plant, _PLANT_KEYS, "plant")
+    model = _get(plant, "model", "plant", str)
+    if model not in MODELS:
+        raise SpecError(f"plant.model: unknown model {model!r}; valid: {', '.join(MODELS)}")
+    preset = _get(plant, "preset", "plant", str)
+    valid = tuple(PRESETS[model]) + (("chapter2-printed",) if model == "robot-2d" else ())
+    if preset not in valid:
+        raise SpecError(f"plant.preset: unknown preset {preset!r} for {model}; valid: "
+                        f"{', '.join(valid)}")
+    h = _get(plant, "h", "plant", float)
+    if not h > 0:
+        raise SpecError(f"plant.h: expected a positive sampling period, got {h}")
+    n = 4 if model == "robot-2d" else 6
+
+    exp = dict(_get(raw, "experiment", "", dict))
+    _unknown(exp, _EXPERIMENT_KEYS, "experiment")
+    duration = _get(exp, "duration", "experiment", float)
+    if not duration >= 10 * h:
+        raise SpecError(f"experiment.duration: expected at least 10 samples (>= {10 * h} s), "
+                        f"got {duration}")
+    x0 = _numbers(_get(exp, "x0", "experiment", list), "experiment.x0", n)
+    poles: list[complex] = []
+    for i, p in enumerate(_get(exp, "poles", "experiment", list)):
+        if isinstance(p, list):
+            re_im = _numbers(p, f"experiment.poles[{i}]", 2)
+            poles.append(complex(*re_im))
+        elif isinstance(p, (int, float)) and not isinstance(p, bool):
+            poles.append(complex(p))
+        else:
+            raise SpecError(f"experiment.poles[{i}]: expected a number or [re, im], got {p!r}")
+    try:
+        as_poles("experiment.poles", poles, n=n)
+    except (InvalidParameterError, DimensionError) as exc:
+        raise SpecError(str(exc)) from exc
+    exc_ = dict(_get(exp, "excitation", "experiment", dict))
+    _unknown(exc_, ("low", "high"), "experiment.excitation")
+    low = _get(exc_, "low", "experiment.excitation", float)
+    high = _get(exc_, "high", "experiment.excitation", float)
+    if not low <= high:
+        raise SpecError(f"experiment.excitation.high: expected high >= low, got low={low}, "
+                        f"high={high}")
+    states = STATES_2D if n == 4 else STATES_3D
+    noise_states = _get(exp, "noise_states", "experiment", list, list(states))
+    for i, s in enumerate(noise_states):
+        if s not in states:
+            raise SpecError(f"experiment.noise_states[{i}]: unknown state {s!r}; valid: "
+                            f"{', '.join(states)}")
+    seed = _get(exp, "seed", "experiment", int, 0)
+    settle = _get(exp, "settle", "experiment", float, 1.0)
+    last = _get(exp, "last", "experiment", float, 5.0)
+    for key, val in (("seed", seed), ("settle", settle), ("last", last)):
+        if val < 0 or (key == "last" and val == 0):
+            kind = "positive" if key == "last" else "non-negative"
+            raise SpecError(f"experiment.{key}: expected a {kind} value, got {val}")
+
+    runs = _get(raw, "run", "", list)
+    if not runs:
+        raise SpecError("run: expected at least one [[run]] table")
+    parsed = []
+    for i, r in enumerate(runs):
+        path = f"run[{i}]"
+        if not isinstance(r, dict):
+            raise SpecError(f"{path}: expected a table, got {type(r).__name__}")
+        _unknown(r, _RUN_KEYS, path)
+        variant = _get(r, "variant", path, str)
+        if variant not in VARIANTS:
+            raise SpecError(f"{path}.variant: unknown variant {variant!r}; valid: "
+                            f"{', '.join(VARIANTS)}")
+        label = _get(r, "label", path, str, variant)
+        noise = _get(r, "noise_std", path, (float, list), 0.0)
+        if isinstance(noise, list):
+            _numbers(noise, f"{path}.noise_std", n)
+        if (min(noise) if isinstance(noise, list) else noise) < 0:
+            raise SpecError(f"{path}.noise_std: expected values >= 0, got {noise!r}")
+        options = dict(_get(r, "options", path, dict, {}))
+        _unknown(options, _OPTION_KEYS, f"{path}.options")
+        dropout = _get(r, "dropout", path, float, 0.0)
+        if not 0 <= dropout < 1:
+            raise SpecError(f"{path}.dropout: expected a fraction in [0, 1), got {dropout}")
+        burst = _get(r, "burst", path, dict, None)
+        if burst is not None:
+            _unknown(burst, ("start", "duration", "std"), f"{path}.burst")
+            burst = {k: _get(burst, k, f"{path}.burst", float) for k in
+                     ("start", "duration", "std")}
+            if min(burst.values()) < 0:
+                raise SpecError(f"{path}.burst: expected non-negative start, duration, std")
+        run_seed = _get(r, "seed", path, int, seed)
+        try:  # the estimator checks its options (values, and whether the variant has them)
+            OnlineEstimator(poles, variant, **options)
+        except (InvalidParameterError, DimensionError) as exc:
+            raise SpecError(f"{path}.options: {exc}") from exc
+        parsed.append({"label": label, "variant": variant, "noise_std": noise,
+                       "options": options, "dropout": dropout, "burst": burst,
+                       "seed": run_seed})
+    return {"title": title, "source": source, "plant": {"model": model, "preset": preset, "h": h},
+            "experiment": {"duration": duration, "x0": x0, "poles": poles, "low": low,
+                           "high": high, "noise_states": list(noise_states), "seed": seed,
+                           "settle": settle, "last": last},
+            "runs": parsed}
+
+
+def run_spec(spec: dict[str, Any]) -> list[dict[str, Any]]:
+    """Run every ``[[run]]`` of a parsed spec next to its ideal-gain reference run.
+
+    Each run and its reference use the same seed: the same excitation, measurement noise,
+    dropouts and bursts; the reference applies the fixed gain F0 placing the poles of the
+    plant's own linearization (:func:`ideal_gain`).
+
+    Returns
+    -------
+    list of dict
+        Per run: the summary of ``ddpp online --json`` (see :func:`summarize`) under
+        ``"summary"`` and the time series for :func:`ddpp_opt.plots.online_figures`.
+    """
+    from .mechanics.robot import derive
+
+    pl, ex = spec["plant"], spec["experiment"]
+    model = derive(pl["model"], pl["preset"], pl["h"])
+    n = model.A.shape[0]
+    poles = ex["poles"]
+    F0 = ideal_gain(model.A, model.B, poles)
+    K = int(round(ex["duration"] / pl["h"]))
+    out = []
+    for r in spec["runs"]:
+        gen = np.random.default_rng(r["seed"])
+        g_v, g_noise = gen.spawn(2)
+        v = g_v.uniform(ex["low"], ex["high"], (model.B.shape[1], K))
+        std = np.zeros(n)
+        if isinstance(r["noise_std"], list):
+            std[:] = r["noise_std"]
+        else:
+            std[[model.states.index(s) for s in ex["noise_states"]]] = r["noise_std"]
+        burst = None
+        if r["burst"] is not None:
+            b0 = min(int(round(r["burst"]["start"] / pl["h"])), K + 1)
+            b1 = min(b0 + int(round(r["burst"]["duration"] / pl["h"])), K + 1)
+            burst = (b0, b1, r["burst"]["std"])
+        eps = measurement_noise(n, K, std, dropout=r["dropout"], burst=burst, rng=g_noise)
+        est = OnlineEstimator(poles, r["variant"], **r["options"])
+        run = run_online(model.plant, est, v, ex["x0"], noise=eps, x_max=_X_MAX)
+        ideal = run_online(model.plant, None, v, ex["x0"], noise=eps, F=F0, x_max=_X_MAX)
+        err = tracking_errors(run, model.A, model.B, F0, poles)
+        summary = summarize(run, ideal, err, F0, model.states, pl["h"], ex["settle"],
+                            ex["last"])
+        summary = {"label": r["label"], "variant": r["variant"], "noise_std": r["noise_std"],
+                   **summary, "options": r["options"], "dropout": r["dropout"],
+                   "burst": r["burst"], "seed": r["seed"]}
+        h = pl["h"]
+        out.append({"summary": summary, "label": r["label"], "states": list(model.states),
+                    "t": h * np.arange(run.steps + 1), "x": run.x, "u": run.u, "F": run.F,
+                    "F0": F0, "x_ideal": ideal.x[:, : run.steps + 1], "held_k":
+                    np.flatnonzero(~run.accepted), **err})
+    return out
+
+
+def summarize(run: OnlineRun, ideal: OnlineRun, err: dict[str, np.ndarray], F0: np.ndarray,
+              states: tuple[str, ...], h: float, settle: float = 1.0,
+              last: float = 5.0) -> dict[str, Any]:
+    """The acceptance numbers of one run (the ``ddpp online --json`` fields).
+
+    ``state_rms_last`` is ``sqrt(mean ||x(k)||^2)`` of the true state over the last ``last``
+    seconds (the same window of the ideal-gain run for ``state_rms_ideal_last``; None for a
+    run that diverged, see ``diverged_k``);
+    ``rho_true_max_settled`` the largest ``rho(A + B F(k))`` (2.21) of the true linearization
+    from ``settle`` seconds on; ``final_F_rel_error`` ``||F(K-1) - F0|| / ||F0||``;
+    ``nonfinite`` the number of non-finite gains or inputs emitted (always 0);
+    ``final`` the (2.18)-(2.19) errors of the last step.
+    """
+    K = run.steps
+    n_last = max(1, int(round(last / h)))
+
+    def rms(x: np.ndarray) -> float:  # sqrt(mean ||x(k)||^2) over the last n_last samples
+        return float(np.sqrt(np.mean(np.sum(x[:, -n_last:] ** 2, axis=0))))
+
+    k_settle = int(round(settle / h))
+    tilt = states.index("theta_b") if "theta_b" in states else None
+    return {
+        "steps": K,
+        "first_update_k": run.first_update_k,
+        "max_tilt_deg": (float(np.rad2deg(np.max(np.abs(run.x[tilt])))) if tilt is not None
+                         else None),
+        "state_rms_last": rms(run.x) if run.diverged_k is None else None,
+        "state_rms_ideal_last": rms(ideal.x) if ideal.diverged_k is None else None,
+        "rho_true_max_settled": (float(np.max(err["rho"][k_settle:])) if K > k_settle
+                                 else None),
+        "final_F_rel_error": float(err["F_err"][-1] / np.linalg.norm(F0, 2)),
+        "nonfinite": int(np.sum(~np.isfinite(run.F).all(axis=(1, 2)))
+                         + np.sum(~np.isfinite(run.u).all(axis=0))),
+        "held": dict(run.held),
+        "updates": int(run.accepted.sum()),
+        "diverged_k": run.diverged_k,
+        "final": {"dA": float(err["dA"][-1]), "dB": float(err["dB"][-1]),
+                  "dlambda": float(err["dlambda"][-1])},
+        "wall_s": run.wall_s,
+    }
