@@ -23,10 +23,10 @@ from .regression import EIV as EIV
 from .regression import IV as IV
 from .regression import LS as LS
 from .regression import REGISTRY as REGISTRY
-from .regression import Ridge as Ridge
-from .regression import StableT as StableT
 from .regression import TLS as TLS
 from .regression import Formulation as Formulation
+from .regression import Ridge as Ridge
+from .regression import StableT as StableT
 from .regression import TwoStep as TwoStep
 from .result import Placement as Placement
 from .result import Status as Status

@@ -291,6 +291,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(json.dumps({"error": str(exc)}))
         print(f"ddpp: error: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # a bug: still one line (and valid JSON), exit 1
+        msg = f"internal error ({type(exc).__name__}: {exc}); please report it"
+        if want_json:
+            print(json.dumps({"error": msg}))
+        print(f"ddpp: {msg}", file=sys.stderr)
+        return 1
     if want_json:
         print(json.dumps(_json_safe(out), allow_nan=False))
     return 0

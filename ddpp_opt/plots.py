@@ -3,6 +3,7 @@ they were computed (it receives summaries, records and trajectories)."""
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,7 @@ def pole_map(ax: Any, target: np.ndarray, poles: dict[str, np.ndarray], title: s
     """
     t = np.linspace(0, 2 * np.pi, 200)
     ax.plot(np.cos(t), np.sin(t), color="0.8", lw=0.8)
-    markers = iter(".oxsd^v<>")
+    markers = itertools.cycle(".oxsd^v<>")
     for label, p in poles.items():
         if len(p):
             out = int(np.sum(np.abs(p) > radius))

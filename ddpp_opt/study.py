@@ -46,10 +46,11 @@ __all__ = [
 ]
 
 SWEEP_PARAMETERS = ("window.start", "window.length", "noise_scale")
-STUDY_METRICS = METRICS + ("dF", "x_max")
+STUDY_METRICS = METRICS + ("dF", "x_max", "solve_ms")
 """Table 3.1's metrics, plus ``dF = ||F - F_ideal|| / ||F_ideal||`` (single-input
-subsystems: the ideal gain of the true linearization is unique; NaN otherwise) and
-``x_max = max_k ||x(k)||`` over the window (Fig. 2.6)."""
+subsystems: the ideal gain of the true linearization is unique; NaN otherwise),
+``x_max = max_k ||x(k)||`` over the window (Fig. 2.6) and ``solve_ms``, the solver time of the
+placement (:attr:`Placement.timings`)."""
 EXCITATIONS = ("uniform", "gaussian", "chirp", "prbs")
 
 
@@ -398,7 +399,7 @@ def run_unit(spec: Spec, unit: Unit) -> dict[str, Any]:
         inp = sub["inputs"] or list(range(B_lin.shape[1]))
         A, B = A_lin[np.ix_(st, st)], B_lin[np.ix_(st, inp)]
         poles = np.array([complex(*p) for p in sub["poles"]])
-        status, message = "optimal", ""
+        status, message, solve_ms = "optimal", "", np.nan
         if col.method == "initial":
             if sub["initial_A"] is None or sub["initial_B"] is None:
                 raise SpecError(f"subsystem {sub['name']}: the 'initial' column needs "
@@ -414,6 +415,7 @@ def run_unit(spec: Spec, unit: Unit) -> dict[str, Any]:
                       length=window.get("length"), **col.options)
             F, Ae, Be = p.F, p.A, p.B
             status, message = p.status.value, p.message
+            solve_ms = 1e3 * p.timings.solve
         vals = metrics.evaluate(F, Ae, Be, A, B, poles, pairing=spec.pairing, h=h)
         F_ideal = _ideal_gain(A, B, poles)
         vals["dF"] = (float(np.linalg.norm(F - F_ideal) / np.linalg.norm(F_ideal))
@@ -424,6 +426,7 @@ def run_unit(spec: Spec, unit: Unit) -> dict[str, Any]:
             vals["x_max"] = float(np.max(np.linalg.norm(traj.x[st, i0:i0 + N + 1], axis=0)))
         else:
             vals["x_max"] = np.nan
+        vals["solve_ms"] = solve_ms
         cl = np.linalg.eigvals(A + B @ F) if np.isfinite(F).all() else []
         out["subsystems"][sub["name"]] = {
             "metrics": vals, "status": status, "message": message,

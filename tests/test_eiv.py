@@ -8,10 +8,10 @@ from problems import A1, B1, LAMBDA1, random_closed_loop, spread_poles
 from test_casadi import NOISE, rel, table_3_1
 
 from ddpp_opt import Status, Target, metrics, place
+from ddpp_opt.backends.numpy_ import model_identity
 from ddpp_opt.errors import DimensionError, IllPosedError, InvalidParameterError
 from ddpp_opt.identity import recover
 from ddpp_opt.regression import EIV
-from ddpp_opt.backends.numpy_ import model_identity
 
 WINDOW = dict(start=50, length=400)
 

@@ -16,6 +16,7 @@ CASES = {
     "chapter_2_intervals.py": (["--seeds", "1"], "LS noiseless     90"),
     "derive_robot.py": ([], "eig(A)"),
     "place_from_csv.py": (["{tmp}/log.csv"], "status: optimal"),
+    "compare_solvers.py": (["--seeds", "1"], "TLS casadi/IPOPT"),
 }
 
 

@@ -48,6 +48,13 @@ prefilter = 3
 """
 
 
+def numbers(records):
+    """The records without the (run-dependent) solver times."""
+    return [{**r, "subsystems": {k: {**v, "metrics": {m: x for m, x in v["metrics"].items()
+                                                      if m != "solve_ms"}}
+                                 for k, v in r["subsystems"].items()}} for r in records]
+
+
 def small(tmp_path: Path, text: str = SMALL) -> Path:
     path = tmp_path / "small.toml"
     path.write_text(text)
@@ -93,6 +100,7 @@ def test_outputs_and_json(tmp_path, capsys):
     assert col["q25"]["dA"] <= col["median"]["dA"] <= col["q75"]["dA"]
     rows = (out / "results.csv").read_text().splitlines()
     assert len(rows) == 1 + 3 * 2 * 1 * len(study.STUDY_METRICS)
+    assert any(",solve_ms," in row for row in rows)
     assert "| TLS+PF | 1 |" in (out / "table.md").read_text()
     for png in ("poles-1.png", "responses.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -105,7 +113,7 @@ def test_cache_resumes_without_recomputing(tmp_path):
     more = study.run_study(spec, seeds=3, out=tmp_path / "o")
     assert (more.computed, more.cached) == (2, 4)
     fresh = study.run_study(spec, seeds=3)
-    assert more.records == json.loads(json.dumps(fresh.records))
+    assert numbers(more.records) == numbers(json.loads(json.dumps(fresh.records)))
     cache = sorted((tmp_path / "o" / "cache").rglob("*.json"))
     cache[0].write_text("{broken")  # a damaged entry is recomputed, not trusted
     assert study.run_study(spec, seeds=3, out=tmp_path / "o").computed == 1
@@ -134,12 +142,12 @@ def test_workers_and_dask_give_the_same_numbers(tmp_path):
     spec = study.load_spec(small(tmp_path))
     local = study.run_study(spec, seeds=3)
     pool = study.run_study(spec, seeds=3, workers=2)
-    assert pool.records == local.records
+    assert numbers(pool.records) == numbers(local.records)
     with (distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                                    dashboard_address=None) as cluster,
           distributed.Client(cluster) as client):
         dask = study.run_study(spec, seeds=3, scheduler=client)
-    assert dask.records == local.records
+    assert numbers(dask.records) == numbers(local.records)
 
 
 def rows_by(summary, label, sub="1", sweep=None):
@@ -188,3 +196,31 @@ def test_shipped_specs_parse(spec):
         pytest.skip("online run spec (ddpp online)")
     parsed = study.load_spec(spec)
     assert parsed.columns and parsed.subsystems
+
+
+def test_backends_spec_agrees_across_backends():
+    """formulations/backends.toml: every backend of a formulation gives the same numbers."""
+    summary = study.summarize(study.run_study(study.load_spec(SPECS / "backends.toml"), seeds=2))
+    med = {r["label"]: r["median"] for r in summary}
+    for family, tol in (("LS", 1e-8), ("TLS", 1e-6), ("ridge", 1e-7)):
+        cols = [k for k in med if k.startswith(family + " ")]
+        assert len(cols) >= 2
+        for k in cols:
+            for metric in ("dA", "dB", "dlambda_Ad"):
+                assert med[k][metric] == pytest.approx(med[cols[0]][metric], rel=tol), (k, metric)
+
+
+def test_noise_sweep_orders_the_formulations():
+    """formulations/noise-sweep.toml: errors grow with the noise; at the Table 3.1 level the
+    errors-in-variables fit beats TLS + prefilter on the model (issue 4)."""
+    spec = study.load_spec(SPECS / "noise-sweep.toml")
+    summary = study.summarize(study.run_study(spec, seeds=3))
+
+    def med(label, scale, metric="dA"):
+        return rows_by(summary, label, "1", scale)["median"][metric]
+
+    scales = spec.sweep["values"]
+    tls = [med("TLS", s) for s in scales]  # (LS saturates: its bias dominates at high noise)
+    assert all(a < b for a, b in zip(tls, tls[1:]))
+    assert med("EIV", 1.0) < med("TLS+PF", 1.0) / 30
+    assert med("EIV", 1.0, "dlambda_A") < med("TLS+PF", 1.0, "dlambda_A") / 10

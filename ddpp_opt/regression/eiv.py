@@ -55,7 +55,6 @@ from ..backends.numpy_ import model_identity, two_step_model
 from ..errors import DimensionError, InvalidParameterError
 from ..identity import IdentityProblem, recover
 from ..result import Status
-from ..target import Target
 from ..validate import as_float, as_int, as_vector, check_choice
 from .base import Formulation, Solution
 from .tls import TLS
