@@ -21,7 +21,8 @@ only; CasADi passes the sparse exact Hessian and Jacobian to IPOPT) and with ent
 one. ``(T, F, E)`` has the same structure, but through T, which is badly conditioned for these
 plants (cond T = 2.3e3 for Table 3.1), and its constraint Jacobian is singular at ``T = 0``.
 ``(T, F)`` follow from the fitted model by the model-based identity ``T A - A_d T + B_d F = 0``,
-``T B = B_d W`` (:func:`~ddpp_opt.backends.numpy_.model_identity`, with the input coupling W of :mod:`ddpp_opt.identity`).
+``T B = B_d W`` (:func:`~ddpp_opt.backends.numpy_.model_identity`, with the input coupling W
+of :mod:`ddpp_opt.identity`).
 
 Channels with ``sigma_i = 0`` are exact: their rows of E are 0 and are eliminated. Their rows of
 the state equation then cannot all stay hard constraints: with 2 of 4 channels exact the window
@@ -144,8 +145,8 @@ class EIV(Formulation):
 
     Solves the maximum-likelihood problem of the module docstring on the raw window, started
     from a model fitted to the prefiltered window, and returns eta from the model-based
-    identity (:func:`~ddpp_opt.backends.numpy_.model_identity`), so that :func:`ddpp_opt.place` recovers the fitted (A, B) by
-    (1.19). ``Placement.info["E"]`` holds the estimated measurement noise (n x (N + 1)).
+    identity (:func:`~ddpp_opt.backends.numpy_.model_identity`), so that
+    :func:`ddpp_opt.place` recovers the fitted (A, B) by (1.19). ``Placement.info["E"]`` holds the estimated measurement noise (n x (N + 1)).
 
     Parameters
     ----------
