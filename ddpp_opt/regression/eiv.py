@@ -146,7 +146,8 @@ class EIV(Formulation):
     Solves the maximum-likelihood problem of the module docstring on the raw window, started
     from a model fitted to the prefiltered window, and returns eta from the model-based
     identity (:func:`~ddpp_opt.backends.numpy_.model_identity`), so that
-    :func:`ddpp_opt.place` recovers the fitted (A, B) by (1.19). ``Placement.info["E"]`` holds the estimated measurement noise (n x (N + 1)).
+    :func:`ddpp_opt.place` recovers the fitted (A, B) by (1.19). ``Placement.info["E"]``
+    holds the estimated measurement noise (n x (N + 1)).
 
     Parameters
     ----------
