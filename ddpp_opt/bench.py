@@ -160,13 +160,16 @@ def markdown(cases: list[Case]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def slopes(cases: list[Case]) -> dict[str, float]:
-    """Fitted log-log slope of total time against N per (method, path, n, m)."""
+def slopes(cases: list[Case], last: int = 3) -> dict[str, float]:
+    """Fitted log-log slope of total time against N per (method, path, n, m), over the
+    ``last`` largest N of each group (the asymptotic regime: at small N the O(p^3) solve, not
+    the O(N) data pass, dominates the structured paths)."""
     groups: dict[str, list[Case]] = {}
     for c in cases:
         groups.setdefault(f"{c.method}/{c.path}/n={c.n}/m={c.m}", []).append(c)
     out = {}
     for key, cs in groups.items():
+        cs = sorted(cs, key=lambda c: c.N)[-last:]
         if len({c.N for c in cs}) >= 2:
             N = np.log([c.N for c in cs])
             t = np.log([c.setup[1] + c.solve[1] for c in cs])

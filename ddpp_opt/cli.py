@@ -132,7 +132,8 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
         repeats = 1
     else:
         sizes = ([(n, m, N) for n in (4, 8, 16, 32) for m in (1, 2, 4) for N in (100, 1000, 10000)
-                  if m <= n] + [(20, 4, 2000)])
+                  if m <= n] + [(20, 4, 2000)]
+                 + [(4, 1, N) for N in (30_000, 100_000, 300_000)])  # the O(N) regime
         repeats = args.repeats
     show = not args.json and sys.stderr.isatty()
 

@@ -50,6 +50,7 @@ __all__ = [
 STRUCTURES = ("auto", "dense", "compressed", "normal")
 """How :attr:`IdentityProblem.R` is computed (see there)."""
 AUTO_COMPRESS_ENTRIES = 1_000_000
+COMPRESS_CHUNK = 4096
 
 
 def kron_system(
@@ -176,13 +177,18 @@ def compress(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray
     ``[X U]`` and ``[X~ U~]`` share their R factor, singular values and right singular vectors,
     i.e. every LS / TLS / ridge solution, while ``X~`` has ``n r`` rows instead of ``n N``.
     The rows of the stacked blocks are scaled to unit norm for the QR (and scaled back), which
-    keeps channels of very different magnitude accurate. Cost O(N r^2).
+    keeps channels of very different magnitude accurate; the QR runs over chunks of
+    ``COMPRESS_CHUNK`` samples (each chunk stacked under the previous R), so the cost is
+    O(N r^2) with cache-sized working memory.
     """
     n = Y1.shape[0]
     W = np.vstack([Y1, Y0, U0])
     norms = np.linalg.norm(W, axis=1)
     d = np.where(norms > 0, norms, 1.0)[:, None]
-    Wc = np.linalg.qr((W / d).T, mode="r").T * d
+    R = np.zeros((0, W.shape[0]))
+    for k in range(0, W.shape[1], COMPRESS_CHUNK):  # streaming (TSQR-like): O(N r^2), cache-sized
+        R = np.linalg.qr(np.vstack([R, (W[:, k: k + COMPRESS_CHUNK] / d).T]), mode="r")
+    Wc = R.T * d
     return Wc[:n], Wc[n: 2 * n], Wc[2 * n:]
 
 

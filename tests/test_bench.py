@@ -1,0 +1,22 @@
+"""ddpp bench --quick (the CI smoke run of the issue-7 benchmark): it runs, prints one JSON
+object, and the structured paths reproduce the dense eta."""
+
+from __future__ import annotations
+
+import json
+
+from ddpp_opt.cli import main
+
+
+def test_bench_quick_json(capsys, tmp_path):
+    assert main(["bench", "--quick", "--json", "--out", str(tmp_path)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    cases = d["cases"]
+    assert {c["path"] for c in cases} == {"dense", "structured", "normal"}
+    for c in cases:
+        if c["path"] == "structured":
+            assert c["eta_rel"] <= 1e-10, c
+        elif c["path"] == "normal":  # squares the condition number
+            assert c["eta_rel"] <= 1e-7, c
+    assert (tmp_path / "bench.csv").exists() and (tmp_path / "bench.md").exists()
+    assert (tmp_path / "bench.png").read_bytes()[:4] == b"\x89PNG"
