@@ -16,12 +16,14 @@ worker processes by default, or on a Dask cluster; each finished unit is cached 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -595,7 +597,8 @@ def run_study(
     elif workers > 1 and len(tasks) > 1:
         from concurrent.futures import as_completed
 
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with _single_threaded_blas(), ProcessPoolExecutor(
+                max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = {pool.submit(run_units, spec, t): t for t in tasks}
             for fut in as_completed(futures):
                 for u, rec in zip(futures[fut], fut.result()):
@@ -606,6 +609,24 @@ def run_study(
                 finish(u, run_unit(spec, u))
     return StudyResult(spec, [records[u] for u in units], seeds, time.perf_counter() - t0,
                        len(todo), len(units) - len(todo))
+
+
+@contextlib.contextmanager
+def _single_threaded_blas() -> Iterator[None]:
+    """Worker processes get one BLAS/OpenMP thread each: with K workers on K cores, threaded
+    BLAS on these small problems only contends (measured: 2 workers were 2x slower than one
+    process with the default threads). Spawned workers read the variables at start-up."""
+    keys = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    saved = {k: os.environ.get(k) for k in keys}
+    os.environ.update({k: "1" for k in keys})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _run_dask(spec: Spec, tasks: list[list[Unit]], scheduler: Any,
