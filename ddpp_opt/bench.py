@@ -215,3 +215,50 @@ def plot(cases: list[Case], path: Any) -> Any:
         ax.legend(fontsize=5)
     axes[0][0].set_ylabel("time [s]")
     return _save(fig, path)
+
+
+OVERHEAD_CASES = (("ls", "cvxpy", {}), ("ridge", "cvxpy", {}), ("stable_t", "cvxpy", {}),
+                  ("tls", "casadi", {}), ("eiv", "casadi", {"noise_std": [1e-3, 0, 0, 1e-4]}))
+
+
+def overhead(windows: int = 10) -> list[dict[str, Any]]:
+    """First solve (problem build / compilation) against re-solves for new windows, for every
+    CVXPY and CasADi formulation, on Table 3.1's linear setup (n = 4, m = 1, N = 400).
+
+    Uses :attr:`Placement.timings` (setup = everything but the solver call); the caches are
+    cleared first, so the first call pays the build.
+    """
+    from .backends import casadi_, cvxpy_
+    from .place import place
+    from .signals import uniform
+    from .simulate import LinearPlant, simulate
+
+    A = np.array([[1, 0.1719, 0.0226, 0.0830], [0, 1.1722, 0.0113, 0.0944],
+                  [0, 3.5363, 0.1388, 1.0332], [0, 3.5399, 0.1386, 1.0336]])  # (3.31)
+    B = np.array([[0.0641], [-0.0094], [0.7131], [-0.1148]])
+    F = [[1.5216, 124.181, 2.3915, 18.3089]]  # (3.35)
+    traj = simulate(LinearPlant(A, B, 0.1), F, uniform(1, 400 + 10 * windows, -0.5, 0.5, rng=0),
+                    np.zeros(4), noise_std=[1e-3, 0, 0, 1e-4], rng=1)
+    poles = [6.0355e-5, 0.5253, 0.5745, 0.7630]  # (3.33)
+    rows = []
+    for method, backend, opts in OVERHEAD_CASES:
+        cvxpy_.clear_cache()
+        casadi_.clear_cache()
+        runs = [place(traj, poles, method=method, backend=backend, start=10 * i, length=400,
+                      **opts).timings for i in range(windows + 1)]
+        rows.append({"method": method, "backend": backend,
+                     "first_setup_ms": 1e3 * runs[0].setup, "first_solve_ms": 1e3 * runs[0].solve,
+                     "resolve_setup_ms": float(np.median([1e3 * t.setup for t in runs[1:]])),
+                     "resolve_solve_ms": float(np.median([1e3 * t.solve for t in runs[1:]]))})
+    return rows
+
+
+def overhead_markdown(rows: list[dict[str, Any]]) -> str:
+    """The overhead breakdown as a Markdown table."""
+    lines = ["| method | backend | first: setup ms | first: solve ms | re-solve: setup ms | "
+             "re-solve: solve ms |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['method']} | {r['backend']} | {r['first_setup_ms']:.3g} | "
+                     f"{r['first_solve_ms']:.3g} | {r['resolve_setup_ms']:.3g} | "
+                     f"{r['resolve_solve_ms']:.3g} |")
+    return "\n".join(lines) + "\n"

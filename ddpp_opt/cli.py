@@ -148,6 +148,11 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
     table = bench.markdown(cases)
     slopes = bench.slopes(cases)
     acc = bench.acceptance(cases)
+    progress("overhead breakdown (CVXPY, CasADi)")
+    over = bench.overhead(windows=2 if args.quick else 10)
+    if show:
+        sys.stderr.write("\n")
+    table += "\n" + bench.overhead_markdown(over)
     out = Path(args.out) if args.out else None
     if out is not None:
         import csv
@@ -168,7 +173,7 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
         if acc:
             print("n=20, m=4, N=2000:", acc)
     return {"blas": bench.blas_threads(), "cases": [c.__dict__ for c in cases],
-            "slopes": slopes, "acceptance": acc}
+            "slopes": slopes, "acceptance": acc, "overhead": over}
 
 
 def _cmd_online(args: argparse.Namespace) -> dict[str, Any]:

@@ -20,3 +20,8 @@ def test_bench_quick_json(capsys, tmp_path):
             assert c["eta_rel"] <= 1e-7, c
     assert (tmp_path / "bench.csv").exists() and (tmp_path / "bench.md").exists()
     assert (tmp_path / "bench.png").read_bytes()[:4] == b"\x89PNG"
+    over = {(r["method"], r["backend"]): r for r in d["overhead"]}
+    assert set(over) == {("ls", "cvxpy"), ("ridge", "cvxpy"), ("stable_t", "cvxpy"),
+                         ("tls", "casadi"), ("eiv", "casadi")}
+    for r in over.values():  # built once per size: re-solves skip the build
+        assert r["resolve_setup_ms"] < r["first_setup_ms"], r
