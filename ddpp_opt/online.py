@@ -65,7 +65,17 @@ from .errors import DimensionError, InvalidParameterError, SpecError
 from .identity import family_dim
 from .metrics import matlab_sort
 from .target import Target, as_target
-from .validate import as_float, as_int, as_matrix, as_poles, as_rng, as_vector, check_choice
+from .validate import (
+    as_float,
+    as_int,
+    as_matrix,
+    as_poles,
+    as_rng,
+    as_vector,
+    check_choice,
+    spec_get,
+    spec_unknown,
+)
 
 __all__ = [
     "HOLD_REASONS",
@@ -915,30 +925,6 @@ _OPTION_KEYS = ("window", "prefilter", "forgetting", "cond_max", "t_cond_max", "
                 "history", "rho_max", "gate")
 
 
-def _get(d: dict[str, Any], key: str, path: str, kind: Any, default: Any = ...) -> Any:
-    """``d[key]`` checked against ``kind``; SpecError names ``path.key``."""
-    full = f"{path}.{key}" if path else key
-    if key not in d:
-        if default is ...:
-            raise SpecError(f"{full}: missing required key")
-        return default
-    value = d[key]
-    kinds = kind if isinstance(kind, tuple) else (kind,)
-    if float in kinds and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
-        names = " or ".join(k.__name__ for k in kinds)
-        raise SpecError(f"{full}: expected {names}, got {type(value).__name__} {value!r}")
-    return value
-
-
-def _unknown(d: dict[str, Any], allowed: tuple[str, ...], path: str) -> None:
-    extra = sorted(set(d) - set(allowed))
-    if extra:
-        raise SpecError(f"{path or 'spec'}: unknown key(s) {extra}; valid: "
-                        f"{', '.join(sorted(allowed))}")
-
-
 def _numbers(value: Any, path: str, size: int | None = None) -> list[float]:
     if not isinstance(value, list) or not all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
@@ -993,32 +979,32 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> dict[str, Any]:
 
     if not isinstance(raw, dict):
         raise SpecError(f"spec: expected a table, got {type(raw).__name__}")
-    _unknown(raw, _SPEC_KEYS, "")
-    title = _get(raw, "title", "", str, Path(source).stem or "online")
-    plant = dict(_get(raw, "plant", "", dict))
-    _unknown(plant, _PLANT_KEYS, "plant")
-    model = _get(plant, "model", "plant", str)
+    spec_unknown(raw, _SPEC_KEYS, "")
+    title = spec_get(raw, "title", "", str, Path(source).stem or "online")
+    plant = dict(spec_get(raw, "plant", "", dict))
+    spec_unknown(plant, _PLANT_KEYS, "plant")
+    model = spec_get(plant, "model", "plant", str)
     if model not in MODELS:
         raise SpecError(f"plant.model: unknown model {model!r}; valid: {', '.join(MODELS)}")
-    preset = _get(plant, "preset", "plant", str)
+    preset = spec_get(plant, "preset", "plant", str)
     valid = tuple(PRESETS[model]) + (("chapter2-printed",) if model == "robot-2d" else ())
     if preset not in valid:
         raise SpecError(f"plant.preset: unknown preset {preset!r} for {model}; valid: "
                         f"{', '.join(valid)}")
-    h = _get(plant, "h", "plant", float)
+    h = spec_get(plant, "h", "plant", float)
     if not h > 0:
         raise SpecError(f"plant.h: expected a positive sampling period, got {h}")
     n = 4 if model == "robot-2d" else 6
 
-    exp = dict(_get(raw, "experiment", "", dict))
-    _unknown(exp, _EXPERIMENT_KEYS, "experiment")
-    duration = _get(exp, "duration", "experiment", float)
+    exp = dict(spec_get(raw, "experiment", "", dict))
+    spec_unknown(exp, _EXPERIMENT_KEYS, "experiment")
+    duration = spec_get(exp, "duration", "experiment", float)
     if not duration >= 10 * h:
         raise SpecError(f"experiment.duration: expected at least 10 samples (>= {10 * h} s), "
                         f"got {duration}")
-    x0 = _numbers(_get(exp, "x0", "experiment", list), "experiment.x0", n)
+    x0 = _numbers(spec_get(exp, "x0", "experiment", list), "experiment.x0", n)
     poles: list[complex] = []
-    for i, p in enumerate(_get(exp, "poles", "experiment", list)):
+    for i, p in enumerate(spec_get(exp, "poles", "experiment", list)):
         if isinstance(p, list):
             re_im = _numbers(p, f"experiment.poles[{i}]", 2)
             poles.append(complex(*re_im))
@@ -1030,28 +1016,28 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> dict[str, Any]:
         as_poles("experiment.poles", poles, n=n)
     except (InvalidParameterError, DimensionError) as exc:
         raise SpecError(str(exc)) from exc
-    exc_ = dict(_get(exp, "excitation", "experiment", dict))
-    _unknown(exc_, ("low", "high"), "experiment.excitation")
-    low = _get(exc_, "low", "experiment.excitation", float)
-    high = _get(exc_, "high", "experiment.excitation", float)
+    exc_ = dict(spec_get(exp, "excitation", "experiment", dict))
+    spec_unknown(exc_, ("low", "high"), "experiment.excitation")
+    low = spec_get(exc_, "low", "experiment.excitation", float)
+    high = spec_get(exc_, "high", "experiment.excitation", float)
     if not low <= high:
         raise SpecError(f"experiment.excitation.high: expected high >= low, got low={low}, "
                         f"high={high}")
     states = STATES_2D if n == 4 else STATES_3D
-    noise_states = _get(exp, "noise_states", "experiment", list, list(states))
+    noise_states = spec_get(exp, "noise_states", "experiment", list, list(states))
     for i, s in enumerate(noise_states):
         if s not in states:
             raise SpecError(f"experiment.noise_states[{i}]: unknown state {s!r}; valid: "
                             f"{', '.join(states)}")
-    seed = _get(exp, "seed", "experiment", int, 0)
-    settle = _get(exp, "settle", "experiment", float, 1.0)
-    last = _get(exp, "last", "experiment", float, 5.0)
+    seed = spec_get(exp, "seed", "experiment", int, 0)
+    settle = spec_get(exp, "settle", "experiment", float, 1.0)
+    last = spec_get(exp, "last", "experiment", float, 5.0)
     for key, val in (("seed", seed), ("settle", settle), ("last", last)):
         if val < 0 or (key == "last" and val == 0):
             kind = "positive" if key == "last" else "non-negative"
             raise SpecError(f"experiment.{key}: expected a {kind} value, got {val}")
 
-    runs = _get(raw, "run", "", list)
+    runs = spec_get(raw, "run", "", list)
     if not runs:
         raise SpecError("run: expected at least one [[run]] table")
     parsed = []
@@ -1059,30 +1045,30 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> dict[str, Any]:
         path = f"run[{i}]"
         if not isinstance(r, dict):
             raise SpecError(f"{path}: expected a table, got {type(r).__name__}")
-        _unknown(r, _RUN_KEYS, path)
-        variant = _get(r, "variant", path, str)
+        spec_unknown(r, _RUN_KEYS, path)
+        variant = spec_get(r, "variant", path, str)
         if variant not in VARIANTS:
             raise SpecError(f"{path}.variant: unknown variant {variant!r}; valid: "
                             f"{', '.join(VARIANTS)}")
-        label = _get(r, "label", path, str, variant)
-        noise = _get(r, "noise_std", path, (float, list), 0.0)
+        label = spec_get(r, "label", path, str, variant)
+        noise = spec_get(r, "noise_std", path, (float, list), 0.0)
         if isinstance(noise, list):
             _numbers(noise, f"{path}.noise_std", n)
         if (min(noise) if isinstance(noise, list) else noise) < 0:
             raise SpecError(f"{path}.noise_std: expected values >= 0, got {noise!r}")
-        options = dict(_get(r, "options", path, dict, {}))
-        _unknown(options, _OPTION_KEYS, f"{path}.options")
-        dropout = _get(r, "dropout", path, float, 0.0)
+        options = dict(spec_get(r, "options", path, dict, {}))
+        spec_unknown(options, _OPTION_KEYS, f"{path}.options")
+        dropout = spec_get(r, "dropout", path, float, 0.0)
         if not 0 <= dropout < 1:
             raise SpecError(f"{path}.dropout: expected a fraction in [0, 1), got {dropout}")
-        burst = _get(r, "burst", path, dict, None)
+        burst = spec_get(r, "burst", path, dict, None)
         if burst is not None:
-            _unknown(burst, ("start", "duration", "std"), f"{path}.burst")
-            burst = {k: _get(burst, k, f"{path}.burst", float) for k in
+            spec_unknown(burst, ("start", "duration", "std"), f"{path}.burst")
+            burst = {k: spec_get(burst, k, f"{path}.burst", float) for k in
                      ("start", "duration", "std")}
             if min(burst.values()) < 0:
                 raise SpecError(f"{path}.burst: expected non-negative start, duration, std")
-        run_seed = _get(r, "seed", path, int, seed)
+        run_seed = spec_get(r, "seed", path, int, seed)
         try:  # the estimator checks its options (values, and whether the variant has them)
             OnlineEstimator(poles, variant, **options)
         except (InvalidParameterError, DimensionError) as exc:

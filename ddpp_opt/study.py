@@ -23,7 +23,7 @@ import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -35,6 +35,7 @@ import tomllib
 
 from .errors import DDPPError, SpecError
 from .metrics import METRICS
+from .validate import spec_get, spec_unknown
 
 __all__ = [
     "Spec",
@@ -58,25 +59,8 @@ EXCITATIONS = ("uniform", "gaussian", "chirp", "prbs")
 
 # ------------------------------------------------------------------------------- spec parsing
 
-def _get(d: dict[str, Any], key: str, path: str, kind: Any, default: Any = ...) -> Any:
-    """``d[key]`` checked against ``kind``; SpecError names ``path.key`` on any problem."""
-    full = f"{path}.{key}" if path else key
-    if key not in d:
-        if default is ...:
-            raise SpecError(f"{full}: missing required key")
-        return default
-    value = d[key]
-    kinds = kind if isinstance(kind, tuple) else (kind,)
-    if float in kinds and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
-        names = " or ".join(k.__name__ for k in kinds)
-        raise SpecError(f"{full}: expected {names}, got {type(value).__name__} {value!r}")
-    return value
-
-
 def _matrix(d: dict[str, Any], key: str, path: str, default: Any = ...) -> np.ndarray | None:
-    value = _get(d, key, path, list, default)
+    value = spec_get(d, key, path, list, default)
     if value is None:
         return None
     try:
@@ -88,21 +72,14 @@ def _matrix(d: dict[str, Any], key: str, path: str, default: Any = ...) -> np.nd
     return arr
 
 
-def _unknown(d: dict[str, Any], allowed: Iterable[str], path: str) -> None:
-    extra = sorted(set(d) - set(allowed))
-    if extra:
-        raise SpecError(f"{path or 'spec'}: unknown key(s) {extra}; valid: "
-                        f"{', '.join(sorted(allowed))}")
-
-
 def _excitation(d: dict[str, Any], path: str) -> dict[str, Any]:
-    kind = _get(d, "kind", path, str)
+    kind = spec_get(d, "kind", path, str)
     if kind not in EXCITATIONS:
         raise SpecError(f"{path}.kind: unknown excitation {kind!r}; valid: "
                         f"{', '.join(EXCITATIONS)}")
     allowed = {"uniform": ("low", "high"), "gaussian": ("std", "mean"),
                "chirp": ("f0", "f1", "amplitude", "phase"), "prbs": ("amplitude", "order", "hold")}
-    _unknown(d, ("kind",) + allowed[kind], path)
+    spec_unknown(d, ("kind",) + allowed[kind], path)
     return dict(d)
 
 
@@ -175,77 +152,78 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
     """
     from .regression import REGISTRY, resolve
 
-    _unknown(raw, ("title", "seeds", "plant", "experiment", "window", "subsystem", "column",
+    spec_unknown(raw, ("title", "seeds", "plant", "experiment", "window", "subsystem", "column",
                    "sweep", "pairing", "description"), "")
-    title = _get(raw, "title", "", str, Path(source).stem)
-    seeds = _get(raw, "seeds", "", int, 20)
+    title = spec_get(raw, "title", "", str, Path(source).stem)
+    seeds = spec_get(raw, "seeds", "", int, 20)
     if seeds < 1:
         raise SpecError(f"seeds: expected a positive integer, got {seeds}")
-    pairing = _get(raw, "pairing", "", str, "sorted")
+    pairing = spec_get(raw, "pairing", "", str, "sorted")
     if pairing not in ("sorted", "optimal"):
         raise SpecError(f"pairing: expected 'sorted' or 'optimal', got {pairing!r}")
 
-    plant = dict(_get(raw, "plant", "", dict))
+    plant = dict(spec_get(raw, "plant", "", dict))
     if "model" in plant:
-        _unknown(plant, ("model", "preset", "h"), "plant")
-        _get(plant, "model", "plant", str)
-        _get(plant, "preset", "plant", str)
-        _get(plant, "h", "plant", float)
+        spec_unknown(plant, ("model", "preset", "h"), "plant")
+        spec_get(plant, "model", "plant", str)
+        spec_get(plant, "preset", "plant", str)
+        spec_get(plant, "h", "plant", float)
         n_states, n_inputs = None, None
     else:
-        _unknown(plant, ("A", "B", "h"), "plant")
+        spec_unknown(plant, ("A", "B", "h"), "plant")
         A, B = _matrix(plant, "A", "plant"), _matrix(plant, "B", "plant")
         assert A is not None and B is not None
         if A.ndim != 2 or A.shape[0] != A.shape[1] or B.ndim != 2 or B.shape[0] != A.shape[0]:
             raise SpecError(f"plant.B: expected A square and B with {A.shape[0]} rows, got "
                             f"shapes {A.shape} and {B.shape}")
-        plant["h"] = _get(plant, "h", "plant", float, 1.0)
+        plant["h"] = spec_get(plant, "h", "plant", float, 1.0)
         n_states, n_inputs = B.shape
 
-    exp = dict(_get(raw, "experiment", "", dict))
-    _unknown(exp, ("steps", "x0", "gain", "noise_std", "excitation"), "experiment")
-    _get(exp, "steps", "experiment", int)
+    exp = dict(spec_get(raw, "experiment", "", dict))
+    spec_unknown(exp, ("steps", "x0", "gain", "noise_std", "excitation"), "experiment")
+    spec_get(exp, "steps", "experiment", int)
     for key in ("x0", "gain", "noise_std"):
         _matrix(exp, key, "experiment", None)
-    exp["excitation"] = _excitation(_get(exp, "excitation", "experiment", dict),
+    exp["excitation"] = _excitation(spec_get(exp, "excitation", "experiment", dict),
                                     "experiment.excitation")
     gain = np.array(exp.get("gain", []), float)
     if n_states is not None and gain.size and gain.shape != (n_inputs, n_states):
         raise SpecError(f"experiment.gain: expected shape ({n_inputs}, {n_states}), got "
                         f"{gain.shape}")
 
-    window = dict(_get(raw, "window", "", dict, {}))
-    _unknown(window, ("start", "length"), "window")
+    window = dict(spec_get(raw, "window", "", dict, {}))
+    spec_unknown(window, ("start", "length"), "window")
     for key in window:
-        _get(window, key, "window", int)
+        spec_get(window, key, "window", int)
 
     subs = []
-    raw_subs = _get(raw, "subsystem", "", list, None)
+    raw_subs = spec_get(raw, "subsystem", "", list, None)
     if raw_subs is None:
-        raw_subs = [{"name": "1", "poles": _get(raw, "poles", "", list)}]
+        raw_subs = [{"name": "1", "poles": spec_get(raw, "poles", "", list)}]
     for i, s in enumerate(raw_subs):
         path = f"subsystem[{i}]"
         if not isinstance(s, dict):
             raise SpecError(f"{path}: expected a table")
-        _unknown(s, ("name", "states", "inputs", "poles", "initial_A", "initial_B"), path)
-        sub = {"name": str(_get(s, "name", path, (str, int), str(i + 1))),
-               "states": _get(s, "states", path, list, None),
-               "inputs": _get(s, "inputs", path, list, None),
-               "poles": [_pole(p, f"{path}.poles") for p in _get(s, "poles", path, list)]}
+        spec_unknown(s, ("name", "states", "inputs", "poles", "initial_A", "initial_B"), path)
+        sub = {"name": str(spec_get(s, "name", path, (str, int), str(i + 1))),
+               "states": spec_get(s, "states", path, list, None),
+               "inputs": spec_get(s, "inputs", path, list, None),
+               "poles": [_pole(p, f"{path}.poles") for p in spec_get(s, "poles", path, list)]}
         for key in ("initial_A", "initial_B"):
             arr = _matrix(s, key, path, None)
             sub[key] = None if arr is None else arr.tolist()
         subs.append(sub)
 
     columns = []
-    for i, c in enumerate(_get(raw, "column", "", list)):
+    for i, c in enumerate(spec_get(raw, "column", "", list)):
         path = f"column[{i}]"
         if not isinstance(c, dict):
             raise SpecError(f"{path}: expected a table")
-        _unknown(c, ("label", "method", "options", "prefilter", "backend", "noise", "excitation",
+        spec_unknown(c, ("label", "method", "options", "prefilter", "backend", "noise",
+                         "excitation",
                      "window", "printed"), path)
-        method = _get(c, "method", path, str)
-        options = dict(_get(c, "options", path, dict, {}))
+        method = spec_get(c, "method", path, str)
+        options = dict(spec_get(c, "options", path, dict, {}))
         if method != "initial":
             if method not in REGISTRY:
                 raise SpecError(f"{path}.method: unknown formulation {method!r}; valid: "
@@ -255,27 +233,28 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
                 form.check_backend(c.get("backend"))
             except DDPPError as exc:
                 raise SpecError(f"{path}: {exc}") from exc
-        win = dict(_get(c, "window", path, dict, {}))
-        _unknown(win, ("start", "length"), f"{path}.window")
+        win = dict(spec_get(c, "window", path, dict, {}))
+        spec_unknown(win, ("start", "length"), f"{path}.window")
         exc_ = c.get("excitation")
         columns.append(Column(
-            label=_get(c, "label", path, str, method), method=method, options=options,
-            prefilter=_get(c, "prefilter", path, int, None),
-            backend=_get(c, "backend", path, str, None), noise=_get(c, "noise", path, bool, True),
+            label=spec_get(c, "label", path, str, method), method=method, options=options,
+            prefilter=spec_get(c, "prefilter", path, int, None),
+            backend=spec_get(c, "backend", path, str, None),
+            noise=spec_get(c, "noise", path, bool, True),
             excitation=None if exc_ is None else _excitation(
-                _get(c, "excitation", path, dict), f"{path}.excitation"),
+                spec_get(c, "excitation", path, dict), f"{path}.excitation"),
             window=win, printed=_printed(c, path)))
     if not columns:
         raise SpecError("column: expected at least one [[column]]")
 
     sweep = raw.get("sweep")
     if sweep is not None:
-        _unknown(_get(raw, "sweep", "", dict), ("parameter", "values"), "sweep")
-        par = _get(sweep, "parameter", "sweep", str)
+        spec_unknown(spec_get(raw, "sweep", "", dict), ("parameter", "values"), "sweep")
+        par = spec_get(sweep, "parameter", "sweep", str)
         if par not in SWEEP_PARAMETERS:
             raise SpecError(f"sweep.parameter: unknown {par!r}; valid: "
                             f"{', '.join(SWEEP_PARAMETERS)}")
-        values = _get(sweep, "values", "sweep", list)
+        values = spec_get(sweep, "values", "sweep", list)
         if not values or not all(isinstance(v, (int, float)) for v in values):
             raise SpecError("sweep.values: expected a non-empty list of numbers")
         sweep = {"parameter": par, "values": values}
@@ -293,13 +272,13 @@ def _pole(value: Any, path: str) -> list[float]:
 
 
 def _printed(c: dict[str, Any], path: str) -> dict[str, dict[str, float]]:
-    printed = _get(c, "printed", path, dict, {})
+    printed = spec_get(c, "printed", path, dict, {})
     out = {}
     for sub, vals in printed.items():
         if not isinstance(vals, dict):
             raise SpecError(f"{path}.printed.{sub}: expected a table of metric values")
-        _unknown(vals, STUDY_METRICS, f"{path}.printed.{sub}")
-        out[str(sub)] = {k: float(_get(vals, k, f"{path}.printed.{sub}", float)) for k in vals}
+        spec_unknown(vals, STUDY_METRICS, f"{path}.printed.{sub}")
+        out[str(sub)] = {k: float(spec_get(vals, k, f"{path}.printed.{sub}", float)) for k in vals}
     return out
 
 

@@ -13,7 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DimensionError, InvalidParameterError, NonFiniteError, UncontrollableError
+from .errors import (
+    DimensionError,
+    InvalidParameterError,
+    NonFiniteError,
+    SpecError,
+    UncontrollableError,
+)
 
 __all__ = [
     "as_float",
@@ -242,3 +248,33 @@ def check_controllable(name: str, A: np.ndarray, B: np.ndarray, *, tol: float = 
                 f"{name}: the pair is not controllable; the mode at {s:.6g} cannot be moved "
                 f"(PBH: smallest singular value {sv[-1]:.3g})"
             )
+
+
+def spec_get(d: dict[str, Any], key: str, path: str, kind: Any, default: Any = ...) -> Any:
+    """``d[key]`` of a TOML specification, checked against ``kind`` (a type or tuple).
+
+    ints are accepted where floats are expected; bools are never taken for ints. A missing key
+    without ``default`` or a wrong type raises :class:`~ddpp_opt.errors.SpecError` naming
+    ``path.key``.
+    """
+    full = f"{path}.{key}" if path else key
+    if key not in d:
+        if default is ...:
+            raise SpecError(f"{full}: missing required key")
+        return default
+    value = d[key]
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if float in kinds and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+        names = " or ".join(k.__name__ for k in kinds)
+        raise SpecError(f"{full}: expected {names}, got {type(value).__name__} {value!r}")
+    return value
+
+
+def spec_unknown(d: dict[str, Any], allowed: Sequence[str], path: str) -> None:
+    """Raise :class:`~ddpp_opt.errors.SpecError` if ``d`` has keys outside ``allowed``."""
+    extra = sorted(set(d) - set(allowed))
+    if extra:
+        raise SpecError(f"{path or 'spec'}: unknown key(s) {extra}; valid: "
+                        f"{', '.join(sorted(allowed))}")
