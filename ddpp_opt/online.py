@@ -73,6 +73,7 @@ from .validate import (
     as_rng,
     as_vector,
     check_choice,
+    read_toml,
     spec_get,
     spec_unknown,
 )
@@ -944,14 +945,7 @@ def load_spec(path: str | Path) -> dict[str, Any]:
     SpecError
         Unreadable file, bad TOML, or an invalid entry (the message names the key).
     """
-    import tomllib
-
-    try:
-        raw = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise SpecError(f"spec: cannot read {path}: {exc.strerror or exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"spec: {path} is not valid TOML: {exc}") from exc
+    raw = read_toml(path)
     return parse_spec(raw, str(path))
 
 

@@ -31,11 +31,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from .errors import DDPPError, SpecError
 from .metrics import METRICS
-from .validate import spec_get, spec_unknown
+from .validate import read_toml, spec_get, spec_unknown
 
 __all__ = [
     "Spec",
@@ -133,12 +132,7 @@ def load_spec(path: str | Path) -> Spec:
     SpecError
         Unreadable file, bad TOML, or an invalid entry (the message names the key).
     """
-    try:
-        raw = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise SpecError(f"spec: cannot read {path}: {exc.strerror or exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"spec: {path} is not valid TOML: {exc}") from exc
+    raw = read_toml(path)
     return parse_spec(raw, str(path))
 
 

@@ -278,3 +278,18 @@ def spec_unknown(d: dict[str, Any], allowed: Sequence[str], path: str) -> None:
     if extra:
         raise SpecError(f"{path or 'spec'}: unknown key(s) {extra}; valid: "
                         f"{', '.join(sorted(allowed))}")
+
+
+def read_toml(path: Any) -> dict[str, Any]:
+    """Read a TOML specification; an unreadable file or bad TOML raises
+    :class:`~ddpp_opt.errors.SpecError` with one clear line."""
+    from pathlib import Path
+
+    import tomllib
+
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise SpecError(f"spec: cannot read {path}: {exc.strerror or exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"spec: {path} is not valid TOML: {exc}") from exc
