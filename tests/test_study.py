@@ -192,8 +192,11 @@ def test_chapter_2_intervals():
 
 @pytest.mark.parametrize("spec", sorted(SPECS.glob("*.toml")))
 def test_shipped_specs_parse(spec):
-    if spec.name.startswith("chapter-4"):
-        pytest.skip("online run spec (ddpp online)")
+    if spec.name.startswith("chapter-4"):  # an online-run spec (ddpp online)
+        from ddpp_opt import online
+
+        assert len(online.load_spec(spec)["runs"]) >= 3
+        return
     parsed = study.load_spec(spec)
     assert parsed.columns and parsed.subsystems
 
