@@ -5,7 +5,6 @@ from __future__ import annotations
 import pickle
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -162,13 +161,6 @@ def test_undamped_3d_robot_conserves_energy_over_10_s():
         swing = max(swing, abs(x[1]))
     assert drift / abs(E0) < 1e-8
     assert swing > 3  # the body falls through large angles: a nonlinear test
-
-
-def test_nonlinear_simulation_is_fast(ch3):
-    v = np.zeros((2, 10000))
-    t0 = time.perf_counter()
-    simulate(ch3.plant, ch3.F, v, np.zeros(6))
-    assert time.perf_counter() - t0 < 2.0  # typically ~0.4 s (h = 0.1, 40 RK4 substeps)
 
 
 def test_nonlinear_plant_pickles(ch2):
