@@ -217,8 +217,9 @@ def plot(cases: list[Case], path: Any) -> Any:
     return _save(fig, path)
 
 
-OVERHEAD_CASES = (("ls", "cvxpy", {}), ("ridge", "cvxpy", {}), ("stable_t", "cvxpy", {}),
-                  ("tls", "casadi", {}), ("eiv", "casadi", {"noise_std": [1e-3, 0, 0, 1e-4]}))
+OVERHEAD_CASES: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("ls", "cvxpy", {}), ("ridge", "cvxpy", {}), ("stable_t", "cvxpy", {}),
+    ("tls", "casadi", {}), ("eiv", "casadi", {"noise_std": [1e-3, 0, 0, 1e-4]}))
 
 
 def overhead(windows: int = 10) -> list[dict[str, Any]]:

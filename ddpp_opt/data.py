@@ -153,7 +153,7 @@ class Trajectory:
             if self.h is not None:
                 arrays["h"] = np.array(self.h)
             with open(path, "wb") as fh:
-                np.savez(fh, **arrays)
+                np.savez(fh, **arrays)  # type: ignore[arg-type]
         elif path.suffix == ".csv":
             self._save_csv(path)
         else:

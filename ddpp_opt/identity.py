@@ -185,9 +185,10 @@ def compress(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray
     W = np.vstack([Y1, Y0, U0])
     norms = np.linalg.norm(W, axis=1)
     d = np.where(norms > 0, norms, 1.0)[:, None]
-    R = np.zeros((0, W.shape[0]))
+    R: np.ndarray = np.zeros((0, W.shape[0]))
     for k in range(0, W.shape[1], COMPRESS_CHUNK):  # streaming (TSQR-like): O(N r^2), cache-sized
-        R = np.linalg.qr(np.vstack([R, (W[:, k: k + COMPRESS_CHUNK] / d).T]), mode="r")
+        R = np.asarray(np.linalg.qr(np.vstack([R, (W[:, k: k + COMPRESS_CHUNK] / d).T]),
+                                    mode="r"))
     Wc = R.T * d
     return Wc[:n], Wc[n: 2 * n], Wc[2 * n:]
 

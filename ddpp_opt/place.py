@@ -135,7 +135,7 @@ def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: So
                 T, F, A, B, W = recover(eta, problem.target)
                 if W.shape[0] > 1 and not np.allclose(W, np.eye(m), rtol=0, atol=0):
                     info["W"] = W
-        elif sol.F is not None and status.ok:
+        elif sol.F is not None and sol.A is not None and sol.B is not None and status.ok:
             F, A, B = sol.F, sol.A, sol.B
         cond_X = problem.cond_X
     except np.linalg.LinAlgError as exc:

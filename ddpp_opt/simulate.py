@@ -24,9 +24,17 @@ __all__ = ["LinearPlant", "NonlinearPlant", "Plant", "simulate"]
 class Plant(Protocol):
     """What :func:`simulate` needs from a plant."""
 
-    n: int
-    m: int
-    h: float | None
+    @property
+    def n(self) -> int:
+        """Number of states."""
+
+    @property
+    def m(self) -> int:
+        """Number of inputs."""
+
+    @property
+    def h(self) -> float | None:
+        """Sampling period [s]."""
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Advance the state by one sampling period with the input ``u`` held."""
@@ -137,9 +145,9 @@ class NonlinearPlant:
         # Preallocated numpy buffers bound to the Function (casadi.Function.buffer).
         self._x, self._u, self._out = np.zeros(self.n), np.zeros(self.m), np.zeros(self.n)
         self._buf, self._eval = self.step_function.buffer()
-        self._buf.set_arg(0, memoryview(self._x))
-        self._buf.set_arg(1, memoryview(self._u))
-        self._buf.set_res(0, memoryview(self._out))
+        self._buf.set_arg(0, memoryview(self._x))  # type: ignore[call-arg,arg-type]
+        self._buf.set_arg(1, memoryview(self._u))  # type: ignore[call-arg,arg-type]
+        self._buf.set_res(0, memoryview(self._out))  # type: ignore[call-arg,arg-type]
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Integrate one sampling period from ``x`` with ``u`` held; return the next state."""

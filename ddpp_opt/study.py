@@ -402,7 +402,7 @@ def run_unit(spec: Spec, unit: Unit) -> dict[str, Any]:
         else:
             vals["x_max"] = np.nan
         vals["solve_ms"] = solve_ms
-        cl = np.linalg.eigvals(A + B @ F) if np.isfinite(F).all() else []
+        cl: Any = np.linalg.eigvals(A + B @ F) if np.isfinite(F).all() else []
         out["subsystems"][sub["name"]] = {
             "metrics": vals, "status": status, "message": message,
             "F": np.where(np.isfinite(F), F, np.nan).tolist(),
@@ -699,7 +699,7 @@ def write_outputs(result: StudyResult, out: str | Path, figures: bool = True) ->
 
         spec = result.spec
         plant_json = json.dumps(spec.plant, sort_keys=True)
-        responses = {}
+        responses: dict[str, Any] = {}
         for c, col in enumerate(spec.columns):  # seed 0 of every distinct experiment
             exp, _ = _unit_setup(spec, Unit(c, None, 0))
             key = json.dumps(exp, sort_keys=True)

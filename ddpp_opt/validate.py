@@ -218,7 +218,7 @@ def as_rng(name: str, value: Any) -> np.random.Generator:
     if value is None or (isinstance(value, numbers.Integral) and not isinstance(value, bool)):
         if value is not None and int(value) < 0:
             raise InvalidParameterError(f"{name}: expected a non-negative seed, got {value}")
-        return np.random.default_rng(value)
+        return np.random.default_rng(None if value is None else int(value))
     raise InvalidParameterError(
         f"{name}: expected an int seed, a numpy.random.Generator or None, got {_describe(value)}"
     )

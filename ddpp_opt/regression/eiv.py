@@ -209,7 +209,7 @@ class EIV(Formulation):
         """(A0, B0) from TLS or LS on the prefiltered window (None if both fail)."""
         X0, U0 = problem.raw if problem.raw is not None else (None, None)
         pre = problem
-        if problem.prefilter is None and X0 is not None:
+        if problem.prefilter is None and X0 is not None and U0 is not None:
             n, m, N = problem.n, problem.m, U0.shape[1]
             M = min(self.init_prefilter, N - n - m + 1)
             if M > 1:

@@ -40,6 +40,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..errors import InvalidParameterError
 from ..identity import IdentityProblem, best_member
 from ..prefilter import apply_prefilter
 from ..result import Status
@@ -54,6 +55,9 @@ def excitation(problem: IdentityProblem) -> np.ndarray:
     ``v = U0 - F0 X0 P2`` with ``F0 = U0 (X0 P2)^+`` (1.2), see the module docstring."""
     if problem.V0 is not None:
         return np.asarray(problem.V0, float)
+    if problem.raw is None:
+        raise InvalidParameterError(
+            "problem: iv needs the unfiltered window (build it with IdentityProblem.from_window)")
     X0, U0 = problem.raw
     F0 = np.linalg.lstsq(X0[:, :-1].T, U0.T, rcond=None)[0].T
     return U0 - F0 @ X0[:, :-1]

@@ -182,7 +182,7 @@ class Ridge(GainBounded):
         bounds = self._bound_structure(problem)
         A, b = self._stack(problem)
         p = problem.p
-        R = np.linalg.qr(np.column_stack([A, b]), mode="r")  # 2p rows -> p, as for LS
+        R = np.asarray(np.linalg.qr(np.column_stack([A, b]), mode="r"))  # 2p rows -> p
         A, b = R[:p, :p], R[:p, p]
         scale = equilibrate(A)
         ref = None
