@@ -215,10 +215,12 @@ def _system_matrix(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targe
 
 
 def _r_factor(M: np.ndarray) -> np.ndarray:
-    """Upper-triangular R of ``M = Q R`` by LAPACK ``dgeqrf`` on the Fortran-ordered M, in
-    place: no copy of M."""
+    """Upper-triangular R of ``M = Q R``: for large M by LAPACK ``dgeqrf`` on the
+    Fortran-ordered M in place (no copy: issue 7's memory), for small M by ``numpy.linalg.qr``."""
     from scipy.linalg import lapack
 
+    if M.size < 200_000:  # small: numpy's QR has less call overhead; the copy is cheap
+        return np.asarray(np.linalg.qr(M, mode="r"))
     qr, _, _, info = lapack.dgeqrf(M, overwrite_a=True)
     if info != 0:  # pragma: no cover - LAPACK argument error
         raise np.linalg.LinAlgError(f"dgeqrf failed with info = {info}")
