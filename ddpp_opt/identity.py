@@ -404,9 +404,8 @@ class IdentityProblem:
     def XU(self) -> tuple[np.ndarray, np.ndarray]:
         """``(X, U)`` of (1.17)-(1.18), with the input-coupling columns appended when the
         target has unequal controllability indices (see the module docstring)."""
-        X, U = kron_system(self.Y1, self.Y0, self.U0, self.target.Ad, self.target.Bd)
-        C = coupling_columns(self.U0, self.target)
-        return (np.hstack([X, C]) if C.shape[1] else X), U
+        M = _system_matrix(self.Y1, self.Y0, self.U0, self.target)
+        return M[:, :-1], M[:, -1]
 
     @cached_property
     def R(self) -> np.ndarray:

@@ -29,6 +29,16 @@ def test_window_is_1_9_and_1_10(traj):
     assert U0.shape == (2, 6) and X0.shape == (3, 7)
 
 
+def test_slice_keeps_samples_aligned(traj):
+    sub = traj.slice(2, 7)
+    assert sub.K == 5 and sub.x.shape == (3, 6)
+    assert np.array_equal(sub.x, traj.x[:, 2:8]) and np.array_equal(sub.u, traj.u[:, 2:7])
+    assert np.array_equal(sub.v, traj.v[:, 2:7]) and np.array_equal(sub.x_true, traj.x_true[:, 2:8])
+    assert sub.h == traj.h and sub.state_names == traj.state_names
+    with pytest.raises(InvalidParameterError, match="stop"):
+        traj.slice(5, 5)
+
+
 def test_window_errors(traj):
     with pytest.raises(InvalidParameterError, match=r"start: expected an integer in \[0, 9\]"):
         traj.window(10)

@@ -28,6 +28,13 @@ def test_kron_system_equals_the_matrix_identity_1_12():
     TF = np.vstack([T, F])
     lhs = S1 @ TF @ Y1 + S2 @ TF @ Y0 - Bd @ U0  # (1.12) residual, n x N
     assert np.allclose(X @ eta - U, lhs.T.reshape(-1, order="F"))
+    # the problem's (X, U) (built in place, issue 7) is the same system, plus coupling columns
+    target = Target.from_poles([0.1, 0.2, 0.3], m)
+    problem = IdentityProblem(Y1, Y0, U0, target)
+    Xp, Up = problem.XU
+    X2, U2 = kron_system(Y1, Y0, U0, target.Ad, target.Bd)
+    assert np.array_equal(Xp[:, : X2.shape[1]], X2) and np.array_equal(Up, U2)
+    assert Xp.shape[1] == X2.shape[1] + problem.family_dim  # n = 3, m = 2: one coupling column
 
 
 def test_recover_1_19():
