@@ -132,12 +132,13 @@ def run(sizes: list[tuple[int, int, int]], methods: tuple[str, ...] = ("ls", "tl
                     continue
                 if progress:
                     progress(f"{method} {name} n={n} m={m} N={N}")
+                peak = _peak(fn)  # also the untimed warm-up (caches, BLAS thread pools)
                 setups, solves, eta = _measure(fn, repeats)
                 if name == "dense":
                     ref = eta
                 rel = (float(np.linalg.norm(eta - ref) / np.linalg.norm(ref)) if ref is not None
                        else float("nan"))
-                cases.append(Case(method, name, n, m, N, _q(setups), _q(solves), _peak(fn), rel))
+                cases.append(Case(method, name, n, m, N, _q(setups), _q(solves), peak, rel))
     return cases
 
 

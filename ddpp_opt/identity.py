@@ -187,8 +187,7 @@ def compress(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray
     d = np.where(norms > 0, norms, 1.0)[:, None]
     R: np.ndarray = np.zeros((0, W.shape[0]))
     for k in range(0, W.shape[1], COMPRESS_CHUNK):  # streaming (TSQR-like): O(N r^2), cache-sized
-        R = np.asarray(np.linalg.qr(np.vstack([R, (W[:, k: k + COMPRESS_CHUNK] / d).T]),
-                                    mode="r"))
+        R = _r_factor(np.vstack([R, (W[:, k: k + COMPRESS_CHUNK] / d).T]))
     Wc = R.T * d
     return Wc[:n], Wc[n: 2 * n], Wc[2 * n:]
 
@@ -215,16 +214,21 @@ def _system_matrix(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targe
 
 
 def _r_factor(M: np.ndarray) -> np.ndarray:
-    """Upper-triangular R of ``M = Q R``: for large M by LAPACK ``dgeqrf`` on the
-    Fortran-ordered M in place (no copy: issue 7's memory), for small M by ``numpy.linalg.qr``."""
+    """Upper-triangular R of ``M = Q R`` (``min(M.shape)`` rows) by LAPACK ``dgeqrf``, blocked
+    (workspace query), in place when M is Fortran-ordered (no copy: issue 7's memory).
+
+    All factorizations of the structured paths go through SciPy's LAPACK: numpy and SciPy
+    wheels load separate OpenBLAS copies, and alternating between their thread pools stalls
+    both when ``OPENBLAS_NUM_THREADS`` > 1 (measured 5x slower on 2 cores, issue 7).
+    """
     from scipy.linalg import lapack
 
-    if M.size < 200_000:  # small: numpy's QR has less call overhead; the copy is cheap
-        return np.asarray(np.linalg.qr(M, mode="r"))
-    qr, _, _, info = lapack.dgeqrf(M, overwrite_a=True)
+    rows, cols = M.shape
+    lwork = int(lapack.dgeqrf_lwork(rows, cols)[0])
+    qr, _, _, info = lapack.dgeqrf(M, lwork=max(lwork, cols, 1), overwrite_a=True)
     if info != 0:  # pragma: no cover - LAPACK argument error
         raise np.linalg.LinAlgError(f"dgeqrf failed with info = {info}")
-    return np.triu(qr[: min(M.shape)])
+    return np.triu(qr[: min(rows, cols)])
 
 
 def structured_gram(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Target
@@ -237,27 +241,35 @@ def structured_gram(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targ
     ``U^T U = trace(B_d U0 U0^T B_d^T)``, and likewise for the input-coupling columns C.
     Cost O(N (2n + m)^2) + O(p^2); the normal-equations path squares the condition number.
     """
+    from scipy.linalg import blas
+
     n, m = target.n, target.m
-    Ad, Bd = target.Ad, target.Bd
+    Bd = target.Bd
     W = np.vstack([Y1, Y0, U0])
-    Z = W @ W.T
-    G11, G10, G00 = Z[:n, :n], Z[:n, n: 2 * n], Z[n: 2 * n, n: 2 * n]
-    H1, H0, Guu = Z[:n, 2 * n:], Z[n: 2 * n, 2 * n:], Z[2 * n:, 2 * n:]
-    S1 = np.hstack([np.eye(n), np.zeros((n, m))])
-    S2 = np.hstack([-Ad, Bd])
-    XX = (np.kron(S1.T @ S1, G11) + np.kron(S1.T @ S2, G10) + np.kron(S2.T @ S1, G10.T)
-          + np.kron(S2.T @ S2, G00))
-    XU = ((S1.T @ Bd) @ H1.T + (S2.T @ Bd) @ H0.T).ravel()
-    UU = float(np.trace(Bd @ Guu @ Bd.T))
+    Z = blas.dsyrk(1.0, W)  # upper triangle of W W^T (SciPy's BLAS: see _r_factor)
+    Z = np.triu(Z) + np.triu(Z, 1).T
+    Y, H, Guu = Z[: 2 * n, : 2 * n], Z[: 2 * n, 2 * n:], Z[2 * n:, 2 * n:]
+    G = Y.reshape(2, n, 2, n).transpose(0, 2, 1, 3)  # G[s, t] = Y_s Y_t^T (1 = Y1, 0 = Y0)
+    S = np.stack([np.hstack([np.eye(n), np.zeros((n, m))]), np.hstack([-target.Ad, Bd])])
     L, Sc = coupling_bases(target)
-    if L.shape[1]:
+    p0, d = (n + m) * n, L.shape[1] * Sc.shape[1]
+    out = np.empty((p0 + d + 1, p0 + d + 1))
+    # X^T X = sum_st (S_s^T S_t) kron G_st, written into the (j, a, k, b) view of the block
+    np.einsum("sij,tik,stab->jakb", S, S, G, optimize=True,
+              out=out[:p0, :p0].reshape(n + m, n, n + m, n))
+    SB = np.einsum("sij,ik->sjk", S, Bd)  # S_s^T B_d
+    out[:p0, -1] = np.einsum("sjk,sak->ja", SB, H.reshape(2, n, m)).ravel()
+    out[-1, -1] = np.trace(Bd @ Guu @ Bd.T)
+    if d:
         BL = Bd @ L
-        XC = -(np.kron(S1.T @ BL, H1 @ Sc) + np.kron(S2.T @ BL, H0 @ Sc))
-        CC = np.kron(BL.T @ BL, Sc.T @ Guu @ Sc)
-        CU = -(BL.T @ Bd @ Guu @ Sc).ravel()
-        XX = np.block([[XX, XC], [XC.T, CC]])
-        XU = np.concatenate([XU, CU])
-    return np.block([[XX, XU[:, None]], [XU[None, :], np.array([[UU]])]])
+        SBL = np.einsum("sij,ik->sjk", S, BL)
+        HS = H.reshape(2, n, m) @ Sc
+        out[:p0, p0:-1] = -np.einsum("sjc,sae->jace", SBL, HS).reshape(p0, d)
+        out[p0:-1, p0:-1] = np.kron(BL.T @ BL, Sc.T @ Guu @ Sc)
+        out[p0:-1, -1] = -(BL.T @ Bd @ Guu @ Sc).ravel()
+        out[p0:-1, :p0] = out[:p0, p0:-1].T
+    out[-1, :-1] = out[:-1, -1]
+    return out
 
 
 def _log_cond(T: np.ndarray) -> float:
@@ -421,20 +433,19 @@ class IdentityProblem:
             big = self.n * self.N * (self.p + 1) > AUTO_COMPRESS_ENTRIES
             mode = "compressed" if big and self.N > 2 * (2 * self.n + self.m) else "dense"
         if mode == "normal":
+            from scipy.linalg import lapack
+
             G = structured_gram(self.Y1, self.Y0, self.U0, self.target)
             p = self.p
-            try:  # Cholesky of X^T X only: [X U] itself is singular for noiseless data
-                R11 = np.linalg.cholesky(G[:p, :p]).T
-            except np.linalg.LinAlgError:
-                mode = "compressed"
-            else:
-                from scipy.linalg import solve_triangular
-
-                r12 = solve_triangular(R11, G[:p, p], trans="T")
+            # Cholesky of X^T X only: [X U] itself is singular for noiseless data
+            R11, info = lapack.dpotrf(G[:p, :p], lower=0, clean=1)
+            if info == 0:
+                r12, _ = lapack.dtrtrs(R11, G[:p, p], lower=0, trans=1)
                 R = np.zeros((p + 1, p + 1))
                 R[:p, :p], R[:p, p] = R11, r12
                 R[p, p] = np.sqrt(max(G[p, p] - r12 @ r12, 0.0))
                 return R
+            mode = "compressed"  # not numerically positive definite
         blocks = (compress(self.Y1, self.Y0, self.U0) if mode == "compressed"
                   else (self.Y1, self.Y0, self.U0))
         R = _r_factor(_system_matrix(*blocks, self.target))
@@ -475,13 +486,14 @@ def solve_triangular_ls(R: np.ndarray, p: int, rcond_min: float = 1e-13) -> np.n
     """LS solution ``R[:p, :p]^-1 R[:p, p]`` from the R factor, or None when ``R[:p, :p]`` is
     too ill-conditioned (LAPACK ``dtrcon`` estimate below ``rcond_min``) for a triangular solve.
     O(p^2); the structured backends use it instead of an SVD."""
-    from scipy.linalg import lapack, solve_triangular
+    from scipy.linalg import lapack
 
-    R11 = np.ascontiguousarray(R[:p, :p])
+    R11 = np.asfortranarray(R[:p, :p])
     rcond, info = lapack.dtrcon(R11, norm="1", uplo="U", diag="N")
     if info != 0 or not rcond >= rcond_min:
         return None
-    return solve_triangular(R11, R[:p, p])
+    eta, info = lapack.dtrtrs(R11, R[:p, p], lower=0)
+    return eta if info == 0 else None
 
 
 def smallest_right_singular(R: np.ndarray, k: int = 1, iters: int = 60,
