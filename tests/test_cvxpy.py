@@ -137,9 +137,25 @@ def test_solver_crash_raises_solver_error(monkeypatch):
     def crash(self, *args, **kwargs):
         raise cp.error.SolverError("Solver 'CLARABEL' failed.")
 
+    cvxpy_.clear_cache()  # the first solve of a structure goes through Problem.solve
     monkeypatch.setattr(cp.Problem, "solve", crash)
     with pytest.raises(SolverError, match="solver: CLARABEL failed on this QP"):
         place(random_closed_loop(2, 1, 0)[3], [0.1, 0.2], backend="cvxpy")
+
+
+def test_solver_crash_on_the_direct_path_raises_solver_error(monkeypatch):
+    import clarabel
+
+    traj = random_closed_loop(2, 1, 0)[3]
+    cvxpy_.clear_cache()
+    place(traj, [0.1, 0.2], backend="cvxpy")  # compiles; the re-solves go direct
+
+    def crash(*args, **kwargs):
+        raise ValueError("bad data")
+
+    monkeypatch.setattr(clarabel, "DefaultSolver", crash)
+    with pytest.raises(SolverError, match="solver: CLARABEL failed on this QP .bad data"):
+        place(traj, [0.1, 0.2], backend="cvxpy", start=1)
 
 
 # ------------------------------------------------------------------ compiled once, re-solved
@@ -174,6 +190,55 @@ def test_every_structure_is_dpp(m, extra):
     assert {"A", "b"} <= set(entry.params)
     assert s.kind == ("sdp" if extra.get("lmi") or (m > 1 and extra.get("f_norm") == "spectral")
                       else "socp" if extra.get("f_norm") else "qp")
+
+
+def _values(s, rng, **over):
+    v = {"A": rng.standard_normal((s.rows, s.cols)), "b": rng.standard_normal(s.rows)}
+    if s.f_box or s.f_norm:
+        v["EF"] = rng.standard_normal((s.m * s.n, s.cols))
+    if s.f_box:
+        v["f_max"] = 0.3
+    if s.f_norm:
+        v["f_norm_max"] = 0.5
+    if s.lmi:
+        v["G"] = rng.standard_normal((s.n * s.n, s.cols))
+        v["g"] = np.eye(s.n).ravel()
+        v["eps"] = 0.1
+    if s.t_max:
+        v["t_max"] = 3.0
+    return {**v, **over}
+
+
+@pytest.mark.parametrize("m", [1, 2])
+@pytest.mark.parametrize("extra", [{}, {"f_box": True}, {"f_norm": "fro"},
+                                   {"f_norm": "spectral", "f_box": True}, {"lmi": True},
+                                   {"lmi": True, "t_max": True}])
+def test_direct_resolve_matches_problem_solve(m, extra, monkeypatch):
+    """The re-solve fast path (Clarabel on CVXPY's cached compiled data) gives what
+    ``Problem.solve`` gives for the same Parameter values: solution and status."""
+    s = cvxpy_.Structure(rows=2 * 12, cols=12, n=3, m=m, **extra)
+    rng = np.random.default_rng(5)
+    first, second = _values(s, rng), _values(s, rng)
+    cvxpy_.clear_cache()
+    a = cvxpy_.solve_lsq(s, first)
+    b = cvxpy_.solve_lsq(s, second)
+    assert not a.info["direct"] and b.info["direct"]  # verified after the first solve
+    entry = cvxpy_._CACHE[(s, "CLARABEL")]
+    for name, value in second.items():  # the same solver data as CVXPY builds itself
+        entry.params[name].value = value
+    entry.direct.data = entry.problem.get_problem_data("CLARABEL")[0]
+    assert entry.direct.matches(second)
+    infeasible = _values(s, rng, **({"G": np.zeros((9, 12)), "g": -np.eye(3).ravel()}
+                                    if s.lmi else {}))
+    c = cvxpy_.solve_lsq(s, infeasible)
+    monkeypatch.setattr(cvxpy_, "_try_direct", lambda entry, values: None)
+    for res, values in ((b, second), (c, infeasible)):
+        cvxpy_.clear_cache()  # a freshly compiled problem solved by Problem.solve
+        ref = cvxpy_.solve_lsq(s, values)
+        assert not ref.info["direct"] and ref.status is res.status
+        if ref.y is not None:  # same data, same solver settings: the same iterates
+            assert rel(res.y, ref.y) <= 1e-12
+    assert (c.status is Status.INFEASIBLE) == s.lmi
 
 
 def test_timings_split_setup_and_solver():

@@ -149,6 +149,100 @@ class _Compiled:
     y: Any
     params: dict[str, Any]
     lock: threading.Lock
+    direct: _Direct | None = None  # the Clarabel fast path, once verified
+    checked: bool = False  # whether the fast path was tried
+
+
+class _Direct:
+    """Clarabel called directly on the data CVXPY compiled: the re-solve fast path.
+
+    ``Problem.solve`` on a cached DPP problem still spends about 1 ms of this project's
+    machine per call in generic Python (``apply_parameters`` builds and slices SciPy sparse
+    matrices; the solving chain converts the data and inverts the solution) for a solver call
+    of about 0.2 ms. This class keeps CVXPY's compiled parameter-to-data map (the reduced
+    tensors of its ``ParamConeProg``: data = tensor @ [parameter values; 1]) with its fixed
+    sparsity pattern, and calls Clarabel with CVXPY's own cone list and settings
+    (``dims_to_solver_cones``, ``CLARABEL.parse_solver_opts``) and status map. It is used
+    only after :meth:`matches` has confirmed, for the first window, that the data equal what
+    ``Problem.get_problem_data`` produces; anything unexpected (another CVXPY version, a
+    reduction that renames parameters) leaves the standard path in place.
+    """
+
+    def __init__(self, problem: Any, y: Any, params: dict[str, Any], opts: dict[str, Any]):
+        from cvxpy.reductions.solvers.conic_solvers import clarabel_conif as conif
+
+        data = problem.get_problem_data("CLARABEL", solver_opts=opts)[0]
+        prog = data["param_prob"]
+        self.prog, self.data = prog, data
+        self.ids = {name: par.id for name, par in params.items()}
+        self.cones = conif.dims_to_solver_cones(data["dims"])
+        self.settings = conif.CLARABEL.parse_solver_opts(False, dict(opts))
+        self.status_map = conif.CLARABEL.STATUS_MAP
+        start = prog.var_id_to_col[y.id]
+        self.y = slice(start, start + y.size)
+        self.nx = prog.x.size
+        prog.reduced_A.cache()
+        self.A = prog.reduced_A.reduced_mat, *prog.reduced_A.problem_data_index
+        self.P = None
+        if prog.P is not None:
+            prog.reduced_P.cache()
+            mat, indices, indptr, shape = prog.reduced_P.reduced_mat, *prog.reduced_P.problem_data_index
+            cols = np.repeat(np.arange(shape[1]), np.diff(indptr))
+            keep = indices <= cols  # the upper triangle, as the CVXPY interface passes it
+            self.P = (mat[keep], indices[keep],
+                      np.concatenate([[0], np.cumsum(np.bincount(cols[keep],
+                                                                 minlength=shape[1]))]), shape)
+
+    def _vector(self, values: dict[str, Any]) -> np.ndarray:
+        from cvxpy.cvxcore.python import canonInterface
+
+        by_id = {self.ids[k]: np.asarray(v, dtype=float) for k, v in values.items()}
+        prog = self.prog
+        return canonInterface.get_parameter_vector(
+            prog.total_param_size, prog.param_id_to_col, prog.param_id_to_size, by_id.__getitem__)
+
+    def problem_data(self, values: dict[str, Any]) -> tuple[Any, np.ndarray, Any, np.ndarray]:
+        """``(P_upper, q, A, b)`` in Clarabel's form for the given Parameter values."""
+        import scipy.sparse as sp
+
+        vec = self._vector(values)
+        q = np.asarray(self.prog.q @ vec).ravel()[: self.nx]
+        mat, indices, indptr, shape = self.A
+        vals = mat @ vec
+        split = indptr[-2]  # the last column of the stuffed matrix is the offset b
+        A = sp.csc_array((-vals[:split], indices[:split], indptr[:-1]),
+                         shape=(shape[0], shape[1] - 1))
+        b = np.zeros(shape[0])
+        b[indices[split:]] = vals[split:]
+        if self.P is None:
+            P = sp.csc_array((self.nx, self.nx))
+        else:
+            mat, indices, indptr, shape = self.P
+            P = sp.csc_array((mat @ vec, indices, indptr), shape=shape)
+        return P, q, A, b
+
+    def matches(self, values: dict[str, Any]) -> bool:
+        """Whether :meth:`problem_data` reproduces CVXPY's own data for these values."""
+        ref = self.data  # compiled for the same values (the first window)
+        P, q, A, b = self.problem_data(values)
+        import scipy.sparse as sp
+
+        def same(a: Any, r: Any) -> bool:
+            a = a.toarray() if sp.issparse(a) else np.asarray(a)
+            r = r.toarray() if sp.issparse(r) else np.asarray(r)
+            return a.shape == r.shape and np.allclose(a, r, rtol=1e-13, atol=0)
+
+        return (same(q, ref["c"]) and same(A, ref["A"]) and same(b, ref["b"])
+                and same(P, sp.triu(ref["P"]) if "P" in ref else sp.csc_array(P.shape)))
+
+    def solve(self, values: dict[str, Any]) -> tuple[Any, float]:
+        """Clarabel's result for the given values and the seconds spent before the call."""
+        import clarabel
+
+        t0 = time.perf_counter()
+        data = self.problem_data(values)
+        t1 = time.perf_counter()
+        return clarabel.DefaultSolver(*data, self.cones, self.settings).solve(), t1 - t0
 
 
 @dataclass(frozen=True)
@@ -245,6 +339,15 @@ def _compiled(s: Structure, solver: str) -> tuple[_Compiled, bool]:
     return entry, True
 
 
+def _try_direct(entry: _Compiled, values: dict[str, Any]) -> _Direct | None:
+    """The verified fast path for ``entry`` (just solved with ``values``), or None."""
+    try:
+        direct = _Direct(entry.problem, entry.y, entry.params, SOLVER_OPTIONS["CLARABEL"])
+        return direct if direct.matches(values) else None
+    except Exception:  # noqa: BLE001 - CVXPY internals differ: keep the standard path
+        return None
+
+
 def pick_solver(solver: str | None, s: Structure) -> str:
     """The solver to use: ``solver`` if it can solve ``s``, else the first capable installed.
 
@@ -301,29 +404,47 @@ def solve_lsq(s: Structure, values: dict[str, Any], solver: str | None = None) -
     solver = pick_solver(solver, s)
     entry, built = _compiled(s, solver)
     with entry.lock:
-        for name, value in values.items():
-            entry.params[name].value = value
-        prob = entry.problem
-        t1 = time.perf_counter()
-        with warnings.catch_warnings():
-            for text in _CVXPY_NOISE:  # reported through the status (and our own warning)
-                warnings.filterwarnings("ignore", message=text)
+        direct, extra = entry.direct is not None, 0.0
+        if entry.direct is not None:  # re-solve: Clarabel on the cached compiled data
             try:
-                prob.solve(solver=solver, **SOLVER_OPTIONS[solver])
-            except cp.error.SolverError as exc:
+                result, prep = entry.direct.solve(values)
+            except Exception as exc:  # Clarabel raises plain Python errors on bad data
                 raise SolverError(
-                    f"solver: {solver} failed on this {s.kind.upper()} ({exc}); try another "
-                    f"solver= ({', '.join(installed_solvers())})") from exc
-        t2 = time.perf_counter()
-        compile_time = float(prob.compilation_time or 0.0)
-        status = STATUS_MAP.get(prob.status, Status.SOLVER_ERROR)
-        y = np.array(entry.y.value, dtype=float) if status.ok else None
-        stats = prob.solver_stats
-        info = {"solver": solver, "iterations": stats.num_iters, "solver_time": stats.solve_time,
-                "compiled": built}
-        raw = prob.status
+                    f"solver: {solver} failed on this {s.kind.upper()} ({exc}); try "
+                    f"another solver= ({', '.join(installed_solvers())})") from exc
+            t1, t2 = t0 + prep, time.perf_counter()
+            raw = entry.direct.status_map.get(str(result.status), "solver_error")
+            status = STATUS_MAP.get(raw, Status.SOLVER_ERROR)
+            y = np.array(result.x, dtype=float)[entry.direct.y] if status.ok else None
+            iterations, solver_time, compile_time = result.iterations, result.solve_time, 0.0
+        else:
+            for name, value in values.items():
+                entry.params[name].value = value
+            prob = entry.problem
+            t1 = time.perf_counter()
+            with warnings.catch_warnings():
+                for text in _CVXPY_NOISE:  # reported through the status (and our own warning)
+                    warnings.filterwarnings("ignore", message=text)
+                try:
+                    prob.solve(solver=solver, **SOLVER_OPTIONS[solver])
+                except cp.error.SolverError as exc:
+                    raise SolverError(
+                        f"solver: {solver} failed on this {s.kind.upper()} ({exc}); try "
+                        f"another solver= ({', '.join(installed_solvers())})") from exc
+            t2 = time.perf_counter()
+            compile_time = float(prob.compilation_time or 0.0)
+            raw = prob.status
+            status = STATUS_MAP.get(raw, Status.SOLVER_ERROR)
+            y = np.array(entry.y.value, dtype=float) if status.ok else None
+            iterations, solver_time = prob.solver_stats.num_iters, prob.solver_stats.solve_time
+            if solver == "CLARABEL" and status.ok and not entry.checked:
+                entry.checked = True
+                entry.direct = _try_direct(entry, values)
+                extra = time.perf_counter() - t2  # part of the first solve's setup
+        info = {"solver": solver, "iterations": iterations, "solver_time": solver_time,
+                "compiled": built, "direct": direct}
     message = {
-        Status.OPTIMAL: f"solved ({solver}, {stats.num_iters} iterations)",
+        Status.OPTIMAL: f"solved ({solver}, {iterations} iterations)",
         Status.INACCURATE: f"solved with reduced accuracy ({solver}: {raw})",
         Status.INFEASIBLE: f"the constraints cannot be met ({solver}: {raw})",
         Status.UNBOUNDED: f"the problem is unbounded ({solver}: {raw})",
@@ -332,5 +453,5 @@ def solve_lsq(s: Structure, values: dict[str, Any], solver: str | None = None) -
     if status is Status.INACCURATE:
         warnings.warn(f"{solver} reports an inaccurate solution ({raw}); check the result or "
                       f"try another solver=", InaccurateSolutionWarning, stacklevel=2)
-    return LsqResult(y, status, message, (t1 - t0) + compile_time, (t2 - t1) - compile_time,
-                     info)
+    return LsqResult(y, status, message, (t1 - t0) + compile_time + extra,
+                     (t2 - t1) - compile_time, info)
