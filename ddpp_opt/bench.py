@@ -19,6 +19,13 @@ import numpy as np
 __all__ = ["Case", "run", "acceptance", "markdown", "random_data", "blas_threads"]
 
 
+SETTLE = 0.3
+"""Seconds to wait after the dense path (numpy's OpenBLAS) before timing the structured ones
+(SciPy's OpenBLAS). OpenBLAS worker threads busy-wait for about 0.1 s after a call; with
+``OPENBLAS_NUM_THREADS=2`` on 2 cores the structured solves that follow within that window are
+2-4x slower (measured: 59, 32, 31, then 15 ms per solve at n = 20, m = 4, N = 2000)."""
+
+
 def random_data(n: int, m: int, N: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Well-conditioned closed-loop-like data: a random stable plant driven by U(-1, 1)."""
     rng = np.random.default_rng(seed)
@@ -136,6 +143,7 @@ def run(sizes: list[tuple[int, int, int]], methods: tuple[str, ...] = ("ls", "tl
                 setups, solves, eta = _measure(fn, repeats)
                 if name == "dense":
                     ref = eta
+                    time.sleep(SETTLE)  # numpy's idle BLAS threads stop spinning (see SETTLE)
                 rel = (float(np.linalg.norm(eta - ref) / np.linalg.norm(ref)) if ref is not None
                        else float("nan"))
                 cases.append(Case(method, name, n, m, N, _q(setups), _q(solves), peak, rel))

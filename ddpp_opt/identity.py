@@ -117,7 +117,7 @@ def coupling_columns(U0: np.ndarray, target: Target) -> np.ndarray:
     ``-vec(B_d L[:, a] (S[:, b]^T U0))`` in the row order of (1.17).
     """
     L, S = coupling_bases(target)
-    cols = [-np.outer(target.Bd @ L[:, a], S[:, b] @ U0).ravel()
+    cols = [-np.outer(target.Bd @ L[:, a], np.einsum("i,ik->k", S[:, b], U0)).ravel()
             for a in range(L.shape[1]) for b in range(S.shape[1])]
     return np.column_stack(cols) if cols else np.zeros((target.n * U0.shape[1], 0))
 
@@ -209,7 +209,8 @@ def _system_matrix(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targe
     view = M[:, :p0].reshape((N, n, n, n + m), order="F")
     np.einsum("sij,sak->kiaj", S, np.stack([Y1, Y0]), out=view)
     M[:, p0: p0 + d] = C
-    M[:, -1] = (target.Bd @ U0).ravel()  # (1.18): vec(U0^T Bd^T), state-major
+    # (1.18), state-major; einsum, not a BLAS call: see _r_factor on the two thread pools
+    M[:, -1] = np.einsum("ij,jk->ik", target.Bd, U0).ravel()
     return M
 
 

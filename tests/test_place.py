@@ -231,3 +231,25 @@ def test_structured_backends_agree_with_numpy(method, n, m):
         else:
             assert rel(p.eta, ref.eta) <= 1e-5, backend
             assert p.cond_T == pytest.approx(ref.cond_T, rel=1e-9), backend
+
+
+@pytest.mark.parametrize("n,m", [(4, 1), (3, 2)])
+def test_structured_tls_by_inverse_iteration_agrees(n, m, monkeypatch):
+    """Above SVD_MAX the structured TLS takes the smallest singular vectors by inverse
+    iteration; forced here on small problems, it gives the SVD's solution."""
+    from ddpp_opt.backends import numpy_
+
+    _, _, _, traj = random_closed_loop(n, m, seed=3, K=300, noise=1e-3)
+    poles = spread_poles(np.random.default_rng(9), n)
+    ref = place(traj, poles, method="tls")
+    from ddpp_opt import identity
+
+    found = []
+    iterate = identity.smallest_right_singular
+    monkeypatch.setattr(identity, "smallest_right_singular",
+                        lambda *a, **k: found.append(iterate(*a, **k)) or found[-1])
+    monkeypatch.setattr(numpy_, "SVD_MAX", 0)
+    p = place(traj, poles, method="tls", backend="structured")
+    assert len(found) == 1 and found[0] is not None  # converged: no SVD fallback
+    assert rel(p.A, ref.A) <= 1e-9 and rel(p.B, ref.B) <= 1e-9
+    assert rel(p.eta, ref.eta) <= (1e-9 if p.family_dim == 0 else 1e-5)

@@ -162,14 +162,24 @@ def ls_fast(problem: IdentityProblem) -> tuple[np.ndarray | None, str]:
     return split.eta, split.message
 
 
+SVD_MAX = 160
+"""Up to this size of R the structured TLS takes a full SVD (measured faster than inverse
+iteration's Python loop on this project's machine: 0.1 ms against 2 ms at 25, break-even near
+175)."""
+
+
 def tls_subspace_fast(problem: IdentityProblem) -> np.ndarray:
     """The d + 1 right singular vectors of R for its smallest singular values (d the family
-    dimension), by inverse iteration (:func:`~ddpp_opt.identity.smallest_right_singular`),
-    with a full SVD as fallback; the TLS subspace of (3.8)."""
+    dimension): the TLS subspace of (3.8). A full SVD for R up to ``SVD_MAX`` rows, above that
+    inverse iteration (:func:`~ddpp_opt.identity.smallest_right_singular`) with the full SVD
+    as fallback (SciPy's LAPACK, like the rest of the structured path)."""
+    from scipy.linalg import svd
+
     from ..identity import smallest_right_singular
 
     k = problem.family_dim + 1
-    W = smallest_right_singular(problem.R, k)
+    R = problem.R
+    W = smallest_right_singular(R, k) if R.shape[0] > SVD_MAX else None
     if W is None:
-        W = np.linalg.svd(problem.R)[2][-k:].T
+        W = svd(R)[2][-k:].T
     return W
