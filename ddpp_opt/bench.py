@@ -19,11 +19,12 @@ import numpy as np
 __all__ = ["Case", "run", "acceptance", "markdown", "random_data", "blas_threads"]
 
 
-SETTLE = 0.3
-"""Seconds to wait after the dense path (numpy's OpenBLAS) before timing the structured ones
-(SciPy's OpenBLAS). OpenBLAS worker threads busy-wait for about 0.1 s after a call; with
-``OPENBLAS_NUM_THREADS=2`` on 2 cores the structured solves that follow within that window are
-2-4x slower (measured: 59, 32, 31, then 15 ms per solve at n = 20, m = 4, N = 2000)."""
+WARMUP = 0.3
+"""Seconds of untimed calls before each path is timed (at least one call, which also measures
+the peak memory). On this 2-core machine with ``OPENBLAS_NUM_THREADS=2`` the first few solves
+after an idle spell or after the other BLAS library ran (numpy's and SciPy's OpenBLAS have
+separate thread pools) are 2-4x slower (measured: 54, 32, 31, then 15 ms per structured solve
+at n = 20, m = 4, N = 2000); the timings are of the steady state."""
 
 
 def random_data(n: int, m: int, N: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -87,6 +88,12 @@ def _peak(fn: Callable[[], Any]) -> float:
         tracemalloc.stop()
 
 
+def _warm(fn: Callable[[], Any], seconds: float) -> None:
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        fn()()
+
+
 def _q(v: list[float]) -> tuple[float, float, float]:
     a, b, c = np.percentile(v, [25, 50, 75])
     return float(a), float(b), float(c)
@@ -124,9 +131,10 @@ def _paths(x: np.ndarray, u: np.ndarray, method: str) -> dict[str, Callable[[], 
 
 def run(sizes: list[tuple[int, int, int]], methods: tuple[str, ...] = ("ls", "tls"),
         repeats: int = 3, dense_max_entries: float = 2.5e7,
-        progress: Callable[[str], None] | None = None) -> list[Case]:
+        progress: Callable[[str], None] | None = None, warmup: float = WARMUP) -> list[Case]:
     """Time every method x path x size; the dense path only where ``[X U]`` fits
-    ``dense_max_entries`` doubles. Returns one :class:`Case` per measurement."""
+    ``dense_max_entries`` doubles; ``warmup`` seconds of untimed calls before each (see
+    :data:`WARMUP`). Returns one :class:`Case` per measurement."""
     cases = []
     for n, m, N in sizes:
         x, u = random_data(n, m, N)
@@ -139,11 +147,11 @@ def run(sizes: list[tuple[int, int, int]], methods: tuple[str, ...] = ("ls", "tl
                     continue
                 if progress:
                     progress(f"{method} {name} n={n} m={m} N={N}")
-                peak = _peak(fn)  # also the untimed warm-up (caches, BLAS thread pools)
+                peak = _peak(fn)  # also the first untimed warm-up call (see WARMUP)
+                _warm(fn, warmup)
                 setups, solves, eta = _measure(fn, repeats)
                 if name == "dense":
                     ref = eta
-                    time.sleep(SETTLE)  # numpy's idle BLAS threads stop spinning (see SETTLE)
                 rel = (float(np.linalg.norm(eta - ref) / np.linalg.norm(ref)) if ref is not None
                        else float("nan"))
                 cases.append(Case(method, name, n, m, N, _q(setups), _q(solves), peak, rel))
@@ -254,9 +262,11 @@ def overhead(windows: int = 10) -> list[dict[str, Any]]:
     for method, backend, opts in OVERHEAD_CASES:
         cvxpy_.clear_cache()
         casadi_.clear_cache()
-        runs = [place(traj, poles, method=method, backend=backend, start=10 * i, length=400,
-                      **opts).timings for i in range(windows + 1)]
+        placed = [place(traj, poles, method=method, backend=backend, start=10 * i, length=400,
+                        **opts) for i in range(windows + 1)]
+        runs = [p.timings for p in placed]
         rows.append({"method": method, "backend": backend,
+                     "resolve_direct": bool(placed[-1].info.get("direct", False)),
                      "first_setup_ms": 1e3 * runs[0].setup, "first_solve_ms": 1e3 * runs[0].solve,
                      "resolve_setup_ms": float(np.median([1e3 * t.setup for t in runs[1:]])),
                      "resolve_solve_ms": float(np.median([1e3 * t.solve for t in runs[1:]]))})
@@ -266,9 +276,11 @@ def overhead(windows: int = 10) -> list[dict[str, Any]]:
 def overhead_markdown(rows: list[dict[str, Any]]) -> str:
     """The overhead breakdown as a Markdown table."""
     lines = ["| method | backend | first: setup ms | first: solve ms | re-solve: setup ms | "
-             "re-solve: solve ms |", "|---|---|---|---|---|---|"]
+             "re-solve: solve ms | re-solve path |", "|---|---|---|---|---|---|---|"]
     for r in rows:
+        path = ("cached data, Clarabel direct" if r["resolve_direct"]
+                else "Problem.solve (DPP)" if r["backend"] == "cvxpy" else "cached Function")
         lines.append(f"| {r['method']} | {r['backend']} | {r['first_setup_ms']:.3g} | "
                      f"{r['first_solve_ms']:.3g} | {r['resolve_setup_ms']:.3g} | "
-                     f"{r['resolve_solve_ms']:.3g} |")
+                     f"{r['resolve_solve_ms']:.3g} | {path} |")
     return "\n".join(lines) + "\n"

@@ -129,12 +129,12 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
 
     if args.quick:
         sizes = [(4, 1, 100), (4, 2, 400), (8, 2, 1000)]
-        repeats = 1
+        repeats, warmup = 1, 0.0
     else:
         sizes = ([(n, m, N) for n in (4, 8, 16, 32) for m in (1, 2, 4) for N in (100, 1000, 10000)
                   if m <= n] + [(20, 4, 2000)]
                  + [(4, 1, N) for N in (30_000, 100_000, 300_000)])  # the O(N) regime
-        repeats = args.repeats
+        repeats, warmup = args.repeats, bench.WARMUP
     show = not args.json and sys.stderr.isatty()
 
     def progress(msg: str) -> None:
@@ -142,7 +142,7 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
             sys.stderr.write(f"\r{msg:60s}")
             sys.stderr.flush()
 
-    cases = bench.run(sizes, repeats=repeats, progress=progress)
+    cases = bench.run(sizes, repeats=repeats, progress=progress, warmup=warmup)
     if show:
         sys.stderr.write("\n")
     table = bench.markdown(cases)
