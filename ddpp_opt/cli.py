@@ -258,7 +258,7 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
 
     p = sub.add_parser("bench", help="benchmark the structured solvers against dense ones")
     p.add_argument("--quick", action="store_true", help="a few small sizes (CI smoke test)")
-    p.add_argument("--repeats", type=int, default=3, help="repeats per measurement")
+    p.add_argument("--repeats", type=int, default=5, help="repeats per measurement")
     p.add_argument("--out", default=None, help="write bench.md, bench.csv, bench.png here")
     commands["bench"] = _cmd_bench
 
