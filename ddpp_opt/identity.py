@@ -49,7 +49,7 @@ __all__ = [
 
 STRUCTURES = ("auto", "dense", "compressed", "normal")
 """How :attr:`IdentityProblem.R` is computed (see there)."""
-AUTO_COMPRESS_ENTRIES = 1_000_000
+AUTO_COMPRESS_ENTRIES = 100_000
 COMPRESS_CHUNK = 4096
 
 
@@ -332,8 +332,12 @@ class IdentityProblem:
         :func:`structured_gram` (fastest, squares the condition number; falls back to
         ``"compressed"`` if the Gram matrix is not numerically positive definite); ``"auto"``
         compresses when the explicit ``[X U]`` would hold more than ``AUTO_COMPRESS_ENTRIES``
-        (10^6) entries and ``N > 2 (2n + m)``, and uses the dense path otherwise (below that size
-        the dense QR takes milliseconds and is the most accurate on noiseless data).
+        (10^5) entries and ``N > 2 (2n + m)``, and uses the dense path otherwise. Measured
+        (docs/benchmarks.md): the compressed QR is faster from about 10^4 entries and 3-30x
+        faster from 10^5 (n = 8, m = 2, N = 1000: 0.33 against 8.9 ms), but on ill-conditioned
+        noiseless data it loses up to one digit against the dense QR (pole error 1.1e-8
+        against 1.2e-9 on a random n = 8, m = 2 plant), so below 10^5 entries, where the dense
+        QR costs at most about 1.5 ms, the dense one is kept.
     raw : tuple of ndarray
         The unfiltered ``(X0, U0)`` window (for formulations with their own noise model).
     V0 : ndarray or None, shape (m, N)

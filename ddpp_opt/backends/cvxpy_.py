@@ -185,8 +185,9 @@ class _Direct:
         self.A = prog.reduced_A.reduced_mat, *prog.reduced_A.problem_data_index
         self.P = None
         if prog.P is not None:
-            prog.reduced_P.cache()
-            mat, indices, indptr, shape = prog.reduced_P.reduced_mat, *prog.reduced_P.problem_data_index
+            rP = prog.reduced_P
+            rP.cache()
+            mat, (indices, indptr, shape) = rP.reduced_mat, rP.problem_data_index
             cols = np.repeat(np.arange(shape[1]), np.diff(indptr))
             keep = indices <= cols  # the upper triangle, as the CVXPY interface passes it
             self.P = (mat[keep], indices[keep],
