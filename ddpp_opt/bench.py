@@ -7,16 +7,18 @@ absolute times, are the result). ``ddpp bench`` and ``benchmarks/bench_structure
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 import tracemalloc
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Case", "run", "acceptance", "markdown", "random_data", "blas_threads"]
+__all__ = ["Case", "GridCase", "run", "grid", "grid_markdown", "grid_plot", "grid_slopes",
+           "acceptance", "markdown", "random_data", "blas_threads"]
 
 
 WARMUP = 0.3
@@ -177,11 +179,11 @@ def markdown(cases: list[Case]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def slopes(cases: list[Case], last: int = 3) -> dict[str, float]:
+def slopes(cases: Sequence[Case | GridCase], last: int = 3) -> dict[str, float]:
     """Fitted log-log slope of total time against N per (method, path, n, m), over the
     ``last`` largest N of each group (the asymptotic regime: at small N the O(p^3) solve, not
     the O(N) data pass, dominates the structured paths)."""
-    groups: dict[str, list[Case]] = {}
+    groups: dict[str, list[Case | GridCase]] = {}
     for c in cases:
         groups.setdefault(f"{c.method}/{c.path}/n={c.n}/m={c.m}", []).append(c)
     out = {}
@@ -210,7 +212,7 @@ def acceptance(cases: list[Case]) -> dict[str, Any]:
     return out
 
 
-def plot(cases: list[Case], path: Any) -> Any:
+def plot(cases: Sequence[Case | GridCase], path: Any) -> Any:
     """Log-log plot of total time against N per path (one panel per n), fitted slopes in the
     legend."""
     from .plots import _plt, _save
@@ -231,6 +233,196 @@ def plot(cases: list[Case], path: Any) -> Any:
         ax.set_xlabel("N")
         ax.legend(fontsize=5)
     axes[0][0].set_ylabel("time [s]")
+    return _save(fig, path)
+
+
+GRID_BUDGET = 1.0
+"""Seconds per call: :func:`grid` skips a (formulation, backend) at a size where a call is
+predicted to take longer, from its nearest measured smaller size: the median call as
+``t0 (p / p0)^3 (N / N0)`` (p unknowns, N samples: a dense O(p^3) solve after an O(N) data
+pass) and the first call (building, compiling) as ``f0 (p / p0)^2``."""
+
+
+@dataclass(frozen=True)
+class GridCase:
+    """One measured (formulation, backend, size) of :func:`grid` (seconds, MB)."""
+
+    method: str
+    backend: str
+    n: int
+    m: int
+    N: int
+    setup: tuple[float, float, float]  # q25, median, q75 of Placement.timings.setup
+    solve: tuple[float, float, float]  # ... of Placement.timings.solve (the solver call)
+    first: float  # the first call (builds / compiles)
+    peak_mb: float
+    status: str
+    eta_rel: float  # against the formulation's first backend (numpy where it has one)
+    dense_ratio: float  # dense numpy lstsq time of the same size / this median total
+
+    @property
+    def path(self) -> str:
+        """The backend (the name :func:`slopes` and :func:`plot` group by)."""
+        return self.backend
+
+
+def _grid_data(n: int, m: int, N: int) -> tuple[Any, Any]:
+    from .data import Trajectory
+    from .target import Target
+
+    x, u = random_data(n, m, N)
+    x = x + 1e-3 * np.random.default_rng(1).standard_normal(x.shape)  # measurement noise
+    return Trajectory(x, u, v=u), Target.from_poles(np.linspace(-0.8, 0.8, n), m)
+
+
+def grid(sizes: list[tuple[int, int, int]], repeats: int = 3, budget: float = GRID_BUDGET,
+         dense_max_entries: float = 2.5e7, progress: Callable[[str], None] | None = None,
+         ) -> tuple[list[GridCase], list[str]]:
+    """Every formulation of the registry x each of its backends x size, through :func:`place`.
+
+    Data: :func:`random_data` (open loop, so the excitation ``v = u`` serves ``iv``) with
+    1e-3 measurement noise; ``eiv`` gets ``noise_std = 1e-3``. Sizes run in order of the
+    unknowns ``p`` and N. A size is skipped for a (formulation, backend) when its call is
+    predicted to take more than ``budget`` seconds (:data:`GRID_BUDGET`) from the nearest
+    smaller measured size (listed in the second return value). The dense numpy ``lstsq`` on the
+    explicit Kronecker system is timed for every size where it fits ``dense_max_entries``
+    doubles.
+    """
+    from .errors import DDPPError
+    from .place import place
+    from .regression import REGISTRY
+
+    cases: list[GridCase] = []
+    skipped: list[str] = []
+    seen: dict[tuple[str, str], list[tuple[int, int, float, float]]] = {}
+    dropped: dict[tuple[str, str], list[tuple[int, int]]] = {}
+    tiny, tiny_target = _grid_data(2, 1, 30)
+    for name, cls in REGISTRY.items():  # imports (CVXPY, CasADi) outside the timings
+        for backend in cls.backends:
+            place(tiny, tiny_target, method=name, backend=backend,
+                  **({"noise_std": [1e-3] * 2} if name == "eiv" else {}))
+    for n, m, N in sorted(sizes, key=lambda s: (s[0] * (s[0] + s[1]), s[2])):
+        traj, target = _grid_data(n, m, N)
+        p = n * (n + m)
+        dense = float("nan")
+        if n * N * (p + 1) <= dense_max_entries:
+            lstsq = functools.partial(_dense_lstsq, traj, target)
+            lstsq()
+            dense = float(np.median([_seconds(lstsq) for _ in range(repeats)]))
+        for name, cls in REGISTRY.items():
+            opts = {"noise_std": [1e-3] * n} if name == "eiv" else {}
+            ref = None
+            for backend in cls.backends:
+                if any(ps <= p and Ns <= N for ps, Ns in dropped.get((name, backend), [])):
+                    skipped.append(f"{name}/{backend} n={n} m={m} N={N} (a smaller size was)")
+                    continue
+                below = [c for c in seen.get((name, backend), []) if c[0] <= p and c[1] <= N]
+                p0, N0, t0, f0 = max(below, default=(p, N, 0.0, 0.0))
+                guess = max(t0 * (p / p0) ** 3 * (N / N0), f0 * (p / p0) ** 2)
+                if guess > budget:
+                    skipped.append(f"{name}/{backend} n={n} m={m} N={N} (~{guess:.3g} s)")
+                    dropped.setdefault((name, backend), []).append((p, N))
+                    continue
+                if progress:
+                    progress(f"{name} {backend} n={n} m={m} N={N}")
+
+                call = functools.partial(place, traj, target, method=name, backend=backend,
+                                         **opts)
+                try:
+                    first = _seconds(call)
+                    runs = [call() for _ in range(repeats)]
+                except DDPPError as exc:  # e.g. a solver that cannot handle the size
+                    skipped.append(f"{name}/{backend} n={n} m={m} N={N}: {exc}")
+                    continue
+                setup = [r.timings.setup for r in runs]
+                solve = [r.timings.solve for r in runs]
+                total = float(np.median([r.timings.total for r in runs]))
+                eta = runs[-1].eta
+                if ref is None and runs[-1].ok:
+                    ref = eta
+                rel = (float(np.linalg.norm(eta - ref) / np.linalg.norm(ref))
+                       if ref is not None and runs[-1].ok else float("nan"))
+                tracemalloc.start()
+                try:
+                    call()
+                    peak = tracemalloc.get_traced_memory()[1] / 1e6
+                finally:
+                    tracemalloc.stop()
+                cases.append(GridCase(name, backend, n, m, N, _q(setup), _q(solve), first, peak,
+                                      runs[-1].status.value, rel, dense / total))
+                seen.setdefault((name, backend), []).append((p, N, total, first))
+                if max(total, first) > budget:  # the prediction was low: stop growing here
+                    dropped.setdefault((name, backend), []).append((p, N))
+    return cases, skipped
+
+
+def _dense_lstsq(traj: Any, target: Any) -> np.ndarray:
+    from .identity import kron_system
+
+    X, U = kron_system(traj.x[:, 1:], traj.x[:, :-1], traj.u, target.Ad, target.Bd)
+    return np.linalg.lstsq(X, U, rcond=None)[0]
+
+
+def _seconds(fn: Callable[[], Any]) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def grid_markdown(cases: list[GridCase], skipped: list[str]) -> str:
+    """The grid as a Markdown table, then the skipped cells."""
+    lines = ["| method | backend | n | m | N | setup ms (median [q25, q75]) | "
+             "solve ms (median [q25, q75]) | first call ms | peak MB | status | "
+             "eta rel. diff | dense lstsq / this |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in cases:
+        ratio = f"{c.dense_ratio:.3g}x" if np.isfinite(c.dense_ratio) else "-"
+        lines.append(
+            f"| {c.method} | {c.backend} | {c.n} | {c.m} | {c.N} | "
+            f"{1e3 * c.setup[1]:.3g} [{1e3 * c.setup[0]:.3g}, {1e3 * c.setup[2]:.3g}] | "
+            f"{1e3 * c.solve[1]:.3g} [{1e3 * c.solve[0]:.3g}, {1e3 * c.solve[2]:.3g}] | "
+            f"{1e3 * c.first:.3g} | {c.peak_mb:.3g} | {c.status} | {c.eta_rel:.1e} | {ratio} |")
+    if skipped:
+        lines += ["", f"Skipped ({len(skipped)}: predicted over the time budget, with the "
+                  "predicted seconds per call, or refused): " + "; ".join(skipped)]
+    return "\n".join(lines) + "\n"
+
+
+def grid_slopes(cases: Sequence[GridCase]) -> dict[str, float]:
+    """Fitted log-log slope of the median total time against the unknowns ``p = n (n + m)``
+    per (formulation, backend, N), over the sizes measured (at least 3)."""
+    groups: dict[str, list[GridCase]] = {}
+    for c in cases:
+        groups.setdefault(f"{c.method}/{c.backend}/N={c.N}", []).append(c)
+    out = {}
+    for key, cs in groups.items():
+        p = np.log([c.n * (c.n + c.m) for c in cs])
+        if len(set(p)) >= 3:
+            t = np.log([c.setup[1] + c.solve[1] for c in cs])
+            out[key] = float(np.polyfit(p, t, 1)[0])
+    return out
+
+
+def grid_plot(cases: Sequence[GridCase], path: Any) -> Any:
+    """Log-log time against the unknowns p, one panel per formulation, one line per
+    (backend, N), fitted slopes (:func:`grid_slopes`) in the legend."""
+    from .plots import _plt, _save
+
+    plt = _plt()
+    methods = list(dict.fromkeys(c.method for c in cases))
+    fig, axes = plt.subplots(1, len(methods), figsize=(3.6 * len(methods), 3.6), squeeze=False)
+    fitted = grid_slopes(cases)
+    for ax, method in zip(axes[0], methods):
+        for backend, N in dict.fromkeys((c.backend, c.N) for c in cases if c.method == method):
+            cs = sorted((c for c in cases if (c.method, c.backend, c.N) == (method, backend, N)),
+                        key=lambda c: c.n * (c.n + c.m))
+            s = fitted.get(f"{method}/{backend}/N={N}")
+            ax.loglog([c.n * (c.n + c.m) for c in cs], [c.setup[1] + c.solve[1] for c in cs],
+                      "o-", ms=2, label=f"{backend} N={N}" + (f" ({s:.1f})" if s else ""))
+        ax.set_title(method)
+        ax.set_xlabel("unknowns p = n (n + m)")
+        ax.legend(fontsize=5)
+    axes[0][0].set_ylabel("time per place() [s]")
     return _save(fig, path)
 
 

@@ -129,11 +129,13 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
 
     if args.quick:
         sizes = [(4, 1, 100), (4, 2, 400), (8, 2, 1000)]
+        grid_sizes = [(4, 1, 100), (4, 2, 400)]
         repeats, warmup = 1, 0.0
-    else:
-        sizes = ([(n, m, N) for n in (4, 8, 16, 32) for m in (1, 2, 4) for N in (100, 1000, 10000)
-                  if m <= n] + [(20, 4, 2000)]
-                 + [(4, 1, N) for N in (30_000, 100_000, 300_000)])  # the O(N) regime
+    else:  # the issue-7 reference size and the O(N) regime; the grid covers n x m x N
+        sizes = [(20, 4, 2000)] + [(4, 1, N) for N in (1000, 3000, 10_000, 30_000, 100_000,
+                                                         300_000)]
+        grid_sizes = [(n, m, N) for n in (4, 8, 16, 32) for m in (1, 2, 4)
+                      for N in (100, 1000, 10_000) if m <= n]
         repeats, warmup = args.repeats, bench.WARMUP
     show = not args.json and sys.stderr.isatty()
 
@@ -148,10 +150,15 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
     table = bench.markdown(cases)
     slopes = bench.slopes(cases)
     acc = bench.acceptance(cases)
+    grid, skipped = bench.grid(grid_sizes, repeats=min(repeats, 3), progress=progress)
+    if show:
+        sys.stderr.write("\n")
     progress("overhead breakdown (CVXPY, CasADi)")
     over = bench.overhead(windows=2 if args.quick else 10)
     if show:
         sys.stderr.write("\n")
+    grid_table = bench.grid_markdown(grid, skipped)
+    grid_slopes = bench.grid_slopes(grid)
     table += "\n" + bench.overhead_markdown(over)
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -159,21 +166,32 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
         import dataclasses
 
         out.mkdir(parents=True, exist_ok=True)
-        (out / "bench.md").write_text(f"{bench.blas_threads()}\n\n{table}")
-        with open(out / "bench.csv", "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow([f.name for f in dataclasses.fields(bench.Case)])
-            for c in cases:
-                w.writerow([getattr(c, f.name) for f in dataclasses.fields(bench.Case)])
+        (out / "bench.md").write_text(
+            f"{bench.blas_threads()}\n\n{table}\nlog-log slopes: {slopes}\n\n"
+            f"## Every formulation x backend\n\n{grid_table}\nlog-log slopes against p: "
+            f"{grid_slopes}\n")
+        for name, rows, kind in (("bench.csv", cases, bench.Case),
+                                 ("grid.csv", grid, bench.GridCase)):
+            with open(out / name, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow([f.name for f in dataclasses.fields(kind)])
+                for c in rows:
+                    w.writerow([getattr(c, f.name) for f in dataclasses.fields(kind)])
         bench.plot(cases, out / "bench.png")
+        bench.grid_plot(grid, out / "grid.png")
     if not args.json:
         print(bench.blas_threads())
         print(table)
         print("log-log slope of time vs N:", {k: round(v, 2) for k, v in slopes.items()})
         if acc:
             print("n=20, m=4, N=2000:", acc)
+        print("\n" + grid_table)
+        print("log-log slope of time vs unknowns p:",
+              {k: round(v, 2) for k, v in grid_slopes.items()})
     return {"blas": bench.blas_threads(), "cases": [c.__dict__ for c in cases],
-            "slopes": slopes, "acceptance": acc, "overhead": over}
+            "slopes": slopes, "acceptance": acc, "overhead": over,
+            "grid": [c.__dict__ for c in grid], "grid_skipped": skipped,
+            "grid_slopes": grid_slopes}
 
 
 def _cmd_online(args: argparse.Namespace) -> dict[str, Any]:

@@ -459,15 +459,17 @@ class IdentityProblem:
         return R
 
     @cached_property
-    def svd(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """SVD ``(U, s, Vt)`` of ``R[:p, :p]``: the singular values and right singular
-        vectors of X (1.17)."""
-        return np.linalg.svd(self.R[: self.p, : self.p])
+    def singular_values(self) -> np.ndarray:
+        """Singular values of ``R[:p, :p]``, i.e. of X (1.17), descending (SciPy's LAPACK,
+        no singular vectors: a third of the cost of a full SVD)."""
+        from scipy.linalg import svdvals
+
+        return np.asarray(svdvals(self.R[: self.p, : self.p]))
 
     @cached_property
     def cond_X(self) -> float:
         """``sigma_1 / sigma_{p-d}`` of X: its conditioning off the solution family."""
-        s = self.svd[1]
+        s = self.singular_values
         small = s[self.p - self.family_dim - 1]
         return float(s[0] / small) if small > 0 else np.inf
 

@@ -20,6 +20,16 @@ def test_bench_quick_json(capsys, tmp_path):
             assert c["eta_rel"] <= 1e-7, c
     assert (tmp_path / "bench.csv").exists() and (tmp_path / "bench.md").exists()
     assert (tmp_path / "bench.png").read_bytes()[:4] == b"\x89PNG"
+    from ddpp_opt.regression import REGISTRY
+
+    grid = d["grid"]  # every formulation x backend at the quick sizes, the backends agreeing
+    assert {(c["method"], c["backend"]) for c in grid} == {
+        (name, b) for name, cls in REGISTRY.items() for b in cls.backends}
+    for c in grid:
+        assert c["status"] == "optimal", c
+        if c["method"] in ("ls", "tls", "ridge"):  # same problem on every backend
+            assert c["eta_rel"] <= 1e-7, c
+    assert (tmp_path / "grid.csv").exists() and (tmp_path / "grid.png").exists()
     over = {(r["method"], r["backend"]): r for r in d["overhead"]}
     assert set(over) == {("ls", "cvxpy"), ("ridge", "cvxpy"), ("stable_t", "cvxpy"),
                          ("tls", "casadi"), ("eiv", "casadi")}

@@ -57,7 +57,7 @@ def test_family_dimension_r_times_m_minus_r(n, m, d):
     assert family_dim(t) == d
     # and the regression matrix of exact data has exactly that null space
     _A, _B, _, traj = random_closed_loop(n, m, seed=1)
-    s = IdentityProblem.from_window(*traj.window(), t).svd[1]
+    s = IdentityProblem.from_window(*traj.window(), t).singular_values
     assert np.sum(s < 1e-10 * s[0]) == d
 
 

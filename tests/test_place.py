@@ -94,7 +94,7 @@ def test_mimo_family_reported_and_well_conditioned():
     p = place(traj, [0.2, 0.5, 0.7])
     assert p.family_dim == 1 and p.ok
     problem = ddpp_opt.IdentityProblem.from_window(*traj.window(), p.target)
-    null = problem.svd[2][-1]
+    null = np.linalg.svd(problem.R[: problem.p, : problem.p])[2][-1]
     for t in (-1.0, 0.5, 2.0):  # other members: same model, worse conditioning
         T, F, Ai, Bi, _ = ddpp_opt.identity.recover(p.eta + t * null, p.target)
         assert rel(Ai, A) <= 1e-8 and rel(Bi, B) <= 1e-8
