@@ -299,8 +299,8 @@ def grid(sizes: list[tuple[int, int, int]], repeats: int = 3, budget: float = GR
     tiny, tiny_target = _grid_data(2, 1, 30)
     for name, cls in REGISTRY.items():  # imports (CVXPY, CasADi) outside the timings
         for backend in cls.backends:
-            place(tiny, tiny_target, method=name, backend=backend,
-                  **({"noise_std": [1e-3] * 2} if name == "eiv" else {}))
+            extra: dict[str, Any] = {"noise_std": [1e-3] * 2} if name == "eiv" else {}
+            place(tiny, tiny_target, method=name, backend=backend, **extra)
     for n, m, N in sorted(sizes, key=lambda s: (s[0] * (s[0] + s[1]), s[2])):
         traj, target = _grid_data(n, m, N)
         p = n * (n + m)
@@ -310,7 +310,7 @@ def grid(sizes: list[tuple[int, int, int]], repeats: int = 3, budget: float = GR
             lstsq()
             dense = float(np.median([_seconds(lstsq) for _ in range(repeats)]))
         for name, cls in REGISTRY.items():
-            opts = {"noise_std": [1e-3] * n} if name == "eiv" else {}
+            opts: dict[str, Any] = {"noise_std": [1e-3] * n} if name == "eiv" else {}
             ref = None
             for backend in cls.backends:
                 if any(ps <= p and Ns <= N for ps, Ns in dropped.get((name, backend), [])):

@@ -300,7 +300,7 @@ class OnlineEstimator:
                     f"{', '.join(allowed) or 'none; the window is square, N = n + m'})")
         self.target, self.variant, self.n, self.m = tgt, variant, n, m
         self._kind, self._tls = kind, method == "tls"
-        N = {"algorithm1": n + m, "forgetting": 0}.get(kind) if kind != "window" else \
+        N = {"algorithm1": n + m, "forgetting": 0}[kind] if kind != "window" else \
             as_int("window", 200 if window is None else window, lo=n + m)
         self.window = N if kind != "forgetting" else None
         self.prefilter = None if prefilter is None else as_int("prefilter", prefilter, lo=1)
@@ -366,8 +366,8 @@ class OnlineEstimator:
         self._gate_count = 0
         self._gate_run = 0  # outliers in a row
         self._w: np.ndarray | None = None  # TLS warm start
-        self._R = None  # R factor of [X U] (upper triangle of a dgeqrf result)
-        self._Rh = None  # R factor of the history data
+        self._R: np.ndarray | None = None  # R factor of [X U] (upper triangle of dgeqrf)
+        self._Rh: np.ndarray | None = None  # R factor of the history data
         for a in (self._ring, self._stack, self._hstack):
             a[:] = 0.0
 
@@ -418,10 +418,12 @@ class OnlineEstimator:
             self._history_add(z)
         reason, cond, F, A, B = self._solve() if self._push(z) else \
             ("warmup", math.nan, None, None, None)
-        if reason == "updated" and self.check != "none" and not self._stable(F):
-            reason = "unstable"
         if reason == "updated":
-            self.F, self.A, self.B = _frozen(F), _frozen(A), _frozen(B)
+            assert F is not None and A is not None and B is not None  # an update has all three
+            if self.check != "none" and not self._stable(F):
+                reason = "unstable"
+            else:
+                self.F, self.A, self.B = _frozen(F), _frozen(A), _frozen(B)
         return self._finish(xk, x_ok, uk, reason, cond, k)
 
     def _finish(self, xk: np.ndarray, x_ok: bool, uk: np.ndarray | None, reason: str,
@@ -454,6 +456,7 @@ class OnlineEstimator:
         (the plant changed). Plain floats: faster than numpy calls for a few channels."""
         e2 = [v * v for v in (xk - self._predict(z)).tolist()]
         s2 = self._gate_s2
+        assert self.gate is not None  # called only with the gate on
         g2 = self.gate * self.gate
         restart = self._gate_count == 0 or self._gate_run >= _GATE_PATIENCE
         if not restart and self._gate_count >= _GATE_MIN:
@@ -550,6 +553,7 @@ class OnlineEstimator:
                                        out=self._Rz[:r])
                 ZL = np.matmul(rows, self._L, out=self._ZL[:r])  # stacked rows (R_z) L_i
                 self._R = lapack.dgeqrf(ZL.reshape(-1, p + 1))[0]  # same R as [X U]
+            assert self._R is not None  # set by the branches above
             R = self._R[: p + 1]
             rcond = lapack.dtrcon(R[:p, :p], norm="1")[0]
             verdict = self._verdict(rcond)
@@ -580,7 +584,7 @@ class OnlineEstimator:
         (``V22 ~ 0``)."""
         p = self._p
         cold = self._w is None
-        w = np.append(eta_ls, -1.0) if cold else self._w
+        w = np.append(eta_ls, -1.0) if self._w is None else self._w
         w = w / math.sqrt(float(w @ w))
         for _ in range(50 if cold else _TLS_WARM_ITERATIONS):
             y = lapack.dtrtrs(R, lapack.dtrtrs(R, w, trans=1)[0])[0]
@@ -631,6 +635,7 @@ class OnlineEstimator:
             return np.vstack([self.A.T, self.B.T]) if self._has_model() else None
         if self.check != "history" or self._hist_count < n + m:
             return None
+        assert self._Rh is not None  # history rows were added (count >= n + m)
         R11 = self._Rh[: n + m, : n + m]
         if not lapack.dtrcon(R11, norm="1")[0] > (n + m) * _EPS:
             return None
