@@ -179,11 +179,11 @@ def markdown(cases: list[Case]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def slopes(cases: Sequence[Case | GridCase], last: int = 3) -> dict[str, float]:
+def slopes(cases: list[Case], last: int = 3) -> dict[str, float]:
     """Fitted log-log slope of total time against N per (method, path, n, m), over the
     ``last`` largest N of each group (the asymptotic regime: at small N the O(p^3) solve, not
     the O(N) data pass, dominates the structured paths)."""
-    groups: dict[str, list[Case | GridCase]] = {}
+    groups: dict[str, list[Case]] = {}
     for c in cases:
         groups.setdefault(f"{c.method}/{c.path}/n={c.n}/m={c.m}", []).append(c)
     out = {}
@@ -212,7 +212,7 @@ def acceptance(cases: list[Case]) -> dict[str, Any]:
     return out
 
 
-def plot(cases: Sequence[Case | GridCase], path: Any) -> Any:
+def plot(cases: list[Case], path: Any) -> Any:
     """Log-log plot of total time against N per path (one panel per n), fitted slopes in the
     legend."""
     from .plots import _plt, _save
@@ -257,13 +257,8 @@ class GridCase:
     first: float  # the first call (builds / compiles)
     peak_mb: float
     status: str
-    eta_rel: float  # against the formulation's first backend (numpy where it has one)
+    eta_rel: float  # against the first backend of the formulation measured at this size
     dense_ratio: float  # dense numpy lstsq time of the same size / this median total
-
-    @property
-    def path(self) -> str:
-        """The backend (the name :func:`slopes` and :func:`plot` group by)."""
-        return self.backend
 
 
 def _grid_data(n: int, m: int, N: int) -> tuple[Any, Any]:
@@ -314,7 +309,7 @@ def grid(sizes: list[tuple[int, int, int]], repeats: int = 3, budget: float = GR
             ref = None
             for backend in cls.backends:
                 if any(ps <= p and Ns <= N for ps, Ns in dropped.get((name, backend), [])):
-                    skipped.append(f"{name}/{backend} n={n} m={m} N={N} (a smaller size was)")
+                    skipped.append(f"{name}/{backend} n={n} m={m} N={N} (a smaller size skipped)")
                     continue
                 below = [c for c in seen.get((name, backend), []) if c[0] <= p and c[1] <= N]
                 p0, N0, t0, f0 = max(below, default=(p, N, 0.0, 0.0))
