@@ -175,6 +175,7 @@ class _Direct:
         prog = data["param_prob"]
         self.prog, self.data = prog, data
         self.ids = {name: par.id for name, par in params.items()}
+        self.params = {par.id: par for par in params.values()}
         self.cones = conif.dims_to_solver_cones(data["dims"])
         self.settings = conif.CLARABEL.parse_solver_opts(False, dict(opts))
         self.status_map = conif.CLARABEL.STATUS_MAP
@@ -198,9 +199,13 @@ class _Direct:
         from cvxpy.cvxcore.python import canonInterface
 
         by_id = {self.ids[k]: np.asarray(v, dtype=float) for k, v in values.items()}
+
+        def value(pid: int) -> np.ndarray:  # not given: the Parameter's value, as Problem.solve
+            return by_id[pid] if pid in by_id else np.asarray(self.params[pid].value, float)
+
         prog = self.prog
         return canonInterface.get_parameter_vector(
-            prog.total_param_size, prog.param_id_to_col, prog.param_id_to_size, by_id.__getitem__)
+            prog.total_param_size, prog.param_id_to_col, prog.param_id_to_size, value)
 
     def problem_data(self, values: dict[str, Any]) -> tuple[Any, np.ndarray, Any, np.ndarray]:
         """``(P_upper, q, A, b)`` in Clarabel's form for the given Parameter values."""
