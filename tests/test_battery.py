@@ -1,0 +1,270 @@
+"""Tests of the real-plant battery (ddpp_opt/battery.py, issue 11 deliverable 7)."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from ddpp_opt import battery as bt
+from ddpp_opt.errors import SpecError
+
+CONTINUOUS = [name for name in bt.PLANTS if name != "random-6x2"]
+
+# Plants where noiseless ls does NOT place the poles (library limitations, reported, not hidden):
+KNOWN_NOISELESS_FAILURES = {
+    # x3 is driven by u1 alone: controllability indices (1, 3), the block-companion target has
+    # (2, 2), so the identity has no exact solution; ls returns status "degenerate".
+    "scipy-car": "controllability indices (1, 3) differ from the target's (2, 2)",
+    # n = 11, m = 10, nearly repeated target poles: pole error 6.5e-2 with status "optimal".
+    "scipy-big-11x10": "noiseless ls misses a pole by 6.5e-2 with status optimal",
+}
+
+
+def _spec(**over: object) -> dict:
+    spec = {"title": "tiny", "seeds": 2, "plants": ["batch-reactor", "light-modes"],
+            "conditions": ["meas-1e-3", "bias-1e-2"],
+            "methods": [{"label": "ls", "method": "ls"}, {"label": "tls", "method": "tls"}]}
+    spec.update(over)
+    return spec
+
+
+@pytest.mark.parametrize("name", CONTINUOUS)
+def test_discretization_matches_expm(name: str) -> None:
+    # hand check: ZOH = expm([[A, B], [0, 0]] h); the continuous model is the catalogue's
+    build, continuous, h, _ = bt._CATALOGUE[name]
+    A, B = build()
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = scipy.linalg.expm(M * h)
+    p = bt.make_plant(name)
+    assert p.h == h
+    np.testing.assert_allclose(p.A, E[:n, :n], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(p.B, E[:n, n:], rtol=1e-9, atol=1e-12)
+
+
+def test_batch_reactor_is_knv_example() -> None:
+    A, B = bt._CATALOGUE["batch-reactor"][0]()
+    assert A.shape == (4, 4) and B.shape == (4, 2)
+    assert A[0, 0] == 1.380 and B[1, 0] == 5.679 and B[2, 1] == -3.146 and B[3, 0] == 1.136
+    Bs = bt._CATALOGUE["scipy-real"][0]()[1]
+    assert Bs[0, 1] == 5.679 and Bs[3, 0] == -3.146  # scipy's row-major reading
+    assert bt.make_plant("batch-reactor-15").window == 15
+    assert bt.make_plant("batch-reactor").window == 240
+
+
+def test_random_plant_spectral_radius_and_seed() -> None:
+    p = bt.make_plant("random-6x2")
+    assert (p.n, p.m) == (6, 2)
+    assert abs(np.max(np.abs(np.linalg.eigvals(p.A))) - 1.05) < 1e-12
+    np.testing.assert_array_equal(p.A, bt.make_plant("random-6x2").A)
+    assert not np.allclose(p.A, bt.make_plant("random-6x2", seed=1).A)
+
+
+@pytest.mark.parametrize("name", bt.PLANTS)
+def test_initial_gain_is_dlqr_and_stabilizes(name: str) -> None:
+    import control
+
+    p = bt.make_plant(name)
+    K, _, _ = control.dlqr(p.A, p.B, np.eye(p.n), np.eye(p.m))
+    np.testing.assert_allclose(p.F0, -K, rtol=1e-6, atol=1e-9)  # F = -K
+    assert np.max(np.abs(np.linalg.eigvals(p.A + p.B @ p.F0))) < 1
+    assert np.max(np.abs(p.poles)) < 1
+    poles = np.sort_complex(p.poles)
+    np.testing.assert_allclose(poles, np.sort_complex(np.conj(poles)), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", bt.PLANTS)
+def test_noiseless_ls_places_true_poles(name: str) -> None:
+    if name in KNOWN_NOISELESS_FAILURES:
+        pytest.xfail(KNOWN_NOISELESS_FAILURES[name])
+    case = bt.make_case(bt.make_plant(name), bt.CONDITIONS["none"], 0)
+    row = bt._place_row(case, "ls", {"method": "ls"}, 0.1, 0.02)
+    assert row["status"] == "optimal", row["message"]
+    assert row["pole_error"] < 1e-7
+
+
+@pytest.mark.parametrize("name", sorted(KNOWN_NOISELESS_FAILURES))
+def test_known_noiseless_failures_still_fail(name: str) -> None:
+    # strict record of the limitations above: when the library fixes one, move it out
+    case = bt.make_case(bt.make_plant(name), bt.CONDITIONS["none"], 0)
+    row = bt._place_row(case, "ls", {"method": "ls"}, 0.1, 0.02)
+    assert not (row["status"] == "optimal" and row["pole_error"] < 1e-7)
+
+
+def test_units_condition_keeps_the_physics() -> None:
+    plant = bt.make_plant("batch-reactor")
+    phys = bt.make_case(plant, bt.CONDITIONS["none"], 4)
+    rec = bt.make_case(plant, bt.CONDITIONS["units"], 4)
+    S = np.diag([1e-6, 1, 1, 1e3])
+    np.testing.assert_allclose(rec.traj.x, S @ phys.traj.x, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(rec.traj.u, phys.traj.u, rtol=1e-12, atol=1e-14)
+    # the recorded-units truth has the same closed-loop poles for the same physical gain
+    lam = np.linalg.eigvals(rec.A + rec.B @ rec.F0)
+    err, _ = bt.evaluate_gain(plant.A, plant.B, plant.F0, lam)
+    assert err < 1e-9
+    np.testing.assert_allclose(rec.traj.x[:, 1:], rec.A @ rec.traj.x[:, :-1] + rec.B @ rec.traj.u,
+                               rtol=1e-9, atol=1e-9 * np.abs(rec.traj.x).max())
+
+
+def test_noiseless_case_obeys_the_model_and_feedback() -> None:
+    case = bt.make_case(bt.make_plant("cartpole-fast"), bt.CONDITIONS["none"], 1)
+    x, u, v = case.traj.x, case.traj.u, case.traj.v
+    np.testing.assert_allclose(x[:, 1:], case.A @ x[:, :-1] + case.B @ u, atol=1e-12)
+    np.testing.assert_allclose(u, case.F0 @ x[:, :-1] + v, atol=1e-12)
+    assert case.traj.K == 240 and np.abs(v).max() <= 1.0
+
+
+@pytest.mark.parametrize("level", [1e-3, 1e-2])
+def test_measurement_noise_level(level: float) -> None:
+    plant = bt.make_plant("two-mass-spring", window=4000)
+    clean = bt.make_case(plant, bt.CONDITIONS["none"], 2)
+    rms = np.sqrt(np.mean(clean.traj.x ** 2, axis=1))
+    case = bt.make_case(plant, bt.Condition("m", meas=level), 2)
+    e = case.traj.x - case.traj.x_true
+    np.testing.assert_allclose(np.std(e, axis=1), level * rms, rtol=0.1)
+    np.testing.assert_allclose(case.meas_std, level * rms, rtol=1e-2)
+    assert case.true_noise_std == tuple(case.meas_std)
+    # feedback from the MEASURED state
+    np.testing.assert_allclose(case.traj.u, case.F0 @ case.traj.x[:, :-1] + case.traj.v,
+                               atol=1e-12)
+
+
+def test_process_noise_and_bias_levels() -> None:
+    plant = bt.make_plant("light-modes", window=4000)
+    clean = bt.make_case(plant, bt.CONDITIONS["none"], 0)
+    rms = np.sqrt(np.mean(clean.traj.x ** 2, axis=1))
+    proc = bt.make_case(plant, bt.CONDITIONS["proc-1e-3"], 0)
+    xt = proc.traj.x_true
+    w = xt[:, 1:] - proc.A @ xt[:, :-1] - proc.B @ proc.traj.u
+    np.testing.assert_allclose(np.std(w, axis=1), 1e-3 * rms, rtol=0.1)
+    np.testing.assert_array_equal(proc.traj.x, xt)  # no measurement noise
+    assert proc.true_noise_std == tuple(proc.proc_std)
+    bias = bt.make_case(plant, bt.CONDITIONS["bias-1e-2"], 0)
+    d = bias.traj.x - bias.traj.x_true
+    np.testing.assert_allclose(np.abs(d.mean(axis=1)), 1e-2 * rms, rtol=0.1)
+    np.testing.assert_allclose(d.std(axis=1), 1e-4 * rms, rtol=0.1)
+
+
+def test_pole_error_matches_brute_force() -> None:
+    rng = np.random.default_rng(7)
+    A = rng.standard_normal((4, 4))
+    B = rng.standard_normal((4, 2))
+    F = rng.standard_normal((2, 4))
+    poles = np.array([0.5, 0.2 + 0.3j, 0.2 - 0.3j, -0.4])
+    lam = np.linalg.eigvals(A + B @ F)
+    brute = min(max(abs(lam[i] - poles[j]) for i, j in enumerate(perm))
+                for perm in itertools.permutations(range(4)))
+    err, rho = bt.evaluate_gain(A, B, F, poles)
+    assert err == pytest.approx(brute, rel=1e-12)
+    assert rho == pytest.approx(np.max(np.abs(lam)))
+    assert bt.evaluate_gain(A, B, np.full((2, 4), np.nan), poles) == (np.inf, np.inf)
+
+
+def test_rows_reproducible_and_flags() -> None:
+    spec = _spec(seeds=1)
+    a = bt.run_battery(spec, seeds=[3])
+    b = bt.run_battery(spec, seeds=[3])
+    c = bt.run_battery(spec, seeds=[4])
+    drop = ("seconds",)
+    assert [{k: v for k, v in r.items() if k not in drop} for r in a] == \
+           [{k: v for k, v in r.items() if k not in drop} for r in b]
+    assert [r["pole_error"] for r in a] != [r["pole_error"] for r in c]
+    assert len(a) == 2 * 2 * 2
+    for r in a:
+        assert r["bad"] == (not (r["rho"] < 1 and r["pole_error"] <= 0.1))
+        assert r["good"] == (r["pole_error"] <= 0.02)
+
+
+def test_summarize_counts() -> None:
+    rows = [
+        {"plant": "p", "condition": "c", "seed": 0, "method": "ls", "status": "optimal",
+         "pole_error": 0.5, "bad": True, "good": False},
+        {"plant": "p", "condition": "c", "seed": 1, "method": "ls", "status": "suspect",
+         "pole_error": 0.3, "bad": True, "good": False},
+        {"plant": "p", "condition": "c", "seed": 0, "method": "tls", "status": "optimal",
+         "pole_error": 0.01, "bad": False, "good": True},
+        {"plant": "p", "condition": "c", "seed": 0, "method": "two-step", "status": "optimal",
+         "pole_error": 0.004, "bad": False, "good": True},
+        {"plant": "p", "condition": "c", "seed": 0, "method": "auto", "status": "optimal",
+         "pole_error": 0.005, "bad": False, "good": True},
+        {"plant": "p", "condition": "c", "seed": 0, "method": "eiv-true", "status": "optimal",
+         "pole_error": 0.002, "bad": False, "good": True},
+    ]
+    s = bt.summarize(rows)
+    v = s["verdict"]
+    assert (v["bad"], v["bad_flagged"], v["bad_optimal"], v["good"], v["good_flagged"]) == \
+           (2, 1, 1, 1, 0)
+    assert v["hit_rate"] == 0.5 and v["false_alarm_rate"] == 0.0
+    cell = next(c for c in s["cells"] if c["method"] == "ls")
+    assert cell["median_pole_error"] == pytest.approx(0.4) and cell["bad_optimal"] == 1
+    a = s["auto"]["cells"][0]
+    assert a["ratio_best"] == pytest.approx(0.005 / 0.004)
+    assert a["ratio_eiv"] == pytest.approx(2.5)
+    assert s["auto"]["within_1.25_best"] == 1 and s["auto"]["worse_2x_eiv"] == 1
+    assert "| p | c |" in bt.markdown(s)
+
+
+def test_noise_std_true_is_passed_to_eiv(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen = []
+
+    def fake_place(traj, poles, **kw):  # noqa: ANN001, ANN003, ANN202
+        seen.append(kw)
+        raise bt.DDPPError("boom")
+
+    import sys
+
+    monkeypatch.setattr(sys.modules["ddpp_opt.place"], "place", fake_place)
+    case = bt.make_case(bt.make_plant("batch-reactor"), bt.CONDITIONS["meas-1e-3"], 0)
+    row = bt._place_row(case, "eiv-true", {"method": "eiv", "noise_std": "true"}, 0.1, 0.02)
+    assert seen[0]["noise_std"] == case.true_noise_std
+    assert row["status"] == "error" and "boom" in row["message"] and row["bad"]
+    clean = bt.make_case(bt.make_plant("batch-reactor"), bt.CONDITIONS["none"], 0)
+    bt._place_row(clean, "eiv-true", {"method": "eiv", "noise_std": "true"}, 0.1, 0.02)
+    assert "noise_std" not in seen[1]
+
+
+def test_shipped_spec_loads() -> None:
+    spec = bt.load_spec("formulations/real-plants.toml")
+    assert len(spec.seeds) == 5
+    assert {p.name for p in spec.plants} >= {"batch-reactor", "batch-reactor-15", "cartpole-fast",
+                                            "two-mass-spring", "light-modes", "random-6x2"}
+    assert spec.methods["eiv-true"] == {"method": "eiv", "noise_std": "true"}
+    assert spec.verdict_labels == ("ls", "tls")
+    n_rows = len(spec.plants) * len(spec.conditions) * len(spec.seeds)
+    assert n_rows * len(spec.verdict_labels) >= 200
+
+
+@pytest.mark.parametrize("over, key", [
+    ({"colour": 1}, "colour"),
+    ({"plants": ["nope"]}, "plants[0]"),
+    ({"plants": [{"name": "batch-reactor", "hh": 1}]}, "plants[0]"),
+    ({"conditions": ["meas-1e-9"]}, "conditions[0]"),
+    ({"conditions": [{"name": "x", "meas": -1.0}]}, "conditions[0].meas"),
+    ({"methods": [{"method": "ls"}]}, "methods[0].label"),
+    ({"methods": [{"label": "a", "method": "eiv", "noise_std": "yes"}]}, "methods[0].noise_std"),
+    ({"seeds": "five"}, "seeds"),
+    ({"verdict": {"label": ["ls"]}}, "verdict"),
+])
+def test_spec_errors_name_the_key(over: dict, key: str) -> None:
+    with pytest.raises(SpecError, match=key.replace("[", r"\[").replace("]", r"\]")):
+        bt.load_spec(_spec(**over))
+
+
+def test_main_json_and_outputs(tmp_path, capsys) -> None:  # noqa: ANN001
+    spec = tmp_path / "tiny.toml"
+    spec.write_text('title = "tiny"\nseeds = 1\nplants = ["batch-reactor"]\n'
+                    'conditions = ["meas-1e-3"]\n[[methods]]\nlabel = "ls"\nmethod = "ls"\n')
+    out = tmp_path / "out"
+    assert bt.main([str(spec), "--json", "--out", str(out), "--seeds", "2"]) == 0
+    captured = capsys.readouterr()
+    obj = json.loads(captured.out)
+    assert len(obj["rows"]) == 2 and obj["summary"]["verdict"]["placements"] == 2
+    assert "[2/2]" in captured.err
+    assert (out / "rows.csv").read_text().startswith("plant,condition,seed,method,status")
+    assert "Median true pole error" in (out / "summary.md").read_text()
+    assert bt.main([str(tmp_path / "missing.toml")]) == 2
