@@ -40,7 +40,8 @@ Plants (all discrete time; continuous models are discretized by ZOH with
 Initial gain: discrete LQR with Q = I, R = I in the plant's own units,
 ``F0 = -K`` (:func:`scipy.linalg.solve_discrete_are` gives K for ``A - B K``).
 Target poles: the LQR closed-loop poles with their magnitudes multiplied by ``shrink``
-(default 0.9, angles kept), a stable self-conjugate set; a plant entry may give ``poles``.
+(default 0.9, angles kept), a stable self-conjugate set; real poles closer than 1e-3 (only
+``scipy-big-11x10``: a triple pole) are spread 0.01 apart; a plant entry may give ``poles``.
 
 Conditions (levels relative to each state's rms over the noiseless closed-loop run with the
 same excitation): ``none``; ``meas-1e-3``, ``meas-1e-2`` (white measurement noise);
@@ -241,6 +242,22 @@ PLANTS: tuple[str, ...] = tuple(_CATALOGUE)
 """Names accepted by :func:`make_plant`."""
 
 
+def _spread(p: np.ndarray, tol: float = 1e-3, step: float = 0.01) -> np.ndarray:
+    """Real poles within ``tol`` of each other are spread ``step`` apart around their mean
+    (repeated target poles make the true poles hypersensitive; not what this battery tests)."""
+    p = np.where(np.abs(p.imag) < 1e-12, p.real + 0j, p)
+    real = np.sort(p[p.imag == 0].real)
+    groups: list[list[float]] = []
+    for r in real:
+        if groups and r - groups[-1][-1] < tol:
+            groups[-1].append(float(r))
+        else:
+            groups.append([float(r)])
+    spread = [float(np.mean(g)) + step * (j - (len(g) - 1) / 2) for g in groups
+              for j in range(len(g))]
+    return np.concatenate([np.array(spread, dtype=complex), p[p.imag != 0]])
+
+
 def make_plant(name: str, *, h: float | None = None, window: int | None = None,
                amplitude: float = 1.0, shrink: float = 0.9, seed: int = 0,
                poles: Sequence[complex] | None = None) -> Plant:
@@ -277,8 +294,7 @@ def make_plant(name: str, *, h: float | None = None, window: int | None = None,
         A, B = c2d(A, B, hh)
     F0 = lqr_gain(A, B)
     if poles is None:
-        p = shrink * np.linalg.eigvals(A + B @ F0)
-        p = np.where(np.abs(p.imag) < 1e-12, p.real + 0j, p)
+        p = _spread(shrink * np.linalg.eigvals(A + B @ F0))
     else:
         p = np.asarray(poles, dtype=complex)
         if p.size != A.shape[0]:
@@ -615,6 +631,10 @@ def _place_row(case: Case, label: str, options: dict[str, Any], bad_tol: float,
             F, status, message, cond_T = p.F, p.status.value, p.message, float(p.cond_T)
         except DDPPError as exc:
             F, status, message, cond_T = None, "error", f"{type(exc).__name__}: {exc}", math.nan
+        except Exception as exc:  # a library bug must not end a long run; it is a row
+            F, status, message, cond_T = None, "crash", f"{type(exc).__name__}: {exc}", math.nan
+            print(f"battery: place() crashed on {case.plant} {case.condition} seed {case.seed} "
+                  f"{label}: {message}", file=sys.stderr)
     seconds = time.perf_counter() - t0
     err, rho = (math.inf, math.inf) if F is None else evaluate_gain(case.A, case.B, F,
                                                                       case.poles)
@@ -656,7 +676,8 @@ def run_battery(
     list of dict
         One row per placement: plant, condition, seed, method, status, message, pole_error,
         rho, bad, good, cond_T, seconds, warnings. ``status`` is ``"error"`` when ``place``
-        raised a :class:`~ddpp_opt.errors.DDPPError` (the message holds it).
+        raised a :class:`~ddpp_opt.errors.DDPPError` and ``"crash"`` for any other exception
+        (the message holds it; a crash is also reported on stderr).
     """
     spec = spec_or_path if isinstance(spec_or_path, BatterySpec) else load_spec(spec_or_path)
     if seeds is None:

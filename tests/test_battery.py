@@ -19,8 +19,9 @@ KNOWN_NOISELESS_FAILURES = {
     # x3 is driven by u1 alone: controllability indices (1, 3), the block-companion target has
     # (2, 2), so the identity has no exact solution; ls returns status "degenerate".
     "scipy-car": "controllability indices (1, 3) differ from the target's (2, 2)",
-    # n = 11, m = 10, nearly repeated target poles: pole error 6.5e-2 with status "optimal".
-    "scipy-big-11x10": "noiseless ls misses a pole by 6.5e-2 with status optimal",
+    # n = 11, m = 10: pole error 5.3e-2 with status "optimal" although dA = 1e-8 (cond X 2e8,
+    # cond T 9e4; two-step reaches 6e-5, well-separated poles linspace(0.3, 0.8) 1.6e-13).
+    "scipy-big-11x10": "noiseless ls misses a pole by 5.3e-2 with status optimal",
 }
 
 
@@ -94,6 +95,27 @@ def test_known_noiseless_failures_still_fail(name: str) -> None:
     case = bt.make_case(bt.make_plant(name), bt.CONDITIONS["none"], 0)
     row = bt._place_row(case, "ls", {"method": "ls"}, 0.1, 0.02)
     assert not (row["status"] == "optimal" and row["pole_error"] < 1e-7)
+
+
+def test_spread_separates_repeated_real_poles() -> None:
+    p = bt._spread(np.array([0.5, 0.9, 0.9, 0.9 + 1e-5, 0.3 + 0.1j, 0.3 - 0.1j]))
+    real = np.sort(p[p.imag == 0].real)
+    np.testing.assert_allclose(real, [0.5, 0.89, 0.9, 0.91], atol=1e-5)
+    assert np.sum(p.imag != 0) == 2
+    np.testing.assert_array_equal(bt._spread(np.array([0.1, 0.2])), [0.1, 0.2])
+
+
+def test_crash_is_a_row(monkeypatch: pytest.MonkeyPatch, capsys) -> None:  # noqa: ANN001
+    import sys
+
+    def broken(traj, poles, **kw):  # noqa: ANN001, ANN003, ANN202
+        raise ZeroDivisionError("bug")
+
+    monkeypatch.setattr(sys.modules["ddpp_opt.place"], "place", broken)
+    case = bt.make_case(bt.make_plant("batch-reactor"), bt.CONDITIONS["none"], 0)
+    row = bt._place_row(case, "ls", {"method": "ls"}, 0.1, 0.02)
+    assert row["status"] == "crash" and "ZeroDivisionError" in row["message"] and row["bad"]
+    assert "crashed" in capsys.readouterr().err
 
 
 def test_units_condition_keeps_the_physics() -> None:
