@@ -43,16 +43,17 @@ Target poles: the LQR closed-loop poles with their magnitudes multiplied by ``sh
 (default 0.9, angles kept), a stable self-conjugate set; real poles closer than 1e-3 (only
 ``scipy-big-11x10``: a triple pole) are spread 0.01 apart; a plant entry may give ``poles``.
 
-Conditions (levels relative to each state's rms over the noiseless closed-loop run with the
-same excitation): ``none``; ``meas-1e-3``, ``meas-1e-2`` (white measurement noise);
+Conditions (levels relative to each state's rms over the window of the noiseless closed-loop
+run with the same excitation): ``none``; ``meas-1e-3``, ``meas-1e-2`` (white measurement noise);
 ``proc-1e-3`` (white process noise added to x(k+1)); ``bias-1e-2`` (a constant sensor bias of
 1e-2 rms per state, random sign, plus measurement noise 1e-4); ``units`` (noiseless, states
 recorded in units S = diag(1e-6, 1, 1, 1e3, 1, ...); the true plant is then
 (S A S^-1, S B), which has the same closed-loop poles for the same physical gain).
 
 Simulation: x(0) = 0, ``u(k) = F0 y(k) + v(k)`` with y the MEASURED state (noise and bias
-included), excitation ``v ~ U(-a, a)`` per input (a = 1 by default; the plants are linear and
-all noise levels are relative, so a only sets the scale), ``burn_in`` = 100 samples dropped
+included), excitation ``v ~ U(-a, a)`` per input (a = 1 for every plant: the plants are linear
+and all noise levels are relative, so a only sets the scale; state rms 0.007-1.8, input rms
+0.5-1), ``burn_in`` = 100 samples dropped
 before the window of N samples (default 240). The excitation is drawn from
 ``(seed, plant)`` and the noise from ``(seed, plant, condition)``, so every condition of one
 seed sees the same excitation, and every row is reproducible from its seed.
@@ -490,8 +491,8 @@ class BatterySpec:
     source: str = field(default="")
 
 
-_TOP = ("title", "seeds", "burn_in", "bad_tol", "good_tol", "plants", "conditions", "methods",
-        "verdict", "auto")
+_TOP = ("kind", "title", "seeds", "burn_in", "bad_tol", "good_tol", "plants", "conditions",
+        "methods", "verdict", "auto")
 _PLANT_KEYS = ("name", "h", "window", "amplitude", "shrink", "seed", "poles")
 _COND_KEYS = ("name", "meas", "proc", "bias", "units")
 
@@ -519,6 +520,8 @@ def load_spec(source: str | Path | dict[str, Any]) -> BatterySpec:
     """
     raw = source if isinstance(source, dict) else read_toml(source)
     spec_unknown(raw, _TOP, "")
+    if spec_get(raw, "kind", "", str, "battery") != "battery":
+        raise SpecError(f"kind: expected \"battery\", got {raw['kind']!r}")
     title = spec_get(raw, "title", "", str, "battery")
     seeds = spec_get(raw, "seeds", "", int, 5)
     if seeds < 1:
@@ -725,6 +728,18 @@ def _median(values: list[float]) -> float:
     return float(np.median(values)) if values else math.nan
 
 
+def _verdict(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    bad = [r for r in rows if r["bad"]]
+    good = [r for r in rows if r["good"]]
+    bad_flag = sum(r["status"] != "optimal" for r in bad)
+    good_flag = sum(r["status"] != "optimal" for r in good)
+    return {"placements": len(rows), "bad": len(bad), "bad_flagged": bad_flag,
+            "bad_optimal": len(bad) - bad_flag,
+            "hit_rate": bad_flag / len(bad) if bad else math.nan,
+            "good": len(good), "good_flagged": good_flag,
+            "false_alarm_rate": good_flag / len(good) if good else math.nan}
+
+
 def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None) -> dict[str, Any]:
     """Per-cell medians, verdict hit rates and the ``auto`` ratios.
 
@@ -762,15 +777,10 @@ def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None) -> di
                       "good": sum(r["good"] for r in rs), "optimal": sum(opt),
                       "bad_optimal": sum(r["bad"] and o for r, o in zip(rs, opt))})
     vr = [r for r in rows if r["method"] in vlabels]
-    bad = [r for r in vr if r["bad"]]
-    good = [r for r in vr if r["good"]]
-    bad_flag = sum(r["status"] != "optimal" for r in bad)
-    good_flag = sum(r["status"] != "optimal" for r in good)
-    verdict = {"labels": list(vlabels), "placements": len(vr), "bad": len(bad),
-               "bad_flagged": bad_flag, "bad_optimal": len(bad) - bad_flag,
-               "hit_rate": bad_flag / len(bad) if bad else math.nan,
-               "good": len(good), "good_flagged": good_flag,
-               "false_alarm_rate": good_flag / len(good) if good else math.nan}
+    verdict = _verdict(vr)
+    verdict["labels"] = list(vlabels)
+    verdict["by_condition"] = {cd: _verdict([r for r in vr if r["condition"] == cd])
+                               for cd in dict.fromkeys(r["condition"] for r in vr)}
     auto = None
     if alabel and any(r["method"] == alabel for r in rows):
         per = []
@@ -810,10 +820,13 @@ def markdown(summary: dict[str, Any]) -> str:
         out.append(f"| {pl} | {cd} | " + " | ".join(vals) + " |")
     v = summary["verdict"]
     out += ["", f"### Verdict over {', '.join(v['labels'])} ({v['placements']} placements)", "",
-            "| bad | bad flagged | bad but optimal | hit rate (>= 95%) | good | good flagged | "
-            "false alarms (<= 10%) |", "|---|---|---|---|---|---|---|",
-            f"| {v['bad']} | {v['bad_flagged']} | {v['bad_optimal']} | {_fmt(v['hit_rate'])} | "
-            f"{v['good']} | {v['good_flagged']} | {_fmt(v['false_alarm_rate'])} |"]
+            "| condition | placements | bad | bad flagged | bad but optimal | hit rate (>= 95%) "
+            "| good | good flagged | false alarms (<= 10%) |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for name, w in [*v.get("by_condition", {}).items(), ("**all**", v)]:
+        out.append(f"| {name} | {w['placements']} | {w['bad']} | {w['bad_flagged']} | "
+                   f"{w['bad_optimal']} | {_fmt(w['hit_rate'])} | {w['good']} | "
+                   f"{w['good_flagged']} | {_fmt(w['false_alarm_rate'])} |")
     per_method: dict[str, list[int]] = {}
     for c in cells:
         t = per_method.setdefault(c["method"], [0, 0, 0, 0])

@@ -222,6 +222,7 @@ def test_summarize_counts() -> None:
     assert (v["bad"], v["bad_flagged"], v["bad_optimal"], v["good"], v["good_flagged"]) == \
            (2, 1, 1, 1, 0)
     assert v["hit_rate"] == 0.5 and v["false_alarm_rate"] == 0.0
+    assert v["by_condition"]["c"]["bad_optimal"] == 1
     cell = next(c for c in s["cells"] if c["method"] == "ls")
     assert cell["median_pole_error"] == pytest.approx(0.4) and cell["bad_optimal"] == 1
     a = s["auto"]["cells"][0]
@@ -271,6 +272,7 @@ def test_shipped_spec_loads() -> None:
     ({"methods": [{"label": "a", "method": "eiv", "noise_std": "yes"}]}, "methods[0].noise_std"),
     ({"seeds": "five"}, "seeds"),
     ({"verdict": {"label": ["ls"]}}, "verdict"),
+    ({"kind": "study"}, "kind"),
 ])
 def test_spec_errors_name_the_key(over: dict, key: str) -> None:
     with pytest.raises(SpecError, match=key.replace("[", r"\[").replace("]", r"\]")):
