@@ -41,7 +41,9 @@ Initial gain: discrete LQR with Q = I, R = I in the plant's own units,
 ``F0 = -K`` (:func:`scipy.linalg.solve_discrete_are` gives K for ``A - B K``).
 Target poles: the LQR closed-loop poles with their magnitudes multiplied by ``shrink``
 (default 0.9, angles kept), a stable self-conjugate set; real poles closer than 1e-3 (only
-``scipy-big-11x10``: a triple pole) are spread 0.01 apart; a plant entry may give ``poles``.
+``scipy-big-11x10``: a triple pole) are spread 0.01 apart; they are passed to ``place`` in
+MATLAB ``sort`` order (by magnitude; for m >= 2 the order changes the library's block-companion
+realization and with it the noisy answers). A plant entry may give ``poles`` (used as given).
 
 Conditions (levels relative to each state's rms over the window of the noiseless closed-loop
 run with the same excitation): ``none``; ``meas-1e-3``, ``meas-1e-2`` (white measurement noise);
@@ -85,7 +87,7 @@ import scipy.signal
 
 from .data import Trajectory
 from .errors import DDPPError, SpecError
-from .metrics import eig_distance
+from .metrics import eig_distance, matlab_sort
 from .validate import read_toml, spec_get, spec_unknown
 
 __all__ = [
@@ -295,7 +297,7 @@ def make_plant(name: str, *, h: float | None = None, window: int | None = None,
         A, B = c2d(A, B, hh)
     F0 = lqr_gain(A, B)
     if poles is None:
-        p = _spread(shrink * np.linalg.eigvals(A + B @ F0))
+        p = matlab_sort(_spread(shrink * np.linalg.eigvals(A + B @ F0)))
     else:
         p = np.asarray(poles, dtype=complex)
         if p.size != A.shape[0]:
