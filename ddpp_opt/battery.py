@@ -757,8 +757,10 @@ def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None) -> di
     -------
     dict
         ``cells``: list of {plant, condition, method, n, median_pole_error, bad, good,
-        optimal, bad_optimal}; ``verdict``: {labels, bad, bad_flagged, hit_rate (target >=
-        0.95), good, good_flagged, false_alarm_rate (target <= 0.10), bad_optimal};
+        optimal, bad_optimal}; ``verdict``: {labels, placements, bad, bad_flagged,
+        bad_optimal, hit_rate (target >= 0.95), good, good_flagged, false_alarm_rate (target
+        <= 0.10)} over the verdict labels, with the same per condition (``by_condition``) and
+        per plant (``by_plant``);
         ``auto``: per (plant, condition) ratios of the auto median to the best compare median
         and to the eiv median, with counts (None when the rows hold no auto label).
     """
@@ -783,6 +785,8 @@ def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None) -> di
     verdict["labels"] = list(vlabels)
     verdict["by_condition"] = {cd: _verdict([r for r in vr if r["condition"] == cd])
                                for cd in dict.fromkeys(r["condition"] for r in vr)}
+    verdict["by_plant"] = {pl: _verdict([r for r in vr if r["plant"] == pl])
+                           for pl in dict.fromkeys(r["plant"] for r in vr)}
     auto = None
     if alabel and any(r["method"] == alabel for r in rows):
         per = []
@@ -821,14 +825,15 @@ def markdown(summary: dict[str, Any]) -> str:
                         f"({c['bad']}/{c['n']} [{c['bad_optimal']}])")
         out.append(f"| {pl} | {cd} | " + " | ".join(vals) + " |")
     v = summary["verdict"]
-    out += ["", f"### Verdict over {', '.join(v['labels'])} ({v['placements']} placements)", "",
-            "| condition | placements | bad | bad flagged | bad but optimal | hit rate (>= 95%) "
-            "| good | good flagged | false alarms (<= 10%) |",
-            "|---|---|---|---|---|---|---|---|---|"]
-    for name, w in [*v.get("by_condition", {}).items(), ("**all**", v)]:
-        out.append(f"| {name} | {w['placements']} | {w['bad']} | {w['bad_flagged']} | "
-                   f"{w['bad_optimal']} | {_fmt(w['hit_rate'])} | {w['good']} | "
-                   f"{w['good_flagged']} | {_fmt(w['false_alarm_rate'])} |")
+    out += ["", f"### Verdict over {', '.join(v['labels'])} ({v['placements']} placements)"]
+    for key, head in (("by_condition", "condition"), ("by_plant", "plant")):
+        out += ["", f"| {head} | placements | bad | bad flagged | bad but optimal | hit rate "
+                "(>= 95%) | good | good flagged | false alarms (<= 10%) |",
+                "|---|---|---|---|---|---|---|---|---|"]
+        for name, w in [*v.get(key, {}).items(), ("**all**", v)]:
+            out.append(f"| {name} | {w['placements']} | {w['bad']} | {w['bad_flagged']} | "
+                       f"{w['bad_optimal']} | {_fmt(w['hit_rate'])} | {w['good']} | "
+                       f"{w['good_flagged']} | {_fmt(w['false_alarm_rate'])} |")
     per_method: dict[str, list[int]] = {}
     for c in cells:
         t = per_method.setdefault(c["method"], [0, 0, 0, 0])

@@ -222,7 +222,7 @@ def test_summarize_counts() -> None:
     assert (v["bad"], v["bad_flagged"], v["bad_optimal"], v["good"], v["good_flagged"]) == \
            (2, 1, 1, 1, 0)
     assert v["hit_rate"] == 0.5 and v["false_alarm_rate"] == 0.0
-    assert v["by_condition"]["c"]["bad_optimal"] == 1
+    assert v["by_condition"]["c"]["bad_optimal"] == 1 and v["by_plant"]["p"]["good"] == 1
     cell = next(c for c in s["cells"] if c["method"] == "ls")
     assert cell["median_pole_error"] == pytest.approx(0.4) and cell["bad_optimal"] == 1
     a = s["auto"]["cells"][0]
