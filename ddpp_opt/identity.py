@@ -50,6 +50,9 @@ __all__ = [
 STRUCTURES = ("auto", "dense", "compressed", "normal")
 """How :attr:`IdentityProblem.R` is computed (see there)."""
 AUTO_COMPRESS_ENTRIES = 100_000
+NORMAL_RCOND_MIN = 1e-5
+"""``structure="normal"`` falls back to the compressed QR when the Cholesky factor's reciprocal
+condition estimate (LAPACK ``dtrcon``) is below this."""
 COMPRESS_CHUNK = 4096
 
 
@@ -340,6 +343,9 @@ class IdentityProblem:
         QR costs at most about 1.5 ms, the dense one is kept.
     raw : tuple of ndarray
         The unfiltered ``(X0, U0)`` window (for formulations with their own noise model).
+    offset : bool
+        The data were centred for an affine plant (see :meth:`from_window`); formulations with
+        their own noise model on ``raw`` (``eiv``) fit the constant themselves.
     V0 : ndarray or None, shape (m, N)
         The unfiltered excitation ``v(i) ... v(i+N-1)`` of (1.2) when the trajectory records
         it (instruments for ``iv``).
@@ -353,12 +359,19 @@ class IdentityProblem:
     raw: tuple[np.ndarray, np.ndarray] | None = None
     V0: np.ndarray | None = None
     structure: str = "auto"
+    offset: bool = False
 
     @classmethod
     def from_window(cls, X0: np.ndarray, U0: np.ndarray, target: Target,
                     prefilter: int | None = None, V0: np.ndarray | None = None,
-                    structure: str = "auto") -> IdentityProblem:
+                    structure: str = "auto", offset: bool = False) -> IdentityProblem:
         """Set up the identity from ``X0`` (n x (N+1)) and ``U0`` (m x N), (1.9)-(1.13).
+
+        With ``offset=True`` the plant is affine, ``x(k+1) = A x(k) + B u(k) + c``: the
+        identity gains the n unknowns ``g = T c`` (a constant column per row block of (1.17)),
+        which are eliminated exactly by centering every row of ``Y1``, ``Y0`` and ``U0`` (after
+        the prefilter, which maps a constant to a constant): the Frisch-Waugh projection onto
+        the complement of the constant, the same for LS, TLS, ridge and the model fits.
 
         Raises
         ------
@@ -384,17 +397,21 @@ class IdentityProblem:
                 f"(4.1), got N = {N}")
         Y1, Y0, Uf = X0[:, 1:], X0[:, :-1], U0
         if prefilter is not None:
-            M = as_int("prefilter", prefilter, lo=1, hi=N - n - m + 1)
+            M = as_int("prefilter", prefilter, lo=1, hi=N - n - m + 1 - bool(offset))
             Y1, Y0, Uf = (apply_prefilter(a, M) for a in (Y1, Y0, Uf))
+        if offset:
+            Y1, Y0, Uf = (a - a.mean(axis=1, keepdims=True) for a in (Y1, Y0, Uf))
         rank = data_rank(Y0, Uf)
         if rank < n + m:
+            centred = " (centred for the offset)" if offset else ""
             raise RankDeficientError(
-                f"window: rank [X0 P2; U0] = {rank}, the rank test (4.1) needs n + m = {n + m}; "
-                f"the data are not exciting enough (add excitation v or use a longer window)")
+                f"window: rank [X0 P2; U0]{centred} = {rank}, the rank test (4.1) needs "
+                f"n + m = {n + m}; the data are not exciting enough (add excitation v or use a "
+                f"longer window)")
         if V0 is not None and V0.shape != U0.shape:
             raise DimensionError(f"V0: expected shape {U0.shape} like U0, got {V0.shape}")
         check_choice("structure", structure, STRUCTURES)
-        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0), V0, structure)
+        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0), V0, structure, bool(offset))
 
     @property
     def n(self) -> int:
@@ -444,13 +461,17 @@ class IdentityProblem:
             p = self.p
             # Cholesky of X^T X only: [X U] itself is singular for noiseless data
             R11, info = lapack.dpotrf(G[:p, :p], lower=0, clean=1)
-            if info == 0:
+            rcond = lapack.dtrcon(R11, norm="1", uplo="U", diag="N")[0] if info == 0 else 0.0
+            # the Gram matrix squares cond(X): above cond 1e5 (1e10 squared) the normal
+            # equations lose more than 6 digits (issue 11: 2e-2 in pole error at cond_X 2.5e6),
+            # so the exact compressed QR is used instead
+            if info == 0 and rcond >= NORMAL_RCOND_MIN:
                 r12, _ = lapack.dtrtrs(R11, G[:p, p], lower=0, trans=1)
                 R = np.zeros((p + 1, p + 1))
                 R[:p, :p], R[:p, p] = R11, r12
                 R[p, p] = np.sqrt(max(G[p, p] - r12 @ r12, 0.0))
                 return R
-            mode = "compressed"  # not numerically positive definite
+            mode = "compressed"  # not numerically positive definite, or too ill-conditioned
         blocks = (compress(self.Y1, self.Y0, self.U0) if mode == "compressed"
                   else (self.Y1, self.Y0, self.U0))
         R = _r_factor(_system_matrix(*blocks, self.target))

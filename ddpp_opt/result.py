@@ -39,6 +39,11 @@ class Status(str, enum.Enum):
     """The solver stopped at its iteration or time limit."""
     SOLVER_ERROR = "solver_error"
     """The solver failed numerically."""
+    SUSPECT = "suspect"
+    """Solved, but the gain is likely wrong or cannot be vouched for: independent evidence
+    (:mod:`ddpp_opt.evidence`) says it misses the poles on the plant, or the gain misses the
+    poles even on its own identified model. F, A, B are kept for inspection; the message says
+    why."""
 
     @property
     def ok(self) -> bool:
@@ -110,6 +115,26 @@ class Placement:
     timings : Timings
     info : dict
         Backend-specific extras (iterations, solver name, ...).
+    offset : bool
+        The plant was fitted as affine, ``x(k+1) = A x + B u + c`` (``offset=`` of
+        :func:`ddpp_opt.place`; ``info["offset"]`` says how ``"auto"`` decided).
+    c : ndarray, shape (n,)
+        The constant c (zeros without offset; NaN when not ok).
+    x_eq, u_eq : ndarray
+        The equilibrium ``x* = (A + B F) x* + c``, ``u* = F x*`` of the identified closed loop
+        (zeros without offset; NaN when ``I - A - B F`` is singular).
+    scaling : Scaling or None
+        The internal units (:class:`~ddpp_opt.scaling.Scaling`) the problem was solved in;
+        None without normalization. ``T``, ``eta``, ``residual``, ``cond_T``, ``cond_V`` refer
+        to the internal units; F, A, B, c, x_eq, u_eq and ``target`` to the user's.
+    realization : str
+        How the reference model was built (``"canonical"``, ``"given"``, ``"refined: ..."``;
+        see :mod:`ddpp_opt.realization`).
+    cond_V : float
+        Condition number of the eigenvector matrix of the identified closed loop (internal
+        units): the sensitivity of the placed poles to model error (NaN when not ok).
+    verdict : Verdict or None
+        The independent check (:mod:`ddpp_opt.evidence`); None when not run.
     """
 
     F: np.ndarray
@@ -134,6 +159,14 @@ class Placement:
     window: tuple[int, int]
     timings: Timings
     info: dict[str, Any] = field(default_factory=dict)
+    offset: bool = False
+    c: np.ndarray | None = None
+    x_eq: np.ndarray | None = None
+    u_eq: np.ndarray | None = None
+    scaling: Any = None
+    realization: str = "given"
+    cond_V: float = float("nan")
+    verdict: Any = None
 
     @property
     def ok(self) -> bool:
@@ -170,11 +203,13 @@ class Placement:
         return control.ss(self.A, self.B, np.eye(n), np.zeros((n, m)), dt)
 
     def summary(self) -> dict[str, Any]:
-        """JSON-serialisable dictionary of the gain, model and diagnostics."""
+        """JSON-serialisable dictionary of the gain, model, diagnostics and verdict."""
 
         def mat(a: np.ndarray | None) -> Any:
             if a is None:
                 return None
+            if np.ndim(a) == 1:
+                return [float(v) if np.isfinite(v) else None for v in a]
             return [[float(v) if np.isfinite(v) else None for v in row] for row in a]
 
         def num(x: float) -> float | None:
@@ -190,4 +225,7 @@ class Placement:
             "prefilter": self.prefilter, "window": list(self.window),
             "timings": {"setup": self.timings.setup, "solve": self.timings.solve,
                         "total": self.timings.total},
+            "offset": self.offset, "c": mat(self.c), "x_eq": mat(self.x_eq),
+            "u_eq": mat(self.u_eq), "realization": self.realization, "cond_V": num(self.cond_V),
+            "verdict": None if self.verdict is None else self.verdict.summary(),
         }

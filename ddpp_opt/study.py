@@ -95,12 +95,32 @@ class Column:
     excitation: dict[str, Any] | None = None
     window: dict[str, int] = field(default_factory=dict)
     printed: dict[str, dict[str, float]] = field(default_factory=dict)
+    place: dict[str, Any] = field(default_factory=dict)
+    """Options of :func:`ddpp_opt.place` itself (``offset``, ``normalize``, ``realization``,
+    ``verify``): the spec's ``[place]`` table, overridden by the column's."""
 
     def config(self) -> dict[str, Any]:
         """Everything that determines this column's numbers (for the cache key)."""
         return {"method": self.method, "options": self.options, "prefilter": self.prefilter,
                 "backend": self.backend, "noise": self.noise, "excitation": self.excitation,
-                "window": self.window}
+                "window": self.window, "place": self.place}
+
+
+PLACE_OPTIONS = {"offset": (bool, str), "normalize": bool, "realization": str, "verify": bool}
+
+
+def _place_options(d: dict[str, Any], path: str) -> dict[str, Any]:
+    """A ``place`` table of a spec: the options of :func:`ddpp_opt.place` it may set."""
+    from .realization import REALIZATIONS
+
+    spec_unknown(d, tuple(PLACE_OPTIONS), path)
+    out = {key: spec_get(d, key, path, kind) for key, kind in PLACE_OPTIONS.items() if key in d}
+    if isinstance(out.get("offset"), str) and out["offset"] != "auto":
+        raise SpecError(f"{path}.offset: expected true, false or \"auto\", got {out['offset']!r}")
+    if out.get("realization", "refined") not in REALIZATIONS:
+        raise SpecError(f"{path}.realization: expected one of {', '.join(REALIZATIONS)}, got "
+                        f"{out['realization']!r}")
+    return out
 
 
 @dataclass(frozen=True)
@@ -147,7 +167,7 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
     from .regression import REGISTRY, resolve
 
     spec_unknown(raw, ("title", "seeds", "plant", "experiment", "window", "subsystem", "column",
-                   "sweep", "pairing", "description"), "")
+                   "sweep", "pairing", "description", "place"), "")
     title = spec_get(raw, "title", "", str, Path(source).stem)
     seeds = spec_get(raw, "seeds", "", int, 20)
     if seeds < 1:
@@ -208,20 +228,24 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
             sub[key] = None if arr is None else arr.tolist()
         subs.append(sub)
 
+    place_defaults = _place_options(spec_get(raw, "place", "", dict, {}), "place")
     columns = []
     for i, c in enumerate(spec_get(raw, "column", "", list)):
         path = f"column[{i}]"
         if not isinstance(c, dict):
             raise SpecError(f"{path}: expected a table")
         spec_unknown(c, ("label", "method", "options", "prefilter", "backend", "noise",
-                         "excitation",
-                     "window", "printed"), path)
+                         "excitation", "window", "printed", "place"), path)
         method = spec_get(c, "method", path, str)
         options = dict(spec_get(c, "options", path, dict, {}))
-        if method != "initial":
+        col_place = {**place_defaults,
+                     **_place_options(spec_get(c, "place", path, dict, {}), f"{path}.place")}
+        if method == "auto" and c.get("backend") is not None:
+            raise SpecError(f"{path}.backend: not with method 'auto' (it picks its own)")
+        if method not in ("initial", "auto"):
             if method not in REGISTRY:
                 raise SpecError(f"{path}.method: unknown formulation {method!r}; valid: "
-                                f"initial, {', '.join(sorted(REGISTRY))}")
+                                f"initial, auto, {', '.join(sorted(REGISTRY))}")
             try:
                 form = resolve(method, options)
                 form.check_backend(c.get("backend"))
@@ -237,7 +261,7 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
             noise=spec_get(c, "noise", path, bool, True),
             excitation=None if exc_ is None else _excitation(
                 spec_get(c, "excitation", path, dict), f"{path}.excitation"),
-            window=win, printed=_printed(c, path)))
+            window=win, printed=_printed(c, path), place=col_place))
     if not columns:
         raise SpecError("column: expected at least one [[column]]")
 
@@ -387,7 +411,7 @@ def run_unit(spec: Spec, unit: Unit) -> dict[str, Any]:
                                   traj.v[inp], traj.h)
             p = place(sub_traj, poles, method=col.method, prefilter=col.prefilter,
                       backend=col.backend, start=window.get("start", 0),
-                      length=window.get("length"), **col.options)
+                      length=window.get("length"), **col.place, **col.options)
             F, Ae, Be = p.F, p.A, p.B
             status, message = p.status.value, p.message
             solve_ms = 1e3 * p.timings.solve
@@ -627,7 +651,9 @@ def summarize(result: StudyResult) -> list[dict[str, Any]]:
     """Median and quartiles per column x sweep value x subsystem and metric.
 
     Returns a list of ``{"label", "subsystem", "sweep", "median", "q25", "q75", "printed",
-    "failed"}`` in spec order; ``failed`` counts placements whose status was not ok.
+    "failed", "suspect"}`` in spec order; ``failed`` counts placements without a gain (status
+    neither ok nor suspect), ``suspect`` those the independent verdict flagged
+    (``Status.SUSPECT``: the metrics still use their gain and model).
     """
     groups: dict[tuple[int, int | None, str], list[dict[str, Any]]] = {}
     for rec in result.records:
@@ -648,7 +674,9 @@ def summarize(result: StudyResult) -> list[dict[str, Any]]:
                     "sweep": None if s is None or result.spec.sweep is None
                     else result.spec.sweep["values"][s],
                     **stats, "printed": col.printed.get(sub, {}),
-                    "failed": sum(r["status"] not in ("optimal", "inaccurate") for r in runs)})
+                    "failed": sum(r["status"] not in ("optimal", "inaccurate", "suspect")
+                                  for r in runs),
+                    "suspect": sum(r["status"] == "suspect" for r in runs)})
     return out
 
 
@@ -674,6 +702,8 @@ def markdown_table(result: StudyResult) -> str:
             cells.append(cell)
         if row["failed"]:
             cells[0] += f" ({row['failed']} failed)"
+        if row["suspect"]:
+            cells[0] += f" ({row['suspect']} suspect)"
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

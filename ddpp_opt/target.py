@@ -90,6 +90,11 @@ class Target:
     Bd: np.ndarray
 
     def __post_init__(self) -> None:
+        self._check()
+        object.__setattr__(self, "_exact", None)
+        self._warn_unstable()
+
+    def _check(self) -> None:
         Ad = as_matrix("Ad", self.Ad)
         n = Ad.shape[0]
         if Ad.shape != (n, n):
@@ -104,10 +109,46 @@ class Target:
             a.setflags(write=False)
         object.__setattr__(self, "Ad", Ad)
         object.__setattr__(self, "Bd", Bd)
+
+    def _warn_unstable(self) -> None:
         outside = [p for p in self.poles if abs(p) >= 1.0 - 1e-12]
         if outside:
             warnings.warn(f"Ad: poles on or outside the unit circle: {outside}",
-                          UnstablePoleWarning, stacklevel=3)
+                          UnstablePoleWarning, stacklevel=4)
+
+    @classmethod
+    def with_poles(cls, Ad: Any, Bd: Any, poles: Any, *, check: bool = True) -> Target:
+        """A reference model whose poles are known exactly (not re-computed from ``Ad``).
+
+        ``eig(Ad)`` of a companion matrix with repeated poles is split numerically (by about
+        ``eps^(1/k)`` for multiplicity k); the exact set is what :func:`ddpp_opt.place`, the
+        ``two-step`` baseline and the metrics must use. ``check=False`` skips the
+        controllability test for pairs that are controllable by construction (companion
+        forms: the PBH test, relative to coefficients that grow like ``|p|^n``, fails on them
+        once ``|p| >~ 10``).
+
+        Raises
+        ------
+        DimensionError, InvalidParameterError, UncontrollableError
+            As the constructor (the last only with ``check=True``).
+        """
+        p = as_poles("poles", poles)
+        obj = cls.__new__(cls)
+        object.__setattr__(obj, "Ad", Ad)
+        object.__setattr__(obj, "Bd", Bd)
+        if check:
+            obj._check()
+        else:
+            object.__setattr__(obj, "Ad", np.array(Ad, dtype=float))
+            object.__setattr__(obj, "Bd", np.array(Bd, dtype=float))
+            for a in (obj.Ad, obj.Bd):
+                a.setflags(write=False)
+        if p.size != obj.Ad.shape[0]:
+            raise DimensionError(f"poles: expected {obj.Ad.shape[0]} poles, got {p.size}")
+        p.setflags(write=False)
+        object.__setattr__(obj, "_exact", p)
+        obj._warn_unstable()
+        return obj
 
     @property
     def n(self) -> int:
@@ -121,8 +162,10 @@ class Target:
 
     @property
     def poles(self) -> np.ndarray:
-        """Eigenvalues of ``Ad``."""
-        return np.linalg.eigvals(self.Ad)
+        """The prescribed poles: exact when the target was built from them
+        (:meth:`from_poles`, :meth:`with_poles`), else the eigenvalues of ``Ad``."""
+        exact = getattr(self, "_exact", None)
+        return exact.copy() if exact is not None else np.linalg.eigvals(self.Ad)
 
     @classmethod
     def from_poles(cls, poles: Sequence[complex] | np.ndarray, m: int = 1) -> Target:
@@ -162,8 +205,8 @@ class Target:
                 a, b = offsets[j], offsets[j + 1]
                 Ad[a:b, a:b] = _companion(np.array(g))
                 Bd[b - 1, j] = 1.0
-            return cls(Ad, Bd)
-        return cls(*_chained(p, sizes))
+            return cls.with_poles(Ad, Bd, p, check=False)
+        return cls.with_poles(*_chained(p, sizes), p, check=False)
 
     def __repr__(self) -> str:
         return f"Target(n={self.n}, m={self.m}, poles={np.round(self.poles, 6).tolist()})"

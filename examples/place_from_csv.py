@@ -1,8 +1,10 @@
 """Place poles from logged data in a CSV file (one row per sample, header x:NAME / u:NAME).
 
 The example first writes a log of the linear model (3.31) under the initial gain (3.35) with
-measurement noise, then reads it back and runs TLS with the prefilter of (3.11), as a user
-with a real log would (the CLI equivalent is printed at the end).
+measurement noise, then reads it back and places the poles with ``method="auto"`` (the default
+of ``ddpp place``), as a user with a real log would: it finds the measurement noise in the data,
+fits the errors-in-variables model with the noise level it estimated, and reports the
+independent verdict on the gain (the CLI equivalent is printed at the end).
 
 Run:  python examples/place_from_csv.py [path.csv]
 """
@@ -37,15 +39,16 @@ def main() -> None:
         print(f"wrote a simulated log to {path}")
     traj = ddpp_opt.load(path)
     poles = [6.0355e-5, 0.5253, 0.5745, 0.7630]  # (3.33)
-    p = ddpp_opt.place(traj, poles, method="tls", prefilter=6, start=50, length=400)
-    print(f"status: {p.status.value}; rank {p.rank}/{p.rank_needed}, cond X {p.cond_X:.3g}, "
-          f"cond T {p.cond_T:.3g}")
+    p = ddpp_opt.place(traj, poles, method="auto", start=50, length=400)
+    print(f"method: {p.method} ({p.info['auto']})")
+    print(f"status: {p.status.value} ({p.message})")
+    print(f"rank {p.rank}/{p.rank_needed}, cond X {p.cond_X:.3g}, cond T {p.cond_T:.3g}")
     np.set_printoptions(precision=4, suppress=True)
     print("F =", p.F)
     print("A =\n", p.A)
     print("B =", p.B.ravel())
     print(f"\nsame from the shell:\n  ddpp place {path} --poles "
-          f"{','.join(map(str, poles))} --method tls --prefilter 6 --start 50 --length 400")
+          f"{','.join(map(str, poles))} --start 50 --length 400")
 
 
 if __name__ == "__main__":

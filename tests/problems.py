@@ -63,3 +63,17 @@ def random_closed_loop(n: int, m: int, seed: int, K: int | None = None, rho: flo
         x[:, k + 1] = A @ x[:, k] + B @ u[:, k]
     xm = x + noise * rng.standard_normal(x.shape)
     return A, B, F0, Trajectory(xm, u, v, x_true=x)
+
+
+PAPER = {"realization": "canonical", "normalize": False, "offset": False, "verify": False}
+"""``place()`` options of the dissertation's setting (the library's behaviour before issue 11):
+the canonical target, the data's own units, no offset, no independent verdict. Tests of the
+identity's mechanics (backend agreement, family members, the printed tables) use it so that
+they test the problem they were written for."""
+
+
+def place_paper(*args, **kwargs):
+    """:func:`ddpp_opt.place` with :data:`PAPER` defaults (explicit keywords win)."""
+    import ddpp_opt
+
+    return ddpp_opt.place(*args, **{**PAPER, **kwargs})

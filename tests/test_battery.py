@@ -14,14 +14,14 @@ from ddpp_opt.errors import SpecError
 
 CONTINUOUS = [name for name in bt.PLANTS if name != "random-6x2"]
 
-# Plants where noiseless ls does NOT place the poles (library limitations, reported, not hidden):
-KNOWN_NOISELESS_FAILURES = {
+# Plants where noiseless ls did NOT place the poles with the dissertation's canonical target
+# (the refined realization of issue 11 fixed both; the canonical failures stay recorded):
+KNOWN_CANONICAL_FAILURES = {
     # x3 is driven by u1 alone: controllability indices (1, 3), the block-companion target has
     # (2, 2), so the identity has no exact solution; ls returns status "degenerate".
     "scipy-car": "controllability indices (1, 3) differ from the target's (2, 2)",
-    # n = 11, m = 10: pole error 5.3e-2 with status "optimal" although dA = 1e-8 (cond X 2e8,
-    # cond T 9e4; two-step reaches 6e-5, well-separated poles linspace(0.3, 0.8) 1.6e-13).
-    "scipy-big-11x10": "noiseless ls misses a pole by 5.3e-2 with status optimal",
+    # n = 11, m = 10: pole error 5.3e-2 although dA = 1e-8 (cond X 2e8, cond T 9e4).
+    "scipy-big-11x10": "noiseless ls misses a pole by 5.3e-2",
 }
 
 
@@ -81,19 +81,18 @@ def test_initial_gain_is_dlqr_and_stabilizes(name: str) -> None:
 
 @pytest.mark.parametrize("name", bt.PLANTS)
 def test_noiseless_ls_places_true_poles(name: str) -> None:
-    if name in KNOWN_NOISELESS_FAILURES:
-        pytest.xfail(KNOWN_NOISELESS_FAILURES[name])
     case = bt.make_case(bt.make_plant(name), bt.CONDITIONS["none"], 0)
     row = bt._place_row(case, "ls", {"method": "ls"}, 0.1, 0.02)
     assert row["status"] == "optimal", row["message"]
     assert row["pole_error"] < 1e-7
 
 
-@pytest.mark.parametrize("name", sorted(KNOWN_NOISELESS_FAILURES))
-def test_known_noiseless_failures_still_fail(name: str) -> None:
-    # strict record of the limitations above: when the library fixes one, move it out
+@pytest.mark.parametrize("name", sorted(KNOWN_CANONICAL_FAILURES))
+def test_known_canonical_failures_still_fail(name: str) -> None:
+    # the canonical target's limitation, which the refined realization (the default) removes
     case = bt.make_case(bt.make_plant(name), bt.CONDITIONS["none"], 0)
-    row = bt._place_row(case, "ls", {"method": "ls"}, 0.1, 0.02)
+    row = bt._place_row(case, "ls", {"method": "ls", "realization": "canonical",
+                                     "normalize": False, "verify": False}, 0.1, 0.02)
     assert not (row["status"] == "optimal" and row["pole_error"] < 1e-7)
 
 

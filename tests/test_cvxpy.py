@@ -7,10 +7,11 @@ import sys
 
 import numpy as np
 import pytest
+from problems import place_paper as place  # the dissertation's setting: tests/problems.py
 from problems import random_closed_loop, spread_poles
 
 import ddpp_opt
-from ddpp_opt import Status, place
+from ddpp_opt import Status
 from ddpp_opt.backends import cvxpy_
 from ddpp_opt.errors import (
     IllPosedError,

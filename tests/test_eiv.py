@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from problems import A1, B1, LAMBDA1, random_closed_loop, spread_poles
+from problems import place_paper as place  # the dissertation's setting: tests/problems.py
 from test_casadi import NOISE, rel, table_3_1
 
-from ddpp_opt import Status, Target, metrics, place
+from ddpp_opt import Status, Target, metrics
 from ddpp_opt.backends.numpy_ import model_identity
 from ddpp_opt.errors import DimensionError, IllPosedError, InvalidParameterError
 from ddpp_opt.identity import recover

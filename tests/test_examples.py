@@ -15,7 +15,7 @@ CASES = {
     "table_3_1.py": (["--seeds", "2"], "(e) TLS+PF chirp"),
     "chapter_2_intervals.py": (["--seeds", "1"], "LS noiseless     90"),
     "derive_robot.py": ([], "eig(A)"),
-    "place_from_csv.py": (["{tmp}/log.csv"], "status: optimal"),
+    "place_from_csv.py": (["{tmp}/log.csv"], "method: eiv (measurement noise found"),
     "compare_solvers.py": (["--seeds", "1"], "TLS casadi/IPOPT"),
 }
 

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from problems import A1, B1, F1, LAMBDA1, random_closed_loop, spread_poles
+from problems import place_paper as place  # the dissertation's setting: tests/problems.py
 from test_casadi import NOISE, rel, table_3_1
 
-from ddpp_opt import IdentityProblem, Status, Target, Trajectory, place, signals
+from ddpp_opt import IdentityProblem, Status, Target, Trajectory, signals
 from ddpp_opt.errors import InvalidParameterError
 from ddpp_opt.regression.iv import excitation
 from ddpp_opt.simulate import LinearPlant, simulate

@@ -7,9 +7,10 @@ import json
 
 import numpy as np
 import pytest
+from problems import place_paper as place  # the dissertation's setting: tests/problems.py
 from problems import spread_poles
 
-from ddpp_opt import metrics, place
+from ddpp_opt import metrics
 from ddpp_opt.cli import main
 from ddpp_opt.data import Trajectory
 from ddpp_opt.errors import DimensionError, InvalidParameterError, SpecError

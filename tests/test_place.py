@@ -65,7 +65,7 @@ def test_square_case_4_2(n, m):
     """N = n + m makes X square (section 4.1); then eta = X^-1 U and (4.2) gives F (m = 1)."""
     A, B, _, traj = random_closed_loop(n, m, seed=5)
     poles = spread_poles(np.random.default_rng(7), n)
-    p = place(traj, poles, start=3, length=n + m)
+    p = place(traj, poles, start=3, length=n + m, verify=False)
     assert p.status is Status.OPTIMAL
     assert rel(p.A, A) <= 1e-8 and rel(p.B, B) <= 1e-8
     assert closed_loop_poles_ok(A, B, p.F, poles)
@@ -91,7 +91,7 @@ def test_prefilter_keeps_noiseless_data_exact(method):
 def test_mimo_family_reported_and_well_conditioned():
     """n = 3, m = 2: indices (2, 1), a 1-dimensional family; the chosen T is the best."""
     A, B, _, traj = random_closed_loop(3, 2, seed=2)
-    p = place(traj, [0.2, 0.5, 0.7])
+    p = place(traj, [0.2, 0.5, 0.7], normalize=False)  # eta, target in the data's units
     assert p.family_dim == 1 and p.ok
     problem = ddpp_opt.IdentityProblem.from_window(*traj.window(), p.target)
     null = np.linalg.svd(problem.R[: problem.p, : problem.p])[2][-1]

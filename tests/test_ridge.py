@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from problems import F1, F2, LAMBDA1, LAMBDA2, A1u, A2u, B1u, B2u, random_closed_loop, spread_poles
+from problems import place_paper as place  # the dissertation's setting: tests/problems.py
 from test_stable_t import SUBSYSTEMS, table_3_1
 
-from ddpp_opt import IdentityProblem, Status, Target, metrics, place
+from ddpp_opt import IdentityProblem, Status, Target, metrics
 from ddpp_opt.backends.numpy_ import model_identity
 from ddpp_opt.errors import DimensionError, InvalidParameterError
 from ddpp_opt.identity import recover

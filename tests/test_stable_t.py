@@ -20,8 +20,9 @@ from problems import (
     random_closed_loop,
     spread_poles,
 )
+from problems import place_paper as place  # the dissertation's setting: tests/problems.py
 
-from ddpp_opt import IdentityProblem, Status, Target, Trajectory, place
+from ddpp_opt import IdentityProblem, Status, Target, Trajectory
 from ddpp_opt.backends import cvxpy_
 from ddpp_opt.backends.numpy_ import model_identity
 from ddpp_opt.errors import DimensionError, IllPosedError, InvalidParameterError

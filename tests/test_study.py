@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -101,7 +102,7 @@ def test_outputs_and_json(tmp_path, capsys):
     rows = (out / "results.csv").read_text().splitlines()
     assert len(rows) == 1 + 3 * 2 * 1 * len(study.STUDY_METRICS)
     assert any(",solve_ms," in row for row in rows)
-    assert "| TLS+PF | 1 |" in (out / "table.md").read_text()
+    assert re.search(r"\| TLS\+PF( \(\d+ suspect\))? \| 1 \|", (out / "table.md").read_text())
     for png in ("poles-1.png", "responses.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -196,6 +197,11 @@ def test_shipped_specs_parse(spec):
         from ddpp_opt import online
 
         assert len(online.load_spec(spec)["runs"]) >= 3
+        return
+    if spec.name == "real-plants.toml":  # a battery spec (ddpp battery)
+        from ddpp_opt import battery
+
+        assert len(battery.load_spec(spec).plants) >= 5
         return
     parsed = study.load_spec(spec)
     assert parsed.columns and parsed.subsystems

@@ -54,6 +54,26 @@ class Formulation:
 
     name: ClassVar[str] = ""
     backends: ClassVar[tuple[str, ...]] = ("numpy",)
+    uses_realization: ClassVar[bool] = True
+    """False for formulations whose answer does not depend on the reference model's
+    realization (``two-step`` uses its poles only): :func:`ddpp_opt.place` then skips the
+    refinement of :mod:`ddpp_opt.realization`."""
+
+    uses_ls_model: ClassVar[bool] = False
+    """True when the gain comes from the least-squares model of the window (``two-step``): the
+    verdict then checks it on the instrumental model only (:func:`ddpp_opt.evidence.assess`)."""
+
+    def in_units(self, scaling: Any) -> Formulation | None:
+        """This formulation for data in the internal units of ``scaling``
+        (:class:`~ddpp_opt.scaling.Scaling`): hyperparameters with units (noise levels, priors)
+        mapped, or None when they cannot be (then :func:`ddpp_opt.place` does not normalize).
+        The default, for unit-free hyperparameters, is the formulation itself."""
+        return self
+
+    def fixed_target(self) -> bool:
+        """True when the hyperparameters refer to the given reference model's coordinates (a
+        prior eta), so the realization must not be changed."""
+        return False
 
     def check_backend(self, backend: str | None) -> str:
         """Return the backend to use (the default when ``None``); reject unsupported ones."""

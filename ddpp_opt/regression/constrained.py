@@ -116,6 +116,11 @@ class GainBounded(Formulation):
         check_choice("f_norm", self.f_norm, ("spectral", "fro"))
         object.__setattr__(self, "solver", cvxpy_.check_solver(self.solver))
 
+    def in_units(self, scaling: Any) -> GainBounded | None:
+        """Gain bounds are in the user's units and not invariant under a diagonal change of
+        units: no normalization with bounds."""
+        return None if self.bounded else self
+
     @property
     def bounded(self) -> bool:
         """True when a gain bound is set."""

@@ -47,7 +47,7 @@ from which IPOPT needs 4-5 iterations; from the TLS + PF model (dA1 ~ 2) it need
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -195,6 +195,16 @@ class EIV(Formulation):
         as_float("exact_tol", self.exact_tol, lo=0.0, hi=1.0, lo_open=True)
         as_float("tol", self.tol, lo=0.0, lo_open=True)
         as_int("max_iter", self.max_iter, lo=1)
+
+    def in_units(self, scaling: Any) -> EIV:
+        """``noise_std`` divided by the state scales (the measurement noise in internal
+        units)."""
+        if self.noise_std is None:
+            return self
+        std = np.asarray(self.noise_std, float)
+        if std.size != scaling.x_scale.size:
+            return self  # _std reports the size mismatch
+        return replace(self, noise_std=tuple(std / scaling.x_scale))
 
     def _std(self, n: int) -> np.ndarray:
         if self.noise_std is None:

@@ -147,6 +147,15 @@ class Ridge(GainBounded):
                                             f"{w.tolist()}")
             object.__setattr__(self, "weight", _freeze(w))
 
+    def in_units(self, scaling: Any) -> Ridge | None:
+        """Ridge is not unit-invariant by design (the penalty acts on eta in the given units):
+        no normalization unless ``lam = 0`` (plain LS)."""
+        return self if self.lam == 0.0 and not self.bounded else None
+
+    def fixed_target(self) -> bool:
+        """The penalty lives in the given reference model's coordinates."""
+        return self.lam > 0.0
+
     def _stack(self, problem: IdentityProblem) -> tuple[np.ndarray, np.ndarray]:
         p = problem.p
         w = np.ones(p) if self.weight is None else np.array(self.weight)

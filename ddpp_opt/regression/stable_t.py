@@ -109,6 +109,20 @@ class StableT(Formulation):
         object.__setattr__(self, "prior", as_prior(self.prior))
         object.__setattr__(self, "solver", cvxpy_.check_solver(self.solver))
 
+    def in_units(self, scaling: Any) -> StableT | None:
+        """The prior model in the internal units (an eta prior cannot be mapped: None)."""
+        if self.prior is None:
+            return self
+        if self.prior[0] != "model":
+            return None
+        A0, B0 = scaling.model_internal(np.array(self.prior[1]), np.array(self.prior[2]))
+        F0 = None if self.prior[3] is None else scaling.gain_internal(np.array(self.prior[3]))
+        return replace(self, prior=(A0, B0) if F0 is None else (A0, B0, F0))
+
+    def fixed_target(self) -> bool:
+        """An eta prior lives in the given reference model's coordinates."""
+        return self.prior is not None and self.prior[0] == "eta"
+
     def reference(self, problem: IdentityProblem) -> np.ndarray:
         """T0 for ``problem``."""
         n = problem.n
@@ -135,17 +149,28 @@ class StableT(Formulation):
             E, e0 = split.complement, split.eta - split.eta0  # family part held at LS's member
         else:
             E, e0 = np.diag(split.scale), np.zeros(p)
-        Li, Ri = balanced_factors(T0)
-        K = np.kron(Li, Ri.T)  # vec(L^-1 T R^-1) = K vec(T), row-major
         structure = cvxpy_.Structure(p, E.shape[1], n, problem.m, lmi=True,
                                      t_max=self.t_max is not None)
+        cvxpy_.pick_solver(self.solver, structure)  # an SDP solver, also when not needed below
+        Li, Ri = balanced_factors(T0)
+        T_ls = split.eta[: n * n].reshape(n, n)
+        M_ls = Li @ T_ls @ Ri
+        if t_margin(T_ls, T0) >= self.eps and (
+                self.t_max is None or np.linalg.norm(M_ls, 2) <= self.t_max):
+            # the unconstrained minimiser is feasible, hence optimal: exact, no SDP (issue 11:
+            # the SDP's interior-point tolerance cost 3.4e-2 in residual on such data)
+            return timed(Solution(split.eta, Status.OPTIMAL,
+                                  "solved (the LS solution satisfies the constraint: inactive)",
+                                  info={"t0": T0, "t_margin": t_margin(T_ls, T0),
+                                        "active": False}), t0)
+        K = np.kron(Li, Ri.T)  # vec(L^-1 T R^-1) = K vec(T), row-major
         R11, c = problem.R[:p, :p], problem.R[:p, p]
         values: dict[str, Any] = {"A": R11 @ E, "b": c - R11 @ e0, "G": K @ E[: n * n],
                                   "g": K @ e0[: n * n], "eps": self.eps}
         if self.t_max is not None:
             values["t_max"] = self.t_max
         eta, sol = solve_compressed(problem, structure, values, E, e0, self.solver)
-        info = dict(sol.info, t0=T0)
+        info = dict(sol.info, t0=T0, active=True)
         if eta is not None:
             info["t_margin"] = t_margin(eta[: n * n].reshape(n, n), T0)
         return timed(replace(sol, info=info), t0)

@@ -33,6 +33,8 @@ class TwoStep(Formulation):
 
     name: ClassVar[str] = "two-step"
     backends: ClassVar[tuple[str, ...]] = ("numpy",)
+    uses_realization: ClassVar[bool] = False
+    uses_ls_model: ClassVar[bool] = True
 
     def solve_numpy(self, problem: IdentityProblem) -> Solution:
         """Solve with numpy lstsq and scipy place_poles."""

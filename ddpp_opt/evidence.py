@@ -1,0 +1,305 @@
+"""Independent evidence for a placement: does the gain place the poles on the *plant*?
+
+The identified model of every formulation has exactly the target poles under its own gain
+((1.19): ``T (A + B F) T^-1 = A_d``), so the model cannot check itself. The evidence here is
+built from the raw window with models the formulations do not use to build their answer:
+
+* the direct least-squares fit of ``x(k+1) = A x(k) + B u(k) [+ c]`` (consistent under process
+  noise, biased under measurement noise: the regressors carry the noise);
+* an instrumental-variable fit of the same model with the instruments
+  ``z(k) = [v(k); x0(k-1); u(k-1) (; 1)]`` (the excitation v of (1.2), recorded or
+  reconstructed, and the previous sample), consistent under white measurement noise and
+  process noise alike, at a higher variance.
+
+For a gain F the closed loop ``A + B F`` of each model is compared with the target poles
+(bottleneck pairing), and a first-order band is predicted from the models' covariance and the
+eigenvalue sensitivities ``d lambda_i = w_i^H [dA dB] [v_i; F v_i]`` (w, v left/right
+eigenvectors, ``w_i^H v_i = 1``): ``E|d lambda_i|^2 = (w_i^H Sigma w_i) (z_i^H G^-1 z_i)``
+with the residual covariance Sigma and the regressor Gram matrix G. When the two models'
+closed loops differ by more than the instrumental one's band, the least-squares model is taken
+to be biased and the instrumental one is used. :func:`assess` turns that into a
+:class:`Verdict`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ModelFit", "Verdict", "assess", "bottleneck", "fit_ls", "fit_iv", "offset_test"]
+
+MISS = 0.05
+"""A gain whose closed loop on the trusted independent model misses a target pole by more than
+this (bottleneck distance, discrete-time poles) is :attr:`~ddpp_opt.result.Status.SUSPECT`."""
+VOUCH = 0.1
+"""... and so is one for which ``pole error + band`` (3 sigma) exceeds this: the data cannot
+exclude that the gain misses a pole by 0.1 (the battery's "bad" threshold)."""
+BIAS_Z = 3.0
+"""The LS and IV closed loops differing by more than this many IV sigmas mark the LS model as
+biased (measurement noise)."""
+
+
+@dataclass(frozen=True)
+class ModelFit:
+    """A model ``x(k+1) = A x(k) + B u(k) + c`` fitted to a window, with its covariance.
+
+    Attributes
+    ----------
+    A, B : ndarray
+    c : ndarray, shape (n,)
+        Zero without offset.
+    sigma : ndarray, shape (n, n)
+        Residual covariance.
+    ginv : ndarray, shape (n + m (+1), n + m (+1))
+        Inverse (effective) regressor Gram matrix: ``cov(row_i [A B c], row_j) = sigma_ij ginv``.
+    method : str
+        ``"ls"`` or ``"iv"``.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+    sigma: np.ndarray
+    ginv: np.ndarray
+    method: str
+
+
+def _regressors(X0: np.ndarray, U0: np.ndarray, offset: bool) -> tuple[np.ndarray, np.ndarray]:
+    Phi = np.vstack([X0[:, :-1], U0] + ([np.ones((1, U0.shape[1]))] if offset else []))
+    return Phi, X0[:, 1:]
+
+
+def _split(theta: np.ndarray, n: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    c = theta[:, n + m] if theta.shape[1] > n + m else np.zeros(n)
+    return theta[:, :n], theta[:, n:n + m], c
+
+
+def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: bool = False) -> ModelFit:
+    """Least-squares fit of ``[A B (c)]`` to the raw window (n x (N+1), m x N)."""
+    n, m = X0.shape[0], U0.shape[0]
+    Phi, Y = _regressors(X0, U0, offset)
+    Q, R = np.linalg.qr(Phi.T)
+    theta = np.linalg.solve(R, Q.T @ Y.T).T
+    E = Y - theta @ Phi
+    dof = max(Phi.shape[1] - Phi.shape[0], 1)
+    Rinv = np.linalg.inv(R)
+    return ModelFit(*_split(theta, n, m), E @ E.T / dof, Rinv @ Rinv.T, "ls")
+
+
+def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
+           offset: bool = False) -> ModelFit | None:
+    """Two-stage least-squares fit with ``z(k) = [v(k); x0(k-1); u(k-1) (; 1)]``, k >= 1.
+
+    ``V0 = None`` reconstructs v as the residual of ``u = F0 x0 (+ u0) + v`` with F0 fitted by
+    least squares (as :func:`ddpp_opt.regression.iv.excitation`). None when the instruments do
+    not determine the model (too few samples, rank deficient).
+    """
+    n, m = X0.shape[0], U0.shape[0]
+    N = U0.shape[1]
+    Phi, Y = _regressors(X0, U0, offset)
+    if V0 is None:
+        reg = Phi[:n] if not offset else np.vstack([Phi[:n], Phi[-1:]])
+        V0 = U0 - np.linalg.lstsq(reg.T, U0.T, rcond=None)[0].T @ reg
+    Z = np.vstack([V0[:, 1:], X0[:, :N - 1], U0[:, :N - 1]]
+                  + ([np.ones((1, N - 1))] if offset else []))
+    Phi, Y = Phi[:, 1:], Y[:, 1:]
+    if Z.shape[1] <= Z.shape[0] + 1:
+        return None
+    Qz = np.linalg.qr(Z.T)[0]
+    Ph = (Phi @ Qz) @ Qz.T  # Phi projected on the instruments
+    Q, R = np.linalg.qr(Ph.T)
+    d = np.abs(np.diag(R))
+    if d.min() <= 1e-10 * d.max():
+        return None
+    theta = np.linalg.solve(R, Q.T @ Y.T).T
+    E = Y - theta @ Phi
+    dof = max(Phi.shape[1] - Phi.shape[0], 1)
+    Rinv = np.linalg.inv(R)
+    return ModelFit(*_split(theta, n, m), E @ E.T / dof, Rinv @ Rinv.T, "iv")
+
+
+def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3) -> tuple[bool, float]:
+    """Is the constant c of ``x(k+1) = A x + B u + c`` significant in this window?
+
+    The Wald statistic ``c^T Sigma^-1 c / ginv_cc`` of the least-squares fit with a constant is
+    chi-square with n degrees of freedom when c = 0 (white residuals); the test rejects at
+    ``level`` (Wilson-Hilferty quantile). A noiseless window (Sigma at rounding level) has
+    an offset when c is above the rounding level of the data. Returns ``(offset, statistic)``.
+    """
+    n, m = X0.shape[0], U0.shape[0]
+    if U0.shape[1] < 2 * (n + m + 1):
+        return False, float("nan")  # too few samples to tell a constant from the model
+    with np.errstate(all="ignore"):
+        try:
+            fit = fit_ls(X0, U0, offset=True)
+            scale = float(np.max(np.abs(X0))) or 1.0
+            floor = (1e3 * np.finfo(float).eps * scale) ** 2
+            S = fit.sigma + floor * np.eye(n)
+            stat = float(fit.c @ np.linalg.solve(S, fit.c) / fit.ginv[-1, -1])
+        except np.linalg.LinAlgError:
+            return False, float("nan")
+    if not np.isfinite(stat):
+        return False, stat
+    # chi2 quantile by Wilson-Hilferty: n (1 - 2/(9n) + z sqrt(2/(9n)))^3
+    z = {1e-2: 2.326, 1e-3: 3.090, 1e-4: 3.719}.get(level, 3.090)
+    q = n * (1 - 2 / (9 * n) + z * np.sqrt(2 / (9 * n))) ** 3
+    return bool(stat > q), stat
+
+
+def bottleneck(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest distance of the pairing of two eigenvalue sets that minimises it."""
+    from scipy.optimize import linear_sum_assignment
+
+    D = np.abs(np.asarray(a, complex)[:, None] - np.asarray(b, complex)[None, :])
+    thr = np.unique(D)
+    lo, hi = 0, thr.size - 1
+    while lo < hi:  # smallest threshold that admits a perfect matching
+        mid = (lo + hi) // 2
+        r, c = linear_sum_assignment(D > thr[mid])
+        if (D[r, c] > thr[mid]).any():
+            lo = mid + 1
+        else:
+            hi = mid
+    return float(thr[lo])
+
+
+def closed_loop(fit: ModelFit, F: np.ndarray, poles: np.ndarray) -> tuple[float, float, float,
+                                                                         np.ndarray]:
+    """``(pole error, 1-sigma band, spectral radius, eigenvalues)`` of ``A + B F`` of a fit.
+
+    The band is the largest predicted standard deviation of an eigenvalue (first order, see the
+    module docstring); inf for a defective closed loop.
+    """
+    n, m = fit.B.shape
+    Acl = fit.A + fit.B @ F
+    lam, V = np.linalg.eig(Acl)
+    err = bottleneck(lam, poles)
+    try:
+        Wh = np.linalg.inv(V)  # rows: left eigenvectors with w_i^H v_i = 1
+    except np.linalg.LinAlgError:
+        return err, np.inf, float(np.max(np.abs(lam))), lam
+    Zs = np.vstack([V, F @ V, np.zeros((fit.ginv.shape[0] - n - m, n))])
+    sw = np.einsum("ia,ab,ib->i", Wh, fit.sigma, Wh.conj()).real
+    gz = np.einsum("ai,ab,bi->i", Zs.conj(), fit.ginv, Zs).real
+    band = float(np.sqrt(np.max(np.maximum(sw, 0) * np.maximum(gz, 0))))
+    return err, band if np.isfinite(band) else np.inf, float(np.max(np.abs(lam))), lam
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The independent check of a gain (see the module docstring).
+
+    Attributes
+    ----------
+    suspect : bool
+        The evidence says the gain is likely wrong, or cannot vouch for it.
+    reason : str
+        Why (or what was checked, when not suspect).
+    pole_error : float
+        Bottleneck distance between the target poles and ``eig(A + B F)`` of the trusted
+        independent model: the predicted true pole error.
+    band : float
+        Three predicted standard deviations of that estimate.
+    model : str
+        The trusted independent model, ``"ls"`` or ``"iv"``.
+    biased : bool
+        The LS model was found biased (its closed loop disagrees with the IV one): measurement
+        noise or another errors-in-variables effect is present.
+    radius : float
+        Spectral radius of the trusted model's closed loop.
+    """
+
+    suspect: bool
+    reason: str
+    pole_error: float
+    band: float
+    model: str
+    biased: bool
+    radius: float
+
+    def summary(self) -> dict[str, object]:
+        """JSON-ready dictionary."""
+
+        def num(x: float) -> float | None:
+            return float(x) if np.isfinite(x) else None
+
+        return {"suspect": self.suspect, "reason": self.reason, "pole_error": num(self.pole_error),
+                "band": num(self.band), "model": self.model, "biased": self.biased,
+                "radius": num(self.radius)}
+
+
+MIN_DOF = 5
+"""The independent LS model needs at least ``max(q, MIN_DOF)`` residual degrees of freedom
+(``N >= q + max(q, MIN_DOF)`` for q = n + m (+1) parameters per row) for its covariance to mean
+anything."""
+
+
+def evidence_models(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
+                    offset: bool) -> tuple[ModelFit, ModelFit | None] | None:
+    """The two independent models of the module docstring for a raw window; None when the
+    window is too short for them (see :data:`MIN_DOF`)."""
+    q = X0.shape[0] + U0.shape[0] + int(offset)
+    if U0.shape[1] < q + max(q, MIN_DOF):
+        return None
+    with np.errstate(all="ignore"):
+        try:
+            return fit_ls(X0, U0, offset), fit_iv(X0, U0, V0, offset)
+        except np.linalg.LinAlgError:
+            return None
+
+
+def assess(F: np.ndarray, poles: np.ndarray,
+           models: tuple[ModelFit, ModelFit | None] | None, *, miss: float = MISS,
+           vouch: float = VOUCH, ls_is_own: bool = False) -> Verdict:
+    """Judge the gain F (internal units) against the target poles with independent models.
+
+    Parameters
+    ----------
+    F : ndarray, shape (m, n)
+    poles : ndarray
+        The prescribed poles.
+    models : tuple or None
+        ``(ls, iv)`` from :func:`evidence_models` (``iv`` may be None); None (window too
+        short) gives a suspect verdict: nothing can vouch for the gain.
+    miss, vouch : float
+        Thresholds :data:`MISS` and :data:`VOUCH`.
+    ls_is_own : bool
+        The gain was computed from the least-squares model itself (``two-step``): that model
+        is no independent evidence, so only the IV model is used.
+    """
+    if models is None:
+        return Verdict(True, "the data cannot vouch for the gain: the window is too short for "
+                       "an independent check (N >= q + max(q, 5) samples for the q parameters "
+                       "per row of x(k+1) = A x + B u (+ c))", np.nan, np.inf, "none", False,
+                       np.nan)
+    ls, iv = models
+    if ls_is_own and iv is None:
+        return Verdict(True, "the data cannot vouch for the gain: it comes from the "
+                       "least-squares model itself and no instrumental model could be fitted",
+                       np.nan, np.inf, "none", False, np.nan)
+    e_ls, b_ls, r_ls, lam_ls = closed_loop(ls, F, poles)
+    use, err, band, radius, biased = "ls", e_ls, b_ls, r_ls, False
+    if iv is not None:
+        e_iv, b_iv, r_iv, lam_iv = closed_loop(iv, F, poles)
+        gap = bottleneck(lam_ls, lam_iv)
+        biased = bool(np.isfinite(b_iv) and gap > BIAS_Z * max(b_iv, b_ls) and gap > 1e-8)
+        if biased or ls_is_own:
+            use, err, band, radius = "iv", e_iv, b_iv, r_iv
+    band = 3.0 * band
+    where = f"{use.upper()} model of the raw window" + (" (the LS one is biased: measurement "
+                                                       "noise)" if biased else "")
+    stable = bool(np.all(np.abs(poles) < 1))
+    if stable and radius >= 1.0:
+        return Verdict(True, f"the gain destabilizes the independent {where}: spectral radius "
+                       f"{radius:.3g}", err, band, use, biased, radius)
+    if err > miss:
+        return Verdict(True, f"on the independent {where} the gain misses a target pole by "
+                       f"{err:.3g} (> {miss:g}; band +-{band:.2g})", err, band, use, biased,
+                       radius)
+    if not err + band <= vouch:
+        return Verdict(True, f"the data cannot vouch for the gain: on the independent {where} "
+                       f"its pole error is {err:.2g} +-{band:.2g}, which does not exclude a miss "
+                       f"of {vouch:g}", err, band, use, biased, radius)
+    return Verdict(False, f"checked on the independent {where}: pole error {err:.2g} "
+                   f"+-{band:.2g}", err, band, use, biased, radius)

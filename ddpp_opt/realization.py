@@ -1,0 +1,86 @@
+"""Conditioning-aware realization of the reference model (issue 11).
+
+Any controllable pair (A_d, B_d) with the prescribed poles (and the plant's controllability
+indices) is a valid target for the identity (1.8): the placed poles do not depend on it. Its
+error does: the regression's error is the plant's error multiplied through T, and with the
+controllable canonical / block-companion form of :meth:`Target.from_poles` cond T is 1e3-1e5
+whenever the sampling is fast or the plant lightly damped. Posed in the coordinates of a first
+estimate ``(A0, B0)`` (the least-squares model of the window), the target
+
+    ``A_d = A0 + B0 F0``, ``B_d = B0``  with F0 from ``scipy.signal.place_poles`` (F0 = -K)
+
+has ``T ~ I`` for the true plant (T is exactly I if the estimate is exact) and, for m >= 2,
+the robust eigenstructure that ``place_poles`` chooses (Kautsky-Nichols-Van Dooren / Tits-Yang).
+When ``place_poles`` refuses (a pole repeated more than rank B times) or the result is not
+accurate, the canonical form is moved into the estimate's coordinates instead:
+``A_d = T0^-1 A_c T0``, ``B_d = T0^-1 B_c`` with T0 of the model-based identity, so again
+``T ~ I``. One step only: iterating the refinement on noisy data was measured to diverge.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from .errors import DDPPError
+from .target import Target
+
+__all__ = ["REALIZATIONS", "refined_target"]
+
+REALIZATIONS = ("refined", "canonical")
+
+
+def _char_error(Ad: np.ndarray, poles: np.ndarray) -> float:
+    """Relative error of the characteristic polynomial of Ad against the poles' one."""
+    want = np.real(np.poly(poles))
+    got = np.real(np.poly(Ad))
+    return float(np.max(np.abs(got - want)) / max(1.0, float(np.max(np.abs(want)))))
+
+
+def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
+                   canonical: Target) -> tuple[Target, str]:
+    """The reference model in the coordinates of the first estimate (module docstring).
+
+    Parameters
+    ----------
+    A0, B0 : ndarray
+        First estimate of the plant (internal units).
+    poles : ndarray
+        The prescribed poles (exact).
+    canonical : Target
+        :meth:`Target.from_poles` for these poles, the fallback.
+
+    Returns
+    -------
+    (Target, str)
+        The target and a short description of how it was built.
+    """
+    from scipy.signal import place_poles
+
+    from .backends.numpy_ import model_identity
+
+    n = A0.shape[0]
+    if not (np.isfinite(A0).all() and np.isfinite(B0).all()):
+        return canonical, "canonical (the first estimate is not finite)"
+    scale = max(1.0, float(np.linalg.norm(A0, 2)))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            K = place_poles(A0, B0, poles, maxiter=50).gain_matrix
+        Ad = A0 - B0 @ K  # F0 = -K
+        if _char_error(Ad, poles) <= 1e-9 * scale ** n:
+            return (Target.with_poles(Ad, B0, poles),
+                    "refined: A0 + B0 F0 of the least-squares model (place_poles)")
+    except (ValueError, np.linalg.LinAlgError, DDPPError):
+        pass
+    try:
+        T0 = model_identity(A0, B0, canonical)[: n * n].reshape(n, n)
+        if np.linalg.cond(T0) < 1e10:
+            Ad = np.linalg.solve(T0, canonical.Ad @ T0)
+            Bd = np.linalg.solve(T0, canonical.Bd)
+            return (Target.with_poles(Ad, Bd, poles, check=False),
+                    "refined: the canonical form in the least-squares model's coordinates")
+    except (np.linalg.LinAlgError, DDPPError):
+        pass
+    return canonical, "canonical (no usable first estimate)"

@@ -1,0 +1,289 @@
+"""Issue 11: gains you can trust — units, offsets, realization, the verdict, method="auto", and
+the defects found on the way. Every check is against the TRUE plant (ddpp_opt.battery)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from problems import random_closed_loop, spread_poles
+from scipy.signal import place_poles
+
+import ddpp_opt
+from ddpp_opt import Status, Target, Trajectory, evidence, place
+from ddpp_opt import battery as bt
+from ddpp_opt.errors import IllPosedError
+from ddpp_opt.metrics import eig_distance
+
+
+def true_error(case, F):
+    return bt.evaluate_gain(case.A, case.B, F, case.poles)[0]
+
+
+def char_error(M, poles):
+    want = np.real(np.poly(poles))
+    return np.max(np.abs(np.real(np.poly(M)) - want)) / max(1.0, np.max(np.abs(want)))
+
+
+def affine_case(seed=0, c_scale=1e-2):
+    """Noiseless batch-reactor data with a constant term c in the plant equation."""
+    plant = bt.make_plant("batch-reactor")
+    rng = np.random.default_rng(seed)
+    c = c_scale * rng.standard_normal(plant.n)
+    N = 240
+    x = np.zeros((plant.n, N + 1))
+    x[:, 0] = rng.standard_normal(plant.n)
+    v = rng.uniform(-1, 1, (plant.m, N))
+    u = np.zeros((plant.m, N))
+    for k in range(N):
+        u[:, k] = plant.F0 @ x[:, k] + v[:, k]
+        x[:, k + 1] = plant.A @ x[:, k] + plant.B @ u[:, k] + c
+    return plant, c, Trajectory(x, u, v)
+
+
+# ------------------------------------------------------------------------------------ units
+
+UNITS = np.diag([1e-6, 1.0, 1.0, 1e3])
+
+
+@pytest.mark.parametrize("method,kw", [("ls", {}), ("tls", {}), ("two-step", {}), ("iv", {}),
+                                       ("eiv", {}), ("stable_t", {})])
+def test_gain_does_not_depend_on_units(method, kw):
+    """Item 2: noiseless batch reactor, states in S = diag(1e-6, 1, 1, 1e3): the physical gain
+    (F_S = F S^-1) to 1e-6 relative and the true poles to 1e-7."""
+    case = bt.make_case(bt.make_plant("batch-reactor"), bt.CONDITIONS["none"], 0)
+    tr = case.traj
+    scaled = Trajectory(UNITS @ tr.x, tr.u, tr.v)
+    a = place(tr, case.poles, method=method, **kw)
+    b = place(scaled, case.poles, method=method, **kw)
+    assert a.status is Status.OPTIMAL and b.status is Status.OPTIMAL, (a.message, b.message)
+    F_phys = b.F @ UNITS
+    assert np.linalg.norm(F_phys - a.F) <= 1e-6 * np.linalg.norm(a.F)
+    assert true_error(case, F_phys) <= 1e-7
+
+
+def test_tls_without_normalization_is_not_unit_invariant():
+    """The reason for item 2 (issue 11 measured 7 lost digits): TLS in raw units is not
+    invariant; with normalization it is exact (previous test)."""
+    plant = bt.make_plant("batch-reactor")
+    case = bt.make_case(plant, bt.CONDITIONS["meas-1e-3"], 0)
+    tr = case.traj
+    scaled = Trajectory(UNITS @ tr.x, tr.u, tr.v)
+    raw = [place(t, case.poles, method="tls", normalize=False, verify=False).F
+           for t in (tr, scaled)]
+    norm = [place(t, case.poles, method="tls").F for t in (tr, scaled)]
+    assert np.linalg.norm(raw[1] @ UNITS - raw[0]) > 1e-3 * np.linalg.norm(raw[0])
+    assert np.linalg.norm(norm[1] @ UNITS - norm[0]) <= 1e-8 * np.linalg.norm(norm[0])
+
+
+# ---------------------------------------------------------------------------------- offsets
+
+@pytest.mark.parametrize("method", ["ls", "tls", "two-step", "eiv", "auto"])
+def test_affine_plant_with_offset_places_the_poles(method):
+    """Item 1: noiseless affine data x(k+1) = A x + B u + c: poles to 1e-7, c recovered, and
+    the reported equilibrium is one of the identified closed loop."""
+    plant, c, traj = affine_case()
+    p = place(traj, plant.poles, method=method, offset=True)
+    assert p.offset and p.F is not None
+    assert bt.evaluate_gain(plant.A, plant.B, p.F, plant.poles)[0] <= 1e-7, p.message
+    assert np.allclose(p.c, c, rtol=1e-6, atol=1e-9)
+    assert np.allclose((p.A + p.B @ p.F) @ p.x_eq + p.c, p.x_eq, atol=1e-9)
+    assert np.allclose(p.u_eq, p.F @ p.x_eq)
+
+
+def test_offset_auto_detects_the_constant_and_leaves_offset_free_data_alone():
+    plant, c, traj = affine_case()
+    p = place(traj, plant.poles)  # offset="auto" is the default
+    assert p.offset and "fitted" in p.info["offset"]
+    assert bt.evaluate_gain(plant.A, plant.B, p.F, plant.poles)[0] <= 1e-7
+    clean = bt.make_case(plant, bt.CONDITIONS["meas-1e-3"], 1)
+    q = place(clean.traj, clean.poles)
+    assert not q.offset and "not fitted" in q.info["offset"]
+    assert np.all(q.c == 0) and np.all(q.x_eq == 0)
+
+
+def test_without_offset_an_affine_plant_gets_a_wrong_gain_that_the_verdict_flags():
+    """Why item 1 matters: ignoring c of order 1e-2 per step misplaces the poles; the verdict
+    (which fits no constant either) says so."""
+    plant, c, traj = affine_case(c_scale=5e-2)
+    p = place(traj, plant.poles, method="ls", offset=False)
+    assert bt.evaluate_gain(plant.A, plant.B, p.F, plant.poles)[0] > 1e-3
+    assert p.status is not Status.OPTIMAL or p.verdict.pole_error > 1e-3
+
+
+# ------------------------------------------------------------------------------ realization
+
+def test_refined_realization_conditions_t_on_a_fast_sampled_plant():
+    """Item 3: the canonical target gives cond T >~ 1e3 on the fast-sampled cart-pole; the
+    refined one is near 1 and the true pole error falls."""
+    case = bt.make_case(bt.make_plant("cartpole-fast"), bt.CONDITIONS["meas-1e-3"], 0)
+    canon = place(case.traj, case.poles, method="ls", realization="canonical", verify=False)
+    refined = place(case.traj, case.poles, method="ls", verify=False)
+    assert canon.cond_T > 1e3 and refined.cond_T < 20
+    assert refined.realization.startswith("refined")
+    assert true_error(case, refined.F) < true_error(case, canon.F)
+
+
+def test_multi_input_eigenstructure_is_as_robust_as_place_poles():
+    """Item 3, m >= 2: on a random 10 x 3 plant the closed-loop eigenvector conditioning of the
+    placed gain is within 2x that of scipy's place_poles on the true plant."""
+    A, B, _, traj = random_closed_loop(10, 3, seed=4, K=200)
+    poles = spread_poles(np.random.default_rng(3), 10)
+    p = place(traj, poles, method="ls")
+    V = np.linalg.eig(A + B @ p.F)[1]
+    Kpp = place_poles(A, B, poles).gain_matrix
+    Vpp = np.linalg.eig(A - B @ Kpp)[1]
+    assert np.linalg.cond(V) <= 2 * np.linalg.cond(Vpp)
+    canon = place(traj, poles, method="ls", realization="canonical", normalize=False)
+    assert np.linalg.cond(np.linalg.eig(A + B @ canon.F)[1]) > np.linalg.cond(V)
+    assert np.isfinite(p.cond_V) and p.cond_V >= 1
+
+
+def test_explicit_target_is_used_as_given():
+    case = bt.make_case(bt.make_plant("light-modes"), bt.CONDITIONS["none"], 0)
+    tgt = Target.from_poles(case.poles, case.traj.m)
+    p = place(case.traj, tgt)
+    assert p.target is tgt and p.realization == "given"
+    assert true_error(case, p.F) <= 1e-7
+
+
+# ---------------------------------------------------------------------------------- verdict
+
+def test_verdict_flags_a_bad_gain_and_raises_when_asked():
+    """Item 4: the dissertation's ls on a lightly damped plant with measurement noise misses
+    the true poles by > 0.1; the verdict says so, with an estimate close to the truth."""
+    case = bt.make_case(bt.make_plant("two-mass-spring"), bt.CONDITIONS["meas-1e-3"], 0)
+    kw = dict(method="ls", realization="canonical", normalize=False, offset=False)
+    p = place(case.traj, case.poles, **kw)
+    err = true_error(case, p.F)
+    assert err > 0.1
+    assert p.status is Status.SUSPECT and not p.ok
+    assert abs(p.verdict.pole_error - err) < 0.5 * err
+    assert "misses a target pole" in p.message or "destabilizes" in p.message
+    with pytest.raises(IllPosedError, match="suspect"):
+        place(case.traj, case.poles, raise_on_failure=True, **kw)
+    assert p.summary()["verdict"]["suspect"] is True
+
+
+def test_verdict_passes_a_good_gain():
+    case = bt.make_case(bt.make_plant("batch-reactor"), bt.CONDITIONS["proc-1e-3"], 0)
+    p = place(case.traj, case.poles, method="ls")
+    assert true_error(case, p.F) < 0.02
+    assert p.status is Status.OPTIMAL and not p.verdict.suspect
+    assert p.verdict.pole_error + p.verdict.band < evidence.VOUCH
+
+
+def test_verdict_band_is_honest_under_process_noise():
+    """The predicted 1-sigma band of the independent model's closed-loop poles against the
+    spread over 60 data sets (first-order eigenvalue sensitivities, evidence.closed_loop)."""
+    plant = bt.make_plant("random-6x2")
+    F = plant.F0
+    errs, bands = [], []
+    for seed in range(60):
+        case = bt.make_case(plant, bt.CONDITIONS["proc-1e-3"], seed)
+        fit = evidence.fit_ls(case.traj.x, case.traj.u)
+        lam = np.linalg.eigvals(fit.A + fit.B @ F)
+        errs.append(eig_distance(lam, np.linalg.eigvals(plant.A + plant.B @ F), "optimal"))
+        bands.append(evidence.closed_loop(fit, F, lam)[1])
+    ratio = np.sqrt(np.mean(np.square(errs))) / np.median(bands)
+    assert 0.3 < ratio < 3
+
+
+def test_square_window_cannot_be_vouched_for():
+    A, B, _, traj = random_closed_loop(3, 1, seed=5)
+    p = place(traj, spread_poles(np.random.default_rng(7), 3), start=3, length=4)
+    assert p.status is Status.SUSPECT and "too short" in p.message
+    assert np.isfinite(p.F).all()
+
+
+def test_self_check_catches_a_gain_that_misses_its_own_model():
+    """Issue 12 defect 1 / item 6: no formulation says optimal for a gain that does not place
+    the poles on its own identified model."""
+    from dataclasses import dataclass
+
+    from ddpp_opt.regression import Solution, TwoStep
+
+    @dataclass(frozen=True)
+    class Broken(TwoStep):
+        def solve_numpy(self, problem):
+            sol = super().solve_numpy(problem)
+            return Solution(None, sol.status, sol.message, F=sol.F * 1.5, A=sol.A, B=sol.B)
+
+    _, _, _, traj = random_closed_loop(3, 1, seed=1)
+    p = place(traj, [0.1, 0.2, 0.3], method=Broken())
+    assert p.status is Status.SUSPECT and "its own identified model" in p.message
+
+
+# ------------------------------------------------------------------------------------ auto
+
+def test_auto_finds_measurement_noise_and_its_level():
+    case = bt.make_case(bt.make_plant("light-modes"), bt.CONDITIONS["meas-1e-2"], 0)
+    p = place(case.traj, case.poles, method="auto")
+    assert p.method == "eiv" and "measurement noise found" in p.info["auto"]
+    est = np.array(p.formulation.noise_std)
+    assert np.all(np.abs(np.log(est / case.meas_std)) < np.log(2))  # within 2x per channel
+    assert true_error(case, p.F) < true_error(
+        case, place(case.traj, case.poles, method="two-step").F)
+
+
+def test_auto_uses_two_step_under_process_noise():
+    case = bt.make_case(bt.make_plant("random-6x2"), bt.CONDITIONS["proc-1e-3"], 0)
+    p = place(case.traj, case.poles, method="auto")
+    assert p.method == "two-step" and "no significant measurement noise" in p.info["auto"]
+
+
+def test_auto_rejects_options_and_backend():
+    _, _, _, traj = random_closed_loop(2, 1, seed=0)
+    with pytest.raises(ddpp_opt.errors.InvalidParameterError, match="options"):
+        place(traj, [0.1, 0.2], method="auto", lam=1.0)
+    with pytest.raises(ddpp_opt.errors.InvalidParameterError, match="backend"):
+        place(traj, [0.1, 0.2], method="auto", backend="numpy")
+
+
+# ---------------------------------------------------------------------------------- defects
+
+def test_two_step_with_repeated_poles_uses_the_exact_poles():
+    """Item 6: [0.3] x 10 on a 10 x 3 plant (the numerically split eig of the companion target
+    gave a characteristic-polynomial error 1.6e-2) and [0.5] x 4 on a 4 x 2 plant."""
+    for n, m, pole in ((10, 3, 0.3), (4, 2, 0.5)):
+        A, B, _, traj = random_closed_loop(n, m, seed=2, K=20 * (n + m))
+        p = place(traj, [pole] * n, method="two-step", verify=False)
+        assert char_error(A + B @ p.F, [pole] * n) <= 1e-8, (n, m)
+
+
+def test_large_poles_are_not_uncontrollable():
+    """Item 6: Target.from_poles raised UncontrollableError once |poles| >~ 10."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ddpp_opt.errors.UnstablePoleWarning)
+        t = Target.from_poles([20.0, 21.0, 22.0, 23.5])
+    np.testing.assert_allclose(np.sort(t.poles.real), [20, 21, 22, 23.5])
+
+
+def test_stable_t_with_an_inactive_constraint_is_exactly_ls():
+    _, _, _, traj = random_closed_loop(4, 1, seed=3, noise=1e-3)
+    poles = spread_poles(np.random.default_rng(1), 4)
+    a = place(traj, poles, method="ls")
+    b = place(traj, poles, method="stable_t")
+    assert b.info["active"] is False
+    assert np.linalg.norm(b.F - a.F) <= 1e-12 * np.linalg.norm(a.F)
+
+
+def test_normal_backend_falls_back_when_ill_conditioned():
+    """Item 6: normal equations square cond X; above the threshold the exact compressed QR is
+    used, so eta agrees with the dense backend."""
+    A, B, _, traj = random_closed_loop(8, 1, seed=0)
+    poles = spread_poles(np.random.default_rng(0), 8)
+    kw = dict(realization="canonical", normalize=False, offset=False, verify=False)
+    dense = place(traj, poles, method="ls", **kw)
+    normal = place(traj, poles, method="ls", backend="normal", **kw)
+    assert dense.cond_X > 1e5
+    assert np.linalg.norm(normal.eta - dense.eta) <= 1e-9 * np.linalg.norm(dense.eta)
+
+
+def test_singular_t_has_no_gain():
+    """Item 6: a SINGULAR_T result kept a finite F while A and B were NaN."""
+    _, _, _, traj = random_closed_loop(3, 1, seed=0)
+    p = place(traj, [0.1, 0.2, 0.3], t_cond_max=1.0 + 1e-12, realization="canonical")
+    assert p.status is Status.SINGULAR_T
+    assert np.isnan(p.F).all() and np.isnan(p.A).all()
