@@ -1,15 +1,23 @@
 """The ``ddpp`` command line.
 
 Every command accepts ``--json``: it then prints exactly one JSON object on stdout (also on
-error: ``{"error": "..."}``) and nothing else there. Errors exit with code 2 and one line on
-stderr, never a traceback.
+error: ``{"error": "..."}``, and for ``--help``: ``{"help": "..."}``) and nothing else there.
+Exit codes: 0 success, 2 bad input (one line on stderr, never a traceback), 3 a placement that
+failed (status not ``optimal``/``inaccurate``), 1 an internal error (a bug: still one line),
+130 interrupted (Ctrl-C), 141 the output pipe was closed. Python warnings are printed as one
+line each (``ddpp: warning: ...``), each distinct message once. Options must be spelled out
+(``--json``, not ``--js``). See ``docs/reliability.md``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
+import os
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -20,11 +28,29 @@ from .errors import DDPPError, InvalidParameterError
 __all__ = ["main"]
 
 
+class _Exit(Exception):
+    """argparse finished early (``--help``): exit with ``status``."""
+
+    def __init__(self, status: int) -> None:
+        super().__init__(status)
+        self.status = status
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse that raises instead of exiting, so ``--json`` errors stay JSON."""
+    """argparse that raises instead of exiting, so ``--json`` errors stay JSON, and that
+    accepts no abbreviated options (``--js`` must not parse as ``--json``)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs["allow_abbrev"] = False
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         raise InvalidParameterError(f"{self.prog}: {message}")
+
+    def exit(self, status: int = 0, message: str | None = None) -> None:  # type: ignore[override]
+        if message:
+            raise InvalidParameterError(message.strip())
+        raise _Exit(status)
 
 
 def parse_poles(text: str) -> list[complex]:
@@ -37,18 +63,41 @@ def parse_poles(text: str) -> list[complex]:
         ) from exc
 
 
+# place() arguments with their own flag (or none): not accepted through --option
+_RESERVED_OPTIONS = ("traj", "target", "method", "prefilter", "start", "length", "backend",
+                     "raise_on_failure", "poles", "options")
+
+
 def parse_options(items: Sequence[str]) -> dict[str, Any]:
-    """Parse ``KEY=VALUE`` pairs; values are read as JSON when possible (numbers, lists)."""
+    """Parse ``KEY=VALUE`` pairs; values are read as JSON when possible (numbers, lists).
+
+    Raises
+    ------
+    InvalidParameterError
+        Not ``KEY=VALUE``, a key given twice, or a key that is an argument of
+        :func:`~ddpp_opt.place` with its own flag (``method``, ``start``, ...).
+    """
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
-        if not sep or not key:
+        key = key.strip()
+        if not sep or not key.isidentifier():
             raise InvalidParameterError(f"--option: expected KEY=VALUE, got {item!r}")
+        if key in _RESERVED_OPTIONS:
+            flag = f"--{key}" if key in ("method", "prefilter", "start", "length",
+                                         "backend", "poles") else "no option"
+            raise InvalidParameterError(
+                f"--option: {key!r} is not a formulation option (use {flag})")
+        if key in out:
+            raise InvalidParameterError(f"--option: {key!r} given twice")
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:
             out[key] = value
     return out
+
+
+_EXIT_KEY = "__exit_code"
 
 
 def _matrix_table(name: str, M: np.ndarray) -> str:
@@ -71,6 +120,8 @@ def _cmd_place(args: argparse.Namespace) -> dict[str, Any]:
                    **parse_options(args.option))
     out = result.summary()
     out["states"], out["inputs"] = list(traj.state_names), list(traj.input_names)
+    if result.status.value not in ("optimal", "inaccurate"):
+        out[_EXIT_KEY] = 3  # a failed placement is not a success
     if not args.json:
         lines = [(f"method {result.method} ({result.backend}), window i = {result.window[0]}, "
                  f"N = {result.window[1]}, prefilter {result.prefilter or '-'}"),
@@ -126,7 +177,9 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
     from pathlib import Path
 
     from . import bench
+    from .validate import as_int
 
+    as_int("--repeats", args.repeats, lo=1)
     if args.quick:
         sizes = [(4, 1, 100), (4, 2, 400), (8, 2, 1000)]
         grid_sizes = [(4, 1, 100), (4, 2, 400)]
@@ -276,7 +329,7 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
 
     p = sub.add_parser("bench", help="benchmark the structured solvers against dense ones")
     p.add_argument("--quick", action="store_true", help="a few small sizes (CI smoke test)")
-    p.add_argument("--repeats", type=int, default=5, help="repeats per measurement")
+    p.add_argument("--repeats", type=int, default=5, help="repeats per measurement (>= 1)")
     p.add_argument("--out", default=None, help="write bench.md, bench.csv, bench.png here")
     commands["bench"] = _cmd_bench
 
@@ -299,31 +352,87 @@ def _json_safe(obj: Any) -> Any:
     return obj
 
 
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+@contextlib.contextmanager
+def _warnings_one_line() -> Any:
+    """Show each distinct Python warning once, as one stderr line."""
+    seen: set[str] = set()
+
+    def show(message: Any, category: Any, filename: str, lineno: int, file: Any = None,
+             line: Any = None) -> None:
+        text = f"ddpp: warning: {category.__name__}: {_one_line(str(message))}"
+        if text not in seen:
+            seen.add(text)
+            print(text, file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        warnings.showwarning = show
+        yield
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: send what is left (and the interpreter's final flush) nowhere."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the ``ddpp`` command; returns the exit code (0 ok, 2 error)."""
+    """Run the ``ddpp`` command; returns the exit code.
+
+    0 ok, 2 bad input, 3 a failed placement, 1 an internal error, 130 interrupted, 141 the
+    output pipe was closed (see the module docstring).
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
-    want_json = "--json" in argv
+    want_json = "--json" in argv[:argv.index("--")] if "--" in argv else "--json" in argv
     parser, commands = _build_parser()
+
+    def fail(msg: str, code: int, prefix: str = "error: ") -> int:
+        try:
+            if want_json:
+                print(json.dumps({"error": msg}), flush=True)
+            print(f"ddpp: {prefix}{_one_line(msg)}", file=sys.stderr)
+        except BrokenPipeError:
+            _quiet_stdout()
+            return 141
+        return code
+
     try:
-        args = parser.parse_args(argv)
-        if args.command is None:
-            parser.print_help()
-            return 2
-        out = commands[args.command](args)
+        with _warnings_one_line():
+            help_text = io.StringIO()
+            try:
+                with contextlib.redirect_stdout(help_text if want_json else sys.stdout):
+                    args = parser.parse_args(argv)
+            except _Exit as done:
+                if want_json:
+                    print(json.dumps({"help": help_text.getvalue()}))
+                return done.status
+            if args.command is None:
+                if want_json:
+                    return fail("expected a command: " + ", ".join(commands), 2)
+                parser.print_help()
+                return 2
+            with contextlib.redirect_stdout(io.StringIO()) if want_json \
+                    else contextlib.nullcontext():
+                out = commands[args.command](args)
+            code = int(out.pop(_EXIT_KEY, 0))
+            if want_json:
+                print(json.dumps(_json_safe(out), allow_nan=False))
+            sys.stdout.flush()
+            return code
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 141
+    except KeyboardInterrupt:
+        return fail("interrupted", 130, "")
     except (DDPPError, OSError) as exc:
-        if want_json:
-            print(json.dumps({"error": str(exc)}))
-        print(f"ddpp: error: {exc}", file=sys.stderr)
-        return 2
+        return fail(str(exc), 2)
     except Exception as exc:  # a bug: still one line (and valid JSON), exit 1
-        msg = f"internal error ({type(exc).__name__}: {exc}); please report it"
-        if want_json:
-            print(json.dumps({"error": msg}))
-        print(f"ddpp: {msg}", file=sys.stderr)
-        return 1
-    if want_json:
-        print(json.dumps(_json_safe(out), allow_nan=False))
-    return 0
+        return fail(f"internal error ({type(exc).__name__}: {exc}); please report it", 1, "")
 
 
 if __name__ == "__main__":  # pragma: no cover

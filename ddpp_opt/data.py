@@ -17,7 +17,11 @@ import numpy as np
 from .errors import DimensionError, InvalidParameterError
 from .validate import as_float, as_int, as_matrix
 
-__all__ = ["Trajectory", "load", "load_csv", "load_npz"]
+__all__ = ["MAX_MAGNITUDE", "Trajectory", "load", "load_csv", "load_npz"]
+
+MAX_MAGNITUDE = 1e150
+"""Largest magnitude a Trajectory accepts: squares and sums of products of larger values
+overflow float64 (about 1.8e308) in the regression and in the rank test (4.1)."""
 
 
 def _names(name: str, value: Any, count: int, prefix: str) -> tuple[str, ...]:
@@ -58,6 +62,8 @@ class Trajectory:
         Inconsistent shapes (``u`` must have one sample fewer than ``x``).
     NonFiniteError
         Infinite values anywhere, NaN in ``u`` or ``v``.
+    InvalidParameterError
+        Values larger in magnitude than :data:`MAX_MAGNITUDE` (they would overflow).
     """
 
     x: np.ndarray
@@ -79,6 +85,13 @@ class Trajectory:
                                                   allow_vector=True)
         xt = None if self.x_true is None else as_matrix("x_true", self.x_true, rows=n, cols=k1)
         h = None if self.h is None else as_float("h", self.h, lo=0.0, lo_open=True)
+        for name, arr in (("x", x), ("u", u), ("v", v), ("x_true", xt)):
+            big = 0.0 if arr is None or arr.size == 0 else float(np.nanmax(np.abs(arr),
+                                                                         initial=0.0))
+            if big > MAX_MAGNITUDE:
+                raise InvalidParameterError(
+                    f"{name}: values up to {big:.3g} exceed {MAX_MAGNITUDE:.0e}; products of "
+                    "such data overflow the regression and its rank test (4.1): rescale the data")
         for arr in (x, u, v, xt):
             if arr is not None:
                 arr.setflags(write=False)
@@ -180,21 +193,114 @@ class Trajectory:
                 w.writerow(["" if np.isnan(c[1][k]) else repr(float(c[1][k])) for c in cols])
 
 
+_NPZ_MEMBERS = ("x", "u", "v", "x_true", "h", "state_names", "input_names", "meta")
+_NPZ_MAX_BYTES = 2**33  # 8 GiB: a declared shape beyond this is rejected before reading
+
+
+def _npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """Shapes and dtypes of the members of an NPZ file, read from their headers only.
+
+    Rejects what :func:`numpy.load` would turn into an obscure error or a huge allocation:
+    not a zip archive, members that are not ``.npy`` arrays, declared shapes larger than the
+    stored data (truncated or forged headers).
+    """
+    import zipfile
+
+    from numpy.lib import format as npformat
+
+    out = {}
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            name = info.filename
+            if not name.endswith(".npy"):
+                raise InvalidParameterError(f"path: NPZ file {path}: member {name!r} is not "
+                                            "a .npy array")
+            with zf.open(info) as fh:
+                version = npformat.read_magic(fh)
+                if version not in ((1, 0), (2, 0)):
+                    raise ValueError(f"member {name!r} has .npy format version {version}")
+                read = (npformat.read_array_header_1_0 if version == (1, 0)
+                        else npformat.read_array_header_2_0)
+                shape, _fortran, dtype = read(fh, max_header_size=10_000)
+            size = int(np.prod(shape, dtype=object)) * dtype.itemsize
+            if dtype.hasobject or size > min(_NPZ_MAX_BYTES, max(info.file_size, 0) + 1024):
+                raise InvalidParameterError(
+                    f"path: NPZ file {path}: member {name!r} declares shape {shape} of "
+                    f"{dtype} ({size} bytes) but stores {info.file_size} bytes")
+            out[name[:-4]] = (shape, dtype)
+    return out
+
+
 def load_npz(path: str | Path) -> Trajectory:
-    """Read a trajectory written by :meth:`Trajectory.save` (``.npz``, no pickle)."""
+    """Read a trajectory written by :meth:`Trajectory.save` (``.npz``, no pickle).
+
+    Every member is checked before it is used: ``x``, ``u`` (required), ``v``, ``x_true``
+    numeric arrays, ``h`` a positive real scalar, ``state_names``/``input_names`` 1-D string
+    arrays, ``meta`` a JSON object; other members are rejected.
+
+    Raises
+    ------
+    InvalidParameterError
+        Unreadable, truncated or corrupted file, a ``.npy`` file, a member of the wrong kind
+        or an unknown member (the message names the file and the member).
+    DimensionError, NonFiniteError
+        Inconsistent shapes or non-finite values (as :class:`Trajectory`).
+    """
+    import zipfile
+    import zlib
+
     try:
+        headers = _npz_headers(path)
         with np.load(path, allow_pickle=False) as z:
             d = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise InvalidParameterError(f"path: cannot read NPZ file {path}: {exc}") from exc
+    except InvalidParameterError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error,
+            MemoryError, UnicodeDecodeError) as exc:
+        reason = str(exc) or type(exc).__name__
+        raise InvalidParameterError(f"path: cannot read NPZ file {path}: {reason}") from exc
+    unknown = sorted(set(d) - set(_NPZ_MEMBERS))
+    if unknown or set(d) != set(headers):
+        raise InvalidParameterError(f"path: NPZ file {path} has unknown member(s) {unknown}; "
+                                    f"valid: {', '.join(_NPZ_MEMBERS)}")
     for key in ("x", "u"):
         if key not in d:
             raise InvalidParameterError(f"path: NPZ file {path} has no array '{key}'")
-    return Trajectory(
-        d["x"], d["u"], d.get("v"), float(d["h"]) if "h" in d else None, d.get("x_true"),
-        tuple(d.get("state_names", ())), tuple(d.get("input_names", ())),
-        json.loads(str(d["meta"])) if "meta" in d else {},
-    )
+
+    def member(key: str) -> str:
+        return f"{path}[{key}]"
+
+    h = None
+    if "h" in d:
+        hv = d["h"]
+        if hv.shape != () or hv.dtype.kind not in "iuf":
+            raise InvalidParameterError(f"h: NPZ file {path}: expected a real scalar, got "
+                                        f"shape {hv.shape} and dtype {hv.dtype}")
+        h = as_float(member("h"), hv.item(), lo=0.0, lo_open=True)
+    names = {}
+    for key in ("state_names", "input_names"):
+        arr = d.get(key)
+        if arr is not None and (arr.ndim != 1 or arr.dtype.kind != "U"):
+            raise InvalidParameterError(f"{key}: NPZ file {path}: expected a 1-D string array, "
+                                        f"got shape {arr.shape} and dtype {arr.dtype}")
+        names[key] = () if arr is None else tuple(str(v) for v in arr)
+    meta: Any = {}
+    if "meta" in d:
+        try:
+            meta = json.loads(str(d["meta"].item()) if d["meta"].shape == () else "?")
+        except (json.JSONDecodeError, ValueError) as exc:
+            raise InvalidParameterError(f"meta: NPZ file {path}: expected a JSON object "
+                                        "string") from exc
+        if not isinstance(meta, dict):
+            raise InvalidParameterError(f"meta: NPZ file {path}: expected a JSON object, got "
+                                        f"{type(meta).__name__}")
+    arrays = {k: as_matrix(member(k), d[k], allow_nan=k == "x", allow_vector=k in ("u", "v"))
+              if k in d else None for k in ("x", "u", "v", "x_true")}
+    return Trajectory(arrays["x"], arrays["u"], arrays["v"], h, arrays["x_true"],
+                      names["state_names"], names["input_names"], meta)
+
+
+_CSV_PREFIXES = ("x", "u", "v", "xtrue")
 
 
 def load_csv(
@@ -207,31 +313,59 @@ def load_csv(
     """Read a CSV file with one row per sample and a header of channel names.
 
     Columns are recognised by prefix: ``x:NAME`` states, ``u:NAME`` inputs, ``v:NAME``
-    excitation, ``xtrue:NAME`` noise-free states, ``t`` time (gives ``h``). Files without
-    prefixes name their columns through ``states`` and ``inputs``. The input columns of the
-    last row may be empty (``u`` has one sample fewer than ``x``); an empty state cell is a
-    dropped sample (NaN).
+    excitation, ``xtrue:NAME`` noise-free states, ``t`` time (gives ``h``; the samples must be
+    evenly spaced). Files without prefixes name their columns through ``states`` and
+    ``inputs`` (other columns are then ignored). With prefixes, every header cell must be
+    recognised: an unknown column (``X:b``, ``time``) is an error, never dropped; a duplicate
+    column is always an error. The file must be UTF-8 (a byte-order mark is allowed). The
+    input columns of the last row may be empty (``u`` has one sample fewer than ``x``); an
+    empty state cell is a dropped sample (NaN).
 
     Raises
     ------
     InvalidParameterError
-        Unreadable file, unknown column names, no state or input columns, bad numbers.
+        Unreadable or non-UTF-8 file, unknown/duplicate/empty column names, no state or input
+        columns, rows of unequal length, bad numbers, unevenly spaced ``t``.
     """
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
             rows = list(csv.reader(fh))
     except OSError as exc:
         raise InvalidParameterError(f"path: cannot read CSV file {path}: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise InvalidParameterError(f"path: CSV file {path} is not UTF-8 text (byte "
+                                    f"{exc.start}: {exc.reason})") from exc
+    except csv.Error as exc:
+        raise InvalidParameterError(f"path: CSV file {path} is not valid CSV: {exc}") from exc
     if len(rows) < 3:
         raise InvalidParameterError(f"path: CSV file {path} needs a header and >= 2 data rows")
     header = [c.strip() for c in rows[0]]
-    body = [r for r in rows[1:] if any(c.strip() for c in r)]
-    try:
-        data = np.array([[float(c) if c.strip() else np.nan for c in r] for r in body])
-    except ValueError as exc:
-        raise InvalidParameterError(f"path: CSV file {path} has a non-numeric cell: {exc}") from exc
-    if data.ndim != 2 or data.shape[1] != len(header):
-        raise InvalidParameterError(f"path: CSV file {path} has rows of unequal length")
+    body = [(i + 2, r) for i, r in enumerate(rows[1:]) if any(c.strip() for c in r)]
+    for line, r in body:
+        if len(r) != len(header):
+            raise InvalidParameterError(
+                f"path: CSV file {path} has rows of unequal length: line {line} has {len(r)} "
+                f"cells, the header {len(header)}")
+    prefixed = [c for c in header if c.partition(":")[0] in _CSV_PREFIXES and ":" in c]
+    if states is None and inputs is None and prefixed:  # every column must be recognised
+        for c in header:
+            prefix, sep, rest = c.partition(":")
+            if not (c == "t" or (sep and prefix in _CSV_PREFIXES and rest)):
+                raise InvalidParameterError(
+                    f"path: CSV file {path} has an unknown column {c!r}; expected 't', "
+                    "'x:NAME', 'u:NAME', 'v:NAME' or 'xtrue:NAME' (prefixes are lower case)")
+    dup = sorted({c for c in header if header.count(c) > 1})
+    if dup:
+        raise InvalidParameterError(f"path: CSV file {path} has duplicate column(s) {dup}")
+    data = np.empty((len(body), len(header)))
+    for k, (line, r) in enumerate(body):
+        for j, c in enumerate(r):
+            try:
+                data[k, j] = float(c) if c.strip() else np.nan
+            except ValueError:
+                raise InvalidParameterError(
+                    f"path: CSV file {path} has a non-numeric cell {c[:30]!r} at line {line}, "
+                    f"column {header[j]!r}") from None
     col = {name: data[:, i] for i, name in enumerate(header)}
 
     def pick(prefix: str, names: list[str] | None) -> tuple[list[str], np.ndarray | None]:
@@ -254,10 +388,24 @@ def load_csv(
         raise InvalidParameterError(
             f"path: CSV file {path} needs state and input columns (prefix 'x:' and 'u:' in the "
             f"header, or pass states=[...] and inputs=[...]); header is {header}")
-    if h is None and "t" in col and len(col["t"]) > 1:
-        h = float(np.median(np.diff(col["t"])))
+    if h is None and "t" in col:
+        h = _step_from_time(col["t"], path)
     return Trajectory(x, u[:, :-1], None if v is None else v[:, :-1], h,
                       xt, tuple(snames), tuple(inames))
+
+
+def _step_from_time(t: np.ndarray, path: str | Path) -> float:
+    """The sampling period of an evenly spaced, increasing time column."""
+    dt = np.diff(t)
+    if not np.isfinite(t).all() or not (dt > 0).all():
+        raise InvalidParameterError(
+            f"t: CSV file {path}: expected finite, increasing times in column 't'")
+    h = float(np.median(dt))
+    if np.max(np.abs(dt - h)) > 1e-3 * h + 8 * np.finfo(float).eps * np.max(np.abs(t)):
+        raise InvalidParameterError(
+            f"t: CSV file {path}: expected evenly spaced times, got steps from {dt.min():.6g} "
+            f"to {dt.max():.6g}")
+    return h
 
 
 def load(path: str | Path, **kwargs: Any) -> Trajectory:

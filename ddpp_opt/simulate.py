@@ -81,14 +81,56 @@ class LinearPlant:
         return self.A @ np.asarray(x, float) + self.B @ np.asarray(u, float)
 
 
+MAX_SUBSTEPS = 10**9
+"""Most RK4 steps per sampling period a :class:`NonlinearPlant` accepts."""
+_UNROLL = 64
+"""RK4 steps unrolled into one SX Function; longer periods repeat it with ``fold``."""
+
+
+def _rk4_step(ca: Any, f: Any, n: int, m: int, h: float, substeps: int) -> Any:
+    """``x_next = step(x, u)``: ``substeps`` RK4 steps of ``h / substeps`` with ``u`` held.
+
+    Up to :data:`_UNROLL` steps are unrolled into one SX expression; more steps repeat an
+    unrolled block with CasADi's ``fold`` (the state and the held input are the accumulator),
+    so the graph stays bounded for any ``h`` and the arithmetic is the same as unrolling.
+    """
+    dt = h / substeps
+
+    def unrolled(steps: int) -> Any:
+        x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
+        xk = x
+        for _ in range(steps):
+            k1 = f(xk, u)
+            k2 = f(xk + dt / 2 * k1, u)
+            k3 = f(xk + dt / 2 * k2, u)
+            k4 = f(xk + dt * k3, u)
+            xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x, u, xk
+
+    if substeps <= _UNROLL:
+        x, u, xk = unrolled(substeps)
+        return ca.Function("step", [x, u], [xk], ["x", "u"], ["x_next"])
+    q, r = divmod(substeps, _UNROLL)
+    x, u, xk = unrolled(_UNROLL)
+    block = ca.Function("block", [ca.vertcat(x, u)], [ca.vertcat(xk, u)])
+    X, U = ca.MX.sym("x", n), ca.MX.sym("u", m)
+    xu = block.fold(q)(ca.vertcat(X, U))
+    xk_mx = xu[:n]
+    if r:
+        x, u, xk = unrolled(r)
+        xk_mx = ca.Function("rest", [x, u], [xk])(xk_mx, U)
+    return ca.Function("step", [X, U], [xk_mx], ["x", "u"], ["x_next"])
+
+
 class NonlinearPlant:
     """Continuous-time plant ``xdot = f(x, u)`` sampled with a zero-order hold.
 
     One sampling period is integrated with the input held by ``substeps`` fixed steps of the
     classical fourth-order Runge-Kutta method (RK4), unrolled into one CasADi ``SX`` Function
-    that is built once at construction and called through CasADi's low-overhead buffer
-    interface (about 35 us per sample for the 3-D robot at ``h = 0.1`` with 40 substeps, 5 us
-    for the 2-D robot at ``h = 0.01``).
+    (blocks of 64 steps repeated by ``fold`` for long periods, so any ``h`` builds in
+    constant time and memory) that is built once at construction and called through
+    CasADi's low-overhead buffer interface (about 35 us per sample for the 3-D robot at
+    ``h = 0.1`` with 40 substeps, 5 us for the 2-D robot at ``h = 0.01``).
 
     A fixed-step method was chosen over a CasADi (CVODES) integrator because its cost per
     sample is small and constant, it is deterministic, and its error is set by the step size
@@ -124,21 +166,18 @@ class NonlinearPlant:
         self.h = as_float("h", h, lo=0.0, lo_open=True)
         max_step = as_float("max_step", max_step, lo=0.0, lo_open=True)
         if substeps is None:
-            substeps = max(1, math.ceil(self.h / max_step - 1e-9))
-        self.substeps = as_int("substeps", substeps, lo=1)
+            ratio = self.h / max_step - 1e-9
+            if not ratio <= MAX_SUBSTEPS:
+                raise InvalidParameterError(
+                    f"h: {self.h} s needs more than {MAX_SUBSTEPS} RK4 steps of max_step = "
+                    f"{max_step} s per period; pass a larger max_step or substeps")
+            substeps = max(1, math.ceil(ratio))
+        self.substeps = as_int("substeps", substeps, lo=1, hi=MAX_SUBSTEPS)
         self.n, self.m = f.size1_in(0), f.size1_in(1)
         if f.size1_out(0) != self.n or f.size1_in(0) < 1:
             raise DimensionError(f"f: output has {f.size1_out(0)} rows, expected {self.n}")
         self.f = f
-        x, u = ca.SX.sym("x", self.n), ca.SX.sym("u", self.m)
-        dt, xk = self.h / self.substeps, x
-        for _ in range(self.substeps):
-            k1 = f(xk, u)
-            k2 = f(xk + dt / 2 * k1, u)
-            k3 = f(xk + dt / 2 * k2, u)
-            k4 = f(xk + dt * k3, u)
-            xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self.step_function = ca.Function("step", [x, u], [xk], ["x", "u"], ["x_next"])
+        self.step_function = _rk4_step(ca, f, self.n, self.m, self.h, self.substeps)
         self._bind()
 
     def _bind(self) -> None:

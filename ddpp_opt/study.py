@@ -32,9 +32,16 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DDPPError, SpecError
+from .errors import DDPPError, InvalidParameterError, SpecError
 from .metrics import METRICS
-from .validate import read_toml, spec_get, spec_unknown
+from .validate import (
+    read_toml,
+    spec_get,
+    spec_indices,
+    spec_number,
+    spec_unknown,
+    spec_value,
+)
 
 __all__ = [
     "Spec",
@@ -54,6 +61,9 @@ subsystems: the ideal gain of the true linearization is unique; NaN otherwise),
 ``x_max = max_k ||x(k)||`` over the window (Fig. 2.6) and ``solve_ms``, the solver time of the
 placement (:attr:`Placement.timings`)."""
 EXCITATIONS = ("uniform", "gaussian", "chirp", "prbs")
+MAX_STEPS = 10**6
+"""Longest experiment (samples) a spec may ask for."""
+_MODEL_SIZES = {"robot-3d": (6, 2), "robot-2d": (4, 1)}  # (states, inputs), before deriving
 
 
 # ------------------------------------------------------------------------------- spec parsing
@@ -80,6 +90,16 @@ def _excitation(d: dict[str, Any], path: str) -> dict[str, Any]:
                "chirp": ("f0", "f1", "amplitude", "phase"), "prbs": ("amplitude", "order", "hold")}
     spec_unknown(d, ("kind",) + allowed[kind], path)
     return dict(d)
+
+
+def _check_excitation(exc: dict[str, Any], path: str, m: int, h: float) -> None:
+    """Draw two samples of the excitation, so that a bad value fails here, naming its key."""
+    try:
+        _signal(exc, m, 2, h, np.random.default_rng(0))
+    except DDPPError as exc_:
+        raise SpecError(f"{path}.{exc_}") from exc_
+    except TypeError as exc_:
+        raise SpecError(f"{path}: bad excitation parameters {exc!r}") from exc_
 
 
 @dataclass(frozen=True)
@@ -159,10 +179,14 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
     plant = dict(spec_get(raw, "plant", "", dict))
     if "model" in plant:
         spec_unknown(plant, ("model", "preset", "h"), "plant")
-        spec_get(plant, "model", "plant", str)
+        model = spec_get(plant, "model", "plant", str)
+        if model not in _MODEL_SIZES:
+            raise SpecError(f"plant.model: unknown model {model!r}; valid: "
+                            f"{', '.join(_MODEL_SIZES)}")
         spec_get(plant, "preset", "plant", str)
-        spec_get(plant, "h", "plant", float)
-        n_states, n_inputs = None, None
+        # the integrator takes at most 1e9 RK4 steps of 2.5 ms per period
+        plant["h"] = spec_number(plant, "h", "plant", lo=0.0, lo_open=True, hi=2.5e6)
+        n_states, n_inputs = _MODEL_SIZES[model]
     else:
         spec_unknown(plant, ("A", "B", "h"), "plant")
         A, B = _matrix(plant, "A", "plant"), _matrix(plant, "B", "plant")
@@ -170,25 +194,30 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
         if A.ndim != 2 or A.shape[0] != A.shape[1] or B.ndim != 2 or B.shape[0] != A.shape[0]:
             raise SpecError(f"plant.B: expected A square and B with {A.shape[0]} rows, got "
                             f"shapes {A.shape} and {B.shape}")
-        plant["h"] = spec_get(plant, "h", "plant", float, 1.0)
+        plant["h"] = spec_number(plant, "h", "plant", 1.0, lo=0.0, lo_open=True)
         n_states, n_inputs = B.shape
 
     exp = dict(spec_get(raw, "experiment", "", dict))
     spec_unknown(exp, ("steps", "x0", "gain", "noise_std", "excitation"), "experiment")
-    spec_get(exp, "steps", "experiment", int)
+    steps = spec_number(exp, "steps", "experiment", lo=2, hi=MAX_STEPS, integer=True)
+    shapes = {"x0": [(n_states,)], "gain": [(n_inputs, n_states)],
+              "noise_std": [(), (1,), (n_states,)]}
     for key in ("x0", "gain", "noise_std"):
-        _matrix(exp, key, "experiment", None)
+        if key == "noise_std" and isinstance(exp.get(key), (int, float)):
+            exp[key] = [exp[key]]
+        arr = _matrix(exp, key, "experiment", None)
+        if arr is not None and arr.shape not in shapes[key]:
+            raise SpecError(f"experiment.{key}: expected shape "
+                            f"{' or '.join(map(str, shapes[key][-1:]))}, got {arr.shape}")
+        if key == "noise_std" and arr is not None and (arr < 0).any():
+            raise SpecError(f"experiment.noise_std: expected values >= 0, got {arr.tolist()}")
     exp["excitation"] = _excitation(spec_get(exp, "excitation", "experiment", dict),
                                     "experiment.excitation")
-    gain = np.array(exp.get("gain", []), float)
-    if n_states is not None and gain.size and gain.shape != (n_inputs, n_states):
-        raise SpecError(f"experiment.gain: expected shape ({n_inputs}, {n_states}), got "
-                        f"{gain.shape}")
+    _check_excitation(exp["excitation"], "experiment.excitation", n_inputs, plant["h"])
 
     window = dict(spec_get(raw, "window", "", dict, {}))
     spec_unknown(window, ("start", "length"), "window")
-    for key in window:
-        spec_get(window, key, "window", int)
+    _check_window(window, "window", steps)
 
     subs = []
     raw_subs = spec_get(raw, "subsystem", "", list, None)
@@ -203,8 +232,21 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
                "states": spec_get(s, "states", path, list, None),
                "inputs": spec_get(s, "inputs", path, list, None),
                "poles": [_pole(p, f"{path}.poles") for p in spec_get(s, "poles", path, list)]}
-        for key in ("initial_A", "initial_B"):
+        if sub["name"] in [t["name"] for t in subs]:
+            raise SpecError(f"{path}.name: {sub['name']!r} is already the name of another "
+                            "subsystem; names must be unique")
+        for key, size in (("states", n_states), ("inputs", n_inputs)):
+            if sub[key] is not None:
+                sub[key] = spec_indices(sub[key], f"{path}.{key}", size)
+        ns = n_states if sub["states"] is None else len(sub["states"])
+        ni = n_inputs if sub["inputs"] is None else len(sub["inputs"])
+        if len(sub["poles"]) != ns:
+            raise SpecError(f"{path}.poles: expected {ns} poles (one per state), got "
+                            f"{len(sub['poles'])}")
+        for key, shape in (("initial_A", (ns, ns)), ("initial_B", (ns, ni))):
             arr = _matrix(s, key, path, None)
+            if arr is not None and arr.shape != shape:
+                raise SpecError(f"{path}.{key}: expected shape {shape}, got {arr.shape}")
             sub[key] = None if arr is None else arr.tolist()
         subs.append(sub)
 
@@ -229,15 +271,26 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
                 raise SpecError(f"{path}: {exc}") from exc
         win = dict(spec_get(c, "window", path, dict, {}))
         spec_unknown(win, ("start", "length"), f"{path}.window")
+        _check_window({**window, **win}, f"{path}.window", steps)
         exc_ = c.get("excitation")
+        if exc_ is not None:
+            exc_ = _excitation(spec_get(c, "excitation", path, dict), f"{path}.excitation")
+            _check_excitation(exc_, f"{path}.excitation", n_inputs, plant["h"])
+        printed = _printed(c, path)
+        unknown = sorted(set(printed) - {t["name"] for t in subs})
+        if unknown:
+            raise SpecError(f"{path}.printed: unknown subsystem(s) {unknown}; valid: "
+                            f"{', '.join(t['name'] for t in subs)}")
+        label = spec_get(c, "label", path, str, method)
+        if label in [col.label for col in columns]:
+            raise SpecError(f"{path}.label: {label!r} is already the label of another column; "
+                            "labels must be unique")
         columns.append(Column(
-            label=spec_get(c, "label", path, str, method), method=method, options=options,
-            prefilter=spec_get(c, "prefilter", path, int, None),
+            label=label, method=method, options=options,
+            prefilter=spec_number(c, "prefilter", path, None, lo=1, hi=steps, integer=True),
             backend=spec_get(c, "backend", path, str, None),
             noise=spec_get(c, "noise", path, bool, True),
-            excitation=None if exc_ is None else _excitation(
-                spec_get(c, "excitation", path, dict), f"{path}.excitation"),
-            window=win, printed=_printed(c, path)))
+            excitation=exc_, window=win, printed=printed))
     if not columns:
         raise SpecError("column: expected at least one [[column]]")
 
@@ -249,19 +302,35 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
             raise SpecError(f"sweep.parameter: unknown {par!r}; valid: "
                             f"{', '.join(SWEEP_PARAMETERS)}")
         values = spec_get(sweep, "values", "sweep", list)
-        if not values or not all(isinstance(v, (int, float)) for v in values):
+        if not values:
             raise SpecError("sweep.values: expected a non-empty list of numbers")
+        integer = par != "noise_scale"
+        values = [spec_value(v, f"sweep.values[{i}]", lo=0 if par != "window.length" else 1,
+                             integer=integer) for i, v in enumerate(values)]
+        if integer:
+            key = par.split(".")[1]
+            for i, v in enumerate(values):
+                for c in columns:
+                    _check_window({**window, **c.window, key: v}, f"sweep.values[{i}]", steps)
         sweep = {"parameter": par, "values": values}
     return Spec(title, seeds, plant, exp, window, subs, columns, sweep, pairing, source)
+
+
+def _check_window(window: dict[str, Any], path: str, steps: int) -> None:
+    """``start`` and ``length`` are integers and the window lies inside the experiment."""
+    start = spec_value(window.get("start", 0), f"{path}.start", lo=0, hi=steps - 1,
+                       integer=True)
+    if window.get("length") is not None:
+        spec_value(window["length"], f"{path}.length", lo=1, hi=steps - start, integer=True)
 
 
 def _pole(value: Any, path: str) -> list[float]:
     """A pole as ``[re, im]`` (TOML has no complex numbers: a number or a 2-list)."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return [float(value), 0.0]
+        return [spec_value(value, path), 0.0]
     if (isinstance(value, list) and len(value) == 2
-            and all(isinstance(v, (int, float)) for v in value)):
-        return [float(value[0]), float(value[1])]
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+        return [spec_value(v, path) for v in value]
     raise SpecError(f"{path}: expected a number or [re, im], got {value!r}")
 
 
@@ -272,7 +341,7 @@ def _printed(c: dict[str, Any], path: str) -> dict[str, dict[str, float]]:
         if not isinstance(vals, dict):
             raise SpecError(f"{path}.printed.{sub}: expected a table of metric values")
         spec_unknown(vals, STUDY_METRICS, f"{path}.printed.{sub}")
-        out[str(sub)] = {k: float(spec_get(vals, k, f"{path}.printed.{sub}", float)) for k in vals}
+        out[str(sub)] = {k: spec_number(vals, k, f"{path}.printed.{sub}") for k in vals}
     return out
 
 
@@ -498,6 +567,70 @@ def _progress(total: int, enabled: bool) -> Callable[[int], None]:
     return update
 
 
+def _units(spec: Spec, seeds: int) -> Iterator[Unit]:
+    """Every unit, seed by seed, generated lazily (a study of 1e8 seeds holds none of them)."""
+    sweeps: list[int | None] = (list(range(len(spec.sweep["values"]))) if spec.sweep
+                                else [None])
+    for seed in range(seeds):
+        for s in sweeps:
+            for c in range(len(spec.columns)):
+                yield Unit(c, s, seed)
+
+
+_RECORD_KEYS = {"metrics", "status", "message", "F", "poles"}
+
+
+def read_cached(path: Path, spec: Spec, unit: Unit) -> dict[str, Any] | None:
+    """A cached unit record, or None when the entry is missing or damaged.
+
+    The entry must be UTF-8 JSON with the layout of :func:`run_unit` for this very unit: the
+    unit index, one entry per subsystem of the spec, every metric a number (or null/inf/NaN),
+    ``status``/``message`` strings, ``F`` a matrix of the subsystem's shape and ``poles`` a
+    list of ``[re, im]`` pairs. Anything else (truncated, hand-edited, another unit's entry) is
+    treated as missing, so the unit is recomputed.
+    """
+    try:
+        rec = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return None
+    return rec if _valid_record(rec, spec, unit) else None
+
+
+def _valid_record(rec: Any, spec: Spec, unit: Unit) -> bool:
+    def number(v: Any) -> bool:
+        return v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
+
+    if not isinstance(rec, dict) or set(rec) != {"unit", "subsystems"}:
+        return False
+    if rec["unit"] != [unit.column, unit.sweep, unit.seed]:
+        return False
+    subs = rec["subsystems"]
+    if not isinstance(subs, dict) or list(subs) != [s["name"] for s in spec.subsystems]:
+        return False
+    for sub in spec.subsystems:
+        res = subs[sub["name"]]
+        if not isinstance(res, dict) or set(res) != _RECORD_KEYS:
+            return False
+        met = res["metrics"]
+        if (not isinstance(met, dict) or set(met) != set(STUDY_METRICS)
+                or not all(number(v) for v in met.values())):
+            return False
+        if not isinstance(res["status"], str) or not isinstance(res["message"], str):
+            return False
+        ns = len(sub["states"]) if sub["states"] is not None else None
+        F = res["F"]
+        if (not isinstance(F, list) or not all(isinstance(r, list) and all(number(v) for v in r)
+                                               for r in F)
+                or len({len(r) for r in F}) > 1 or (ns is not None and F and len(F[0]) != ns)):
+            return False
+        poles = res["poles"]
+        if not isinstance(poles, list) or not all(
+                isinstance(z, list) and len(z) == 2 and all(number(v) for v in z)
+                for z in poles):
+            return False
+    return True
+
+
 def run_study(
     spec: Spec,
     *,
@@ -509,79 +642,143 @@ def run_study(
 ) -> StudyResult:
     """Run every column x sweep value x seed of ``spec``.
 
+    Units are generated and submitted as they are needed (at most a few per worker in flight),
+    so the number of seeds costs no memory up front. Local workers stop by themselves when this
+    process dies (they watch their parent), so a killed run leaves no orphan behind.
+
     Parameters
     ----------
     spec : Spec
     seeds : int, optional
         Number of seeds (0 ... seeds-1); default the spec's.
     workers : int
-        Local worker processes (1 = run in this process).
+        Local worker processes (1 = run in this process; at most 4 per CPU).
     scheduler : str or distributed.Client, optional
-        A Dask scheduler address (``tcp://...``) or client: run the units on that cluster
-        instead of local processes (needs ``dask[distributed]``).
+        A Dask scheduler address (``tcp://host:port``, also ``tls://``, ``ucx://``, ``ws://``,
+        ``wss://``, ``inproc://``) or client: run the units on that cluster instead of local
+        processes (needs ``dask[distributed]``).
     out : path, optional
-        Output folder; finished units are cached under ``out/cache`` and reused.
+        Output folder; finished units are cached under ``out/cache`` and reused (a damaged or
+        foreign entry is recomputed, see :func:`read_cached`).
     progress : bool
         Draw a progress bar on stderr.
 
     Returns
     -------
     StudyResult
+
+    Raises
+    ------
+    InvalidParameterError
+        Bad ``seeds``, ``workers`` or ``scheduler``.
     """
     from .validate import as_int
 
     seeds = spec.seeds if seeds is None else as_int("seeds", seeds, lo=1)
-    workers = as_int("workers", workers, lo=1)
-    sweeps: list[int | None] = (list(range(len(spec.sweep["values"]))) if spec.sweep
-                                else [None])
-    units = [Unit(c, s, seed) for seed in range(seeds) for s in sweeps
-             for c in range(len(spec.columns))]
+    workers = as_int("workers", workers, lo=1, hi=4 * (os.cpu_count() or 1))
+    if scheduler is not None:
+        _check_scheduler(scheduler)
+    n_sweeps = len(spec.sweep["values"]) if spec.sweep else 1
+    total = seeds * n_sweeps * len(spec.columns)
     root = None if out is None else Path(out)
     records: dict[Unit, dict[str, Any]] = {}
-    todo = []
-    for u in units:
-        path = None if root is None else _cache_path(root, spec, u)
-        if path is not None and path.exists():
-            try:
-                records[u] = json.loads(path.read_text())
-                continue
-            except (OSError, json.JSONDecodeError):
-                pass  # a damaged cache entry is recomputed
-        todo.append(u)
     t0 = time.perf_counter()
-    update = _progress(len(units), progress)
-    done = len(records)
-    update(done)
+    update = _progress(total, progress)
+    done = 0
+    computed = 0
+
+    def tasks() -> Iterator[list[Unit]]:
+        """Units to compute, one task per seed and sweep value (its columns share the
+        simulations); cached units are read on the way."""
+        nonlocal done
+        group: list[Unit] = []
+        key: tuple[int, int | None] | None = None
+        for u in _units(spec, seeds):
+            rec = None if root is None else read_cached(_cache_path(root, spec, u), spec, u)
+            if rec is not None:
+                records[u] = rec
+                done += 1
+                update(done)
+                continue
+            if group and (u.seed, u.sweep) != key:
+                yield group
+                group = []
+            key = (u.seed, u.sweep)
+            group.append(u)
+        if group:
+            yield group
 
     def finish(u: Unit, rec: dict[str, Any]) -> None:
-        nonlocal done
+        nonlocal done, computed
         records[u] = rec
         if root is not None:
             _write_atomic(_cache_path(root, spec, u), json.dumps(rec))
         done += 1
+        computed += 1
         update(done)
 
-    groups: dict[tuple[int, int | None], list[Unit]] = {}
-    for u in todo:  # one task per seed and sweep value: its columns share the simulations
-        groups.setdefault((u.seed, u.sweep), []).append(u)
-    tasks = list(groups.values())
+    update(done)
     if scheduler is not None:
-        _run_dask(spec, tasks, scheduler, finish)
-    elif workers > 1 and len(tasks) > 1:
-        from concurrent.futures import as_completed
+        _run_dask(spec, tasks(), scheduler, finish, workers)
+    elif workers > 1:
+        from concurrent.futures import FIRST_COMPLETED, wait
 
         with _single_threaded_blas(), ProcessPoolExecutor(
-                max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(run_units, spec, t): t for t in tasks}
-            for fut in as_completed(futures):
-                for u, rec in zip(futures[fut], fut.result()):
+                max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_watch_parent, initargs=(os.getpid(),)) as pool:
+            pending: dict[Any, list[Unit]] = {}
+            for t in tasks():
+                pending[pool.submit(run_units, spec, t)] = t
+                while len(pending) >= 2 * workers:
+                    ready, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in ready:
+                        for u, rec in zip(pending.pop(fut), fut.result()):
+                            finish(u, rec)
+            for fut in list(pending):
+                for u, rec in zip(pending.pop(fut), fut.result()):
                     finish(u, rec)
     else:
-        for t in tasks:
+        for t in tasks():
             for u in t:
                 finish(u, run_unit(spec, u))
-    return StudyResult(spec, [records[u] for u in units], seeds, time.perf_counter() - t0,
-                       len(todo), len(units) - len(todo))
+    return StudyResult(spec, [records[u] for u in _units(spec, seeds)], seeds,
+                       time.perf_counter() - t0, computed, total - computed)
+
+
+_PARENT_POLL_S = 0.5
+
+
+def _watch_parent(parent: int) -> None:
+    """Worker initializer: a daemon thread ends this worker as soon as its parent is gone
+    (SIGKILL of the study leaves no orphan; the parent's pid is re-parented to init)."""
+    import threading
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent:
+                os._exit(1)
+            time.sleep(_PARENT_POLL_S)
+
+    threading.Thread(target=watch, name="ddpp-watch-parent", daemon=True).start()
+
+
+_SCHEMES = ("tcp", "tls", "ucx", "ws", "wss", "inproc")
+
+
+def _check_scheduler(scheduler: Any) -> None:
+    """A scheduler is a Dask Client or an address ``scheme://host[:port]``."""
+    import re
+
+    if isinstance(scheduler, str):
+        if re.fullmatch(rf"({'|'.join(_SCHEMES)})://[^\s/]+(:\d+)?/?", scheduler):
+            return
+        raise InvalidParameterError(
+            f"scheduler: expected a Dask scheduler address like tcp://host:8786 (schemes "
+            f"{', '.join(_SCHEMES)}), got {scheduler!r}")
+    if type(scheduler).__name__ != "Client":
+        raise InvalidParameterError(
+            f"scheduler: expected an address or a distributed.Client, got "
+            f"{type(scheduler).__name__}")
 
 
 @contextlib.contextmanager
@@ -602,23 +799,42 @@ def _single_threaded_blas() -> Iterator[None]:
                 os.environ[k] = v
 
 
-def _run_dask(spec: Spec, tasks: list[list[Unit]], scheduler: Any,
-              finish: Callable[[Unit, dict[str, Any]], None]) -> None:
+def _run_dask(spec: Spec, tasks: Iterator[list[Unit]], scheduler: Any,
+              finish: Callable[[Unit, dict[str, Any]], None], workers: int) -> None:
     try:
         from distributed import Client, as_completed
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise DDPPError("scheduler: Dask is not installed (pip install 'dask[distributed]')"
                         ) from exc
-    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    if isinstance(scheduler, Client):
+        client = scheduler
+    else:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise DDPPError(f"scheduler: cannot connect to {scheduler}: "
+                            f"{exc or type(exc).__name__}") from exc
     try:
-        futures = client.map(run_units, [spec] * len(tasks), tasks, pure=False)
-        index = {f.key: t for f, t in zip(futures, tasks)}
-        for fut in as_completed(futures):
-            for u, rec in zip(index[fut.key], fut.result()):
-                finish(u, rec)
+        in_flight = max(4, 2 * sum(client.nthreads().values()), 2 * workers)
+        index: dict[str, list[Unit]] = {}
+        queue = as_completed()
+        for t in tasks:
+            fut = client.submit(run_units, spec, t, pure=False)
+            index[fut.key] = t
+            queue.add(fut)
+            while queue.count() >= in_flight:
+                _dask_finish(next(queue), index, finish)
+        for fut in queue:
+            _dask_finish(fut, index, finish)
     finally:
         if client is not scheduler:
             client.close()
+
+
+def _dask_finish(fut: Any, index: dict[str, list[Unit]],
+                 finish: Callable[[Unit, dict[str, Any]], None]) -> None:
+    for u, rec in zip(index.pop(fut.key), fut.result()):
+        finish(u, rec)
 
 
 # ------------------------------------------------------------------------------- summaries

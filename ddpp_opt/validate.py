@@ -7,7 +7,9 @@ argument, says what was expected and what was received.
 
 from __future__ import annotations
 
+import math
 import numbers
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -30,6 +32,12 @@ __all__ = [
     "as_vector",
     "check_choice",
     "check_controllable",
+    "read_toml",
+    "spec_get",
+    "spec_indices",
+    "spec_number",
+    "spec_unknown",
+    "spec_value",
 ]
 
 
@@ -38,6 +46,25 @@ def _describe(value: Any) -> str:
         return f"array of shape {value.shape} and dtype {value.dtype}"
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _real_array(name: str, value: Any, what: str) -> np.ndarray:
+    """``value`` as a float64 array; complex, string and object input is rejected (numpy would
+    drop an imaginary part with a ComplexWarning, or parse strings)."""
+    kind = value.dtype.kind if isinstance(value, np.ndarray) else None
+    if kind is None and not isinstance(value, (list, tuple, numbers.Real)):
+        kind = np.asarray(value).dtype.kind if hasattr(value, "__array__") else None
+    if kind is not None and kind not in "biuf":
+        raise InvalidParameterError(
+            f"{name}: expected a real numeric {what}, got {_describe(value)}")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", np.exceptions.ComplexWarning)
+            return np.asarray(value, dtype=float)
+    except (TypeError, ValueError, np.exceptions.ComplexWarning) as exc:
+        raise InvalidParameterError(
+            f"{name}: expected a real numeric {what}, got {_describe(value)}"
+        ) from exc
 
 
 def as_matrix(
@@ -73,12 +100,7 @@ def as_matrix(
     InvalidParameterError
         Not numeric.
     """
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidParameterError(
-            f"{name}: expected a real numeric array, got {_describe(value)}"
-        ) from exc
+    arr = _real_array(name, value, "array")
     if arr.ndim == 1 and allow_vector:
         arr = arr.reshape(1, -1)
     if arr.ndim != 2:
@@ -99,12 +121,7 @@ def as_matrix(
 
 def as_vector(name: str, value: Any, *, size: int | None = None, finite: bool = True) -> np.ndarray:
     """Return ``value`` as a 1-D float64 array of optional length ``size``."""
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidParameterError(
-            f"{name}: expected a real numeric vector, got {_describe(value)}"
-        ) from exc
+    arr = _real_array(name, value, "vector")
     if arr.ndim == 0:
         arr = arr.reshape(1)
     if arr.ndim != 1:
@@ -288,8 +305,60 @@ def read_toml(path: Any) -> dict[str, Any]:
     import tomllib
 
     try:
-        return tomllib.loads(Path(path).read_text())
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise SpecError(f"spec: cannot read {path}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"spec: {path} is not UTF-8 text (byte {exc.start}: "
+                        f"{exc.reason})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"spec: {path} is not valid TOML: {exc}") from exc
+
+
+def spec_number(d: dict[str, Any], key: str, path: str, default: Any = ..., *,
+                lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+                integer: bool = False) -> Any:
+    """A finite number ``d[key]`` of a TOML specification, in ``[lo, hi]``.
+
+    ``integer=True`` asks for an int (a float or a bool is rejected: ``5.7`` must not run as
+    5, ``true`` not as 1). ``None`` as ``default`` is returned as is when the key is missing.
+
+    Raises
+    ------
+    SpecError
+        Missing (without ``default``), wrong type, NaN/inf or out of range; names ``path.key``.
+    """
+    full = f"{path}.{key}" if path else key
+    value = spec_get(d, key, path, int if integer else float, default)
+    if value is None and default is None and key not in d:
+        return None
+    return spec_value(value, full, lo=lo, hi=hi, lo_open=lo_open, integer=integer)
+
+
+def spec_value(value: Any, full: str, *, lo: float | None = None, hi: float | None = None,
+               lo_open: bool = False, integer: bool = False) -> Any:
+    """Check one spec value (see :func:`spec_number`); ``full`` is its key path."""
+    if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+        kind = "an integer" if integer else "a number"
+        raise SpecError(f"{full}: expected {kind}, got {type(value).__name__} {value!r}")
+    if not integer and not math.isfinite(value):
+        raise SpecError(f"{full}: expected a finite number, got {value}")
+    if (lo is not None and (value < lo or (lo_open and value == lo))) or (
+            hi is not None and value > hi):
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        br = "(" if lo_open else "["
+        raise SpecError(f"{full}: expected a value in {br}{lo_s}, {hi_s}], got {value}")
+    return value if integer else float(value)
+
+
+def spec_indices(value: Any, full: str, size: int) -> list[int]:
+    """A non-empty list of distinct indices into ``range(size)`` (no negative indexing)."""
+    if not isinstance(value, list) or not value:
+        raise SpecError(f"{full}: expected a non-empty list of indices in [0, {size - 1}], "
+                        f"got {value!r}")
+    out = [spec_value(v, f"{full}[{i}]", lo=0, hi=size - 1, integer=True)
+           for i, v in enumerate(value)]
+    if len(set(out)) != len(out):
+        raise SpecError(f"{full}: expected distinct indices, got {out}")
+    return out

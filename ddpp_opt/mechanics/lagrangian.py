@@ -17,6 +17,7 @@ CasADi is imported here, never by ``import ddpp_opt``.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,7 +25,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from ..errors import DimensionError, InvalidParameterError
+from ..errors import DimensionError, InvalidParameterError, NonFiniteError
 from ..validate import as_float, as_matrix, as_vector
 
 __all__ = ["EquationsOfMotion", "c2d", "euler_lagrange", "linearize"]
@@ -199,6 +200,11 @@ def c2d(Ac: Any, Bc: Any, h: float) -> tuple[np.ndarray, np.ndarray]:
     -------
     A : ndarray, shape (n, n)
     B : ndarray, shape (n, m)
+
+    Raises
+    ------
+    NonFiniteError
+        The discretization overflows (an unstable mode over a very long period ``h``).
     """
     Ac = as_matrix("Ac", Ac)
     n = Ac.shape[0]
@@ -208,5 +214,12 @@ def c2d(Ac: Any, Bc: Any, h: float) -> tuple[np.ndarray, np.ndarray]:
     m = Bc.shape[1]
     aug = np.zeros((n + m, n + m))
     aug[:n, :n], aug[:n, n:] = Ac, Bc
-    E = scipy.linalg.expm(aug * h)
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        E = scipy.linalg.expm(aug * h)
+    if not np.isfinite(E).all():
+        raise NonFiniteError(
+            f"h: the zero-order hold overflows at h = {h:g} s (the exponential of the model's "
+            f"fastest mode, {np.max(np.linalg.eigvals(Ac).real):.4g} 1/s, exceeds the float "
+            "range); use a smaller sampling period")
     return E[:n, :n], E[:n, n:]

@@ -136,8 +136,8 @@ class TLS(Formulation):
             runs.append(cb.solve_nlp(solver, z0, par, 1.0, 1.0))
             zs.append(runs[-1].x / np.linalg.norm(runs[-1].x))
         worst = max(runs, key=lambda r: list(Status).index(r.status))
-        info = {"iterations": sum(r.info["iterations"] for r in runs),
-                "return_status": worst.info["return_status"], "cached": not built}
+        info = {"iterations": sum(r.info.get("iterations", 0) for r in runs),
+                "return_status": worst.info.get("return_status", "unknown"), "cached": not built}
         sol = Solution(None, worst.status, worst.message)
         if worst.status.ok:
             W = M @ np.column_stack(zs[::-1])  # in the order of the SVD: smallest last
