@@ -75,6 +75,7 @@ from .validate import (
     check_choice,
     read_toml,
     spec_get,
+    spec_number,
     spec_unknown,
 )
 
@@ -926,6 +927,8 @@ _PLANT_KEYS = ("model", "preset", "h")
 _EXPERIMENT_KEYS = ("duration", "x0", "poles", "excitation", "noise_states", "seed", "settle",
                     "last")
 _RUN_KEYS = ("label", "variant", "noise_std", "options", "dropout", "burst", "seed")
+MAX_SAMPLES = 10**6
+"""Longest online run (samples) a spec may ask for."""
 _X_MAX = 1e3  # a spec run stops when a state exceeds this (the robot has long fallen over)
 _OPTION_KEYS = ("window", "prefilter", "forgetting", "cond_max", "t_cond_max", "check",
                 "history", "rho_max", "gate")
@@ -990,17 +993,16 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> dict[str, Any]:
     if preset not in valid:
         raise SpecError(f"plant.preset: unknown preset {preset!r} for {model}; valid: "
                         f"{', '.join(valid)}")
-    h = spec_get(plant, "h", "plant", float)
-    if not h > 0:
-        raise SpecError(f"plant.h: expected a positive sampling period, got {h}")
+    h = spec_number(plant, "h", "plant", lo=0.0, lo_open=True, hi=2.5e6)
     n = 4 if model == "robot-2d" else 6
 
     exp = dict(spec_get(raw, "experiment", "", dict))
     spec_unknown(exp, _EXPERIMENT_KEYS, "experiment")
-    duration = spec_get(exp, "duration", "experiment", float)
-    if not duration >= 10 * h:
-        raise SpecError(f"experiment.duration: expected at least 10 samples (>= {10 * h} s), "
-                        f"got {duration}")
+    duration = spec_number(exp, "duration", "experiment")
+    if not 10 * h <= duration <= MAX_SAMPLES * h:
+        raise SpecError(f"experiment.duration: expected 10 to {MAX_SAMPLES} samples "
+                        f"({10 * h:g} to {MAX_SAMPLES * h:g} s), got {duration}")
+    samples = int(round(duration / h))
     x0 = _numbers(spec_get(exp, "x0", "experiment", list), "experiment.x0", n)
     poles: list[complex] = []
     for i, p in enumerate(spec_get(exp, "poles", "experiment", list)):
@@ -1017,8 +1019,8 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> dict[str, Any]:
         raise SpecError(str(exc)) from exc
     exc_ = dict(spec_get(exp, "excitation", "experiment", dict))
     spec_unknown(exc_, ("low", "high"), "experiment.excitation")
-    low = spec_get(exc_, "low", "experiment.excitation", float)
-    high = spec_get(exc_, "high", "experiment.excitation", float)
+    low = spec_number(exc_, "low", "experiment.excitation")
+    high = spec_number(exc_, "high", "experiment.excitation")
     if not low <= high:
         raise SpecError(f"experiment.excitation.high: expected high >= low, got low={low}, "
                         f"high={high}")
@@ -1028,13 +1030,9 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> dict[str, Any]:
         if s not in states:
             raise SpecError(f"experiment.noise_states[{i}]: unknown state {s!r}; valid: "
                             f"{', '.join(states)}")
-    seed = spec_get(exp, "seed", "experiment", int, 0)
-    settle = spec_get(exp, "settle", "experiment", float, 1.0)
-    last = spec_get(exp, "last", "experiment", float, 5.0)
-    for key, val in (("seed", seed), ("settle", settle), ("last", last)):
-        if val < 0 or (key == "last" and val == 0):
-            kind = "positive" if key == "last" else "non-negative"
-            raise SpecError(f"experiment.{key}: expected a {kind} value, got {val}")
+    seed = spec_number(exp, "seed", "experiment", 0, lo=0, integer=True)
+    settle = spec_number(exp, "settle", "experiment", 1.0, lo=0.0)
+    last = spec_number(exp, "last", "experiment", 5.0, lo=0.0, lo_open=True)
 
     runs = spec_get(raw, "run", "", list)
     if not runs:
@@ -1053,21 +1051,24 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> dict[str, Any]:
         noise = spec_get(r, "noise_std", path, (float, list), 0.0)
         if isinstance(noise, list):
             _numbers(noise, f"{path}.noise_std", n)
+        else:
+            spec_number(r, "noise_std", path, 0.0)  # finite; the sign is checked below
         if (min(noise) if isinstance(noise, list) else noise) < 0:
             raise SpecError(f"{path}.noise_std: expected values >= 0, got {noise!r}")
         options = dict(spec_get(r, "options", path, dict, {}))
         spec_unknown(options, _OPTION_KEYS, f"{path}.options")
-        dropout = spec_get(r, "dropout", path, float, 0.0)
-        if not 0 <= dropout < 1:
+        for key in ("window", "prefilter"):  # sizes of preallocated buffers
+            if key in options:
+                spec_number(options, key, f"{path}.options", lo=1, hi=samples, integer=True)
+        dropout = spec_number(r, "dropout", path, 0.0, lo=0.0)
+        if not dropout < 1:
             raise SpecError(f"{path}.dropout: expected a fraction in [0, 1), got {dropout}")
         burst = spec_get(r, "burst", path, dict, None)
         if burst is not None:
             spec_unknown(burst, ("start", "duration", "std"), f"{path}.burst")
-            burst = {k: spec_get(burst, k, f"{path}.burst", float) for k in
+            burst = {k: spec_number(burst, k, f"{path}.burst", lo=0.0) for k in
                      ("start", "duration", "std")}
-            if min(burst.values()) < 0:
-                raise SpecError(f"{path}.burst: expected non-negative start, duration, std")
-        run_seed = spec_get(r, "seed", path, int, seed)
+        run_seed = spec_number(r, "seed", path, seed, lo=0, integer=True)
         try:  # the estimator checks its options (values, and whether the variant has them)
             OnlineEstimator(poles, variant, **options)
         except (InvalidParameterError, DimensionError) as exc:

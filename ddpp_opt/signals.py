@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DimensionError, InvalidParameterError
+from .errors import DimensionError, InvalidParameterError, NonFiniteError
 from .validate import as_float, as_int, as_rng, as_vector
 
 __all__ = ["chirp", "gaussian", "prbs", "uniform"]
@@ -21,6 +21,27 @@ __all__ = ["chirp", "gaussian", "prbs", "uniform"]
 _TAPS = {2: (2, 1), 3: (3, 2), 4: (4, 3), 5: (5, 3), 6: (6, 5), 7: (7, 6), 8: (8, 6, 5, 4),
          9: (9, 5), 10: (10, 7), 11: (11, 9), 12: (12, 6, 4, 1), 13: (13, 4, 3, 1),
          14: (14, 5, 3, 1), 15: (15, 14), 16: (16, 15, 13, 4)}
+
+
+MAX_ENTRIES = 10**8
+"""Largest signal (channels x samples) a generator returns (800 MB of float64)."""
+
+
+def _size(m: Any, K: Any, K_min: int = 1) -> tuple[int, int]:
+    """Checked channel and sample counts: positive integers with ``m * K <= MAX_ENTRIES``."""
+    m, K = as_int("m", m, lo=1), as_int("K", K, lo=K_min)
+    if m * K > MAX_ENTRIES:
+        raise InvalidParameterError(f"K: expected m * K <= {MAX_ENTRIES:.0e} entries, got "
+                                    f"m = {m}, K = {K}")
+    return m, K
+
+
+def _finite(out: np.ndarray, names: str) -> np.ndarray:
+    """The signal, unless its parameters made it overflow."""
+    if not np.isfinite(out).all():
+        raise NonFiniteError(f"{names}: the signal overflows the float range; use smaller "
+                             "values")
+    return out
 
 
 def _per_channel(name: str, value: Any, m: int) -> np.ndarray:
@@ -55,12 +76,14 @@ def uniform(m: int, K: int, low: Any = -1.0, high: Any = 1.0, *,
     InvalidParameterError
         ``low > high`` in some channel, or bad ``m``, ``K``, ``rng``.
     """
-    m, K = as_int("m", m, lo=1), as_int("K", K, lo=1)
+    m, K = _size(m, K)
     lo, hi = _per_channel("low", low, m), _per_channel("high", high, m)
     if (lo > hi).any():
         raise InvalidParameterError(f"low: expected low <= high, got low={lo.tolist()}, "
                                     f"high={hi.tolist()}")
-    return lo[:, None] + (hi - lo)[:, None] * as_rng("rng", rng).random((m, K))
+    gen = as_rng("rng", rng)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _finite(lo[:, None] + (hi - lo)[:, None] * gen.random((m, K)), "low, high")
 
 
 def gaussian(m: int, K: int, std: Any = 1.0, mean: Any = 0.0, *,
@@ -79,11 +102,13 @@ def gaussian(m: int, K: int, std: Any = 1.0, mean: Any = 0.0, *,
     -------
     ndarray, shape (m, K)
     """
-    m, K = as_int("m", m, lo=1), as_int("K", K, lo=1)
+    m, K = _size(m, K)
     sd, mu = _per_channel("std", std, m), _per_channel("mean", mean, m)
     if (sd < 0).any():
         raise InvalidParameterError(f"std: expected values >= 0, got {sd.tolist()}")
-    return mu[:, None] + sd[:, None] * as_rng("rng", rng).standard_normal((m, K))
+    gen = as_rng("rng", rng)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _finite(mu[:, None] + sd[:, None] * gen.standard_normal((m, K)), "std, mean")
 
 
 def chirp(m: int, K: int, h: float, f0: float, f1: float, amplitude: Any = 1.0,
@@ -110,7 +135,7 @@ def chirp(m: int, K: int, h: float, f0: float, f1: float, amplitude: Any = 1.0,
     -------
     ndarray, shape (m, K)
     """
-    m, K = as_int("m", m, lo=1), as_int("K", K, lo=2)
+    m, K = _size(m, K, 2)
     h = as_float("h", h, lo=0.0, lo_open=True)
     nyq = 0.5 / h
     f0 = as_float("f0", f0, lo=0.0, hi=nyq)
@@ -119,8 +144,9 @@ def chirp(m: int, K: int, h: float, f0: float, f1: float, amplitude: Any = 1.0,
     phase = as_float("phase", phase)
     t = h * np.arange(K)
     T = h * (K - 1)
-    s = np.sin(2 * np.pi * (f0 * t + 0.5 * (f1 - f0) * t**2 / T) + phase)
-    return amp[:, None] * s[None, :]
+    with np.errstate(over="ignore", invalid="ignore"):
+        s = np.sin(2 * np.pi * (f0 * t + 0.5 * (f1 - f0) * t**2 / T) + phase)
+        return _finite(amp[:, None] * s[None, :], "f0, f1, h")
 
 
 def prbs(m: int, K: int, amplitude: Any = 1.0, *, order: int = 10, hold: int = 1,
@@ -148,9 +174,9 @@ def prbs(m: int, K: int, amplitude: Any = 1.0, *, order: int = 10, hold: int = 1
     -------
     ndarray, shape (m, K)
     """
-    m, K = as_int("m", m, lo=1), as_int("K", K, lo=1)
+    m, K = _size(m, K)
     order = as_int("order", order, lo=2, hi=16)
-    hold = as_int("hold", hold, lo=1)
+    hold = min(as_int("hold", hold, lo=1), K)  # a longer hold gives the same K samples
     amp = _per_channel("amplitude", amplitude, m)
     gen = as_rng("rng", rng)
     taps = [t - 1 for t in _TAPS[order]]

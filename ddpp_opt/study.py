@@ -723,9 +723,11 @@ def run_study(
     elif workers > 1:
         from concurrent.futures import FIRST_COMPLETED, wait
 
-        with _single_threaded_blas(), ProcessPoolExecutor(
+        with _single_threaded_blas():
+            pool = ProcessPoolExecutor(
                 max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                initializer=_watch_parent, initargs=(os.getpid(),)) as pool:
+                initializer=_watch_parent, initargs=(os.getpid(),))
+        try:
             pending: dict[Any, list[Unit]] = {}
             for t in tasks():
                 pending[pool.submit(run_units, spec, t)] = t
@@ -737,6 +739,10 @@ def run_study(
             for fut in list(pending):
                 for u, rec in zip(pending.pop(fut), fut.result()):
                     finish(u, rec)
+        except BaseException:  # Ctrl-C or a failed unit: drop the queued work, do not wait
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
     else:
         for t in tasks():
             for u in t:
@@ -750,8 +756,13 @@ _PARENT_POLL_S = 0.5
 
 def _watch_parent(parent: int) -> None:
     """Worker initializer: a daemon thread ends this worker as soon as its parent is gone
-    (SIGKILL of the study leaves no orphan; the parent's pid is re-parented to init)."""
+    (SIGKILL of the study leaves no orphan: the worker is re-parented and sees a new
+    ``getppid``). Ctrl-C is left to the parent, which cancels the queued units; a worker
+    finishes the unit it is running."""
+    import signal
     import threading
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     def watch() -> None:
         while True:
