@@ -617,11 +617,10 @@ def _valid_record(rec: Any, spec: Spec, unit: Unit) -> bool:
             return False
         if not isinstance(res["status"], str) or not isinstance(res["message"], str):
             return False
-        ns = len(sub["states"]) if sub["states"] is not None else None
+        ns = len(sub["poles"])  # one pole per state (checked by parse_spec)
         F = res["F"]
-        if (not isinstance(F, list) or not all(isinstance(r, list) and all(number(v) for v in r)
-                                               for r in F)
-                or len({len(r) for r in F}) > 1 or (ns is not None and F and len(F[0]) != ns)):
+        if (not isinstance(F, list) or not F or not all(
+                isinstance(r, list) and len(r) == ns and all(number(v) for v in r) for r in F)):
             return False
         poles = res["poles"]
         if not isinstance(poles, list) or not all(
