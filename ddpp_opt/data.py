@@ -412,6 +412,9 @@ def load(path: str | Path, **kwargs: Any) -> Trajectory:
     """Read a trajectory from ``.npz`` or ``.csv`` (see :func:`load_npz`, :func:`load_csv`)."""
     suffix = Path(path).suffix
     if suffix == ".npz":
+        if any(v is not None for v in kwargs.values()):
+            raise InvalidParameterError(
+                f"{', '.join(sorted(kwargs))}: apply to CSV files only, not to {path}")
         return load_npz(path)
     if suffix == ".csv":
         return load_csv(path, **kwargs)

@@ -183,7 +183,13 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
         if model not in _MODEL_SIZES:
             raise SpecError(f"plant.model: unknown model {model!r}; valid: "
                             f"{', '.join(_MODEL_SIZES)}")
-        spec_get(plant, "preset", "plant", str)
+        preset = spec_get(plant, "preset", "plant", str)
+        from .mechanics.robot import PRESETS
+
+        valid = tuple(PRESETS[model]) + (("chapter2-printed",) if model == "robot-2d" else ())
+        if preset not in valid:
+            raise SpecError(f"plant.preset: unknown preset {preset!r} for {model}; valid: "
+                            f"{', '.join(valid)}")
         # the integrator takes at most 1e9 RK4 steps of 2.5 ms per period
         plant["h"] = spec_number(plant, "h", "plant", lo=0.0, lo_open=True, hi=2.5e6)
         n_states, n_inputs = _MODEL_SIZES[model]
@@ -760,8 +766,22 @@ def _watch_parent(parent: int) -> None:
     finishes the unit it is running."""
     import signal
     import threading
+    import warnings
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # stdout belongs to the parent (``--json`` prints one object there): workers write none
+    with contextlib.suppress(OSError, ValueError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
+    sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - lives as long as the worker
+    seen: set[str] = set()
+
+    def show(message: Any, category: Any, *args: Any, **kwargs: Any) -> None:
+        text = f"ddpp: warning: {category.__name__}: {' '.join(str(message).split())}"
+        if text not in seen:  # one line per distinct warning, as the CLI prints them
+            seen.add(text)
+            print(text, file=sys.stderr)
+
+    warnings.showwarning = show
 
     def watch() -> None:
         while True:
