@@ -194,7 +194,7 @@ class Trajectory:
 
 
 _NPZ_MEMBERS = ("x", "u", "v", "x_true", "h", "state_names", "input_names", "meta")
-_NPZ_MAX_BYTES = 2**33  # 8 GiB: a declared shape beyond this is rejected before reading
+_NPZ_MAX_BYTES = 2**31  # 2 GiB: a declared shape beyond this is rejected before reading
 
 
 def _npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
@@ -256,7 +256,8 @@ def load_npz(path: str | Path) -> Trajectory:
     except InvalidParameterError:
         raise
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error,
-            MemoryError, UnicodeDecodeError) as exc:
+            MemoryError, UnicodeDecodeError, NotImplementedError, RuntimeError) as exc:
+        # zipfile: unsupported compression (NotImplementedError), encrypted (RuntimeError)
         reason = str(exc) or type(exc).__name__
         raise InvalidParameterError(f"path: cannot read NPZ file {path}: {reason}") from exc
     unknown = sorted(set(d) - set(_NPZ_MEMBERS))

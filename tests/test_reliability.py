@@ -388,6 +388,26 @@ def test_d03_duplicate_subsystem_names():
         study.parse_spec(raw)
 
 
+def test_d08_model_plant_preset_and_sizes_checked_before_running():
+    raw = spec(**{"plant": {"model": "robot-3d", "preset": "nope", "h": 0.1},
+                  "experiment/gain": [[0.0] * 6] * 2, "experiment/x0": [0.0] * 6,
+                  "experiment/noise_std": 0.0,
+                  "subsystem/0/states": [4, 5], "subsystem/0/inputs": [1]})
+    with pytest.raises(SpecError, match="plant.preset: unknown preset 'nope' for robot-3d"):
+        study.parse_spec(raw)
+    raw["plant"]["preset"] = "chapter3"
+    assert study.parse_spec(raw).subsystems[0]["states"] == [4, 5]
+    raw["subsystem"][0]["states"] = [5, 6]
+    with pytest.raises(SpecError, match=r"states\[1\]: expected a value in \[0, 5\]"):
+        study.parse_spec(raw)
+
+
+def test_npz_with_csv_only_arguments(tmp_path):
+    path = _npz(tmp_path / "t.npz", **_good_members())
+    with pytest.raises(InvalidParameterError, match="apply to CSV files only"):
+        load(path, states=["a"])
+
+
 def test_d05_spec_not_utf8(tmp_path):
     path = tmp_path / "s.toml"
     path.write_bytes(SPEC.replace('"small"', '"sm\xe4ll"').encode("latin-1"))
@@ -725,8 +745,7 @@ ARGV_TOKENS = ["place", "derive", "compare", "online", "bench", "--poles", "0.5,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(argv=st.lists(st.sampled_from(ARGV_TOKENS), max_size=8), json_flag=st.booleans())
 def test_property_cli_argv(capsys, log_csv, tmp_path_factory, argv, json_flag):
-    if "bench" in argv or "online" in argv or "compare" in argv:
-        argv = [a for a in argv if a not in ("bench", "online", "compare")]  # slow commands
+    argv = [a for a in argv if a != "bench"]  # slow; compare/online only see bad specs
     folder = tmp_path_factory.mktemp("argv")
     (folder / "spec.toml").write_text("title = 1")
     subs = {"LOG": log_csv, "SPEC": str(folder / "spec.toml"), "NOFILE": str(folder / "no")}
