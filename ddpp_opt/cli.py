@@ -431,7 +431,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail("interrupted", 130, "")
     except (DDPPError, OSError) as exc:
         return fail(str(exc), 2)
-    except Exception as exc:  # a bug: still one line (and valid JSON), exit 1
+    except (SystemExit, GeneratorExit):
+        raise
+    except BaseException as exc:  # a bug (also a Rust panic of a solver): one line, exit 1
         return fail(f"internal error ({type(exc).__name__}: {exc}); please report it", 1, "")
 
 

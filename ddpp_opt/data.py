@@ -295,8 +295,9 @@ def load_npz(path: str | Path) -> Trajectory:
         if not isinstance(meta, dict):
             raise InvalidParameterError(f"meta: NPZ file {path}: expected a JSON object, got "
                                         f"{type(meta).__name__}")
-    arrays = {k: as_matrix(member(k), d[k], allow_nan=k == "x", allow_vector=k in ("u", "v"))
-              if k in d else None for k in ("x", "u", "v", "x_true")}
+    arrays: dict[str, Any] = {
+        k: as_matrix(member(k), d[k], allow_nan=k == "x", allow_vector=k in ("u", "v"))
+        if k in d else None for k in ("x", "u", "v", "x_true")}
     return Trajectory(arrays["x"], arrays["u"], arrays["v"], h, arrays["x_true"],
                       names["state_names"], names["input_names"], meta)
 

@@ -206,7 +206,8 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
     exp = dict(spec_get(raw, "experiment", "", dict))
     spec_unknown(exp, ("steps", "x0", "gain", "noise_std", "excitation"), "experiment")
     steps = spec_number(exp, "steps", "experiment", lo=2, hi=MAX_STEPS, integer=True)
-    shapes = {"x0": [(n_states,)], "gain": [(n_inputs, n_states)],
+    shapes: dict[str, list[tuple[int, ...]]] = {"x0": [(n_states,)],
+                                                "gain": [(n_inputs, n_states)],
               "noise_std": [(), (1,), (n_states,)]}
     for key in ("x0", "gain", "noise_std"):
         if key == "noise_std" and isinstance(exp.get(key), (int, float)):
@@ -225,7 +226,7 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
     spec_unknown(window, ("start", "length"), "window")
     _check_window(window, "window", steps)
 
-    subs = []
+    subs: list[dict[str, Any]] = []
     raw_subs = spec_get(raw, "subsystem", "", list, None)
     if raw_subs is None:
         raw_subs = [{"name": "1", "poles": spec_get(raw, "poles", "", list)}]
@@ -256,7 +257,7 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
             sub[key] = None if arr is None else arr.tolist()
         subs.append(sub)
 
-    columns = []
+    columns: list[Column] = []
     for i, c in enumerate(spec_get(raw, "column", "", list)):
         path = f"column[{i}]"
         if not isinstance(c, dict):
@@ -846,7 +847,7 @@ def _run_dask(spec: Spec, tasks: Iterator[list[Unit]], scheduler: Any,
                             f"{exc or type(exc).__name__}") from exc
     try:
         in_flight = max(4, 2 * sum(client.nthreads().values()), 2 * workers)
-        index: dict[str, list[Unit]] = {}
+        index: dict[Any, list[Unit]] = {}
         queue = as_completed()
         for t in tasks:
             fut = client.submit(run_units, spec, t, pure=False)
@@ -861,7 +862,7 @@ def _run_dask(spec: Spec, tasks: Iterator[list[Unit]], scheduler: Any,
             client.close()
 
 
-def _dask_finish(fut: Any, index: dict[str, list[Unit]],
+def _dask_finish(fut: Any, index: dict[Any, list[Unit]],
                  finish: Callable[[Unit, dict[str, Any]], None]) -> None:
     for u, rec in zip(index.pop(fut.key), fut.result()):
         finish(u, rec)
