@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import json
 import multiprocessing
 import os
@@ -724,9 +725,12 @@ def run_study(
         update(done)
 
     update(done)
+    todo = tasks()
+    first = list(itertools.islice(todo, 2))  # a single task is not worth a process pool
+    todo = itertools.chain(first, todo)
     if scheduler is not None:
-        _run_dask(spec, tasks(), scheduler, finish, workers)
-    elif workers > 1:
+        _run_dask(spec, todo, scheduler, finish, workers)
+    elif workers > 1 and len(first) > 1:
         from concurrent.futures import FIRST_COMPLETED, wait
 
         with _single_threaded_blas():
@@ -735,8 +739,9 @@ def run_study(
                 initializer=_watch_parent, initargs=(os.getpid(),))
         try:
             pending: dict[Any, list[Unit]] = {}
-            for t in tasks():
-                pending[pool.submit(run_units, spec, t)] = t
+            for k, t in enumerate(todo):
+                with _sigint_ignored(k < workers):  # the first submits spawn the workers
+                    pending[pool.submit(run_units, spec, t)] = t
                 while len(pending) >= 2 * workers:
                     ready, _ = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in ready:
@@ -750,7 +755,7 @@ def run_study(
             raise
         pool.shutdown()
     else:
-        for t in tasks():
+        for t in todo:
             for u in t:
                 finish(u, run_unit(spec, u))
     return StudyResult(spec, [records[u] for u in _units(spec, seeds)], seeds,
@@ -758,6 +763,24 @@ def run_study(
 
 
 _PARENT_POLL_S = 0.5
+
+
+@contextlib.contextmanager
+def _sigint_ignored(active: bool) -> Iterator[None]:
+    """Ignore SIGINT while worker processes are spawned: they inherit the ignored signal from
+    their first instruction on, so a Ctrl-C during their start-up cannot interrupt them (the
+    parent handles it). Only the main thread can change signal handlers."""
+    import signal
+    import threading
+
+    if not active or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def _watch_parent(parent: int) -> None:
