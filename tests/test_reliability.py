@@ -841,3 +841,16 @@ def test_d14_study_with_1e8_seeds_stays_small(tmp_path):
         proc.kill()
         proc.wait()
     assert peak < 1.5e9 and list((tmp_path / "out").rglob("*.json"))  # computing, bounded
+
+
+@pytest.mark.slow
+def test_d18_worker_warnings_are_one_line_and_stdout_is_one_object(tmp_path):
+    path = tmp_path / "unstable.toml"
+    path.write_text(SPEC.replace("poles = [0.3, 0.4]", "poles = [1.5, 0.4]"))
+    res = subprocess.run([sys.executable, "-m", "ddpp_opt.cli", "compare", str(path), "--seeds",
+                          "4", "--workers", "2", "--out", str(tmp_path / "out"), "--no-figures",
+                          "--json"], capture_output=True, text=True, env=ENV, timeout=120)
+    assert res.returncode == 0 and "columns" in one_json(res.stdout)
+    lines = res.stderr.splitlines()
+    assert lines and all(line.startswith("ddpp: warning: UnstablePoleWarning: ")
+                         for line in lines), lines
