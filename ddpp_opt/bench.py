@@ -136,7 +136,16 @@ def run(sizes: list[tuple[int, int, int]], methods: tuple[str, ...] = ("ls", "tl
         progress: Callable[[str], None] | None = None, warmup: float = WARMUP) -> list[Case]:
     """Time every method x path x size; the dense path only where ``[X U]`` fits
     ``dense_max_entries`` doubles; ``warmup`` seconds of untimed calls before each (see
-    :data:`WARMUP`). Returns one :class:`Case` per measurement."""
+    :data:`WARMUP`). Returns one :class:`Case` per measurement.
+
+    Raises
+    ------
+    InvalidParameterError
+        ``repeats < 1``.
+    """
+    from .validate import as_int
+
+    repeats = as_int("repeats", repeats, lo=1)
     cases = []
     for n, m, N in sizes:
         x, u = random_data(n, m, N)
@@ -281,11 +290,14 @@ def grid(sizes: list[tuple[int, int, int]], repeats: int = 3, budget: float = GR
     predicted to take more than ``budget`` seconds (:data:`GRID_BUDGET`) from the nearest
     smaller measured size (listed in the second return value). The dense numpy ``lstsq`` on the
     explicit Kronecker system is timed for every size where it fits ``dense_max_entries``
-    doubles.
+    doubles. ``repeats < 1`` raises :class:`~ddpp_opt.errors.InvalidParameterError`.
     """
     from .errors import DDPPError
     from .place import place
     from .regression import REGISTRY
+    from .validate import as_int
+
+    repeats = as_int("repeats", repeats, lo=1)
 
     cases: list[GridCase] = []
     skipped: list[str] = []

@@ -724,6 +724,15 @@ def test_d12_bench_repeats_0(capsys):
     assert code == 2 and "--repeats: expected an integer in [1, inf]" in one_json(out)["error"]
 
 
+def test_d12_bench_api_repeats_0():
+    from ddpp_opt import bench
+
+    with pytest.raises(InvalidParameterError, match="repeats: expected an integer in"):
+        bench.run([(2, 1, 20)], repeats=0)
+    with pytest.raises(InvalidParameterError, match="repeats: expected an integer in"):
+        bench.grid([(2, 1, 20)], repeats=0)
+
+
 def test_d08_cli_scheduler_garbage(capsys, tmp_path):
     path = tmp_path / "s.toml"
     path.write_text(SPEC)
