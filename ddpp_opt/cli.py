@@ -115,9 +115,11 @@ def _cmd_place(args: argparse.Namespace) -> dict[str, Any]:
     if args.states or args.inputs:
         kwargs = {"states": _split(args.states), "inputs": _split(args.inputs)}
     traj = load(args.data, **kwargs)
+    offset = {"auto": "auto", "true": True, "false": False}[args.offset]
     result = place(traj, parse_poles(args.poles), method=args.method, prefilter=args.prefilter,
-                   start=args.start, length=args.length, backend=args.backend,
-                   **parse_options(args.option))
+                   start=args.start, length=args.length, backend=args.backend, offset=offset,
+                   normalize=not args.no_normalize, realization=args.realization,
+                   verify=not args.no_verify, **parse_options(args.option))
     out = result.summary()
     out["states"], out["inputs"] = list(traj.state_names), list(traj.input_names)
     if result.status.value not in ("optimal", "inaccurate"):
@@ -130,9 +132,45 @@ def _cmd_place(args: argparse.Namespace) -> dict[str, Any]:
                  _matrix_table("B", result.B),
                  (f"rank [X0 P2; U0] = {result.rank} (needs {result.rank_needed}), "
                  f"cond X = {result.cond_X:.3g}, cond T = {result.cond_T:.3g}, "
-                 f"family dim = {result.family_dim}, residual = {result.residual:.3g}")]
+                 f"cond V = {result.cond_V:.3g}, family dim = {result.family_dim}, "
+                 f"residual = {result.residual:.3g}"),
+                 f"realization: {result.realization}"]
+        if "auto" in result.info:
+            lines.insert(1, f"auto: {result.info['auto']}")
+        if result.verdict is not None:
+            v = result.verdict
+            lines.append(f"verdict: {'SUSPECT' if v.suspect else 'ok'}: {v.reason}")
+        if result.offset:
+            lines += [f"offset: c = {np.array2string(result.c, precision=4)}, equilibrium "
+                      f"x* = {np.array2string(result.x_eq, precision=4)}, "
+                      f"u* = {np.array2string(result.u_eq, precision=4)}"]
         print("\n".join(lines))
     return out
+
+
+def _cmd_battery(args: argparse.Namespace) -> dict[str, Any]:
+    from pathlib import Path
+
+    from . import battery
+
+    def split(text: str | None) -> list[str] | None:
+        return None if text is None else [t.strip() for t in text.split(",") if t.strip()]
+
+    spec = battery.load_spec(args.spec)
+    if args.seeds is not None and args.seeds < 1:
+        raise InvalidParameterError(f"--seeds: expected an integer >= 1, got {args.seeds}")
+    rows = battery.run_battery(spec, seeds=args.seeds, methods=split(args.methods),
+                               progress=not args.json, plants=split(args.plants),
+                               conditions=split(args.conditions))
+    summary = battery.summarize(rows, spec)
+    md = f"## {spec.title}\n\n" + battery.markdown(summary)
+    out = Path(args.out) if args.out else Path("results") / Path(args.spec).stem
+    out.mkdir(parents=True, exist_ok=True)
+    battery.write_rows(rows, out / "rows.csv")
+    (out / "summary.md").write_text(md)
+    if not args.json:
+        print(md, end="")
+    return {"title": spec.title, "summary": summary, "out": str(out)}
 
 
 def _cmd_derive(args: argparse.Namespace) -> dict[str, Any]:
@@ -295,13 +333,22 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
     p = sub.add_parser("place", help="place poles from logged data (CSV or NPZ)")
     p.add_argument("data", help="trajectory file (.csv with x:/u: columns, or .npz)")
     p.add_argument("--poles", required=True, help="comma-separated poles, e.g. 0.8,0.9+0.05j")
-    p.add_argument("--method", default="ls", help="formulation name (default ls)")
+    p.add_argument("--method", default="auto",
+                   help="formulation name, or auto (default: chosen from the data)")
     p.add_argument("--backend", default=None, help="backend (default: the formulation's)")
     p.add_argument("--prefilter", type=int, default=None, help="FIR prefilter order M (3.11)")
     p.add_argument("--start", type=int, default=0, help="window start i (1.9)")
     p.add_argument("--length", type=int, default=None, help="window length N (1.9)")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                    help="formulation option (repeatable)")
+    p.add_argument("--offset", choices=("auto", "true", "false"), default="auto",
+                   help="fit an affine plant x(k+1) = A x + B u + c (default: auto)")
+    p.add_argument("--realization", choices=("refined", "canonical"), default="refined",
+                   help="reference-model realization (canonical: the dissertation's)")
+    p.add_argument("--no-normalize", action="store_true",
+                   help="solve in the data's own units (the dissertation's setting)")
+    p.add_argument("--no-verify", action="store_true",
+                   help="skip the independent verdict (Status.SUSPECT)")
     p.add_argument("--states", help="CSV state columns (for headers without x: prefixes)")
     p.add_argument("--inputs", help="CSV input columns (for headers without u: prefixes)")
     commands["place"] = _cmd_place
@@ -326,6 +373,15 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
     p.add_argument("--out", default=None, help="output folder (default results/SPEC)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     commands["online"] = _cmd_online
+
+    p = sub.add_parser("battery", help="real-plant battery: verdict hit rates, true pole errors")
+    p.add_argument("spec", help="battery specification, e.g. formulations/real-plants.toml")
+    p.add_argument("--seeds", type=int, default=None, help="number of seeds (default: spec's)")
+    p.add_argument("--methods", default=None, help="comma-separated subset of method labels")
+    p.add_argument("--plants", default=None, help="comma-separated subset of plants")
+    p.add_argument("--conditions", default=None, help="comma-separated subset of conditions")
+    p.add_argument("--out", default=None, help="output folder (default results/SPEC)")
+    commands["battery"] = _cmd_battery
 
     p = sub.add_parser("bench", help="benchmark the structured solvers against dense ones")
     p.add_argument("--quick", action="store_true", help="a few small sizes (CI smoke test)")

@@ -24,11 +24,19 @@ def test_readme_starts_with_main_job_and_test_command():
 
 
 def test_readme_python_tour_runs():
-    """The API tour in the README is executable and gives a Table 3.1 (d)-like result."""
+    """The API tour in the README is executable; auto beats the dissertation's TLS + prefilter
+    on the true closed loop, and the paper setting keeps Table 3.1 (d)'s ill-conditioned T."""
     code = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.DOTALL)[0]
     scope: dict = {}
     exec(code, scope)
-    assert scope["p"].ok and 0 < scope["p"].cond_T < 1e6
+    from ddpp_opt import Status, metrics
+
+    p, paper, robot = scope["p"], scope["paper"], scope["robot"]
+    assert p.status in (Status.OPTIMAL, Status.SUSPECT) and p.verdict is not None
+    err = [metrics.pole_error(robot.A[:4, :4], robot.B[:4, :1], q.F, scope["poles"], "optimal")
+           for q in (p, paper)]
+    assert err[0] < err[1] < 0.1
+    assert paper.cond_T > 1e3 > 1e2 > p.cond_T
 
 
 def test_ci_runs_exactly_the_readme_test_command():
