@@ -91,7 +91,8 @@ def test_real_ipopt_infeasible_and_iteration_limit_statuses():
 def test_ipopt_prints_nothing(capfd):
     traj = table_3_1(0)
     place(traj, LAMBDA1, method="tls", backend="casadi", start=50, length=400)
-    p = place(traj, LAMBDA1, method="eiv", start=50, length=400, noise_std=NOISE, max_iter=1)
+    p = place(traj, LAMBDA1, method="eiv", backend="casadi", start=50, length=400,
+              noise_std=NOISE, max_iter=1)
     assert p.status is Status.MAX_ITER and np.isnan(p.A).all()
     out, err = capfd.readouterr()
     assert out == "" and err == ""
@@ -100,7 +101,7 @@ def test_ipopt_prints_nothing(capfd):
 def test_solver_is_built_once_per_size_and_reused():
     """A second place() with the same sizes fetches the cached IPOPT solver."""
     cb.clear_cache()
-    kw = dict(method="eiv", start=50, length=400, noise_std=NOISE)
+    kw = dict(method="eiv", backend="casadi", start=50, length=400, noise_std=NOISE)
     before = cb.cache_info()["builds"]
     p1 = place(table_3_1(1), LAMBDA1, **kw)
     p2 = place(table_3_1(2), LAMBDA1, **kw)

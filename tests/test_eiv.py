@@ -103,13 +103,16 @@ def test_init_and_exact_tol_do_not_move_the_optimum():
     assert np.linalg.norm(ref.A - hard.A) <= 1e-2 * np.linalg.norm(hard.A - A1)
 
 
-def test_iteration_limit_is_a_status_not_a_crash():
+@pytest.mark.parametrize("backend,native", [("casadi", "Maximum_Iterations"),
+                                            ("structured", "max_iter = 1")])
+def test_iteration_limit_is_a_status_not_a_crash(backend, native):
     traj = table_3_1(0)
-    p = place(traj, LAMBDA1, method="eiv", noise_std=NOISE, max_iter=1, **WINDOW)
-    assert p.status is Status.MAX_ITER and "Maximum_Iterations" in p.message
+    p = place(traj, LAMBDA1, method="eiv", backend=backend, noise_std=NOISE, max_iter=1,
+              **WINDOW)
+    assert p.status is Status.MAX_ITER and native in p.message
     assert np.isnan(p.F).all() and np.isnan(p.A).all()
     with pytest.raises(IllPosedError, match="max_iter"):
-        place(traj, LAMBDA1, method="eiv", noise_std=NOISE, max_iter=1,
+        place(traj, LAMBDA1, method="eiv", backend=backend, noise_std=NOISE, max_iter=1,
               raise_on_failure=True, **WINDOW)
 
 
@@ -142,4 +145,4 @@ def test_instance_api_and_hashable_configuration():
     form = EIV(noise_std=np.array(NOISE))
     assert form.noise_std == tuple(NOISE) and hash(form) == hash(EIV(noise_std=NOISE))
     p = place(table_3_1(0), LAMBDA1, method=form, **WINDOW)
-    assert p.ok and p.method == "eiv" and p.backend == "casadi"
+    assert p.ok and p.method == "eiv" and p.backend == "structured"

@@ -1,4 +1,9 @@
-"""Errors-in-variables (structured TLS) with the noise model (3.1)-(3.6), solved with IPOPT.
+"""Errors-in-variables (structured TLS) with the noise model (3.1)-(3.6).
+
+Two backends solve the same problem: ``structured`` (default), variable projection over the
+model with a banded Cholesky factor in time, O(N n^3) per iteration and nothing built per
+window length (:mod:`~ddpp_opt.regression.eiv_structured`), and ``casadi``, IPOPT over the
+model and the corrections together (the reference).
 
 The measured states are ``x0(k) = x(k) + eps(k)`` (3.1) with independent noise of standard
 deviation ``sigma_i`` in channel i, the inputs u are known exactly (they were computed from the
@@ -13,6 +18,8 @@ maximum-likelihood estimate is
 
 a structured total least squares problem: the correction of ``[X dU]`` in (3.5)-(3.6) is
 built from E alone (``dU = 0``) instead of being an arbitrary matrix as in TLS (3.7)-(3.8).
+With ``offset`` (``IdentityProblem.offset``) the plant is affine, ``x(k+1) = A x(k) + B u(k) +
+c``, and c is estimated as well (``Solution.info["c"]``).
 
 Parametrization: ``(A, B, Z)`` with ``E = diag(sigma) Z`` (noise in units of its standard
 deviation), constraints scaled to the same units. In ``(A, B)`` the constraints are the plant
@@ -64,8 +71,8 @@ __all__ = ["EIV", "eiv_fit"]
 
 
 def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
-                max_iter: int) -> Any:
-    """IPOPT for the EIV problem in ``(A, B, Z, W)``.
+                max_iter: int, offset: bool = False) -> Any:
+    """IPOPT for the EIV problem in ``(A, B[, c], Z, W)``.
 
     The parameter is ``(vec X0, vec U0, 1 / sigma (noisy channels), 1 / gamma)``.
     """
@@ -75,6 +82,7 @@ def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
     noisy = [i for i in range(n) if free[i]]
     exact = [i for i in range(n) if not free[i]]
     A, B = ca.SX.sym("A", n, n), ca.SX.sym("B", n, m)
+    c = ca.SX.sym("c", n if offset else 0)
     Z = ca.SX.sym("Z", len(noisy), N + 1)  # noise of the noisy channels / sigma
     W = ca.SX.sym("W", len(exact), N)  # equation error of the exact rows / gamma
     X0, U0 = ca.SX.sym("X0", n, N + 1), ca.SX.sym("U0", m, N)
@@ -83,9 +91,11 @@ def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
     Xt = ca.vertcat(*[X0[i, :] - Z[noisy.index(i), :] / inv_sigma[noisy.index(i)] if free[i]
                       else X0[i, :] for i in range(n)])
     Rk = Xt[:, 1:] - ca.mtimes(A, Xt[:, :-1]) - ca.mtimes(B, U0)  # (3.14), n x N
+    if offset:
+        Rk = Rk - ca.repmat(c, 1, N)
     g = ca.vertcat(*[Rk[i, :] * inv_sigma[noisy.index(i)] if free[i]
                      else Rk[i, :] * inv_gamma - W[exact.index(i), :] for i in range(n)])
-    nlp = {"x": ca.vertcat(ca.vec(A), ca.vec(B), ca.vec(Z), ca.vec(W)),
+    nlp = {"x": ca.vertcat(ca.vec(A), ca.vec(B), c, ca.vec(Z), ca.vec(W)),
            "p": ca.vertcat(ca.vec(X0), ca.vec(U0), inv_sigma, inv_gamma),
            "f": ca.sumsqr(Z) + ca.sumsqr(W), "g": ca.vec(g)}
     return ca.nlpsol("eiv", "ipopt", nlp, ipopt_options(tol=tol, max_iter=max_iter))
@@ -93,11 +103,12 @@ def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
 
 def eiv_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarray,
             B0: np.ndarray, *, exact_tol: float = 0.03, tol: float = 1e-8,
-            max_iter: int = 200) -> dict[str, Any]:
-    """Fit (A, B) to a raw window by the EIV problem of this module, from ``(A0, B0)``.
+            max_iter: int = 200, offset: bool = False,
+            c0: np.ndarray | None = None) -> dict[str, Any]:
+    """Fit (A, B[, c]) to a raw window by the EIV problem of this module with IPOPT.
 
-    The IPOPT solver is built once per ``(n, m, N, noisy channels, tol, max_iter)`` and reused
-    (:func:`ddpp_opt.backends.casadi_.get_solver`); the data enter as parameters.
+    The IPOPT solver is built once per ``(n, m, N, noisy channels, tol, max_iter, offset)`` and
+    reused (:func:`ddpp_opt.backends.casadi_.get_solver`); the data enter as parameters.
 
     Parameters
     ----------
@@ -109,11 +120,16 @@ def eiv_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarra
         The initial model.
     exact_tol, tol, max_iter
         See :class:`EIV`.
+    offset : bool
+        Fit the affine model ``x(k+1) = A x(k) + B u(k) + c``.
+    c0 : ndarray, shape (n,), optional
+        Initial offset (default: the mean equation error of (A0, B0)).
 
     Returns
     -------
     dict
-        ``A``, ``B``, ``E`` (n x (N + 1) estimated noise), ``result``
+        ``A``, ``B``, ``c`` (zeros without ``offset``), ``E`` (n x (N + 1) estimated noise),
+        ``result``
         (:class:`~ddpp_opt.backends.casadi_.NLPResult`), ``setup`` (seconds to fetch or build
         the solver), ``built`` (bool).
     """
@@ -123,31 +139,38 @@ def eiv_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarra
     N = U0.shape[1]
     free = tuple(bool(s > 0) for s in noise_std)
     sig = noise_std[list(free)]
-    key = ("eiv", n, m, N, free, tol, max_iter)
+    key = ("eiv", n, m, N, free, tol, max_iter, offset)
     solver, setup, built = cb.get_solver(
-        key, lambda: _eiv_solver(n, m, N, free, tol, max_iter))
+        key, lambda: _eiv_solver(n, m, N, free, tol, max_iter, offset))
+    nc = n if offset else 0
+    if offset and c0 is None:
+        c0 = np.mean(X0[:, 1:] - A0 @ X0[:, :-1] - B0 @ U0, axis=1)
     p = np.concatenate([X0.ravel("F"), U0.ravel("F"), 1.0 / sig,
                         [1.0 / (exact_tol * sig.min())]])
-    x0 = np.concatenate([A0.ravel("F"), B0.ravel("F"),
+    x0 = np.concatenate([A0.ravel("F"), B0.ravel("F"), c0 if offset else [],
                          np.zeros(len(sig) * (N + 1) + (n - len(sig)) * N)])
     res = cb.solve_nlp(solver, x0, p)
     A = res.x[: n * n].reshape(n, n, order="F")
     B = res.x[n * n: n * n + n * m].reshape(n, m, order="F")
+    c = res.x[n * n + n * m: n * n + n * m + nc] if offset else np.zeros(n)
     E = np.zeros((n, N + 1))
-    z = res.x[n * n + n * m: n * n + n * m + len(sig) * (N + 1)]
+    z = res.x[n * n + n * m + nc: n * n + n * m + nc + len(sig) * (N + 1)]
     E[list(free)] = sig[:, None] * z.reshape(len(sig), N + 1, order="F")
-    return {"A": A, "B": B, "E": E, "result": res, "setup": setup, "built": built}
+    return {"A": A, "B": B, "c": c, "E": E, "result": res, "setup": setup, "built": built}
 
 
 @dataclass(frozen=True)
 class EIV(Formulation):
-    """Errors-in-variables / structured TLS for measurement noise (3.1)-(3.6), with IPOPT.
+    """Errors-in-variables / structured TLS for measurement noise (3.1)-(3.6).
 
     Solves the maximum-likelihood problem of the module docstring on the raw window, started
     from a model fitted to the prefiltered window, and returns eta from the model-based
     identity (:func:`~ddpp_opt.backends.numpy_.model_identity`), so that
     :func:`ddpp_opt.place` recovers the fitted (A, B) by (1.19). ``Placement.info["E"]``
-    holds the estimated measurement noise (n x (N + 1)).
+    holds the estimated measurement noise (n x (N + 1)), ``info["c"]`` the offset when the
+    problem has one (``IdentityProblem.offset``). Backends: ``structured`` (default, variable
+    projection, :mod:`~ddpp_opt.regression.eiv_structured`) and ``casadi`` (IPOPT); both reach
+    the same optimum.
 
     Parameters
     ----------
@@ -157,8 +180,8 @@ class EIV(Formulation):
         weighting is plain ``||E||_F^2``). Table 3.1: ``[1e-3, 0, 0, 1e-4]``.
     init : {"ls", "tls"}
         Initial model: the least-squares fit of (1.1) to the prefiltered window (default; 4-5
-        IPOPT iterations on Table 3.1), or TLS (3.7) on the prefiltered window recovered by
-        (1.19) (Table 3.1 (d); 7-10 iterations). Falls back to the other when it fails (e.g.
+        iterations on Table 3.1), or TLS (3.7) on the prefiltered window recovered by (1.19)
+        (Table 3.1 (d); 7-10 IPOPT iterations). Falls back to the other when it fails (e.g.
         a singular T).
     init_prefilter : int
         FIR order M (3.11) for the initial guess when ``place`` was called without
@@ -167,13 +190,13 @@ class EIV(Formulation):
         ``gamma / min sigma``, in (0, 1]: the equation error allowed in the rows of exact
         channels instead of hard constraints (module docstring).
     tol : float
-        IPOPT tolerance.
+        IPOPT tolerance; for ``structured`` the relative length of the last Gauss-Newton step.
     max_iter : int
-        IPOPT iteration limit (``Status.MAX_ITER`` beyond).
+        Iteration limit (``Status.MAX_ITER`` beyond).
     """
 
     name: ClassVar[str] = "eiv"
-    backends: ClassVar[tuple[str, ...]] = ("casadi",)
+    backends: ClassVar[tuple[str, ...]] = ("structured", "casadi")
 
     noise_std: tuple[float, ...] | None = None
     init: str = "ls"
@@ -205,8 +228,13 @@ class EIV(Formulation):
                 f"{len(self.noise_std)}")
         return np.asarray(self.noise_std)
 
-    def initial_model(self, problem: IdentityProblem) -> tuple[np.ndarray, np.ndarray] | None:
-        """(A0, B0) from TLS or LS on the prefiltered window (None if both fail)."""
+    def initial_model(self, problem: IdentityProblem, offset: bool = False
+                      ) -> tuple[np.ndarray, np.ndarray] | None:
+        """(A0, B0) from TLS or LS on the prefiltered window (None if both fail).
+
+        With ``offset`` the LS fit has a constant regressor (the prefilter (3.11) passes a
+        constant unchanged); the offset itself is left to the solvers.
+        """
         X0, U0 = problem.raw if problem.raw is not None else (None, None)
         pre = problem
         if problem.prefilter is None and X0 is not None and U0 is not None:
@@ -226,11 +254,67 @@ class EIV(Formulation):
             return A0, B0
 
         def ls() -> tuple[np.ndarray, np.ndarray] | None:
-            A0, B0 = two_step_model(pre)
+            if offset:
+                W = np.vstack([pre.Y0, pre.U0, np.ones((1, pre.U0.shape[1]))])
+                AB = np.linalg.lstsq(W.T, pre.Y1.T, rcond=None)[0].T
+                A0, B0 = AB[:, : pre.n], AB[:, pre.n: pre.n + pre.m]
+            else:
+                A0, B0 = two_step_model(pre)
             return (A0, B0) if np.isfinite(A0).all() and np.isfinite(B0).all() else None
 
         first, second = (tls, ls) if self.init == "tls" else (ls, tls)
         return first() or second()
+
+    def _solve(self, problem: IdentityProblem, backend: str) -> Solution:
+        """The initial model, the fit on ``backend``, the model-based identity."""
+        t0 = time.perf_counter()
+        std = self._std(problem.n)
+        if problem.raw is None:
+            raise InvalidParameterError(
+                "problem: eiv needs the raw window (build it with IdentityProblem.from_window)")
+        X0, U0 = problem.raw
+        offset = bool(getattr(problem, "offset", False))
+        with np.errstate(all="ignore"):
+            start = self.initial_model(problem, offset)
+        init_time = time.perf_counter() - t0
+        if start is None:
+            return Solution(None, Status.SOLVER_ERROR,
+                            "eiv: no initial model (TLS and LS on the prefiltered window failed)",
+                            setup=init_time)
+        opts: dict[str, Any] = dict(exact_tol=self.exact_tol, tol=self.tol,
+                                    max_iter=self.max_iter, offset=offset)
+        if backend == "casadi":
+            fit = eiv_fit(X0, U0, std, *start, **opts)
+            res = fit["result"]
+            status, message, seconds = res.status, res.message, res.seconds
+            info = {**res.info, "cached": not fit["built"], "E": fit["E"]}
+            setup = init_time + fit["setup"]
+        else:
+            from .eiv_structured import eiv_vp_fit
+
+            t1 = time.perf_counter()
+            fit = eiv_vp_fit(X0, U0, std, *start, **opts)
+            status, message, seconds = fit["status"], fit["message"], time.perf_counter() - t1
+            info = {"iterations": fit["iterations"], "f": fit["f"], "E": fit["E"]}
+            setup = init_time
+        if offset:
+            info["c"] = fit["c"]
+        if not status.ok:
+            return Solution(None, status, message, setup=setup, solve=seconds, info=info)
+        t2 = time.perf_counter()
+        eta = model_identity(fit["A"], fit["B"], problem.target)
+        return Solution(eta, status, message, setup=setup,
+                        solve=seconds + time.perf_counter() - t2, info=info)
+
+    def solve_structured(self, problem: IdentityProblem) -> Solution:
+        """Solve by variable projection (:func:`~.eiv_structured.eiv_vp_fit`).
+
+        ``setup`` is the initial model; ``solve`` the iterations plus the model-based identity.
+        """
+        from .eiv_structured import single_blas_thread
+
+        with single_blas_thread():
+            return self._solve(problem, "structured")
 
     def solve_casadi(self, problem: IdentityProblem) -> Solution:
         """Solve with CasADi + IPOPT (exact sparse Hessian; the solver is cached per size).
@@ -238,27 +322,4 @@ class EIV(Formulation):
         ``setup`` is the initial model plus fetching (or, once per size, building) the solver;
         ``solve`` is the IPOPT call plus the model-based identity.
         """
-        t0 = time.perf_counter()
-        std = self._std(problem.n)
-        if problem.raw is None:
-            raise InvalidParameterError(
-                "problem: eiv needs the raw window (build it with IdentityProblem.from_window)")
-        X0, U0 = problem.raw
-        with np.errstate(all="ignore"):
-            start = self.initial_model(problem)
-        init_time = time.perf_counter() - t0
-        if start is None:
-            return Solution(None, Status.SOLVER_ERROR,
-                            "eiv: no initial model (TLS and LS on the prefiltered window failed)",
-                            setup=init_time)
-        fit = eiv_fit(X0, U0, std, *start, exact_tol=self.exact_tol, tol=self.tol,
-                      max_iter=self.max_iter)
-        res = fit["result"]
-        info = {**res.info, "cached": not fit["built"], "E": fit["E"]}
-        setup, t1 = init_time + fit["setup"], time.perf_counter()
-        if not res.status.ok:
-            return Solution(None, res.status, res.message, setup=setup, solve=res.seconds,
-                            info=info)
-        eta = model_identity(fit["A"], fit["B"], problem.target)
-        return Solution(eta, res.status, res.message, setup=setup,
-                        solve=res.seconds + time.perf_counter() - t1, info=info)
+        return self._solve(problem, "casadi")

@@ -1,0 +1,306 @@
+"""The EIV problem of :mod:`ddpp_opt.regression.eiv` by variable projection, O(N n^3) per step.
+
+For a fixed model ``Theta = [A B c]`` the constraints of the maximum-likelihood problem
+(3.1)-(3.6), (3.14) are linear in the corrections. In the units of :mod:`~.eiv` (the state
+noise ``z(k) = diag(sigma)^-1 eps(k)``, the equation error ``w(k)`` of the exact rows, every
+plant equation divided by ``d_i = sigma_i``, resp. ``gamma`` for an exact channel) they read
+
+.. math::
+
+    \\hat e(k) + \\hat A z(k) - S z(k + 1) - \\Gamma w(k) = 0, \\quad k = 0, \\dots, N - 1,
+
+with ``e(k) = x0(k+1) - A x0(k) - B u(k) - c`` the equation error of the measured data,
+``hat e = D^-1 e``, ``hat A = D^-1 A diag(sigma)``, ``S = diag(sigma_i > 0)`` and
+``Gamma = I - S``. The minimum of ``||z||^2 + ||w||^2`` subject to them is
+``f(Theta) = hat e^T Q^-1 hat e`` with the block-tridiagonal, block-Toeplitz
+
+.. math::
+
+    Q = \\mathrm{tridiag}(-\\hat A S,\\; I + \\hat A \\hat A^T,\\; -S \\hat A^T)
+    \\quad (N \\text{ blocks of } n \\times n),
+
+positive definite for every A (the blocks ``[-S, -Gamma]`` of z(k + 1), w(k) have full row
+rank). Its banded Cholesky factor (LAPACK ``dpbtrf``, bandwidth 2n - 1) gives f and
+``y = Q^-1 hat e`` in O(N n^3); the corrections are ``z(k) = S y(k-1) - hat A^T y(k)``,
+``w(k) = Gamma y(k)``, the estimated noise ``E = diag(sigma) z`` and the corrected states
+``xhat = X0 - E``. The gradient is exact and cheap (derived from ``df = 2 y^T d hat e -
+y^T dQ y``):
+
+.. math::
+
+    -\\tfrac12 \\nabla_\\Theta f = \\sum_k D^{-1} y(k)\\, \\varphi(k)^T, \\quad
+    \\varphi(k) = (\\hat x(k), u(k), 1),
+
+which is ``G^T y`` for the Gauss-Newton Jacobian ``Q^{-1/2} G``, ``G(k) = D^-1
+(varphi(k)^T kron I_n)``: the Jacobian of the constraints linearized at the current
+corrections (the standard variable-projection approximation: the derivative of ``Q^{-1/2}``
+is dropped, its contribution to the gradient is not). Levenberg-Marquardt on
+``G^T Q^-1 G`` then converges to a stationary point of f, i.e. to the optimum of the IPOPT
+backend, which solves the same problem in ``(A, B, Z, W)``.
+
+The Gauss-Newton matrix needs ``Q^{-1/2} G`` for ``n (n + m [+1])`` columns, 10-20 times the
+cost of f; it is kept from one iteration to the next while the steps shrink by at least
+``REUSE`` per iteration (a chord step: the gradient, the objective, hence the optimum and the
+stopping test are always exact) and recomputed otherwise or after a rejected step.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.linalg import lapack
+
+from ..errors import DimensionError, InaccurateSolutionWarning, InvalidParameterError
+from ..result import Status
+
+__all__ = ["REUSE", "eiv_vp_fit", "projected_cost", "single_blas_thread"]
+
+REUSE = 0.1
+"""The Gauss-Newton matrix is reused while each step is below ``REUSE`` times the last one."""
+
+
+@dataclass
+class _Point:
+    """Theta with the Cholesky factor of Q and the whitened residual ``L^-1 hat e``."""
+
+    Theta: np.ndarray
+    chol: np.ndarray
+    w: np.ndarray
+    f: float
+
+
+def _scales(noise_std: np.ndarray, exact_tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """``d`` (sigma_i, resp. gamma for an exact channel) and ``sigma`` as float arrays."""
+    sigma = np.asarray(noise_std, float)
+    if sigma.ndim != 1 or (sigma < 0).any() or not (sigma > 0).any():
+        raise InvalidParameterError(
+            f"noise_std: expected standard deviations >= 0, not all zero, got {sigma.tolist()}")
+    gamma = exact_tol * sigma[sigma > 0].min()
+    return np.where(sigma > 0, sigma, gamma), sigma
+
+
+def _band(Ah: np.ndarray, s: np.ndarray, N: int) -> np.ndarray:
+    """Lower band storage (LAPACK, Fortran order) of Q for N blocks: ``(2n) x (n N)``."""
+    n = Ah.shape[0]
+    diag = np.eye(n) + Ah @ Ah.T
+    low = -Ah * s  # block (k + 1, k): -hat A S
+    pat = np.zeros((n, 2 * n))  # pat[b, i] = Q[k n + b + i, k n + b]
+    for b in range(n):
+        pat[b, : n - b] = diag[b:, b]
+        pat[b, n - b: 2 * n - b] = low[:, b]
+    ab = np.empty((N, n, 2 * n))
+    ab[:] = pat
+    ab[-1] *= np.arange(2 * n) < n - np.arange(n)[:, None]  # no block below the last one
+    return ab.reshape(N * n, 2 * n).T  # Fortran order, no copy
+
+
+def _cholesky(Ah: np.ndarray, s: np.ndarray, N: int) -> np.ndarray:
+    c, info = lapack.dpbtrf(_band(Ah, s, N), lower=1, overwrite_ab=1)
+    if info != 0:  # Q is positive definite in exact arithmetic
+        raise np.linalg.LinAlgError(f"eiv: Q is not numerically positive definite ({info})")
+    return c
+
+
+def _tri(chol: np.ndarray, b: np.ndarray, trans: str = "N") -> np.ndarray:
+    """``L^-1 b`` (trans "N") or ``L^-T b`` (trans "T")."""
+    x, info = lapack.dtbtrs(chol, b, uplo="L", trans=trans, overwrite_b=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"eiv: singular Cholesky factor of Q ({info})")
+    return x
+
+
+class _Data:
+    """The window (time x channel) and the scaling; f, the corrections, Gauss-Newton."""
+
+    def __init__(self, X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray,
+                 exact_tol: float, offset: bool) -> None:
+        self.n, self.m, self.N = X0.shape[0], U0.shape[0], U0.shape[1]
+        self.offset = offset
+        self.X = np.ascontiguousarray(np.asarray(X0, float).T)  # (N + 1) x n
+        cols = [np.asarray(U0, float).T] + ([np.ones((self.N, 1))] if offset else [])
+        self.V = np.ascontiguousarray(np.hstack(cols))  # N x (m [+ 1]): u(k) [, 1]
+        self.d, self.sigma = _scales(noise_std, exact_tol)
+        self.s = (self.sigma > 0).astype(float)
+
+    def hat(self, Theta: np.ndarray) -> np.ndarray:
+        """``hat A = D^-1 A diag(sigma)``."""
+        return Theta[:, : self.n] * (self.sigma / self.d[:, None])
+
+    def point(self, Theta: np.ndarray) -> _Point:
+        """Factor Q(A) and whiten the equation error: f = ||L^-1 hat e||^2."""
+        n = self.n
+        chol = _cholesky(self.hat(Theta), self.s, self.N)
+        e = self.X[1:] - self.X[:-1] @ Theta[:, :n].T - self.V @ Theta[:, n:].T
+        w = _tri(chol, (e / self.d).reshape(-1, 1))
+        return _Point(Theta, chol, w, float(w[:, 0] @ w[:, 0]))
+
+    def project(self, pt: _Point) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``y = Q^-1 e`` (unscaled, N x n), the noise E and ``varphi`` (time x channel)."""
+        n, N = self.n, self.N
+        yh = _tri(pt.chol, pt.w.copy(), "T").reshape(N, n)  # scaled rows
+        z = np.zeros((N + 1, n))
+        z[1:] += yh * self.s
+        z[:-1] -= yh @ self.hat(pt.Theta)
+        E = z * self.sigma
+        phi = np.hstack([self.X[:-1] - E[:-1], self.V])
+        return yh / self.d, E, phi
+
+    def gauss_newton(self, pt: _Point, phi: np.ndarray) -> np.ndarray:
+        """``G^T Q^-1 G`` (module docstring)."""
+        n, (K, q) = self.n, phi.shape
+        G = np.zeros((q, n, K, n))  # G.T: rows (k, a), columns vec (column-major) of Theta
+        for a in range(n):
+            G[:, a, :, a] = phi.T / self.d[a]
+        W = _tri(pt.chol, G.reshape(q * n, K * n).T)
+        return W.T @ W
+
+
+def projected_cost(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A: np.ndarray,
+                   B: np.ndarray, c: np.ndarray | None = None, *, exact_tol: float = 0.03
+                   ) -> dict[str, Any]:
+    """The variable-projection cost ``f(A, B, c)`` of the module docstring and its gradient.
+
+    Returns
+    -------
+    dict
+        ``f``; ``grad_A``, ``grad_B``, ``grad_c`` (the exact gradient); ``E`` (the optimal
+        noise estimate for this model, n x (N + 1)).
+    """
+    offset = c is not None
+    data = _Data(X0, U0, noise_std, exact_tol, offset)
+    Theta = np.hstack([A, B] + ([np.reshape(c, (-1, 1))] if c is not None else []))
+    with single_blas_thread():
+        pt = data.point(Theta)
+        y, E, phi = data.project(pt)
+    grad = -2.0 * y.T @ phi
+    n, m = A.shape[0], B.shape[1]
+    return {"f": pt.f, "grad_A": grad[:, :n], "grad_B": grad[:, n: n + m],
+            "grad_c": grad[:, n + m] if offset else None, "E": E.T}
+
+
+def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarray,
+               B0: np.ndarray, c0: np.ndarray | None = None, *, offset: bool = False,
+               exact_tol: float = 0.03, tol: float = 1e-8, max_iter: int = 200,
+               reuse: float = REUSE) -> dict[str, Any]:
+    """Fit (A, B[, c]) to a raw window by variable projection + Levenberg-Marquardt.
+
+    Parameters
+    ----------
+    X0 : ndarray, shape (n, N + 1)
+    U0 : ndarray, shape (m, N)
+    noise_std : ndarray, shape (n,)
+        Standard deviation per state channel, >= 0, not all zero (0: exact channel).
+    A0, B0 : ndarray
+        The initial model.
+    c0 : ndarray, shape (n,), optional
+        Initial offset (with ``offset``; default: the mean equation error of (A0, B0)).
+    offset : bool
+        Fit the affine model ``x(k+1) = A x(k) + B u(k) + c``.
+    exact_tol : float
+        ``gamma / min sigma`` (see :class:`~ddpp_opt.regression.eiv.EIV`).
+    tol : float
+        Stop when the Gauss-Newton step is below ``tol (||[A B c]||_F + tol)``.
+    max_iter : int
+        Iteration limit (``Status.MAX_ITER`` beyond).
+    reuse : float
+        Keep the Gauss-Newton matrix while each step is below ``reuse`` times the last one
+        (0: recompute it at every iteration).
+
+    Returns
+    -------
+    dict
+        ``A``, ``B``, ``c`` (zeros without ``offset``), ``E`` (n x (N + 1) estimated noise),
+        ``f`` (the objective ``||Z||^2 + ||W||^2``), ``status``, ``message``,
+        ``iterations``.
+
+    Warns
+    -----
+    InaccurateSolutionWarning
+        f stopped decreasing before the step fell below ``tol`` (``Status.INACCURATE``).
+    """
+    n, m = B0.shape
+    if X0.shape[0] != n or U0.shape[0] != m or X0.shape[1] != U0.shape[1] + 1:
+        raise DimensionError(
+            f"X0, U0: expected shapes ({n}, N + 1) and ({m}, N), got {X0.shape} and "
+            f"{U0.shape}")
+    if len(noise_std) != n:
+        raise DimensionError(f"noise_std: expected {n} entries, got {len(noise_std)}")
+    data = _Data(X0, U0, noise_std, exact_tol, offset)
+    cols = [A0, B0]
+    if offset:
+        if c0 is None:
+            c0 = np.mean(X0[:, 1:] - A0 @ X0[:, :-1] - B0 @ U0, axis=1)
+        cols.append(np.reshape(c0, (n, 1)))
+    with single_blas_thread():
+        pt, status, it = _levenberg_marquardt(data, np.hstack(cols).astype(float), tol,
+                                              max_iter, reuse)
+        E = data.project(pt)[1].T
+    Theta = pt.Theta
+    c = Theta[:, n + m] if offset else np.zeros(n)
+    messages = {Status.OPTIMAL: f"structured: converged in {it} iterations",
+                Status.MAX_ITER: f"structured: iteration limit max_iter = {max_iter} reached",
+                Status.INACCURATE: f"structured: no further descent after {it} iterations, "
+                                   f"the step is still above tol"}
+    if status is Status.INACCURATE:
+        warnings.warn(messages[status], InaccurateSolutionWarning, stacklevel=2)
+    return {"A": Theta[:, :n], "B": Theta[:, n: n + m], "c": c, "E": E, "f": pt.f,
+            "status": status, "message": messages[status], "iterations": it}
+
+
+def _levenberg_marquardt(data: _Data, Theta: np.ndarray, tol: float, max_iter: int,
+                         reuse: float) -> tuple[_Point, Status, int]:
+    """Minimize f from Theta: Gauss-Newton steps, damped (Marquardt) when f does not drop."""
+    pt = data.point(Theta)
+    mu, it, last = 0.0, 0, np.inf
+    H: np.ndarray | None = None
+    while it < max_iter:
+        it += 1
+        y, _, phi = data.project(pt)
+        g = (y.T @ phi).ravel("F")  # -grad f / 2 = G^T y
+        kept = False
+        if H is not None:  # the last Gauss-Newton matrix while the steps shrink fast
+            step = np.linalg.solve(H, g)
+            kept = bool(np.linalg.norm(step) <= reuse * last)
+        if H is None or not kept:
+            H = data.gauss_newton(pt, phi)
+            step = np.linalg.solve(H, g)
+        last = float(np.linalg.norm(step))
+        if last <= tol * (np.linalg.norm(pt.Theta) + tol):
+            trial = data.point(pt.Theta + step.reshape(Theta.shape, order="F"))
+            return (trial if trial.f <= pt.f else pt), Status.OPTIMAL, it
+        damping = np.diag(np.diag(H) + 1e-15 * np.max(np.diag(H)))
+        while True:
+            if mu > 0:
+                step = np.linalg.solve(H + mu * damping, g)
+            trial = data.point(pt.Theta + step.reshape(Theta.shape, order="F"))
+            if trial.f < pt.f:
+                pt, mu = trial, (mu / 10 if mu > 1e-9 else 0.0)
+                break
+            last = np.nan  # a fresh Gauss-Newton matrix at the next iteration
+            mu = max(10 * mu, 1e-6)
+            if mu > 1e12:  # no descent along the Gauss-Newton direction: f is at its floor
+                return pt, Status.INACCURATE, it
+    return pt, Status.MAX_ITER, it
+
+
+_CONTROLLER: Any = None
+
+
+def single_blas_thread() -> Any:
+    """A context with one thread in every loaded BLAS (threadpoolctl; a no-op without it).
+
+    The solver's work is banded (level 2) or tiny, and numpy's and SciPy's OpenBLAS pools
+    busy-wait for each other when both run several threads (docs/benchmarks.md).
+    """
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:  # pragma: no cover - threadpoolctl is optional
+            return contextlib.nullcontext()
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER.limit(limits=1)
