@@ -203,7 +203,7 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
     exact_tol : float
         ``gamma / min sigma`` (see :class:`~ddpp_opt.regression.eiv.EIV`).
     tol : float
-        Stop when the Gauss-Newton step is below ``tol (||[A B c]||_F + tol)``.
+        Stop when the next Gauss-Newton step is below ``tol (||[A B c]||_F + tol)``.
     max_iter : int
         Iteration limit (``Status.MAX_ITER`` beyond).
     reuse : float
@@ -236,9 +236,8 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
             c0 = np.mean(X0[:, 1:] - A0 @ X0[:, :-1] - B0 @ U0, axis=1)
         cols.append(np.reshape(c0, (n, 1)))
     with single_blas_thread():
-        pt, status, it = _levenberg_marquardt(data, np.hstack(cols).astype(float), tol,
-                                              max_iter, reuse)
-        E = data.project(pt)[1].T
+        pt, E, status, it = _levenberg_marquardt(data, np.hstack(cols).astype(float), tol,
+                                                 max_iter, reuse)
     Theta = pt.Theta
     c = Theta[:, n + m] if offset else np.zeros(n)
     messages = {Status.OPTIMAL: f"structured: converged in {it} iterations",
@@ -247,19 +246,24 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
                                    f"the step is still above tol"}
     if status is Status.INACCURATE:
         warnings.warn(messages[status], InaccurateSolutionWarning, stacklevel=2)
-    return {"A": Theta[:, :n], "B": Theta[:, n: n + m], "c": c, "E": E, "f": pt.f,
+    return {"A": Theta[:, :n], "B": Theta[:, n: n + m], "c": c, "E": E.T, "f": pt.f,
             "status": status, "message": messages[status], "iterations": it}
 
 
 def _levenberg_marquardt(data: _Data, Theta: np.ndarray, tol: float, max_iter: int,
-                         reuse: float) -> tuple[_Point, Status, int]:
-    """Minimize f from Theta: Gauss-Newton steps, damped (Marquardt) when f does not drop."""
+                         reuse: float) -> tuple[_Point, np.ndarray, Status, int]:
+    """Minimize f from Theta: Gauss-Newton steps, damped (Marquardt) when f does not drop.
+
+    Returns the last point, its noise estimate E (time x channel), the status and the number
+    of iterations. Converged: the next Gauss-Newton step is below ``tol`` (relative), so it is
+    not taken and (Theta, E, f) belong to the same point.
+    """
     pt = data.point(Theta)
     mu, it, last = 0.0, 0, np.inf
     H: np.ndarray | None = None
     while it < max_iter:
         it += 1
-        y, _, phi = data.project(pt)
+        y, E, phi = data.project(pt)
         g = (y.T @ phi).ravel("F")  # -grad f / 2 = G^T y
         kept = False
         if H is not None:  # the last Gauss-Newton matrix while the steps shrink fast
@@ -269,9 +273,8 @@ def _levenberg_marquardt(data: _Data, Theta: np.ndarray, tol: float, max_iter: i
             H = data.gauss_newton(pt, phi)
             step = np.linalg.solve(H, g)
         last = float(np.linalg.norm(step))
-        if last <= tol * (np.linalg.norm(pt.Theta) + tol):
-            trial = data.point(pt.Theta + step.reshape(Theta.shape, order="F"))
-            return (trial if trial.f <= pt.f else pt), Status.OPTIMAL, it
+        if last <= tol * (np.linalg.norm(pt.Theta) + tol):  # the next step is negligible
+            return pt, E, Status.OPTIMAL, it
         damping = np.diag(np.diag(H) + 1e-15 * np.max(np.diag(H)))
         while True:
             if mu > 0:
@@ -283,8 +286,8 @@ def _levenberg_marquardt(data: _Data, Theta: np.ndarray, tol: float, max_iter: i
             last = np.nan  # a fresh Gauss-Newton matrix at the next iteration
             mu = max(10 * mu, 1e-6)
             if mu > 1e12:  # no descent along the Gauss-Newton direction: f is at its floor
-                return pt, Status.INACCURATE, it
-    return pt, Status.MAX_ITER, it
+                return pt, E, Status.INACCURATE, it
+    return pt, data.project(pt)[1], Status.MAX_ITER, it
 
 
 _CONTROLLER: Any = None
