@@ -173,7 +173,8 @@ def timings(seeds: range) -> None:
             ps = [ddpp_opt.place(trajectory(s), POLES, method="eiv", backend=backend,
                                  noise_std=NOISE, start=START, length=400, **kw)
                   for s in seeds[1:]]
-            rows[label] = [(p.timings.solve, p.info["iterations"], p.timings.total) for p in ps]
+            rows[label] = [(p.timings.solve, p.info["iterations"], p.timings.total, p.ok)
+                           for p in ps]
         warm, zero = [], []
         prev = None
         for s in seeds:
@@ -185,11 +186,11 @@ def timings(seeds: range) -> None:
                 t0 = time.perf_counter()
                 if backend == "casadi":
                     fit = eiv_fit(X0, U0, std, *st, exact_tol=form.exact_tol)
-                    its = fit["result"].info["iterations"]
+                    its, ok = fit["result"].info["iterations"], fit["result"].status.ok
                 else:
                     fit = eiv_vp_fit(X0, U0, std, *st, exact_tol=form.exact_tol)
-                    its = fit["iterations"]
-                out.append((time.perf_counter() - t0, its, np.nan))
+                    its, ok = fit["iterations"], fit["status"].ok
+                out.append((time.perf_counter() - t0, its, np.nan, ok))
             init = form.initial_model(problem)
             fit = (eiv_fit if backend == "casadi" else eiv_vp_fit)(
                 X0, U0, std, *init, exact_tol=form.exact_tol)
@@ -199,8 +200,10 @@ def timings(seeds: range) -> None:
         for label, r in rows.items():
             its = [x[1] for x in r]
             tot = q([x[2] for x in r]) if np.isfinite(r[0][2]) else "-"
+            bad = sum(not x[3] for x in r)
+            note = f"  ({bad} of {len(r)} did not converge)" if bad else ""
             print(f"   {backend:12s}{label:28s}{q([x[0] for x in r]):>28s}"
-                  f"{f'{np.median(its):.0f} [{min(its)}, {max(its)}]':>16s}{tot:>28s}")
+                  f"{f'{np.median(its):.0f} [{min(its)}, {max(its)}]':>16s}{tot:>28s}{note}")
     print(f"   IPOPT solver cache: {cb.cache_info()}")
 
 

@@ -178,3 +178,21 @@ def test_bad_input(kwargs, exc, match):
     args.update(kwargs)
     with pytest.raises(exc, match=match):
         eiv_vp_fit(**args)
+
+
+def test_a_poor_start_gives_a_status_not_a_wrong_answer():
+    """From A = B = 0 variable projection may not converge (module docstring); then it must
+    say so: an ok status only with the IPOPT optimum."""
+    import warnings
+
+    for seed in range(4):
+        X0, U0 = table_3_1(seed).window(50, 400)
+        zero = np.zeros((4, 4)), np.zeros((4, 1))
+        ref = eiv_fit(X0, U0, np.array(NOISE), *zero)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            fit = eiv_vp_fit(X0, U0, np.array(NOISE), *zero, max_iter=50)
+        if fit["status"].ok:
+            assert rel(fit["A"], ref["A"]) <= 1e-6
+        else:
+            assert fit["status"] in (Status.MAX_ITER, Status.SOLVER_ERROR)

@@ -38,6 +38,13 @@ is dropped, its contribution to the gradient is not). Levenberg-Marquardt on
 ``G^T Q^-1 G`` then converges to a stationary point of f, i.e. to the optimum of the IPOPT
 backend, which solves the same problem in ``(A, B, Z, W)``.
 
+The iteration needs a reasonable start, as variable projection does in general: at
+``A = B = 0`` the corrected states of the noisy channels are 0 and the Gauss-Newton matrix is
+singular, and from there the iterates run along the degenerate direction towards the trivial
+fit ``E = X0`` (status ``MAX_ITER`` or ``SOLVER_ERROR``, where IPOPT in the full space
+converges). The starts of :class:`~ddpp_opt.regression.eiv.EIV` (LS or TLS on the
+prefiltered window) and the previous window's estimate converge in 3-7 iterations.
+
 The Gauss-Newton matrix needs ``Q^{-1/2} G`` for ``n (n + m [+1])`` columns, 10-20 times the
 cost of f; it is kept from one iteration to the next while the steps shrink by at least
 ``REUSE`` per iteration (a chord step: the gradient, the objective, hence the optimum and the
@@ -220,7 +227,9 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
     Warns
     -----
     InaccurateSolutionWarning
-        f stopped decreasing before the step fell below ``tol`` (``Status.INACCURATE``).
+        f stopped decreasing (at its rounding floor) before the step fell below ``tol`` but
+        below ``sqrt(tol)`` (``Status.INACCURATE``); farther away that is
+        ``Status.SOLVER_ERROR``.
     """
     n, m = B0.shape
     if X0.shape[0] != n or U0.shape[0] != m or X0.shape[1] != U0.shape[1] + 1:
@@ -235,15 +244,24 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
         if c0 is None:
             c0 = np.mean(X0[:, 1:] - A0 @ X0[:, :-1] - B0 @ U0, axis=1)
         cols.append(np.reshape(c0, (n, 1)))
+    Theta = np.hstack(cols).astype(float)
     with single_blas_thread():
-        pt, E, status, it = _levenberg_marquardt(data, np.hstack(cols).astype(float), tol,
-                                                 max_iter, reuse)
+        try:
+            pt, E, status, it = _levenberg_marquardt(data, Theta, tol, max_iter, reuse)
+        except np.linalg.LinAlgError as exc:  # a singular Gauss-Newton matrix (poor start)
+            return {"A": np.full((n, n), np.nan), "B": np.full((n, m), np.nan),
+                    "c": np.full(n, np.nan), "E": np.full(X0.shape, np.nan), "f": np.nan,
+                    "status": Status.SOLVER_ERROR, "message": f"structured: {exc}",
+                    "iterations": 0}
     Theta = pt.Theta
     c = Theta[:, n + m] if offset else np.zeros(n)
     messages = {Status.OPTIMAL: f"structured: converged in {it} iterations",
                 Status.MAX_ITER: f"structured: iteration limit max_iter = {max_iter} reached",
-                Status.INACCURATE: f"structured: no further descent after {it} iterations, "
-                                   f"the step is still above tol"}
+                Status.INACCURATE: f"structured: f at its rounding floor after {it} "
+                                   f"iterations, the step still above tol",
+                Status.SOLVER_ERROR: f"structured: no descent after {it} iterations far from "
+                                     f"a stationary point (a poor initial model; try "
+                                     f"backend='casadi')"}
     if status is Status.INACCURATE:
         warnings.warn(messages[status], InaccurateSolutionWarning, stacklevel=2)
     return {"A": Theta[:, :n], "B": Theta[:, n: n + m], "c": c, "E": E.T, "f": pt.f,
@@ -254,12 +272,13 @@ def _levenberg_marquardt(data: _Data, Theta: np.ndarray, tol: float, max_iter: i
                          reuse: float) -> tuple[_Point, np.ndarray, Status, int]:
     """Minimize f from Theta: Gauss-Newton steps, damped (Marquardt) when f does not drop.
 
-    Returns the last point, its noise estimate E (time x channel), the status and the number
-    of iterations. Converged: the next Gauss-Newton step is below ``tol`` (relative), so it is
-    not taken and (Theta, E, f) belong to the same point.
+    The damping ``mu diag(H)`` follows the gain ratio of actual to predicted decrease
+    (Nielsen's update). Returns the last point, its noise estimate E (time x channel), the
+    status and the number of iterations. Converged: the next Gauss-Newton step is below
+    ``tol`` (relative), so it is not taken and (Theta, E, f) belong to the same point.
     """
     pt = data.point(Theta)
-    mu, it, last = 0.0, 0, np.inf
+    mu, nu, it, last = 0.0, 2.0, 0, np.inf
     H: np.ndarray | None = None
     while it < max_iter:
         it += 1
@@ -272,21 +291,29 @@ def _levenberg_marquardt(data: _Data, Theta: np.ndarray, tol: float, max_iter: i
         if H is None or not kept:
             H = data.gauss_newton(pt, phi)
             step = np.linalg.solve(H, g)
-        last = float(np.linalg.norm(step))
-        if last <= tol * (np.linalg.norm(pt.Theta) + tol):  # the next step is negligible
+        last = gn = float(np.linalg.norm(step))
+        scale = np.linalg.norm(pt.Theta) + tol
+        if gn <= tol * scale:  # the next step is negligible
             return pt, E, Status.OPTIMAL, it
         damping = np.diag(np.diag(H) + 1e-15 * np.max(np.diag(H)))
         while True:
             if mu > 0:
                 step = np.linalg.solve(H + mu * damping, g)
-            trial = data.point(pt.Theta + step.reshape(Theta.shape, order="F"))
-            if trial.f < pt.f:
-                pt, mu = trial, (mu / 10 if mu > 1e-9 else 0.0)
+            try:
+                trial = data.point(pt.Theta + step.reshape(Theta.shape, order="F"))
+            except np.linalg.LinAlgError:  # Q(A) numerically indefinite: A far too large
+                trial = None
+            predicted = float(step @ (2 * g - H @ step))
+            if trial is not None and trial.f < pt.f:
+                rho = (pt.f - trial.f) / predicted if predicted > 0 else 1.0
+                pt, nu = trial, 2.0
+                mu = mu * max(1 / 3, 1 - (2 * rho - 1) ** 3) if mu > 1e-12 else 0.0
                 break
             last = np.nan  # a fresh Gauss-Newton matrix at the next iteration
-            mu = max(10 * mu, 1e-6)
-            if mu > 1e12:  # no descent along the Gauss-Newton direction: f is at its floor
-                return pt, E, Status.INACCURATE, it
+            mu, nu = max(mu * nu, 1e-6), 2 * nu
+            if mu > 1e12:  # no descent along the Gauss-Newton direction
+                near = gn <= np.sqrt(tol) * scale  # at the rounding floor of f
+                return pt, E, Status.INACCURATE if near else Status.SOLVER_ERROR, it
     return pt, data.project(pt)[1], Status.MAX_ITER, it
 
 
