@@ -155,6 +155,20 @@ def test_reused_gauss_newton_matrix_reaches_the_same_optimum(std):
     assert kept["f"] == pytest.approx(fresh["f"], rel=1e-12)
 
 
+def test_gauss_newton_matrix_by_blocks_is_the_one_of_the_whole_window():
+    """The blocked forward substitution (CHUNK samples at a time) changes nothing."""
+    from ddpp_opt.regression.eiv_structured import _Data
+
+    A, B, c, X0, U0, _, std = affine_closed_loop(4, 2, 3, K=301, exact=(1,))
+    data = _Data(X0, U0, std, 0.03, True)
+    pt = data.point(np.hstack([A, B, c[:, None]]))
+    phi = data.project(pt)[2]
+    whole = data.gauss_newton(pt, phi, chunk=10**6)
+    for chunk in (2, 3, 50, 299, 300):
+        assert np.abs(data.gauss_newton(pt, phi, chunk=chunk) - whole).max() <= (
+            1e-12 * np.abs(whole).max())
+
+
 def test_iteration_limit_is_a_status():
     p = place(table_3_1(0), LAMBDA1, method="eiv", noise_std=NOISE, max_iter=1, **WINDOW)
     assert p.status is Status.MAX_ITER and "max_iter = 1" in p.message

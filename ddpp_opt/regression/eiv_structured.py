@@ -64,10 +64,12 @@ from scipy.linalg import lapack
 from ..errors import DimensionError, InaccurateSolutionWarning, InvalidParameterError
 from ..result import Status
 
-__all__ = ["REUSE", "eiv_vp_fit", "projected_cost", "single_blas_thread"]
+__all__ = ["CHUNK", "REUSE", "eiv_vp_fit", "projected_cost", "single_blas_thread"]
 
 REUSE = 0.1
 """The Gauss-Newton matrix is reused while each step is below ``REUSE`` times the last one."""
+CHUNK = 2048
+"""Samples per block of the Gauss-Newton whitening (:meth:`_Data.gauss_newton`)."""
 
 
 @dataclass
@@ -78,6 +80,7 @@ class _Point:
     chol: np.ndarray
     w: np.ndarray
     f: float
+    buf: int = 0
 
 
 def _scales(noise_std: np.ndarray, exact_tol: float) -> tuple[np.ndarray, np.ndarray]:
@@ -90,8 +93,12 @@ def _scales(noise_std: np.ndarray, exact_tol: float) -> tuple[np.ndarray, np.nda
     return np.where(sigma > 0, sigma, gamma), sigma
 
 
-def _band(Ah: np.ndarray, s: np.ndarray, N: int) -> np.ndarray:
-    """Lower band storage (LAPACK, Fortran order) of Q for N blocks: ``(2n) x (n N)``."""
+def _band(Ah: np.ndarray, s: np.ndarray, N: int, out: np.ndarray | None = None
+          ) -> np.ndarray:
+    """Lower band storage (LAPACK, Fortran order) of Q for N blocks: ``(2n) x (n N)``.
+
+    ``out`` (shape ``(N, n, 2n)``, C order) is filled and returned as that view.
+    """
     n = Ah.shape[0]
     diag = np.eye(n) + Ah @ Ah.T
     low = -Ah * s  # block (k + 1, k): -hat A S
@@ -99,14 +106,16 @@ def _band(Ah: np.ndarray, s: np.ndarray, N: int) -> np.ndarray:
     for b in range(n):
         pat[b, : n - b] = diag[b:, b]
         pat[b, n - b: 2 * n - b] = low[:, b]
-    ab = np.empty((N, n, 2 * n))
+    ab = np.empty((N, n, 2 * n)) if out is None else out
     ab[:] = pat
     ab[-1] *= np.arange(2 * n) < n - np.arange(n)[:, None]  # no block below the last one
     return ab.reshape(N * n, 2 * n).T  # Fortran order, no copy
 
 
-def _cholesky(Ah: np.ndarray, s: np.ndarray, N: int) -> np.ndarray:
-    c, info = lapack.dpbtrf(_band(Ah, s, N), lower=1, overwrite_ab=1)
+def _cholesky(Ah: np.ndarray, s: np.ndarray, N: int, out: np.ndarray | None = None
+              ) -> np.ndarray:
+    """The banded Cholesky factor of Q (in ``out`` when given, see :func:`_band`)."""
+    c, info = lapack.dpbtrf(_band(Ah, s, N, out), lower=1, overwrite_ab=1)
     if info != 0:  # Q is positive definite in exact arithmetic
         raise np.linalg.LinAlgError(f"eiv: Q is not numerically positive definite ({info})")
     return c
@@ -132,18 +141,25 @@ class _Data:
         self.V = np.ascontiguousarray(np.hstack(cols))  # N x (m [+ 1]): u(k) [, 1]
         self.d, self.sigma = _scales(noise_std, exact_tol)
         self.s = (self.sigma > 0).astype(float)
+        self.buffers: list[np.ndarray] = []  # two band buffers: accepted point and trial
 
     def hat(self, Theta: np.ndarray) -> np.ndarray:
         """``hat A = D^-1 A diag(sigma)``."""
         return Theta[:, : self.n] * (self.sigma / self.d[:, None])
 
-    def point(self, Theta: np.ndarray) -> _Point:
-        """Factor Q(A) and whiten the equation error: f = ||L^-1 hat e||^2."""
-        n = self.n
-        chol = _cholesky(self.hat(Theta), self.s, self.N)
+    def point(self, Theta: np.ndarray, keep: _Point | None = None) -> _Point:
+        """Factor Q(A) and whiten the equation error: f = ||L^-1 hat e||^2.
+
+        The factor goes into the band buffer that ``keep`` does not use (fresh large arrays
+        cost page faults on every call).
+        """
+        n, buf = self.n, 0 if keep is None else 1 - keep.buf
+        if not self.buffers:
+            self.buffers = [np.empty((self.N, n, 2 * n)) for _ in range(2)]
+        chol = _cholesky(self.hat(Theta), self.s, self.N, self.buffers[buf])
         e = self.X[1:] - self.X[:-1] @ Theta[:, :n].T - self.V @ Theta[:, n:].T
         w = _tri(chol, (e / self.d).reshape(-1, 1))
-        return _Point(Theta, chol, w, float(w[:, 0] @ w[:, 0]))
+        return _Point(Theta, chol, w, float(w[:, 0] @ w[:, 0]), buf)
 
     def project(self, pt: _Point) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``y = Q^-1 e`` (unscaled, N x n), the noise E and ``varphi`` (time x channel)."""
@@ -156,14 +172,36 @@ class _Data:
         phi = np.hstack([self.X[:-1] - E[:-1], self.V])
         return yh / self.d, E, phi
 
-    def gauss_newton(self, pt: _Point, phi: np.ndarray) -> np.ndarray:
-        """``G^T Q^-1 G`` (module docstring)."""
+    def gauss_newton(self, pt: _Point, phi: np.ndarray, chunk: int | None = None
+                     ) -> np.ndarray:
+        """``G^T Q^-1 G`` (module docstring), whitening ``chunk`` samples at a time.
+
+        The forward substitution with L runs over consecutive blocks of rows, each coupled
+        to the previous one through its last ``2n - 1`` rows, and ``W^T W`` is accumulated:
+        the working set stays in cache and the time linear in N.
+        """
         n, (K, q) = self.n, phi.shape
-        G = np.zeros((q, n, K, n))  # G.T: rows (k, a), columns vec (column-major) of Theta
-        for a in range(n):
-            G[:, a, :, a] = phi.T / self.d[a]
-        W = _tri(pt.chol, G.reshape(q * n, K * n).T)
-        return W.T @ W
+        chol, p = pt.chol, q * n
+        kd = chol.shape[0] - 1
+        step = max(chunk or CHUNK, 2)
+        starts = list(range(0, K, step))
+        if len(starts) > 1 and K - starts[-1] < 2:  # a last block with >= kd rows
+            starts.pop()
+        ia, ib = np.meshgrid(np.arange(kd), np.arange(kd), indexing="ij")
+        H, prev = np.zeros((p, p)), np.zeros((0, p))
+        for k0, k1 in zip(starts, starts[1:] + [K]):
+            G = np.zeros((q, n, k1 - k0, n))  # G.T: rows (k, a), columns vec of Theta
+            for a in range(n):
+                G[:, a, :, a] = phi[k0:k1].T / self.d[a]
+            rhs = G.reshape(p, (k1 - k0) * n).T
+            if k0 > 0:  # rows k0 n + i, i < kd, of L reach back kd columns
+                cols = k0 * n - kd + ib
+                C = np.where(ia <= ib, chol[np.minimum(kd + ia - ib, kd), cols], 0.0)
+                rhs[:kd] -= C @ prev
+            W = _tri(chol[:, k0 * n: k1 * n], rhs)
+            prev = W[-kd:].copy()
+            H += W.T @ W
+        return H
 
 
 def projected_cost(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A: np.ndarray,
@@ -300,7 +338,7 @@ def _levenberg_marquardt(data: _Data, Theta: np.ndarray, tol: float, max_iter: i
             if mu > 0:
                 step = np.linalg.solve(H + mu * damping, g)
             try:
-                trial = data.point(pt.Theta + step.reshape(Theta.shape, order="F"))
+                trial = data.point(pt.Theta + step.reshape(Theta.shape, order="F"), pt)
             except np.linalg.LinAlgError:  # Q(A) numerically indefinite: A far too large
                 trial = None
             predicted = float(step @ (2 * g - H @ step))
