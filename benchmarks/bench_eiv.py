@@ -116,6 +116,17 @@ def run_cell(backend: str, N: int, repeats: int, threads: str) -> dict:
     return res
 
 
+def import_seconds(threads: str) -> float:
+    """``import ddpp_opt`` in a fresh process (median of 3), to add to a first call."""
+    env = dict(os.environ)
+    if threads != "default":
+        env["OPENBLAS_NUM_THREADS"] = threads
+    code = "import time; t = time.perf_counter(); import ddpp_opt; print(time.perf_counter() - t)"
+    return float(np.median([float(subprocess.run([sys.executable, "-c", code], env=env,
+                                                 capture_output=True, text=True,
+                                                 check=True).stdout) for _ in range(3)]))
+
+
 def sweep(sizes: list[int], casadi_max: int, threads: list[str]) -> None:
     print("\n0. eiv against N: n = 4, m = 1, closed loop, 1e-3 noise in every channel; a fresh "
           "process per cell")
@@ -123,6 +134,8 @@ def sweep(sizes: list[int], casadi_max: int, threads: list[str]) -> None:
           f"{'first: solver s':>17s}{'next: place ms':>16s}{'next: solver ms':>17s}"
           f"{'iter':>6s}{'dF':>10s}{'process s':>11s}")
     for th in threads:
+        print(f"   {th}: import ddpp_opt in a fresh process: {import_seconds(th):.2f} s "
+              f"(not in the first call)")
         res: dict[tuple[str, int], dict] = {}
         for N in sizes:
             for backend in BACKENDS:
