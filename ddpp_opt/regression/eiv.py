@@ -70,6 +70,19 @@ from .tls import TLS
 __all__ = ["EIV", "eiv_fit"]
 
 
+def _identity_is_exact(eta: np.ndarray, A: np.ndarray, B: np.ndarray,
+                       problem: IdentityProblem) -> bool:
+    """Does eta of the model-based identity recover (A, B) by (1.19) and place the poles?"""
+    try:
+        _, F, Ar, Br, _ = recover(eta, problem.target)
+    except np.linalg.LinAlgError:
+        return False
+    scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]))))
+    want = np.real(np.poly(problem.target.poles))
+    char = np.max(np.abs(np.real(np.poly(A + B @ F)) - want)) / max(1.0, np.max(np.abs(want)))
+    return bool(np.linalg.norm(np.hstack([Ar - A, Br - B])) <= 1e-8 * scale and char <= 1e-9)
+
+
 def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
                 max_iter: int, offset: bool = False) -> Any:
     """IPOPT for the EIV problem in ``(A, B[, c], Z, W)``.
@@ -312,9 +325,18 @@ class EIV(Formulation):
         if not status.ok:
             return Solution(None, status, message, setup=setup, solve=seconds, info=info)
         t2 = time.perf_counter()
-        eta = model_identity(fit["A"], fit["B"], problem.target)
-        return Solution(eta, status, message, setup=setup,
-                        solve=seconds + time.perf_counter() - t2, info=info)
+        A, B = fit["A"], fit["B"]
+        eta = model_identity(A, B, problem.target)
+        if _identity_is_exact(eta, A, B, problem):
+            return Solution(eta, status, message, setup=setup,
+                            solve=seconds + time.perf_counter() - t2, info=info)
+        # no exact model-based identity for this target (e.g. controllability indices other
+        # than the generic ones, scipy's 4x2 car): place the poles on the fitted model directly
+        from .two_step import place_on_model
+
+        F, how = place_on_model(A, B, problem.target)
+        return Solution(None, status, f"{message}; gain by {how} on the fitted model", F=F, A=A,
+                        B=B, setup=setup, solve=seconds + time.perf_counter() - t2, info=info)
 
     def solve_structured(self, problem: IdentityProblem) -> Solution:
         """Solve by variable projection (:func:`~.eiv_structured.eiv_vp_fit`).

@@ -21,6 +21,23 @@ def model_based_gain(A: np.ndarray, B: np.ndarray, target: Target) -> np.ndarray
     return recover(model_identity(A, B, target), target)[1]
 
 
+def place_on_model(A: np.ndarray, B: np.ndarray, target: Target) -> tuple[np.ndarray, str]:
+    """F with ``eig(A + B F)`` = the target's (exact) poles for a known model:
+    ``scipy.signal.place_poles`` (``F = -K``), or the model-based identity when it refuses (a
+    pole repeated more than rank B times). Returns ``(F, how)``."""
+    import warnings
+
+    from scipy.signal import place_poles
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "convergence not reached": the poles are placed
+            return -place_poles(A, B, target.poles).gain_matrix, "scipy place_poles, F = -K"
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return (model_based_gain(A, B, target),
+                f"model-based identity; place_poles refused: {exc}")
+
+
 @dataclass(frozen=True)
 class TwoStep(Formulation):
     """Identify ``[A B]`` by least squares from the same window, then place the poles.
@@ -38,16 +55,9 @@ class TwoStep(Formulation):
 
     def solve_numpy(self, problem: IdentityProblem) -> Solution:
         """Solve with numpy lstsq and scipy place_poles."""
-        from scipy.signal import place_poles
-
         n = problem.n
         W = np.vstack([problem.Y0, problem.U0])
         AB = np.linalg.lstsq(W.T, problem.Y1.T, rcond=None)[0].T
         A, B = AB[:, :n], AB[:, n:]
-        message = "solved (scipy place_poles, F = -K)"
-        try:
-            F = -place_poles(A, B, problem.target.poles).gain_matrix
-        except (ValueError, np.linalg.LinAlgError) as exc:
-            F = model_based_gain(A, B, problem.target)
-            message = f"solved (model-based identity; place_poles refused: {exc})"
-        return Solution(None, Status.OPTIMAL, message, F=F, A=A, B=B)
+        F, how = place_on_model(A, B, problem.target)
+        return Solution(None, Status.OPTIMAL, f"solved ({how})", F=F, A=A, B=B)
