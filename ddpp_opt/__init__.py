@@ -10,6 +10,7 @@ same time (the identity (1.8)-(1.19) of the dissertation).
 from __future__ import annotations
 
 from . import errors as errors
+from . import evidence as evidence
 from . import metrics as metrics
 from .data import Trajectory as Trajectory
 from .data import load as load
@@ -31,6 +32,7 @@ from .regression import TwoStep as TwoStep
 from .result import Placement as Placement
 from .result import Status as Status
 from .result import Timings as Timings
+from .scaling import Scaling as Scaling
 from .target import Target as Target
 
 __version__ = "0.1.0"
@@ -43,6 +45,7 @@ __all__ = [
     "OnlineStep",
     "REGISTRY",
     "Ridge",
+    "Scaling",
     "StableT",
     "TLS",
     "DDPPError",
@@ -55,6 +58,7 @@ __all__ = [
     "Trajectory",
     "TwoStep",
     "errors",
+    "evidence",
     "fir_matrix",
     "load",
     "metrics",

@@ -11,14 +11,16 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
    lag-1 covariance is ``C1 = E[r(k+1) r(k)^T] = -A Sigma_eps`` whatever w is. With
    ``Sigma_eps = diag(s)`` each column gives ``s_j = -a_j^T c_j / ||a_j||^2``, with standard
    error ``sqrt(sum_i a_ij^2 C0_ii C0_jj / N) / ||a_j||^2``. A channel whose estimate is above
-   three standard errors carries measurement noise.
+   four standard errors carries measurement noise (three gave false detections under process
+   noise on the battery: 2 of 55 seeds x channels sets).
 3. **No measurement noise** found: ``two-step``, the least-squares model (the maximum-likelihood
    estimate under white process noise) and ``place_poles`` (the robust eigenstructure for
    m >= 2). **Measurement noise** found: ``eiv`` with ``noise_std`` = the estimated standard
    deviations (channels without significant noise get 5 % of the largest, not 0, so that a
-   channel wrongly found exact is not forced to be exact). If the ``eiv`` placement is not ok,
-   ``two-step`` is tried too and the one with the better verdict is returned (ok before
-   suspect before failed, then the smaller ``pole error + band`` of the verdict).
+   channel wrongly found exact is not forced to be exact). ``two-step`` is computed too, and
+   returned instead when ``eiv`` gives no gain, when eiv's gain destabilizes the verdict's
+   independent model and two-step's does not, or when, on the instrumental model, eiv's gain
+   misses the poles by more than two-step's plus twice the model's 1-sigma band.
 
 ``Placement.info["auto"]`` records the decision, the estimated noise and the method used.
 """
@@ -35,21 +37,20 @@ from .scaling import Scaling
 
 __all__ = ["measurement_noise", "place_auto"]
 
-SIGNIFICANCE = 3.0
+SIGNIFICANCE = 4.0
 FLOOR = 0.05
 
 
-def measurement_noise(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
+def measurement_noise(X0: np.ndarray, U0: np.ndarray, iv: evidence.ModelFit | None,
                       offset: bool) -> tuple[np.ndarray, np.ndarray] | None:
-    """Per-channel measurement-noise variance and its significance from a raw window.
+    """Per-channel measurement-noise variance and its significance from a raw window and its
+    instrumental-variable model (:func:`ddpp_opt.evidence.fit_iv`).
 
     Returns ``(s, z)``: the estimates ``s_j`` (variance, clipped at 0) and ``z_j = s_j / se_j``
-    (module docstring), or None when the instrumental model cannot be fitted.
+    (module docstring), or None without a model.
     """
-    models = evidence.evidence_models(X0, U0, V0, offset)
-    if models is None or models[1] is None:
+    if iv is None:
         return None
-    iv = models[1]
     Phi = np.vstack([X0[:, :-1], U0] + ([np.ones((1, U0.shape[1]))] if offset else []))
     theta = np.hstack([iv.A, iv.B] + ([iv.c[:, None]] if offset else []))
     r = X0[:, 1:] - theta @ Phi
@@ -62,15 +63,6 @@ def measurement_noise(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     se = np.sqrt(np.einsum("ij,i,j->j", iv.A**2, np.diag(C0), np.diag(C0)) / N) / a2
     z = np.where(se > 0, s / np.where(se > 0, se, 1.0), 0.0)
     return np.maximum(s, 0.0), z
-
-
-def _score(p: Any) -> tuple[int, float]:
-    """Order of preference: ok before suspect before failed, then the verdict's
-    ``pole error + band`` (smaller is better)."""
-    v = p.verdict
-    bound = float(v.pole_error + v.band) if v is not None else np.inf
-    rank = 0 if p.ok else 1 if p.status.value == "suspect" else 2
-    return rank, bound if np.isfinite(bound) else np.inf
 
 
 def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -> Any:
@@ -91,8 +83,10 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
     V0 = None if traj.v is None else traj.v[:, int(common["start"]): int(common["start"])
                                             + U0.shape[1]] / sc.u_scale[:, None]
     with np.errstate(all="ignore"):
-        est = (measurement_noise(*sc.data(X0, U0), V0, bool(offset))
-               if np.isfinite(X0).all() else None)
+        models = (evidence.evidence_models(*sc.data(X0, U0), V0, bool(offset))
+                  if np.isfinite(X0).all() else None)
+        iv = None if models is None else models[1]
+        est = measurement_noise(*sc.data(X0, U0), iv, bool(offset))
     kw = {**common, "offset": offset, "raise_on_failure": False}
     decision = "no significant measurement noise: two-step (least-squares model)"
     if est is not None and (est[1] > SIGNIFICANCE).any():
@@ -103,11 +97,23 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
         p = place(traj, target, method="eiv", noise_std=tuple(std), **kw)
         decision = (f"measurement noise found (z = {np.round(z, 1).tolist()}): eiv with "
                     f"noise_std = {np.array2string(std, precision=3)}")
-        if not p.ok:
-            alt = place(traj, target, method="two-step", **kw)
-            if _score(alt) < _score(p):
-                decision += (f"; eiv was {p.status.value} ({p.message}), two-step has the "
-                             "better verdict")
+        alt = place(traj, target, method="two-step", **kw)
+        if not (p.ok or p.status.value == "suspect"):
+            decision += f"; eiv failed ({p.status.value}: {p.message}), two-step instead"
+            p = alt
+        elif (p.verdict is not None and alt.verdict is not None
+              and p.verdict.radius >= 1 > alt.verdict.radius):
+            decision += ("; eiv's gain destabilizes the independent model, two-step's does not: "
+                         "two-step instead")
+            p = alt
+        elif iv is not None and np.isfinite(alt.F).all():
+            # both gains on the instrumental model (consistent under measurement noise; the
+            # least-squares model is biased here): keep eiv unless it is clearly worse
+            e1, b1 = evidence.closed_loop(iv, sc.gain_internal(p.F), p.target.poles)[:2]
+            e2, b2 = evidence.closed_loop(iv, sc.gain_internal(alt.F), p.target.poles)[:2]
+            if e1 - e2 > 2 * max(b1, b2):
+                decision += (f"; on the IV model eiv's gain misses by {e1:.3g}, two-step's by "
+                             f"{e2:.3g} (+-{max(b1, b2):.2g}): two-step instead")
                 p = alt
     else:
         p = place(traj, target, method="two-step", **kw)

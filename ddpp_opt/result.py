@@ -77,9 +77,11 @@ class Placement:
     Attributes
     ----------
     F : ndarray, shape (m, n)
-        The pole-placement gain (``u = F x + v``, closed loop ``A + B F``).
+        The pole-placement gain (``u = F x + v``, closed loop ``A + B F``), in the user's units;
+        NaN when the status is neither ok nor ``SUSPECT``.
     A, B : ndarray
-        The identified model (1.19); NaN when ``status`` is not ok.
+        The identified model (1.19); NaN when the status has no usable model (``SUSPECT``
+        keeps gain and model, for inspection).
     T : ndarray or None
         The transformation (1.5) (None for formulations without one, e.g. ``two-step``).
     eta : ndarray or None
