@@ -343,6 +343,9 @@ def load_csv(
         raise InvalidParameterError(f"path: CSV file {path} needs a header and >= 2 data rows")
     header = [c.strip() for c in rows[0]]
     body = [(i + 2, r) for i, r in enumerate(rows[1:]) if any(c.strip() for c in r)]
+    if len(body) < 2:
+        raise InvalidParameterError(f"path: CSV file {path} needs a header and >= 2 data rows "
+                                    f"(it has {len(body)} non-empty rows)")
     for line, r in body:
         if len(r) != len(header):
             raise InvalidParameterError(

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tomllib
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from problems import random_closed_loop
 
@@ -192,6 +192,59 @@ def test_property_csv_bytes_clean_error_or_correct(tmp_path_factory, edits):
         np.testing.assert_array_equal(t.x[j], want)
 
 
+HEADER_TOKENS = ["x:a", "x:b", "u:f", "u:g", "v:f", "xtrue:a", "t", "X:b", "\ufeffx:c",
+                 " x:d ", "y", "x:", "time", "u:f"]
+BAD_CELLS = st.sampled_from(["", "nan", "inf", "1e999", "abc", "1e200", " 2 ", "-0"])
+
+
+@st.composite
+def csv_tables(draw):
+    """Mostly well-formed tables (so that some are accepted) with a few bad headers, cells
+    and row lengths."""
+    header = draw(st.lists(st.sampled_from(HEADER_TOKENS[:7]), min_size=2, max_size=5,
+                           unique=True))
+    if draw(st.booleans()):
+        header[draw(st.integers(0, len(header) - 1))] = draw(st.sampled_from(HEADER_TOKENS))
+    n_rows = draw(st.integers(0, 8))
+    rows = []
+    for k in range(n_rows):
+        row = [repr(0.1 * k) if c == "t" else repr(draw(st.floats(-1e3, 1e3)))
+               for c in header]
+        if draw(st.integers(0, 9)) == 0:
+            row[draw(st.integers(0, len(row) - 1))] = draw(BAD_CELLS)
+        if draw(st.integers(0, 19)) == 0:
+            row = row[:-1]
+        rows.append(row)
+    return header, rows
+
+
+@FAST
+@given(table=csv_tables())
+def test_property_csv_tables_clean_error_or_correct(tmp_path_factory, table):
+    header, rows = table
+    path = tmp_path_factory.mktemp("csvt") / "log.csv"
+    path.write_text("\n".join(",".join(r) for r in [header] + rows) + "\n", encoding="utf-8")
+    try:
+        t = load_csv(path)
+    except DDPPError:
+        return
+    event("accepted")
+    names = [c.strip() for c in header]
+    names[0] = names[0].removeprefix("\ufeff")  # a byte-order mark, not part of the name
+    assert t.state_names == tuple(c[2:] for c in names if c.startswith("x:"))
+    assert t.input_names == tuple(c[2:] for c in names if c.startswith("u:"))
+    body = [r for r in rows if any(c.strip() for c in r)]
+    for j, name in enumerate(t.input_names):
+        i = names.index("u:" + name)
+        np.testing.assert_array_equal(t.u[j], [float(r[i]) for r in body[:-1]])
+    for j, name in enumerate(t.state_names):
+        i = names.index("x:" + name)
+        np.testing.assert_array_equal(t.x[j], [float(r[i]) if r[i].strip() else np.nan
+                                               for r in body])
+    if "t" in names:
+        assert abs(t.h - 0.1) < 1e-9
+
+
 # ------------------------------------------------------------------------------------ NPZ
 
 def _npz(path: Path, **members) -> Path:
@@ -273,6 +326,7 @@ def test_property_npz_members_clean_error_or_correct(tmp_path_factory, edits, dr
         t = load_npz(path)
     except DDPPError:
         return
+    event("accepted")
     np.testing.assert_array_equal(t.x, np.asarray(members["x"], float))
     np.testing.assert_array_equal(t.u, np.asarray(members["u"], float).reshape(t.u.shape))
     assert (t.h is None) == ("h" not in members)
@@ -419,7 +473,11 @@ def test_d05_spec_not_utf8(tmp_path):
         online.load_spec(path)
 
 
-toml_values = st.one_of(
+EDGE_VALUES = [0, 1, 2, 3, 5, 40, 55, 59, 60, 61, 0.0, 0.5, 1.0, 1e-3, 0.01, [0], [0, 1], [1, 0],
+               [0.3, 0.4], [[1.0, 0.0], [0.0, 1.0]], [[0.0], [1.0]], [[-1.0, -0.5]], [0.0, 0.0],
+               "ls", "tls", "uniform", "window.start", "window.length", "noise_scale", "sorted",
+               {"kind": "gaussian", "std": 0.1}, "window-tls", "forgetting-ls", 200, 1e6]
+toml_values = st.sampled_from(EDGE_VALUES) | st.one_of(
     st.integers(-10**20, 10**20), st.floats(allow_nan=True, allow_infinity=True),
     st.booleans(), st.text(max_size=5),
     st.lists(st.one_of(st.integers(-3, 70), st.floats(-2, 2), st.booleans()), max_size=4),
@@ -444,6 +502,7 @@ def test_property_study_spec_clean_error_or_runs(edits):
         parsed = study.parse_spec(spec(**edits))
     except SpecError:
         return
+    event("parsed")
     if parsed.sweep is None or len(parsed.sweep["values"]) <= 3:
         try:  # a spec that parses runs (one seed) or fails cleanly
             res = study.run_study(parsed, seeds=1)
@@ -496,6 +555,7 @@ def test_property_online_spec_clean_error_or_valid(edits):
         parsed = online.parse_spec(spec(ONLINE, **edits))
     except SpecError:
         return
+    event("accepted")
     ex = parsed["experiment"]
     assert all(np.isfinite([ex["duration"], ex["settle"], ex["last"]]))
     assert ex["duration"] / parsed["plant"]["h"] <= online.MAX_SAMPLES
@@ -760,6 +820,7 @@ def test_property_cli_argv(capsys, log_csv, tmp_path_factory, argv, json_flag):
     subs = {"LOG": log_csv, "SPEC": str(folder / "spec.toml"), "NOFILE": str(folder / "no")}
     argv = [subs.get(a, a) for a in argv] + (["--json"] if json_flag else [])
     code, out, err = run_cli(capsys, argv)
+    event(f"exit {code}")
     assert code in (0, 2, 3), (argv, err)
     errors = [line for line in err if not line.startswith("ddpp: warning: ")]
     assert len(errors) <= 1 and not any("Traceback" in line for line in err)
