@@ -366,7 +366,8 @@ def _warnings_one_line() -> Any:
         text = f"ddpp: warning: {category.__name__}: {_one_line(str(message))}"
         if text not in seen:
             seen.add(text)
-            print(text, file=sys.stderr)
+            sys.stderr.write(text + "\n")  # one write, so that lines never interleave
+            sys.stderr.flush()
 
     with warnings.catch_warnings():
         warnings.simplefilter("default")

@@ -803,7 +803,8 @@ def _watch_parent(parent: int) -> None:
         text = f"ddpp: warning: {category.__name__}: {' '.join(str(message).split())}"
         if text not in seen:  # one line per distinct warning, as the CLI prints them
             seen.add(text)
-            print(text, file=sys.stderr)
+            with contextlib.suppress(OSError):  # one write: lines of workers never interleave
+                os.write(2, (text[:4000] + "\n").encode(errors="replace"))
 
     warnings.showwarning = show
 
