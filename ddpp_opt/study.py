@@ -731,35 +731,41 @@ def run_study(
     if scheduler is not None:
         _run_dask(spec, todo, scheduler, finish, workers)
     elif workers > 1 and len(first) > 1:
-        from concurrent.futures import FIRST_COMPLETED, wait
-
-        with _single_threaded_blas():
-            pool = ProcessPoolExecutor(
-                max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                initializer=_watch_parent, initargs=(os.getpid(),))
-        try:
-            pending: dict[Any, list[Unit]] = {}
-            for k, t in enumerate(todo):
-                with _sigint_ignored(k < workers):  # the first submits spawn the workers
-                    pending[pool.submit(run_units, spec, t)] = t
-                while len(pending) >= 2 * workers:
-                    ready, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in ready:
-                        for u, rec in zip(pending.pop(fut), fut.result()):
-                            finish(u, rec)
-            for fut in list(pending):
-                for u, rec in zip(pending.pop(fut), fut.result()):
-                    finish(u, rec)
-        except BaseException:  # Ctrl-C or a failed unit: drop the queued work, do not wait
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-        pool.shutdown()
+        with _single_threaded_blas():  # workers are spawned at the first submits
+            _run_pool(spec, todo, workers, finish)
     else:
         for t in todo:
             for u in t:
                 finish(u, run_unit(spec, u))
     return StudyResult(spec, [records[u] for u in _units(spec, seeds)], seeds,
                        time.perf_counter() - t0, computed, total - computed)
+
+
+def _run_pool(spec: Spec, tasks: Iterator[list[Unit]], workers: int,
+              finish: Callable[[Unit, dict[str, Any]], None]) -> None:
+    """Run the tasks on local spawned processes, at most two per worker in flight."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    pool = ProcessPoolExecutor(max_workers=workers,
+                               mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_watch_parent, initargs=(os.getpid(),))
+    try:
+        pending: dict[Any, list[Unit]] = {}
+        for k, t in enumerate(tasks):
+            with _sigint_ignored(k < workers):  # the first submits spawn the workers
+                pending[pool.submit(run_units, spec, t)] = t
+            while len(pending) >= 2 * workers:
+                ready, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in ready:
+                    for u, rec in zip(pending.pop(fut), fut.result()):
+                        finish(u, rec)
+        for fut in list(pending):
+            for u, rec in zip(pending.pop(fut), fut.result()):
+                finish(u, rec)
+    except BaseException:  # Ctrl-C or a failed unit: drop the queued work, do not wait
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
 
 
 _PARENT_POLL_S = 0.5
