@@ -765,8 +765,8 @@ def test_d18_warnings_are_one_line(capsys, log_csv):
 
 
 def test_d19_failed_placement_exits_3(capsys, log_csv):
-    code, out, _ = run_cli(capsys, ["place", log_csv, "--poles", "0.5,0.6", "--option",
-                                    "f_max=1e-12", "--json"])
+    code, out, _ = run_cli(capsys, ["place", log_csv, "--poles", "0.5,0.6", "--method", "ls",
+                                    "--option", "f_max=1e-12", "--json"])
     assert code == 3 and one_json(out)["status"] == "infeasible"
 
 
