@@ -47,8 +47,9 @@ in the objective is equivalent but stiffer: IPOPT needs more iterations and fail
 The fit uses the raw (unfiltered) window ``problem.raw``: the prefilter (3.11) correlates the
 noise in time, which this noise model does not describe. The prefilter serves the initial
 guess only (by default the LS fit of (1.1) to the prefiltered window, dA1 ~ 0.02 on Table 3.1,
-from which IPOPT needs 4-5 iterations; from the TLS + PF model (dA1 ~ 2) it needs 7-10, from
-``A = B = 0`` 6-8).
+from which IPOPT needs 4-5 iterations and ``structured`` 4-7; from the TLS + PF model
+(dA1 ~ 2) 7-10 and 11-26; from ``A = B = 0`` IPOPT needs 6-8, while ``structured`` mostly
+does not converge (a status, not a wrong answer; see :mod:`~.eiv_structured`)).
 """
 
 from __future__ import annotations
