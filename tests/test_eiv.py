@@ -58,11 +58,12 @@ def test_noiseless_table_3_1_with_exact_channels_is_exact():
     assert metrics.pole_error(A1, B1, p.F, LAMBDA1) <= 1e-8
 
 
+@pytest.mark.parametrize("backend", ["structured", "casadi"])
 @pytest.mark.parametrize("n,m", [(2, 1), (4, 1), (3, 2), (4, 2)])
-def test_noiseless_random_plants_are_exact(n, m):
+def test_noiseless_random_plants_are_exact(n, m, backend):
     A, B, _, traj = random_closed_loop(n, m, 4, K=120)
     poles = spread_poles(np.random.default_rng(4), n)
-    p = place(traj, poles, method="eiv")  # equal weights in every channel
+    p = place(traj, poles, method="eiv", backend=backend)  # equal weights in every channel
     assert p.status is Status.OPTIMAL
     assert rel(p.A, A) <= 1e-7 and rel(p.B, B) <= 1e-7
     assert metrics.pole_error(A, B, p.F, poles, pairing="optimal") <= 1e-7
