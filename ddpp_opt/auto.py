@@ -5,22 +5,20 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
 
 1. **Offset**: as ``offset="auto"`` of :func:`ddpp_opt.place` (a Wald test on the constant of
    the least-squares model) unless given.
-2. **Measurement noise**: with the instrumental-variable model of :mod:`ddpp_opt.evidence`
-   (consistent under both noise kinds) the one-step residual is
-   ``r(k) = w(k) + eps(k+1) - A eps(k)`` for process noise w and measurement noise eps, so its
-   lag-1 covariance is ``C1 = E[r(k+1) r(k)^T] = -A Sigma_eps`` whatever w is. With
-   ``Sigma_eps = diag(s)`` each column gives ``s_j = -a_j^T c_j / ||a_j||^2``, with standard
-   error ``sqrt(sum_i a_ij^2 C0_ii C0_jj / N) / ||a_j||^2``. A channel whose estimate is above
-   four standard errors carries measurement noise (three gave false detections under process
-   noise on the battery: 2 of 55 seeds x channels sets).
-3. **No measurement noise** found: ``two-step``, the least-squares model (the maximum-likelihood
-   estimate under white process noise) and ``place_poles`` (the robust eigenstructure for
-   m >= 2). **Measurement noise** found: ``eiv`` with ``noise_std`` = the estimated standard
-   deviations (channels without significant noise get 5 % of the largest, not 0, so that a
-   channel wrongly found exact is not forced to be exact). ``two-step`` is computed too, and
-   returned instead when ``eiv`` gives no gain, when eiv's gain destabilizes the verdict's
-   independent model and two-step's does not, or when, on the instrumental model, eiv's gain
-   misses the poles by more than two-step's plus twice the model's 1-sigma band.
+2. **Measurement noise**: estimated per channel from the lag-1 covariance of the one-step
+   residuals of the instrumental-variable model (:func:`ddpp_opt.evidence.noise_variance`); a
+   channel above :data:`ddpp_opt.evidence.NOISE_Z` standard errors carries measurement noise.
+3. **No measurement noise** found (or a window shorter than
+   :data:`ddpp_opt.evidence.MIN_NOISE_SAMPLES` samples per parameter, too short to estimate
+   it): ``two-step``, the least-squares model (the maximum-likelihood estimate under white
+   process noise) and ``place_poles`` (the robust eigenstructure for m >= 2).
+4. **Measurement noise** found: ``eiv`` with ``noise_std`` = the estimated standard deviations
+   (channels without significant noise get 5 % of the largest, not 0, so that a channel
+   wrongly found exact is not forced to be exact). ``two-step`` is computed too, and returned
+   instead when ``eiv`` gives no gain, when eiv's gain destabilizes the verdict's independent
+   model and two-step's does not, or when, on the bias-compensated model
+   (:func:`ddpp_opt.evidence.fit_bc`; the IV one without it), eiv's gain misses the poles by
+   more than two-step's plus twice the model's 1-sigma band.
 
 ``Placement.info["auto"]`` records the decision, the estimated noise and the method used.
 """
@@ -35,34 +33,9 @@ from . import evidence
 from .errors import InvalidParameterError
 from .scaling import Scaling
 
-__all__ = ["measurement_noise", "place_auto"]
+__all__ = ["place_auto"]
 
-SIGNIFICANCE = 4.0
 FLOOR = 0.05
-
-
-def measurement_noise(X0: np.ndarray, U0: np.ndarray, iv: evidence.ModelFit | None,
-                      offset: bool) -> tuple[np.ndarray, np.ndarray] | None:
-    """Per-channel measurement-noise variance and its significance from a raw window and its
-    instrumental-variable model (:func:`ddpp_opt.evidence.fit_iv`).
-
-    Returns ``(s, z)``: the estimates ``s_j`` (variance, clipped at 0) and ``z_j = s_j / se_j``
-    (module docstring), or None without a model.
-    """
-    if iv is None:
-        return None
-    Phi = np.vstack([X0[:, :-1], U0] + ([np.ones((1, U0.shape[1]))] if offset else []))
-    theta = np.hstack([iv.A, iv.B] + ([iv.c[:, None]] if offset else []))
-    r = X0[:, 1:] - theta @ Phi
-    N = r.shape[1]
-    C0 = r @ r.T / N
-    C1 = r[:, 1:] @ r[:, :-1].T / (N - 1)
-    a2 = np.sum(iv.A**2, axis=0)
-    a2 = np.where(a2 > 0, a2, np.inf)
-    s = -np.einsum("ij,ij->j", iv.A, C1) / a2
-    se = np.sqrt(np.einsum("ij,i,j->j", iv.A**2, np.diag(C0), np.diag(C0)) / N) / a2
-    z = np.where(se > 0, s / np.where(se > 0, se, 1.0), 0.0)
-    return np.maximum(s, 0.0), z
 
 
 def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -> Any:
@@ -86,13 +59,19 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
         models = (evidence.evidence_models(*sc.data(X0, U0), V0, bool(offset))
                   if np.isfinite(X0).all() else None)
         iv = None if models is None else models[1]
-        est = measurement_noise(*sc.data(X0, U0), iv, bool(offset))
+        ref = None if models is None else (models[2] or models[1])  # bias-compensated, or IV
+        est = evidence.noise_variance(*sc.data(X0, U0), iv, bool(offset))
     kw = {**common, "offset": offset, "raise_on_failure": False}
     decision = "no significant measurement noise: two-step (least-squares model)"
-    if est is not None and (est[1] > SIGNIFICANCE).any():
+    q = traj.n + traj.m + int(bool(offset))
+    if U0.shape[1] < evidence.MIN_NOISE_SAMPLES * q:
+        est = None  # too few samples for the lag-1 noise estimate (and for eiv's noise level)
+        decision = (f"window too short to estimate the measurement noise (N = {U0.shape[1]} < "
+                    f"{evidence.MIN_NOISE_SAMPLES} x {q}): two-step (least-squares model)")
+    if est is not None and (est[1] > evidence.NOISE_Z).any():
         s, z = est
         std = np.sqrt(s)
-        std = np.where(z > SIGNIFICANCE, std, 0.0)
+        std = np.where(z > evidence.NOISE_Z, std, 0.0)
         std = np.maximum(std, FLOOR * std.max()) * sc.x_scale  # the user's units
         p = place(traj, target, method="eiv", noise_std=tuple(std), **kw)
         decision = (f"measurement noise found (z = {np.round(z, 1).tolist()}): eiv with "
@@ -106,14 +85,16 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
             decision += ("; eiv's gain destabilizes the independent model, two-step's does not: "
                          "two-step instead")
             p = alt
-        elif iv is not None and np.isfinite(alt.F).all():
-            # both gains on the instrumental model (consistent under measurement noise; the
-            # least-squares model is biased here): keep eiv unless it is clearly worse
-            e1, b1 = evidence.closed_loop(iv, sc.gain_internal(p.F), p.target.poles)[:2]
-            e2, b2 = evidence.closed_loop(iv, sc.gain_internal(alt.F), p.target.poles)[:2]
+        elif ref is not None and np.isfinite(alt.F).all():
+            # both gains on a model that is consistent under measurement noise (the
+            # bias-compensated LS, else the IV one; the plain LS model is biased here): keep
+            # eiv unless it is clearly worse
+            e1, b1 = evidence.closed_loop(ref, sc.gain_internal(p.F), p.target.poles)[:2]
+            e2, b2 = evidence.closed_loop(ref, sc.gain_internal(alt.F), p.target.poles)[:2]
             if e1 - e2 > 2 * max(b1, b2):
-                decision += (f"; on the IV model eiv's gain misses by {e1:.3g}, two-step's by "
-                             f"{e2:.3g} (+-{max(b1, b2):.2g}): two-step instead")
+                decision += (f"; on the {ref.method.upper()} model eiv's gain misses by "
+                             f"{e1:.3g}, two-step's by {e2:.3g} (+-{max(b1, b2):.2g}): "
+                             "two-step instead")
                 p = alt
     else:
         p = place(traj, target, method="two-step", **kw)

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ModelFit", "Verdict", "assess", "bottleneck", "fit_ls", "fit_iv", "offset_test"]
+__all__ = ["ModelFit", "Verdict", "assess", "bottleneck", "fit_bc", "fit_iv", "fit_ls",
+           "noise_variance", "offset_test"]
 
 MISS = 0.05
 """A gain whose closed loop on the trusted independent model misses a target pole by more than
@@ -119,16 +120,90 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     return ModelFit(*_split(theta, n, m), E @ E.T / dof, Rinv @ Rinv.T, "iv")
 
 
+NOISE_Z = 4.0
+"""A channel whose lag-1 measurement-noise estimate (:func:`noise_variance`) is above this many
+standard errors carries measurement noise (3 gave false detections under process noise on the
+battery of formulations/real-plants.toml: 2 of 55 (plant, condition) cells)."""
+
+
+MIN_NOISE_SAMPLES = 10
+"""The measurement-noise estimate is used only with ``N >= MIN_NOISE_SAMPLES q`` samples for the
+q parameters per row (the 15-sample batch reactor of the hold-out battery: eiv with a noise level
+estimated from 15 samples was 1.3-1.7x worse than two-step)."""
+
+
+def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
+                   offset: bool) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per-channel measurement-noise variance and its significance from a raw window.
+
+    With a consistent model (the instrumental one) the one-step residual is
+    ``r(k) = w(k) + eps(k+1) - A eps(k)`` for process noise w and measurement noise eps, so its
+    lag-1 covariance is ``C1 = E[r(k+1) r(k)^T] = -A Sigma_eps`` whatever w is. With
+    ``Sigma_eps = diag(s)`` each column gives ``s_j = -a_j^T c_j / ||a_j||^2``, with standard
+    error ``sqrt(sum_i a_ij^2 C0_ii C0_jj / N) / ||a_j||^2``.
+
+    Returns ``(s, z)``: the estimates (variances, clipped at 0) and ``z_j = s_j / se_j``; None
+    without a model.
+    """
+    if iv is None:
+        return None
+    Phi, Y = _regressors(X0, U0, offset)
+    theta = np.hstack([iv.A, iv.B] + ([iv.c[:, None]] if offset else []))
+    r = Y - theta @ Phi
+    N = r.shape[1]
+    C0 = r @ r.T / N
+    C1 = r[:, 1:] @ r[:, :-1].T / (N - 1)
+    a2 = np.sum(iv.A**2, axis=0)
+    a2 = np.where(a2 > 0, a2, np.inf)
+    s = -np.einsum("ij,ij->j", iv.A, C1) / a2
+    se = np.sqrt(np.einsum("ij,i,j->j", iv.A**2, np.diag(C0), np.diag(C0)) / N) / a2
+    z = np.where(se > 0, s / np.where(se > 0, se, 1.0), 0.0)
+    return np.maximum(s, 0.0), z
+
+
+def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
+           offset: bool = False) -> ModelFit | None:
+    """Bias-compensated least squares for measurement noise of variances ``s`` on the states.
+
+    With ``x0 = x + eps`` and ``u = F0 x0 + v`` (feedback from the measured state), the normal
+    equations of the least-squares fit carry ``E[eps(k) phi(k)^T] = [S, S F0^T, 0]``
+    (``S = diag(s)``), so ``Theta = Y Phi^T (Phi Phi^T - N M)^-1`` with
+    ``M = [[S, S F0^T, 0], 0, 0]`` is consistent. F0 is fitted from the window (exactly, from
+    ``u - v``, when v is recorded). The covariance is the sandwich ``Gc^-1 G Gc^-T``. None when
+    the corrected Gram matrix is not positive definite (the noise estimate is too large).
+    """
+    n, m = X0.shape[0], U0.shape[0]
+    Phi, Y = _regressors(X0, U0, offset)
+    N, q = Phi.shape[1], Phi.shape[0]
+    reg = np.vstack([X0[:, :-1]] + ([np.ones((1, N))] if offset else []))
+    target = U0 if V0 is None else U0 - V0
+    F0 = np.linalg.lstsq(reg.T, target.T, rcond=None)[0].T[:, :n]
+    M = np.zeros((q, q))
+    M[:n, :n] = np.diag(s)
+    M[:n, n:n + m] = np.diag(s) @ F0.T
+    G = Phi @ Phi.T
+    Gc = G - N * M
+    if np.linalg.eigvalsh((Gc + Gc.T) / 2).min() <= 1e-8 * np.linalg.norm(G, 2):
+        return None
+    Gi = np.linalg.inv(Gc)
+    theta = (Y @ Phi.T) @ Gi
+    E = Y - theta @ Phi
+    dof = max(N - q, 1)
+    return ModelFit(*_split(theta, n, m), E @ E.T / dof, Gi @ G @ Gi.T, "bc")
+
+
 def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3) -> tuple[bool, float]:
     """Is the constant c of ``x(k+1) = A x + B u + c`` significant in this window?
 
     The Wald statistic ``c^T Sigma^-1 c / ginv_cc`` of the least-squares fit with a constant is
     chi-square with n degrees of freedom when c = 0 (white residuals); the test rejects at
-    ``level`` (Wilson-Hilferty quantile). A noiseless window (Sigma at rounding level) has
-    an offset when c is above the rounding level of the data. Returns ``(offset, statistic)``.
+    ``level`` (Wilson-Hilferty quantile). Windows shorter than 5 samples per parameter
+    (``N < 5 (n + m + 1)``) are not tested (no offset: the statistic is unreliable there). A
+    noiseless window (Sigma at rounding level) has an offset when c is above the rounding level
+    of the data. Returns ``(offset, statistic)``.
     """
     n, m = X0.shape[0], U0.shape[0]
-    if U0.shape[1] < 2 * (n + m + 1):
+    if U0.shape[1] < 5 * (n + m + 1):
         return False, float("nan")  # too few samples to tell a constant from the model
     with np.errstate(all="ignore"):
         try:
@@ -235,22 +310,31 @@ MIN_DOF = 5
 anything."""
 
 
+Models = tuple[ModelFit, "ModelFit | None", "ModelFit | None"]
+
+
 def evidence_models(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
-                    offset: bool) -> tuple[ModelFit, ModelFit | None] | None:
-    """The two independent models of the module docstring for a raw window; None when the
-    window is too short for them (see :data:`MIN_DOF`)."""
+                    offset: bool) -> Models | None:
+    """The independent models of the module docstring for a raw window: ``(ls, iv, bc)``, the
+    last the bias-compensated LS model (:func:`fit_bc`) when :func:`noise_variance` finds
+    measurement noise (else None); None when the window is too short (see :data:`MIN_DOF`)."""
     q = X0.shape[0] + U0.shape[0] + int(offset)
     if U0.shape[1] < q + max(q, MIN_DOF):
         return None
     with np.errstate(all="ignore"):
         try:
-            return fit_ls(X0, U0, offset), fit_iv(X0, U0, V0, offset)
+            ls, iv = fit_ls(X0, U0, offset), fit_iv(X0, U0, V0, offset)
+            est = noise_variance(X0, U0, iv, offset)
+            bc = None
+            if (est is not None and (est[1] > NOISE_Z).any()
+                    and U0.shape[1] >= MIN_NOISE_SAMPLES * q):
+                bc = fit_bc(X0, U0, V0, np.where(est[1] > NOISE_Z, est[0], 0.0), offset)
+            return ls, iv, bc
         except np.linalg.LinAlgError:
             return None
 
 
-def assess(F: np.ndarray, poles: np.ndarray,
-           models: tuple[ModelFit, ModelFit | None] | None, *, miss: float = MISS,
+def assess(F: np.ndarray, poles: np.ndarray, models: Models | None, *, miss: float = MISS,
            vouch: float = VOUCH, ls_is_own: bool = False) -> Verdict:
     """Judge the gain F (internal units) against the target poles with independent models.
 
@@ -260,8 +344,11 @@ def assess(F: np.ndarray, poles: np.ndarray,
     poles : ndarray
         The prescribed poles.
     models : tuple or None
-        ``(ls, iv)`` from :func:`evidence_models` (``iv`` may be None); None (window too
-        short) gives a suspect verdict: nothing can vouch for the gain.
+        ``(ls, iv, bc)`` from :func:`evidence_models` (``iv``, ``bc`` may be None); None
+        (window too short) gives a suspect verdict: nothing can vouch for the gain. With
+        measurement noise found (``bc`` given) the bias-compensated model is the trusted one;
+        otherwise the LS model, unless its closed loop differs from the IV one by more than
+        :data:`BIAS_Z` bands.
     miss, vouch : float
         Thresholds :data:`MISS` and :data:`VOUCH`.
     ls_is_own : bool
@@ -273,7 +360,11 @@ def assess(F: np.ndarray, poles: np.ndarray,
                        "an independent check (N >= q + max(q, 5) samples for the q parameters "
                        "per row of x(k+1) = A x + B u (+ c))", np.nan, np.inf, "none", False,
                        np.nan)
-    ls, iv = models
+    ls, iv, bc = models
+    if bc is not None:
+        e, b, r, _ = closed_loop(bc, F, poles)
+        if np.isfinite(b):
+            return _judge(e, 3.0 * b, r, poles, "bc", True, miss, vouch)
     if ls_is_own and iv is None:
         return Verdict(True, "the data cannot vouch for the gain: it comes from the "
                        "least-squares model itself and no instrumental model could be fitted",
@@ -286,9 +377,17 @@ def assess(F: np.ndarray, poles: np.ndarray,
         biased = bool(np.isfinite(b_iv) and gap > BIAS_Z * max(b_iv, b_ls) and gap > 1e-8)
         if biased or ls_is_own:
             use, err, band, radius = "iv", e_iv, b_iv, r_iv
-    band = 3.0 * band
-    where = f"{use.upper()} model of the raw window" + (" (the LS one is biased: measurement "
-                                                       "noise)" if biased else "")
+    return _judge(err, 3.0 * band, radius, poles, use, biased, miss, vouch)
+
+
+WHERE = {"ls": "least-squares model of the raw window",
+         "iv": "instrumental-variable model of the raw window",
+         "bc": "bias-compensated least-squares model of the raw window (measurement noise found)"}
+
+
+def _judge(err: float, band: float, radius: float, poles: np.ndarray, use: str, biased: bool,
+           miss: float, vouch: float) -> Verdict:
+    where = WHERE[use] + (" (the LS one is biased)" if biased and use == "iv" else "")
     stable = bool(np.all(np.abs(poles) < 1))
     if stable and radius >= 1.0:
         return Verdict(True, f"the gain destabilizes the independent {where}: spectral radius "

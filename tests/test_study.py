@@ -198,7 +198,7 @@ def test_shipped_specs_parse(spec):
 
         assert len(online.load_spec(spec)["runs"]) >= 3
         return
-    if spec.name == "real-plants.toml":  # a battery spec (ddpp battery)
+    if spec.name.startswith("real-plants"):  # a battery spec (ddpp battery)
         from ddpp_opt import battery
 
         assert len(battery.load_spec(spec).plants) >= 5
