@@ -9,7 +9,11 @@ built from the raw window with models the formulations do not use to build their
 * an instrumental-variable fit of the same model with the instruments
   ``z(k) = [v(k); x0(k-1); u(k-1) (; 1)]`` (the excitation v of (1.2), recorded or
   reconstructed, and the previous sample), consistent under white measurement noise and
-  process noise alike, at a higher variance.
+  process noise alike, at a higher variance;
+* when the lag-1 covariance of the IV residuals shows measurement noise
+  (:func:`noise_variance`), a bias-compensated least-squares fit (:func:`fit_bc`) with that
+  noise level: consistent under measurement noise at nearly the variance of least squares. It
+  is then the trusted model.
 
 For a gain F the closed loop ``A + B F`` of each model is compared with the target poles
 (bottleneck pairing), and a first-order band is predicted from the models' covariance and the
@@ -18,7 +22,9 @@ eigenvectors, ``w_i^H v_i = 1``): ``E|d lambda_i|^2 = (w_i^H Sigma w_i) (z_i^H G
 with the residual covariance Sigma and the regressor Gram matrix G. When the two models'
 closed loops differ by more than the instrumental one's band, the least-squares model is taken
 to be biased and the instrumental one is used. :func:`assess` turns that into a
-:class:`Verdict`.
+:class:`Verdict`. The thresholds (:data:`MISS`, :data:`VOUCH`, :data:`NOISE_Z`) were set on the
+battery of ``formulations/real-plants.toml`` and checked on ``real-plants-holdout.toml``
+(docs/real-plants.md).
 """
 
 from __future__ import annotations

@@ -253,3 +253,11 @@ def test_structured_tls_by_inverse_iteration_agrees(n, m, monkeypatch):
     assert len(found) == 1 and found[0] is not None  # converged: no SVD fallback
     assert rel(p.A, ref.A) <= 1e-9 and rel(p.B, ref.B) <= 1e-9
     assert rel(p.eta, ref.eta) <= (1e-9 if p.family_dim == 0 else 1e-5)
+
+
+def test_option_of_the_wrong_type_is_a_clean_error():
+    """Issue 12's gap: ``--option solver=[1]`` reached CVXPY's solver table as a list
+    (TypeError, exit 1); resolve() reports it as a DDPPError naming the options."""
+    _, _, _, traj = random_closed_loop(2, 1, seed=0)
+    with pytest.raises(ddpp_opt.errors.InvalidParameterError, match="options: invalid value"):
+        place(traj, [0.1, 0.2], method="ls", solver=[1])

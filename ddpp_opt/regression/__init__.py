@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from ..errors import InvalidParameterError
+from ..errors import DDPPError, InvalidParameterError
 from .base import Formulation, Solution
 from .eiv import EIV
 from .iv import IV
@@ -59,4 +59,10 @@ def resolve(method: str | Formulation, options: dict[str, Any] | None = None) ->
         raise InvalidParameterError(
             f"options: unknown option(s) {unknown} for method '{method}'; valid: "
             f"{', '.join(valid) if valid else '(none)'}")
-    return cls(**options)
+    try:
+        return cls(**options)
+    except DDPPError:
+        raise
+    except (TypeError, ValueError) as exc:  # a value of the wrong type deep in a validator
+        raise InvalidParameterError(
+            f"options: invalid value(s) {options!r} for method '{method}': {exc}") from exc
