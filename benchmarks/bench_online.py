@@ -6,8 +6,12 @@ over ``--steps`` samples of closed-loop data (N = 5, the square window of Algori
 window variants, which at N = 5 solve a square system, so TLS = LS; the forgetting variants
 have no window; the sliding window also at its default N = 200), then the wall time of a
 10,000-step closed loop of the nonlinear robot (plant integration, online update, recording)
-under Algorithm 1 and the recommended variant. The load average is printed: the timings are
-wall times on a possibly shared machine.
+under Algorithm 1 and the recommended variant. A second table compares the per-step cost with
+``offset=False`` (the dissertation's estimator), ``offset=True`` (the constant of an affine plant
+fitted: one more column of ones in the data, centred by QR; Algorithm 1 and the N = 5 windows
+then need one transition more, N = 6) and ``offset="auto"`` (the Wald test of
+:func:`ddpp_opt.evidence.offset_test` on the last window, every window). The load average is
+printed: the timings are wall times on a possibly shared machine.
 
     python benchmarks/bench_online.py [--steps 20000]
 """
@@ -50,8 +54,11 @@ def closed_loop_data(model, steps: int, seed: int = 0) -> tuple[np.ndarray, np.n
     return x + eps, u
 
 
-def time_updates(variant: str, options: dict, xm: np.ndarray, u: np.ndarray) -> np.ndarray:
-    est = OnlineEstimator(POLES, variant, **options)
+def time_updates(variant: str, options: dict, xm: np.ndarray, u: np.ndarray,
+                 offset: bool | str = False) -> np.ndarray:
+    if offset is not False and options.get("window") == 5:
+        options = {**options, "window": 6}  # n + m + 1 with the constant
+    est = OnlineEstimator(POLES, variant, offset=offset, **options)
     steps = u.shape[1]
     ts = np.empty(steps)
     clock = time.perf_counter
@@ -78,6 +85,20 @@ def main() -> None:
         q25, med, q75 = np.percentile(ts, [25, 50, 75])
         opts = ", ".join(f"{k}={v}" for k, v in options.items()) or "-"
         print(f"{variant:16s} {opts:16s} {q25:8.1f} {med:8.1f} {q75:8.1f} {ts.mean():8.1f}")
+
+    print(f"\nper-step cost with the offset, median [us] (q25-q75), {args.steps} steps")
+    print(f"{'variant':16s} {'options':16s} {'False':>18s} {'True':>18s} {'auto':>18s} "
+          f"{'True/False':>10s}")
+    for variant, options in CASES:
+        cells, med = [], {}
+        for off in (False, True, "auto"):
+            time_updates(variant, options, xm[:, :2001], u[:, :2000], off)  # warm up
+            ts = time_updates(variant, options, xm, u, off) * 1e6
+            q25, med[off], q75 = np.percentile(ts, [25, 50, 75])
+            cells.append(f"{med[off]:6.1f} ({q25:5.1f}-{q75:5.1f})")
+        opts = ", ".join(f"{k}={v}" for k, v in options.items()) or "-"
+        print(f"{variant:16s} {opts:16s} {cells[0]:>18s} {cells[1]:>18s} {cells[2]:>18s} "
+              f"{med[True] / med[False]:10.2f}")
 
     K = 10000
     rng = np.random.default_rng(1)

@@ -46,6 +46,35 @@ that check, since ``eig(A + B F) = eig(A_d)`` holds for it by construction (1.19
 history (factor ``history``), ``check="previous"`` the previously accepted model. Every hold is
 counted by kind (:attr:`OnlineEstimator.held`); no non-finite gain is ever returned.
 
+Offsets (``offset=True | "auto"``, issue 11). Data that do not sit at an equilibrium at the
+origin (sensor bias, a constant disturbance, an operating point other than 0) come from an affine
+plant ``x(k+1) = A x(k) + B u(k) + c``. The identity (1.15) then gains the n unknowns
+``g = T c``: every row ``(i, j)`` of (1.17) gets the free constant ``g_i``. For a (weighted) least
+squares problem ``min sum_j w_j (a_j^T theta + g)^2`` the intercept is ``g = -abar^T theta`` with
+the weighted mean ``abar = sum_j w_j a_j / sum_j w_j`` (set the derivative in g to 0), and
+substituting it leaves ``min sum_j w_j ((a_j - abar)^T theta)^2``: weighted centring eliminates
+the intercept exactly (the Frisch-Waugh-Lovell theorem, weighted form; e.g. A. Bjorck, *Numerical
+Methods for Least Squares Problems*, SIAM 1996, sec. 2.7.1). For TLS the column of ones is known
+exactly and is projected out the same way (mixed LS-TLS: S. Van Huffel and J. Vandewalle,
+*The Total Least Squares Problem*, SIAM 1991, sec. 3.5). Since each row of ``[X U]`` is linear in
+``z_j``, centring ``z_j`` centres every row, so every variant keeps the factor of ``[1, z_j]``
+(the ones first): with ``[1, Z] = Q R_a``, ``R_a[1:, 1:]`` is the factor of the centred Z
+(``R_a[0, 1:] / R_a[0, 0]`` is the mean) and ``R = qr(R_a[1:, 1:] L)`` as above. The sliding
+window re-factors its ``N x (2n+m+1)`` rows, the forgetting variant updates ``R_a`` by one QR of
+``[sqrt(lambda) R_a; 1, z^T]`` (weights ``w_j = lambda^(k-j)``: exponentially weighted means),
+Algorithm 1 solves the square ``n (n+m)`` system of the last ``n + m`` rows of ``R_a``: its window
+needs one transition more, ``N = n + m + 1`` (the centred ``N`` rows have rank ``N - 1``). The
+constant is recovered as the (weighted) mean one-step residual ``c = xbar(+) - A xbar - B ubar``
+and each step reports it with the equilibrium of the identified closed loop
+``x* = (I - A - B F)^-1 c``, ``u* = F x*`` (:class:`OnlineStep`); the history model of the check
+and the one-step predictions include the constant. ``"auto"`` re-decides on the last window of
+consecutive samples by :func:`ddpp_opt.evidence.offset_test` and says so in ``OnlineStep.offset``.
+``offset=False`` (the default) runs the dissertation's estimator bit for bit. The constant costs
+information: within a short window a slowly moving state is nearly collinear with it. On the
+chapter-4 robot (nonlinear, no offset, 6 deg start) ``algorithm1`` with ``offset=True`` diverges
+within 0.12 s and the windowed TLS variants tilt to 16 deg instead of 9 at start-up (both
+converge as well as without it afterwards); fit the constant only when the data are affine.
+
 :func:`run_online` closes the loop around a (nonlinear) plant, :func:`tracking_errors`
 computes the quantities of Figs. 4.2-4.5, (2.18), (2.19), (2.21) against the plant's own
 linearization, and :func:`run_spec` runs the TOML specification of ``ddpp online``.
@@ -61,6 +90,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import lapack
 
+from . import evidence
 from .errors import DimensionError, InvalidParameterError, SpecError
 from .identity import family_dim
 from .metrics import matlab_sort
@@ -81,6 +111,7 @@ from .validate import (
 
 __all__ = [
     "HOLD_REASONS",
+    "OFFSETS",
     "VARIANTS",
     "OnlineEstimator",
     "OnlineRun",
@@ -103,6 +134,8 @@ HOLD_REASONS = ("warmup", "singular", "ill_conditioned", "singular_T", "nonfinit
 """Kinds of hold events counted by :attr:`OnlineEstimator.held`."""
 
 CHECKS = ("none", "previous", "history")
+OFFSETS = (False, True, "auto")
+"""Values of ``OnlineEstimator(offset=...)``."""
 _EPS = np.finfo(float).eps
 _TINY = np.finfo(float).tiny
 _GATE_LAMBDA = 0.99  # memory of the innovation gate's running scale (about 100 samples)
@@ -135,6 +168,15 @@ class OnlineStep:
         State to feed back: the measurement, or when it is non-finite, the one-step prediction
         ``A x(k-1) + B u(k-1)`` of the reference model of the check (of the accepted model
         without a history check; the last finite state before any model was accepted).
+    c : ndarray, shape (n,) or None
+        The constant of the affine model ``x(k+1) = A x + B u + c`` that goes with ``(A, B)``
+        (zeros while ``offset="auto"`` has not fitted it); None with ``offset=False``.
+    x_eq, u_eq : ndarray or None
+        The equilibrium ``x* = (I - A - B F)^-1 c``, ``u* = F x*`` of the identified closed
+        loop (NaN when ``I - A - B F`` is singular); None with ``offset=False``.
+    offset : str
+        How the constant is handled: ``"off"``, ``"fitted"`` (``offset=True``) or, for
+        ``offset="auto"``, the last decision of the Wald test with its statistic.
     """
 
     F: np.ndarray
@@ -145,6 +187,10 @@ class OnlineStep:
     cond: float
     k: int
     x: np.ndarray
+    c: np.ndarray | None = None
+    x_eq: np.ndarray | None = None
+    u_eq: np.ndarray | None = None
+    offset: str = "off"
 
     @property
     def accepted(self) -> bool:
@@ -230,6 +276,16 @@ class OnlineEstimator:
         Innovation gate: a sample whose one-step prediction error under the accepted model
         exceeds ``gate`` times its running RMS in some channel is not used for identification
         (``outlier``). Default ``"auto"``: None (off) for ``algorithm1``, 6 otherwise.
+    offset : {False, True, "auto"}
+        Fit an affine plant ``x(k+1) = A x + B u + c`` (sensor bias, constant disturbance,
+        operating point away from 0; see "Offsets" in the module docstring). ``False``
+        (default) is the dissertation's estimator, unchanged. ``True`` centres the data of every
+        solve (the window needs ``n + m + 1`` transitions; Algorithm 1's square window becomes
+        ``N = n + m + 1``); ``"auto"`` fits the constant when the Wald test
+        :func:`ddpp_opt.evidence.offset_test` on the last ``window`` consecutive samples (the
+        memory ``1 / (1 - lambda)`` of the forgetting variants, ``4 (n + m + 1)`` for
+        Algorithm 1) rejects ``c = 0`` at the 1e-3 level, re-deciding every such stretch
+        (first after ``2 (n + m + 1)`` samples).
     F_init, A_init, B_init : array_like, optional
         The initial gain and model ``F(0), A(0), B(0)`` (default zeros, as in section 4.3).
         A given ``A_init, B_init`` serves ``check="previous"`` and the prediction of dropped
@@ -239,6 +295,8 @@ class OnlineEstimator:
     ----------
     F, A, B : ndarray
         The gain and model in use (read-only arrays, replaced on every accepted update).
+    c, x_eq, u_eq : ndarray or None
+        The constant and equilibrium that go with them (None with ``offset=False``).
     k : int
         Samples received.
     held : dict of str to int
@@ -277,8 +335,15 @@ class OnlineEstimator:
                  forgetting: float | None = None, cond_max: float = 1e10,
                  t_cond_max: float = 1e12, check: str | None = None, history: float = 0.995,
                  rho_max: float = 0.98, gate: float | None | str = "auto", F_init: Any = None,
-                 A_init: Any = None, B_init: Any = None) -> None:
+                 A_init: Any = None, B_init: Any = None, offset: bool | str = False) -> None:
         check_choice("variant", variant, VARIANTS)
+        if not (isinstance(offset, (bool, np.bool_)) or
+                (isinstance(offset, str) and offset == "auto")):
+            raise InvalidParameterError(
+                f"offset: expected True, False or 'auto', got {offset!r}")
+        self.offset: bool | str = offset if isinstance(offset, str) else bool(offset)
+        o = int(self.offset is not False)  # the data carry a leading column of ones
+        self._o = o
         if isinstance(target, Target):
             tgt = target
         else:
@@ -301,8 +366,8 @@ class OnlineEstimator:
                     f"{', '.join(allowed) or 'none; the window is square, N = n + m'})")
         self.target, self.variant, self.n, self.m = tgt, variant, n, m
         self._kind, self._tls = kind, method == "tls"
-        N = {"algorithm1": n + m, "forgetting": 0}[kind] if kind != "window" else \
-            as_int("window", 200 if window is None else window, lo=n + m)
+        N = {"algorithm1": n + m + o, "forgetting": 0}[kind] if kind != "window" else \
+            as_int("window", 200 if window is None else window, lo=n + m + o)
         self.window = N if kind != "forgetting" else None
         self.prefilter = None if prefilter is None else as_int("prefilter", prefilter, lo=1)
         self.forgetting = None if kind != "forgetting" else as_float(
@@ -317,6 +382,11 @@ class OnlineEstimator:
         if gate == "auto":
             gate = None if kind == "algorithm1" else 6.0
         self.gate = None if gate is None else as_float("gate", gate, lo=1.0)
+        w0 = 2 * (n + m + 1)  # the fewest samples evidence.offset_test decides on
+        memory = {"algorithm1": 2 * w0, "window": N,
+                  "forgetting": round(min(1e3, 1.0 / max(1.0 - (self.forgetting or 1.0), 1e-3)))
+                  }[kind]
+        self._auto_w = (w0, max(w0, int(memory)))  # first decision, then every this many
         self._init = (
             np.zeros((m, n)) if F_init is None else as_matrix(
                 "F_init", F_init, rows=m, cols=n, allow_vector=m == 1),
@@ -330,21 +400,28 @@ class OnlineEstimator:
         self._L = _row_maps(tgt)  # [X U] rows = z_j^T L_i
         self._Ad, self._Bd = np.array(tgt.Ad), np.array(tgt.Bd)
         self._z = np.zeros(q)
-        self._ring = np.zeros((N or 1, q))  # window rows z_j (any order)
-        self._ZL = np.zeros((max(1, min(N, q)), n * (p + 1)))  # rows (or R_z of them) times L
+        self._ring = np.zeros((N or 1, q + o))  # window rows z_j (any order), [1, z_j] with o
+        self._ZL = np.zeros((max(1, min(N or q + o, q + o)), n * (p + 1)))  # rows, R_z: x L
         self._Rz = np.zeros((q, q))
         self._pf = np.zeros((self.prefilter or 1, q))  # last M raw transitions
         self._pf_w = np.full(self.prefilter or 1, 1.0 / (self.prefilter or 1))
         lam = self.forgetting or 1.0
+        self._astack = np.zeros((q + 2, q + 1))  # [sqrt(lambda) R_a; 1, z] (forgetting, o)
+        self._amask = math.sqrt(lam) * np.triu(np.ones((q + 1, q + 1)))
+        self._triu_a = np.triu(np.ones((q + 1, q + 1)))
+        self._Rab = np.zeros((q + 1, q + 1))  # R_a of the current solve
+        self._traw = np.zeros((self._auto_w[1], q))  # last consecutive transitions ("auto")
         self._stack = np.zeros((p + 1 + n, p + 1))  # [sqrt(lambda) R; new rows] (forgetting)
         self._rows_z = self._stack[p + 1:].reshape(-1)  # a view
         self._mask = math.sqrt(lam) * np.triu(np.ones((p + 1, p + 1)))
         b, lam_h = _HIST_BATCH, self.history
-        self._hstack = np.zeros((q + b, q))  # [lambda_h^(b/2) R_h; weighted new rows]
-        self._hmask = {1: math.sqrt(lam_h) * np.triu(np.ones((q, q))),
-                       b: math.sqrt(lam_h ** b) * np.triu(np.ones((q, q)))}
+        qh = q + o  # history rows [1, z] with the offset: an affine reference model
+        self._hstack = np.zeros((qh + b, qh))  # [lambda_h^(b/2) R_h; weighted new rows]
+        self._hmask = {1: math.sqrt(lam_h) * np.triu(np.ones((qh, qh))),
+                       b: math.sqrt(lam_h ** b) * np.triu(np.ones((qh, qh)))}
         self._hweight = np.sqrt(lam_h ** np.arange(b - 1, -1, -1.0))[:, None]  # by age
         self._triu = np.triu(np.ones((q, q)))
+        self._triu_h = np.triu(np.ones((qh, qh)))
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -369,7 +446,19 @@ class OnlineEstimator:
         self._w: np.ndarray | None = None  # TLS warm start
         self._R: np.ndarray | None = None  # R factor of [X U] (upper triangle of dgeqrf)
         self._Rh: np.ndarray | None = None  # R factor of the history data
-        for a in (self._ring, self._stack, self._hstack):
+        self._Ra: np.ndarray | None = None  # R factor of [1, z] (forgetting with the offset)
+        self._use_c = self.offset is True  # whether the constant is fitted now
+        self._offset_note = ("auto: undecided" if isinstance(self.offset, str) else
+                             "fitted" if self.offset else "off")
+        self._traw_count = 0  # consecutive finite transitions seen ("auto")
+        self._zbar = np.zeros(self._q)  # (weighted) mean transition of the last solve
+        self.c: np.ndarray | None = None
+        self.x_eq: np.ndarray | None = None
+        self.u_eq: np.ndarray | None = None
+        if self._o:
+            self.c, self.x_eq = _frozen(np.zeros(self.n)), _frozen(np.zeros(self.n))
+            self.u_eq = _frozen(np.zeros(self.m))
+        for a in (self._ring, self._stack, self._hstack, self._astack):
             a[:] = 0.0
 
     # ------------------------------------------------------------------ one sample
@@ -408,11 +497,14 @@ class OnlineEstimator:
         if uk.size != m:
             raise DimensionError(f"u_prev: expected {m} entries, got {uk.size}")
         if not (x_ok and self._x_prev_ok and math.isfinite(float(uk @ uk))):
+            self._traw_count = 0  # the Wald test needs consecutive samples
             return self._finish(xk, x_ok, uk, "nonfinite", math.nan, k)
         z = self._z
         z[:n] = self._x_prev
         z[n: n + m] = uk
         z[n + m:] = xk
+        if isinstance(self.offset, str):
+            self._auto_offset(z, k)
         if self.gate is not None and self.updates and self._outlier(xk, z):
             return self._finish(xk, x_ok, uk, "outlier", math.nan, k)
         if self.check == "history":
@@ -425,7 +517,41 @@ class OnlineEstimator:
                 reason = "unstable"
             else:
                 self.F, self.A, self.B = _frozen(F), _frozen(A), _frozen(B)
+                if self._o:
+                    self._set_equilibrium()
         return self._finish(xk, x_ok, uk, reason, cond, k)
+
+    def _set_equilibrium(self) -> None:
+        """The constant ``c = mean(x(j+1) - A x(j) - B u(j))`` over the (weighted) data of the
+        solve (the intercept of the centred fit) and ``x* = (I - A - B F)^-1 c``, ``u* = F x*``
+        (zeros while the constant is not fitted)."""
+        n, m = self.n, self.m
+        c = np.zeros(n)
+        if self._use_c:
+            zb = self._zbar
+            c = zb[n + m:] - self.A @ zb[:n] - self.B @ zb[n: n + m]
+        lu, piv, info = lapack.dgetrf(np.eye(n) - self.A - self.B @ self.F)
+        x_eq = lapack.dgetrs(lu, piv, c)[0] if info == 0 else np.full(n, np.nan)
+        self.c, self.x_eq, self.u_eq = _frozen(c), _frozen(x_eq), _frozen(self.F @ x_eq)
+
+    def _auto_offset(self, z: np.ndarray, k: int) -> None:
+        """``offset="auto"``: keep the last consecutive transitions and decide whether to fit
+        the constant by :func:`ddpp_opt.evidence.offset_test` on them, first after
+        ``2 (n + m + 1)`` transitions, then every ``window`` (memory) transitions."""
+        n, m = self.n, self.m
+        W0, W = self._auto_w
+        self._traw[self._traw_count % W] = z
+        self._traw_count += 1
+        t = self._traw_count
+        if t != W0 and t % W:
+            return
+        rows = self._traw[:t] if t < W else np.roll(self._traw, -(t % W), axis=0)
+        X0 = np.vstack([rows[:, :n], rows[-1:, n + m:]]).T  # x(j) ... x(j + N)
+        use, stat = evidence.offset_test(X0, rows[:, n: n + m].T)
+        self._offset_note = (f"auto (k = {k}, last {rows.shape[0]} samples): Wald statistic "
+                             f"{stat:.3g} for c = 0: {'fitted' if use else 'not fitted'}")
+        if use != self._use_c:
+            self._use_c, self._w = use, None  # (restart the TLS warm start)
 
     def _finish(self, xk: np.ndarray, x_ok: bool, uk: np.ndarray | None, reason: str,
                 cond: float, k: int) -> OnlineStep:
@@ -446,7 +572,8 @@ class OnlineEstimator:
             self.held[reason] += 1
         x_fb.setflags(write=False)
         status = "updated" if reason == "updated" else "held"
-        return OnlineStep(self.F, self.A, self.B, status, reason, cond, k, x_fb)
+        return OnlineStep(self.F, self.A, self.B, status, reason, cond, k, x_fb, self.c,
+                          self.x_eq, self.u_eq, self._offset_note)
 
     # ------------------------------------------------------------------ data
     def _outlier(self, xk: np.ndarray, z: np.ndarray) -> bool:
@@ -480,20 +607,22 @@ class OnlineEstimator:
         """One-step prediction ``A x(k-1) + B u(k-1)`` from ``z[:n+m] = [x(k-1); u(k-1)]``
         with the history model of the check when there is one (a least-squares predictor),
         else with the accepted model."""
-        n, m = self.n, self.m
+        n, m, o = self.n, self.m, self._o
         theta = self._theta
         if theta is not None:
-            return z[: n + m] @ theta
-        return self.A @ z[:n] + self.B @ z[n: n + m]
+            return z[: n + m] @ theta[o:] + (theta[0] if o else 0.0)
+        x = self.A @ z[:n] + self.B @ z[n: n + m]
+        return x + self.c if o and self.c is not None else x
 
     def _history_add(self, z: np.ndarray) -> None:
         """Fold a transition into the exponentially weighted history of ``check="history"``:
         ``R_h <- qr([lambda_h^(b/2) R_h; weighted rows])``, one sample at a time for the first
         ``_HIST_EARLY`` samples, then in batches of ``_HIST_BATCH`` (one QR per batch); the
         reference model is refreshed after each fold."""
-        q = self._q
+        q, o = self._q + self._o, self._o
         S = self._hstack
-        S[q + self._hist_pos] = z
+        S[q + self._hist_pos, :o] = 1.0
+        S[q + self._hist_pos, o:] = z
         self._hist_pos += 1
         self._hist_count += 1
         b = 1 if self._hist_count <= _HIST_EARLY else _HIST_BATCH
@@ -519,7 +648,19 @@ class OnlineEstimator:
             if self._pf_count < M:
                 return False
             z = self._pf_w @ self._pf  # (3.11): the mean of the last M transitions
-        if self._kind == "forgetting":
+        if self._o:
+            if self._kind == "forgetting":  # R_a <- qr([sqrt(lambda) R_a; 1, z]) (rank one)
+                S, q = self._astack, self._q
+                if self._Ra is not None:
+                    np.multiply(self._Ra[: q + 1], self._amask, out=S[: q + 1])
+                S[q + 1, 0] = 1.0
+                S[q + 1, 1:] = z
+                self._Ra = lapack.dgeqrf(S)[0]
+            else:
+                self._ring[self._pos, 0] = 1.0
+                self._ring[self._pos, 1:] = z
+                self._pos = (self._pos + 1) % self._ring.shape[0]
+        elif self._kind == "forgetting":
             # rows of [X U] for z, appended to sqrt(lambda) R; the QR restores the triangle
             S = self._stack
             if self._R is not None:
@@ -530,13 +671,34 @@ class OnlineEstimator:
             self._ring[self._pos] = z
             self._pos = (self._pos + 1) % self._ring.shape[0]
         self._count += 1
-        return self._count >= self.n + self.m
+        return self._count >= self.n + self.m + int(self._use_c)
 
     def _solve(self) -> tuple[str, float, Any, Any, Any]:
         """Solve the identity (1.15) for the current data; returns (reason, cond, F, A, B)."""
         p = self._p
-        if self._kind == "algorithm1":
-            XU = np.matmul(self._ring, self._L, out=self._ZL[: self.n + self.m])
+        if self._o and self._kind == "algorithm1" and self._use_c:
+            # (4.2) on the centred square window: the last n + m rows of the R factor of
+            # [1, Z] (N = n + m + 1 transitions) span the centred rows (Frisch-Waugh)
+            Ra = lapack.dgeqrf(self._ring)[0]
+            Ra = np.multiply(Ra, self._triu_a[: Ra.shape[0]], out=self._Rab[: Ra.shape[0]])
+            self._zbar = Ra[0, 1:] / Ra[0, 0]
+            XU = np.matmul(Ra[1:, 1:], self._L, out=self._ZL[: self.n + self.m])
+            XU = XU.reshape(p, p + 1)
+            X = XU[:, :p]
+            lu, piv, info = lapack.dgetrf(X)
+            rcond = lapack.dgecon(lu, lapack.dlange("1", X), norm="1")[0] if info == 0 else 0.0
+            verdict = self._verdict(rcond)
+            if verdict:
+                return verdict, _inv(rcond), None, None, None
+            eta = lapack.dgetrs(lu, piv, XU[:, p])[0]
+        elif self._kind == "algorithm1":
+            ring = self._ring
+            if self._o:  # "auto", not fitted: Algorithm 1 on the newest n + m transitions
+                N = ring.shape[0]
+                keep = (np.arange(min(self._count, N)) + (self._pos if self._count >= N
+                                                          else 0)) % N  # oldest first
+                ring = ring[keep[-(self.n + self.m):], 1:]
+            XU = np.matmul(ring, self._L, out=self._ZL[: self.n + self.m])
             XU = XU.reshape(p, p + 1)  # [X U] of (1.17)-(1.18), rows permuted
             X = XU[:, :p]
             lu, piv, info = lapack.dgetrf(X)
@@ -546,7 +708,21 @@ class OnlineEstimator:
                 return verdict, _inv(rcond), None, None, None
             eta = lapack.dgetrs(lu, piv, XU[:, p])[0]  # (4.2): eta = X^-1 U
         else:
-            if self._kind == "window":
+            if self._o:
+                # [1, Z] = Q R_a: R_a[1:, 1:] is the factor of the (weighted) centred Z, the
+                # whole R_a[:, 1:] that of Z; R_a[0, 1:] / R_a[0, 0] the (weighted) mean
+                if self._kind == "forgetting":
+                    assert self._Ra is not None  # set by _push
+                    Ra = self._Ra[: self._q + 1]
+                else:
+                    rows = self._ring[: min(self._count, self._ring.shape[0])]
+                    Ra = lapack.dgeqrf(rows)[0][: self._q + 1]
+                Ra = np.multiply(Ra, self._triu_a[: Ra.shape[0]], out=self._Rab[: Ra.shape[0]])
+                self._zbar = Ra[0, 1:] / Ra[0, 0]
+                rows = Ra[1:, 1:] if self._use_c else Ra[:, 1:]
+                ZL = np.matmul(rows, self._L, out=self._ZL[: rows.shape[0]])
+                self._R = lapack.dgeqrf(ZL.reshape(-1, p + 1))[0]
+            elif self._kind == "window":
                 rows = self._ring[: min(self._count, self._ring.shape[0])]
                 r = min(rows.shape[0], self._q)
                 if rows.shape[0] > self._q:  # compress the window to its R factor first
@@ -626,6 +802,8 @@ class OnlineEstimator:
         if theta is None:
             return True
         n = self.n
+        if self.check == "history":
+            theta = theta[self._o:]  # (drop the constant of the affine history model)
         rho2 = _rho2(theta[:n] + F.T @ theta[n:])  # (A + B F)^T = A^T + F^T B^T
         return rho2 < self.rho_max ** 2 or rho2 < _rho2(theta[:n] + self.F.T @ theta[n:])
 
@@ -637,22 +815,28 @@ class OnlineEstimator:
         if self.check != "history" or self._hist_count < n + m:
             return None
         assert self._Rh is not None  # history rows were added (count >= n + m)
-        R11 = self._Rh[: n + m, : n + m]
-        if not lapack.dtrcon(R11, norm="1")[0] > (n + m) * _EPS:
+        r = n + m + self._o  # with the offset: [c A B]^T, the constant first
+        if self._hist_count < r:
             return None
-        Ri = np.multiply(lapack.dtrtri(R11)[0], self._triu[: n + m, : n + m])
-        return Ri @ self._Rh[: n + m, n + m: self._q]  # least squares [A B]^T
+        R11 = self._Rh[:r, :r]
+        if not lapack.dtrcon(R11, norm="1")[0] > r * _EPS:
+            return None
+        Ri = np.multiply(lapack.dtrtri(R11)[0], self._triu_h[:r, :r])
+        return Ri @ self._Rh[:r, r: self._q + self._o]  # least squares [(c) A B]^T
 
     def reference_model(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The model ``(A_ref, B_ref)`` of the stability check: the previously accepted one
         (``check="previous"``) or the least-squares fit ``[A B] = X0 P1 [X0 P2; U0]^+`` over the
         exponentially weighted history (``check="history"``); None before one exists."""
         theta = self._reference()
+        if theta is not None and self.check == "history":
+            theta = theta[self._o:]
         return None if theta is None else (theta[: self.n].T.copy(), theta[self.n:].T.copy())
 
     def __repr__(self) -> str:
         opts = {"window": self.window if self._kind == "window" else None,
-                "prefilter": self.prefilter, "forgetting": self.forgetting, "check": self.check}
+                "prefilter": self.prefilter, "forgetting": self.forgetting, "check": self.check,
+                "offset": self.offset or None}
         text = ", ".join(f"{k}={v}" for k, v in opts.items() if v is not None)
         return f"OnlineEstimator({self.variant!r}, n={self.n}, m={self.m}, {text})"
 
@@ -926,7 +1110,8 @@ _SPEC_KEYS = ("title", "description", "plant", "experiment", "run")
 _PLANT_KEYS = ("model", "preset", "h")
 _EXPERIMENT_KEYS = ("duration", "x0", "poles", "excitation", "noise_states", "seed", "settle",
                     "last")
-_RUN_KEYS = ("label", "variant", "noise_std", "options", "dropout", "burst", "seed")
+_RUN_KEYS = ("label", "variant", "noise_std", "options", "dropout", "burst", "seed",
+             "offset")
 MAX_SAMPLES = 10**6
 """Longest online run (samples) a spec may ask for."""
 _X_MAX = 1e3  # a spec run stops when a state exceeds this (the robot has long fallen over)
@@ -965,7 +1150,8 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> dict[str, Any]:
     ``[re, im]`` pairs), ``excitation = {low, high}`` (uniform v), ``noise_states`` (state
     names the noise acts on), ``seed``, ``settle`` [s] and ``last`` [s] of the summary) and one
     ``[[run]]`` table per run (``label``, ``variant``, ``noise_std``, ``options`` (estimator
-    options), ``dropout``, ``burst = {start, duration, std}`` (times in s), ``seed``).
+    options), ``dropout``, ``burst = {start, duration, std}`` (times in s), ``seed``,
+    ``offset`` (``false`` (default), ``true`` or ``"auto"``, as :class:`OnlineEstimator`)).
 
     Returns
     -------
@@ -1069,13 +1255,16 @@ def parse_spec(raw: dict[str, Any], source: str = "") -> dict[str, Any]:
             burst = {k: spec_number(burst, k, f"{path}.burst", lo=0.0) for k in
                      ("start", "duration", "std")}
         run_seed = spec_number(r, "seed", path, seed, lo=0, integer=True)
+        offset = spec_get(r, "offset", path, (bool, str), False)
+        if isinstance(offset, str) and offset != "auto":
+            raise SpecError(f'{path}.offset: expected true, false or "auto", got {offset!r}')
         try:  # the estimator checks its options (values, and whether the variant has them)
-            OnlineEstimator(poles, variant, **options)
+            OnlineEstimator(poles, variant, offset=offset, **options)
         except (InvalidParameterError, DimensionError) as exc:
             raise SpecError(f"{path}.options: {exc}") from exc
         parsed.append({"label": label, "variant": variant, "noise_std": noise,
                        "options": options, "dropout": dropout, "burst": burst,
-                       "seed": run_seed})
+                       "seed": run_seed, "offset": offset})
     return {"title": title, "source": source, "plant": {"model": model, "preset": preset, "h": h},
             "experiment": {"duration": duration, "x0": x0, "poles": poles, "low": low,
                            "high": high, "noise_states": list(noise_states), "seed": seed,
@@ -1120,7 +1309,7 @@ def run_spec(spec: dict[str, Any]) -> list[dict[str, Any]]:
             b1 = min(b0 + int(round(r["burst"]["duration"] / pl["h"])), K + 1)
             burst = (b0, b1, r["burst"]["std"])
         eps = measurement_noise(n, K, std, dropout=r["dropout"], burst=burst, rng=g_noise)
-        est = OnlineEstimator(poles, r["variant"], **r["options"])
+        est = OnlineEstimator(poles, r["variant"], offset=r.get("offset", False), **r["options"])
         run = run_online(model.plant, est, v, ex["x0"], noise=eps, x_max=_X_MAX)
         ideal = run_online(model.plant, None, v, ex["x0"], noise=eps, F=F0, x_max=_X_MAX)
         err = tracking_errors(run, model.A, model.B, F0, poles)
@@ -1128,7 +1317,7 @@ def run_spec(spec: dict[str, Any]) -> list[dict[str, Any]]:
                             ex["last"])
         summary = {"label": r["label"], "variant": r["variant"], "noise_std": r["noise_std"],
                    **summary, "options": r["options"], "dropout": r["dropout"],
-                   "burst": r["burst"], "seed": r["seed"]}
+                   "burst": r["burst"], "seed": r["seed"], "offset": r.get("offset", False)}
         h = pl["h"]
         out.append({"summary": summary, "label": r["label"], "states": list(model.states),
                     "t": h * np.arange(run.steps + 1), "x": run.x, "u": run.u, "F": run.F,

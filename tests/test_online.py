@@ -508,6 +508,12 @@ def test_cli_online_json_and_figures(tmp_path, capsys):
      "experiment.noise_states[0]: unknown state"),
     (("title = \"mini\"", "title = \"mini\"\ncolour = 1"), "spec: unknown key(s) ['colour']"),
     (("noise_std = 0.4e-6", "noise_std = -1.0"), "run[1].noise_std: expected values >= 0"),
+    (("noise_std = 0.4e-6", "noise_std = 0.4e-6\noffset = \"yes\""),
+     'run[1].offset: expected true, false or "auto", got \'yes\''),
+    (("noise_std = 0.4e-6", "noise_std = 0.4e-6\noffset = 1"),
+     "run[1].offset: expected bool or str"),
+    (("options = { window = 100 }", "options = { window = 5 }\noffset = true"),
+     "run[1].options: window"),
 ])
 def test_bad_specs_name_the_key(tmp_path, capsys, edit, match):
     import tomllib
@@ -554,3 +560,157 @@ def test_shipped_chapter4_spec_meets_the_acceptance_numbers():
         assert s["rho_true_max_settled"] < 1
         assert s["state_rms_last"] <= 2 * s["state_rms_ideal_last"]
         assert s["final_F_rel_error"] <= (1e-2 if s["noise_std"] == 0 else 0.1)
+
+
+# ------------------------------------------------------------------ offsets (issue 11, item 1)
+def affine_feed(est, A, B, c, F0, rng, steps):
+    """Noiseless affine plant ``x(k+1) = A x + B u + c`` under the fixed gain F0 with uniform
+    excitation; returns the last OnlineStep."""
+    n, m = B.shape
+    x, u = rng.standard_normal(n), None
+    for _ in range(steps):
+        step = est.update(x, u)
+        u = F0 @ x + rng.uniform(-1, 1, m)
+        x = A @ x + B @ u + c
+    return step
+
+
+def affine_case(seed, n=4, m=1):
+    from problems import random_closed_loop
+
+    A, B, F0, _ = random_closed_loop(n, m, seed)
+    rng = np.random.default_rng(100 + seed)
+    return A, B, F0, 1e-2 * rng.standard_normal(n), spread_poles(rng, n) * 0.8
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("seed,m", [(0, 1), (1, 1), (2, 2)])
+def test_offset_recovers_gain_and_constant_on_noiseless_affine_data(variant, seed, m):
+    """Every variant with offset=True: exact poles and c; without it the gain is wrong."""
+    A, B, F0, c, poles = affine_case(seed, m=m)
+    target = Target.from_poles(poles, m=m) if m > 1 else poles
+    est = OnlineEstimator(target, variant, m=m, offset=True)
+    step = affine_feed(est, A, B, c, F0, np.random.default_rng(seed), 300)
+    assert est.first_update_k == 4 + m + 1  # one transition more than without the offset
+    assert est.updates > 250 and step.offset == "fitted"
+    assert metrics.pole_error(A, B, step.F, poles) < 1e-7
+    assert np.abs(step.c - c).max() < 1e-8
+    Acl = A + B @ step.F
+    assert np.allclose(step.x_eq, Acl @ step.x_eq + c, atol=1e-8)  # the true equilibrium
+    assert np.allclose(step.u_eq, step.F @ step.x_eq)
+    plain = OnlineEstimator(target, variant, m=m, check="none")  # the same data, no offset
+    step0 = affine_feed(plain, A, B, c, F0, np.random.default_rng(seed), 300)
+    assert step0.c is None and step0.offset == "off"
+    assert metrics.pole_error(A, B, step0.F, poles) > 0.05  # measured 0.13-6.1
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_offset_on_offset_free_noiseless_data_is_still_exact(variant):
+    A, B, F0, _, poles = affine_case(3)
+    est = OnlineEstimator(poles, variant, offset=True)
+    step = affine_feed(est, A, B, np.zeros(4), F0, np.random.default_rng(3), 200)
+    assert metrics.pole_error(A, B, step.F, poles) < 1e-7
+    assert np.abs(step.c).max() < 1e-10
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_offset_auto_fits_the_constant_only_when_there_is_one(variant):
+    A, B, F0, c, poles = affine_case(4)
+    est = OnlineEstimator(poles, variant, offset="auto")
+    step = affine_feed(est, A, B, c, F0, np.random.default_rng(4), 400)
+    assert step.offset.startswith("auto") and step.offset.endswith(": fitted")
+    assert metrics.pole_error(A, B, step.F, poles) < 1e-7 and np.abs(step.c - c).max() < 1e-8
+    rng = np.random.default_rng(5)
+    est = OnlineEstimator(poles, variant, offset="auto")
+    n, x, u = 4, rng.standard_normal(4), None
+    for _ in range(400):  # offset-free, with process noise: the test must not fire
+        step = est.update(x, u)
+        u = F0 @ x + rng.uniform(-1, 1, 1)
+        x = A @ x + B @ u + 1e-3 * rng.standard_normal(n)
+    assert step.offset.endswith("not fitted") and not step.c.any()
+
+
+def test_offset_auto_uses_the_evidence_wald_test_on_the_window():
+    """The statistic in the step is evidence.offset_test's on the last `window` samples."""
+    from ddpp_opt.evidence import offset_test
+
+    A, B, F0, c, poles = affine_case(6)
+    rng = np.random.default_rng(6)
+    est = OnlineEstimator(poles, "window-ls", window=50, offset="auto")
+    x, u, xs, us = rng.standard_normal(4), None, [], []
+    for _ in range(101):
+        xm = x + 1e-3 * rng.standard_normal(4)
+        est.update(xm, u)
+        u = F0 @ xm + rng.uniform(-1, 1, 1)
+        xs.append(xm)
+        us.append(u)
+        x = A @ x + B @ u + 0.2 * c
+    X0, U0 = np.array(xs).T[:, -51:], np.array(us).T[:, -51:-1]
+    use, stat = offset_test(X0, U0)
+    assert f"Wald statistic {stat:.3g}" in est.update(x, u).offset
+    assert ("not fitted" not in est.update(x, u).offset) == use
+
+
+def test_offset_default_is_off_and_bad_values_are_rejected():
+    est = OnlineEstimator(POLES, "window-tls")
+    assert est.offset is False and est.c is None
+    for bad in ("yes", 1, None):
+        with pytest.raises(InvalidParameterError, match="offset: expected True, False or"):
+            OnlineEstimator(POLES, "window-tls", offset=bad)
+    with pytest.raises(InvalidParameterError, match="window"):
+        OnlineEstimator(POLES, "window-ls", window=5, offset=True)  # needs n + m + 1 = 6
+    assert OnlineEstimator(POLES, "algorithm1", offset=True).window == 6
+
+
+def test_offset_window_ls_equals_the_offline_centred_solve():
+    """window-ls with offset=True = place(..., offset=True) with LS on the same window."""
+    A, B, F0, c, poles = affine_case(7)
+    rng = np.random.default_rng(7)
+    est = OnlineEstimator(Target.from_poles(poles), "window-ls", window=40, offset=True,
+                          check="none", gate=None)
+    x, u, xs, us = rng.standard_normal(4), None, [], []
+    for _ in range(60):
+        xm = x + 1e-3 * rng.standard_normal(4)
+        step = est.update(xm, u)
+        u = F0 @ xm + rng.uniform(-1, 1, 1)
+        xs.append(xm)
+        us.append(u)
+        x = A @ x + B @ u + c
+    X0, U0 = np.array(xs).T[:, -41:], np.array(us).T[:, -41:-1]
+    p = place(Trajectory(X0, U0), Target.from_poles(poles), method="ls", offset=True)
+    assert np.allclose(step.F, p.F, rtol=1e-8, atol=1e-10)
+    assert np.allclose(step.c, p.c, rtol=1e-6, atol=1e-10)
+
+
+def test_spec_offset_key_reaches_the_estimator_and_the_summary():
+    import tomllib
+
+    from ddpp_opt.online import run_spec
+
+    text = SPEC.replace("options = { window = 100 }",
+                        "options = { window = 100 }\noffset = \"auto\"")
+    spec = parse_spec(tomllib.loads(text))
+    assert [r["offset"] for r in spec["runs"]] == [False, "auto"]
+    out = [r["summary"] for r in run_spec(spec)]
+    assert [s["offset"] for s in out] == [False, "auto"]
+    assert out[1]["diverged_k"] is None and out[1]["rho_true_max_settled"] < 1
+
+
+@pytest.mark.parametrize("variant", [v for v in VARIANTS if v != "algorithm1"])
+def test_offset_with_prefilter_is_exact(variant):
+    """The moving average (3.11) maps the constant to itself: centring after it is exact."""
+    A, B, F0, c, poles = affine_case(8)
+    est = OnlineEstimator(poles, variant, prefilter=3, offset=True)
+    step = affine_feed(est, A, B, c, F0, np.random.default_rng(8), 300)
+    assert metrics.pole_error(A, B, step.F, poles) < 1e-7 and np.abs(step.c - c).max() < 1e-8
+
+
+def test_offset_dropped_sample_is_predicted_with_the_constant():
+    A, B, F0, c, poles = affine_case(9)
+    rng = np.random.default_rng(9)
+    est = OnlineEstimator(poles, "window-tls", offset=True)
+    affine_feed(est, A, B, c, F0, rng, 250)
+    x_prev, u = est._x_prev.copy(), rng.uniform(-1, 1, 1)
+    step = est.update(np.full(4, np.nan), u)
+    assert step.reason == "nonfinite"
+    assert np.allclose(step.x, A @ x_prev + B @ u + c, atol=1e-8)
