@@ -948,6 +948,9 @@ class OnlineRun:
         Sample at which the true state left ``x_max`` or became non-finite.
     wall_s : float
         Wall time of the loop.
+    c : ndarray, shape (K, n) or None
+        The constant ``c(k)`` of the affine model per step (None unless the estimator has
+        ``offset=True`` or ``"auto"``).
     """
 
     x: np.ndarray
@@ -966,6 +969,7 @@ class OnlineRun:
     steps: int
     diverged_k: int | None = None
     wall_s: float = 0.0
+    c: np.ndarray | None = None
 
 
 def run_online(plant: Any, estimator: OnlineEstimator | None, v: Any, x0: Any, *,
@@ -1028,6 +1032,7 @@ def run_online(plant: Any, estimator: OnlineEstimator | None, v: Any, x0: Any, *
     us = np.zeros((m, K))
     Fs, As, Bs = np.zeros((K, m, n)), np.zeros((K, n, n)), np.zeros((K, n, m))
     accepted, cond = np.zeros(K, bool), np.full(K, np.nan)
+    cs = np.zeros((K, n)) if estimator is not None and estimator.offset is not False else None
     reasons: list[str] = []
     xs[:, 0] = x
     u_prev = None
@@ -1044,6 +1049,8 @@ def run_online(plant: Any, estimator: OnlineEstimator | None, v: Any, x0: Any, *
                 As[k], Bs[k] = st.A, st.B
                 accepted[k], cond[k] = st.accepted, st.cond
                 reasons.append(st.reason)
+                if cs is not None and st.c is not None:
+                    cs[k] = st.c
             else:
                 x_fb = meas if np.isfinite(meas).all() else (xm[:, k - 1] if k else x)
             Fs[k] = Fk
@@ -1064,7 +1071,7 @@ def run_online(plant: Any, estimator: OnlineEstimator | None, v: Any, x0: Any, *
     return OnlineRun(xs[:, : steps + 1], xm[:, : steps + 1], us[:, :steps], v[:, :steps],
                      Fs[:steps], As[:steps], Bs[:steps], accepted[:steps], reasons,
                      cond[:steps], held, first, getattr(plant, "h", None), steps, diverged,
-                     wall)
+                     wall, None if cs is None else cs[:steps])
 
 
 def _sorted_eigs(M: np.ndarray) -> np.ndarray:

@@ -544,6 +544,23 @@ def test_shipped_chapter4_spec_parses():
     assert np.allclose(np.sort_complex(ex["poles"]), np.sort_complex(POLES))
 
 
+CHAPTER4_BEFORE_OFFSET = {  # `ddpp online formulations/chapter-4-online.toml --json` at 1ebb1c0
+    # label: (updates, final_F_rel_error, rho_true_max_settled, state_rms_last)
+    "Algorithm 1, noise-free (Figs. 4.2-4.3)":
+        (1984, 7.639660995836005e-06, 0.9544638953478988, 0.13086362603786875),
+    "Algorithm 1, noisy (Figs. 4.4-4.5)":  # diverges (chaotic): the update count only
+        (1186, None, None, None),
+    "sliding-window TLS (recommended), noisy":
+        (1990, 0.036075720725045855, 0.9741870659907493, 0.12792922289606873),
+    "exponential forgetting TLS, noisy":
+        (1990, 0.035484997281254455, 0.9641443557243641, 0.1278253838854828),
+    "sliding-window TLS, noisy, 1% dropped samples":
+        (1948, 0.03676757238842492, 0.9741880973321903, 0.1278604038202478),
+    "sliding-window TLS, noisy, sensor burst at 10 s":
+        (1939, 0.03607572068654279, 0.9741870659907493, 0.12792923724422475),
+}
+
+
 def test_shipped_chapter4_spec_meets_the_acceptance_numbers():
     from pathlib import Path
 
@@ -560,6 +577,13 @@ def test_shipped_chapter4_spec_meets_the_acceptance_numbers():
         assert s["rho_true_max_settled"] < 1
         assert s["state_rms_last"] <= 2 * s["state_rms_ideal_last"]
         assert s["final_F_rel_error"] <= (1e-2 if s["noise_std"] == 0 else 0.1)
+    for label, (updates, f_err, rho, rms) in CHAPTER4_BEFORE_OFFSET.items():
+        s = out[label]  # the default offset=False: the numbers from before issue 11's offsets
+        assert s["offset"] is False and s["updates"] == updates
+        if f_err is not None:
+            assert s["final_F_rel_error"] == pytest.approx(f_err, rel=1e-9)
+            assert s["rho_true_max_settled"] == pytest.approx(rho, rel=1e-9)
+            assert s["state_rms_last"] == pytest.approx(rms, rel=1e-9)
 
 
 # ------------------------------------------------------------------ offsets (issue 11, item 1)
@@ -714,3 +738,19 @@ def test_offset_dropped_sample_is_predicted_with_the_constant():
     step = est.update(np.full(4, np.nan), u)
     assert step.reason == "nonfinite"
     assert np.allclose(step.x, A @ x_prev + B @ u + c, atol=1e-8)
+
+
+def test_run_online_records_the_constant_with_the_offset():
+    A, B, _, c, poles = affine_case(10)
+
+    class Affine:  # closed by the estimator's own gain from F(0) = 0
+        n, m, h = 4, 1, None
+
+        def step(self, x, u):
+            return A @ x + B @ u + c
+
+    v = np.random.default_rng(10).uniform(-1, 1, (1, 300))
+    run = run_online(Affine(), OnlineEstimator(poles, "window-tls", offset=True), v, np.ones(4))
+    assert run.c.shape == (300, 4) and np.abs(run.c[-1] - c).max() < 1e-8
+    assert metrics.pole_error(A, B, run.F[-1], poles) < 1e-7
+    assert run_online(Affine(), OnlineEstimator(poles, "window-tls"), v, np.ones(4)).c is None
