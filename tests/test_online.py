@@ -754,3 +754,40 @@ def test_run_online_records_the_constant_with_the_offset():
     assert run.c.shape == (300, 4) and np.abs(run.c[-1] - c).max() < 1e-8
     assert metrics.pole_error(A, B, run.F[-1], poles) < 1e-7
     assert run_online(Affine(), OnlineEstimator(poles, "window-tls"), v, np.ones(4)).c is None
+
+
+@pytest.mark.parametrize("variant", ["forgetting-ls", "forgetting-tls"])
+def test_forgetting_with_offset_equals_weighted_fit_with_an_intercept(variant):
+    """Weighted centring = the weighted LS (TLS) with the n free constants g = T c appended to
+    X explicitly (one column per row block i of (1.17); the TLS leaves them error-free)."""
+    A, B, rng = plant(seed=4)
+    target = Target.from_poles([0.3, 0.5, 0.6, 0.7])
+    lam = 0.9
+    est = OnlineEstimator(target, variant, forgetting=lam, check="none", gate=None, offset=True)
+    c = np.array([0.05, -0.02, 0.01, 0.03])
+    n, m = 4, 1
+    x, u, xs, us = rng.standard_normal(n), None, [], []
+    F = stable_gain(A, B, 4)
+    for _ in range(60):
+        xm = x + 1e-2 * rng.standard_normal(n)
+        est.update(xm, u)
+        u = F @ xm + rng.uniform(-1, 1, m)
+        xs.append(xm)
+        us.append(u)
+        x = A @ x + B @ u + c
+    xs, us = np.array(xs).T, np.array(us).T
+    K = us.shape[1] - 1
+    X, U = kron_system(xs[:, 1:K + 1], xs[:, :K], us[:, :K], target.Ad, target.Bd)
+    G = np.kron(np.eye(n), np.ones((K, 1)))  # rows (i, j): the constant g_i
+    w = np.tile(np.sqrt(lam ** np.arange(K - 1, -1, -1.0)), n)
+    Xw, Uw, Gw = X * w[:, None], U * w, G * w[:, None]
+    if variant == "forgetting-ls":
+        eta = np.linalg.lstsq(np.hstack([Xw, Gw]), Uw, rcond=None)[0][:20]
+    else:  # mixed LS-TLS: project the exact columns G out, then TLS
+        Qg = np.linalg.qr(Gw)[0]
+        M = np.column_stack([Xw, Uw])
+        M = M - Qg @ (Qg.T @ M)
+        v = np.linalg.svd(M)[2][-1]
+        eta = v[:20] / -v[20]
+    rtol = 1e-8 if variant == "forgetting-ls" else 1e-5  # (TLS: warm-started tracking)
+    assert np.allclose(est.F, eta[16:][None], rtol=rtol)
