@@ -508,6 +508,12 @@ def test_cli_online_json_and_figures(tmp_path, capsys):
      "experiment.noise_states[0]: unknown state"),
     (("title = \"mini\"", "title = \"mini\"\ncolour = 1"), "spec: unknown key(s) ['colour']"),
     (("noise_std = 0.4e-6", "noise_std = -1.0"), "run[1].noise_std: expected values >= 0"),
+    (("noise_std = 0.4e-6", "noise_std = 0.4e-6\noffset = \"yes\""),
+     'run[1].offset: expected true, false or "auto", got \'yes\''),
+    (("noise_std = 0.4e-6", "noise_std = 0.4e-6\noffset = 1"),
+     "run[1].offset: expected bool or str"),
+    (("options = { window = 100 }", "options = { window = 5 }\noffset = true"),
+     "run[1].options: window"),
 ])
 def test_bad_specs_name_the_key(tmp_path, capsys, edit, match):
     import tomllib
@@ -538,6 +544,23 @@ def test_shipped_chapter4_spec_parses():
     assert np.allclose(np.sort_complex(ex["poles"]), np.sort_complex(POLES))
 
 
+CHAPTER4_BEFORE_OFFSET = {  # `ddpp online formulations/chapter-4-online.toml --json` at 1ebb1c0
+    # label: (updates, final_F_rel_error, rho_true_max_settled, state_rms_last)
+    "Algorithm 1, noise-free (Figs. 4.2-4.3)":
+        (1984, 7.639660995836005e-06, 0.9544638953478988, 0.13086362603786875),
+    "Algorithm 1, noisy (Figs. 4.4-4.5)":  # diverges (chaotic): the update count only
+        (1186, None, None, None),
+    "sliding-window TLS (recommended), noisy":
+        (1990, 0.036075720725045855, 0.9741870659907493, 0.12792922289606873),
+    "exponential forgetting TLS, noisy":
+        (1990, 0.035484997281254455, 0.9641443557243641, 0.1278253838854828),
+    "sliding-window TLS, noisy, 1% dropped samples":
+        (1948, 0.03676757238842492, 0.9741880973321903, 0.1278604038202478),
+    "sliding-window TLS, noisy, sensor burst at 10 s":
+        (1939, 0.03607572068654279, 0.9741870659907493, 0.12792923724422475),
+}
+
+
 def test_shipped_chapter4_spec_meets_the_acceptance_numbers():
     from pathlib import Path
 
@@ -554,3 +577,217 @@ def test_shipped_chapter4_spec_meets_the_acceptance_numbers():
         assert s["rho_true_max_settled"] < 1
         assert s["state_rms_last"] <= 2 * s["state_rms_ideal_last"]
         assert s["final_F_rel_error"] <= (1e-2 if s["noise_std"] == 0 else 0.1)
+    for label, (updates, f_err, rho, rms) in CHAPTER4_BEFORE_OFFSET.items():
+        s = out[label]  # the default offset=False: the numbers from before issue 11's offsets
+        assert s["offset"] is False and s["updates"] == updates
+        if f_err is not None:
+            assert s["final_F_rel_error"] == pytest.approx(f_err, rel=1e-9)
+            assert s["rho_true_max_settled"] == pytest.approx(rho, rel=1e-9)
+            assert s["state_rms_last"] == pytest.approx(rms, rel=1e-9)
+
+
+# ------------------------------------------------------------------ offsets (issue 11, item 1)
+def affine_feed(est, A, B, c, F0, rng, steps):
+    """Noiseless affine plant ``x(k+1) = A x + B u + c`` under the fixed gain F0 with uniform
+    excitation; returns the last OnlineStep."""
+    n, m = B.shape
+    x, u = rng.standard_normal(n), None
+    for _ in range(steps):
+        step = est.update(x, u)
+        u = F0 @ x + rng.uniform(-1, 1, m)
+        x = A @ x + B @ u + c
+    return step
+
+
+def affine_case(seed, n=4, m=1):
+    from problems import random_closed_loop
+
+    A, B, F0, _ = random_closed_loop(n, m, seed)
+    rng = np.random.default_rng(100 + seed)
+    return A, B, F0, 1e-2 * rng.standard_normal(n), spread_poles(rng, n) * 0.8
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("seed,m", [(0, 1), (1, 1), (2, 2)])
+def test_offset_recovers_gain_and_constant_on_noiseless_affine_data(variant, seed, m):
+    """Every variant with offset=True: exact poles and c; without it the gain is wrong."""
+    A, B, F0, c, poles = affine_case(seed, m=m)
+    target = Target.from_poles(poles, m=m) if m > 1 else poles
+    est = OnlineEstimator(target, variant, m=m, offset=True)
+    step = affine_feed(est, A, B, c, F0, np.random.default_rng(seed), 300)
+    assert est.first_update_k == 4 + m + 1  # one transition more than without the offset
+    assert est.updates > 250 and step.offset == "fitted"
+    assert metrics.pole_error(A, B, step.F, poles) < 1e-7
+    assert np.abs(step.c - c).max() < 1e-8
+    Acl = A + B @ step.F
+    assert np.allclose(step.x_eq, Acl @ step.x_eq + c, atol=1e-8)  # the true equilibrium
+    assert np.allclose(step.u_eq, step.F @ step.x_eq)
+    plain = OnlineEstimator(target, variant, m=m, check="none")  # the same data, no offset
+    step0 = affine_feed(plain, A, B, c, F0, np.random.default_rng(seed), 300)
+    assert step0.c is None and step0.offset == "off"
+    assert metrics.pole_error(A, B, step0.F, poles) > 0.05  # measured 0.13-6.1
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_offset_on_offset_free_noiseless_data_is_still_exact(variant):
+    A, B, F0, _, poles = affine_case(3)
+    est = OnlineEstimator(poles, variant, offset=True)
+    step = affine_feed(est, A, B, np.zeros(4), F0, np.random.default_rng(3), 200)
+    assert metrics.pole_error(A, B, step.F, poles) < 1e-7
+    assert np.abs(step.c).max() < 1e-10
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_offset_auto_fits_the_constant_only_when_there_is_one(variant):
+    A, B, F0, c, poles = affine_case(4)
+    est = OnlineEstimator(poles, variant, offset="auto")
+    step = affine_feed(est, A, B, c, F0, np.random.default_rng(4), 400)
+    assert step.offset.startswith("auto") and step.offset.endswith(": fitted")
+    assert metrics.pole_error(A, B, step.F, poles) < 1e-7 and np.abs(step.c - c).max() < 1e-8
+    rng = np.random.default_rng(5)
+    est = OnlineEstimator(poles, variant, offset="auto")
+    n, x, u = 4, rng.standard_normal(4), None
+    for _ in range(400):  # offset-free, with process noise: the test must not fire
+        step = est.update(x, u)
+        u = F0 @ x + rng.uniform(-1, 1, 1)
+        x = A @ x + B @ u + 1e-3 * rng.standard_normal(n)
+    assert step.offset.endswith("not fitted") and not step.c.any()
+
+
+def test_offset_auto_uses_the_evidence_wald_test_on_the_window():
+    """The statistic in the step is evidence.offset_test's on the last `window` samples."""
+    from ddpp_opt.evidence import offset_test
+
+    A, B, F0, c, poles = affine_case(6)
+    rng = np.random.default_rng(6)
+    est = OnlineEstimator(poles, "window-ls", window=50, offset="auto")
+    x, u, xs, us = rng.standard_normal(4), None, [], []
+    for _ in range(101):
+        xm = x + 1e-3 * rng.standard_normal(4)
+        est.update(xm, u)
+        u = F0 @ xm + rng.uniform(-1, 1, 1)
+        xs.append(xm)
+        us.append(u)
+        x = A @ x + B @ u + 0.2 * c
+    X0, U0 = np.array(xs).T[:, -51:], np.array(us).T[:, -51:-1]
+    use, stat = offset_test(X0, U0)
+    assert f"Wald statistic {stat:.3g}" in est.update(x, u).offset
+    assert ("not fitted" not in est.update(x, u).offset) == use
+
+
+def test_offset_default_is_off_and_bad_values_are_rejected():
+    est = OnlineEstimator(POLES, "window-tls")
+    assert est.offset is False and est.c is None
+    for bad in ("yes", 1, None):
+        with pytest.raises(InvalidParameterError, match="offset: expected True, False or"):
+            OnlineEstimator(POLES, "window-tls", offset=bad)
+    with pytest.raises(InvalidParameterError, match="window"):
+        OnlineEstimator(POLES, "window-ls", window=5, offset=True)  # needs n + m + 1 = 6
+    assert OnlineEstimator(POLES, "algorithm1", offset=True).window == 6
+
+
+def test_offset_window_ls_equals_the_offline_centred_solve():
+    """window-ls with offset=True = place(..., offset=True) with LS on the same window."""
+    A, B, F0, c, poles = affine_case(7)
+    rng = np.random.default_rng(7)
+    est = OnlineEstimator(Target.from_poles(poles), "window-ls", window=40, offset=True,
+                          check="none", gate=None)
+    x, u, xs, us = rng.standard_normal(4), None, [], []
+    for _ in range(60):
+        xm = x + 1e-3 * rng.standard_normal(4)
+        step = est.update(xm, u)
+        u = F0 @ xm + rng.uniform(-1, 1, 1)
+        xs.append(xm)
+        us.append(u)
+        x = A @ x + B @ u + c
+    X0, U0 = np.array(xs).T[:, -41:], np.array(us).T[:, -41:-1]
+    p = place(Trajectory(X0, U0), Target.from_poles(poles), method="ls", offset=True)
+    assert np.allclose(step.F, p.F, rtol=1e-8, atol=1e-10)
+    assert np.allclose(step.c, p.c, rtol=1e-6, atol=1e-10)
+
+
+def test_spec_offset_key_reaches_the_estimator_and_the_summary():
+    import tomllib
+
+    from ddpp_opt.online import run_spec
+
+    text = SPEC.replace("options = { window = 100 }",
+                        "options = { window = 100 }\noffset = \"auto\"")
+    spec = parse_spec(tomllib.loads(text))
+    assert [r["offset"] for r in spec["runs"]] == [False, "auto"]
+    out = [r["summary"] for r in run_spec(spec)]
+    assert [s["offset"] for s in out] == [False, "auto"]
+    assert out[1]["diverged_k"] is None and out[1]["rho_true_max_settled"] < 1
+
+
+@pytest.mark.parametrize("variant", [v for v in VARIANTS if v != "algorithm1"])
+def test_offset_with_prefilter_is_exact(variant):
+    """The moving average (3.11) maps the constant to itself: centring after it is exact."""
+    A, B, F0, c, poles = affine_case(8)
+    est = OnlineEstimator(poles, variant, prefilter=3, offset=True)
+    step = affine_feed(est, A, B, c, F0, np.random.default_rng(8), 300)
+    assert metrics.pole_error(A, B, step.F, poles) < 1e-7 and np.abs(step.c - c).max() < 1e-8
+
+
+def test_offset_dropped_sample_is_predicted_with_the_constant():
+    A, B, F0, c, poles = affine_case(9)
+    rng = np.random.default_rng(9)
+    est = OnlineEstimator(poles, "window-tls", offset=True)
+    affine_feed(est, A, B, c, F0, rng, 250)
+    x_prev, u = est._x_prev.copy(), rng.uniform(-1, 1, 1)
+    step = est.update(np.full(4, np.nan), u)
+    assert step.reason == "nonfinite"
+    assert np.allclose(step.x, A @ x_prev + B @ u + c, atol=1e-8)
+
+
+def test_run_online_records_the_constant_with_the_offset():
+    A, B, _, c, poles = affine_case(10)
+
+    class Affine:  # closed by the estimator's own gain from F(0) = 0
+        n, m, h = 4, 1, None
+
+        def step(self, x, u):
+            return A @ x + B @ u + c
+
+    v = np.random.default_rng(10).uniform(-1, 1, (1, 300))
+    run = run_online(Affine(), OnlineEstimator(poles, "window-tls", offset=True), v, np.ones(4))
+    assert run.c.shape == (300, 4) and np.abs(run.c[-1] - c).max() < 1e-8
+    assert metrics.pole_error(A, B, run.F[-1], poles) < 1e-7
+    assert run_online(Affine(), OnlineEstimator(poles, "window-tls"), v, np.ones(4)).c is None
+
+
+@pytest.mark.parametrize("variant", ["forgetting-ls", "forgetting-tls"])
+def test_forgetting_with_offset_equals_weighted_fit_with_an_intercept(variant):
+    """Weighted centring = the weighted LS (TLS) with the n free constants g = T c appended to
+    X explicitly (one column per row block i of (1.17); the TLS leaves them error-free)."""
+    A, B, rng = plant(seed=4)
+    target = Target.from_poles([0.3, 0.5, 0.6, 0.7])
+    lam = 0.9
+    est = OnlineEstimator(target, variant, forgetting=lam, check="none", gate=None, offset=True)
+    c = np.array([0.05, -0.02, 0.01, 0.03])
+    n, m = 4, 1
+    x, u, xs, us = rng.standard_normal(n), None, [], []
+    F = stable_gain(A, B, 4)
+    for _ in range(60):
+        xm = x + 1e-2 * rng.standard_normal(n)
+        est.update(xm, u)
+        u = F @ xm + rng.uniform(-1, 1, m)
+        xs.append(xm)
+        us.append(u)
+        x = A @ x + B @ u + c
+    xs, us = np.array(xs).T, np.array(us).T
+    K = us.shape[1] - 1
+    X, U = kron_system(xs[:, 1:K + 1], xs[:, :K], us[:, :K], target.Ad, target.Bd)
+    G = np.kron(np.eye(n), np.ones((K, 1)))  # rows (i, j): the constant g_i
+    w = np.tile(np.sqrt(lam ** np.arange(K - 1, -1, -1.0)), n)
+    Xw, Uw, Gw = X * w[:, None], U * w, G * w[:, None]
+    if variant == "forgetting-ls":
+        eta = np.linalg.lstsq(np.hstack([Xw, Gw]), Uw, rcond=None)[0][:20]
+    else:  # mixed LS-TLS: project the exact columns G out, then TLS
+        Qg = np.linalg.qr(Gw)[0]
+        M = np.column_stack([Xw, Uw])
+        M = M - Qg @ (Qg.T @ M)
+        v = np.linalg.svd(M)[2][-1]
+        eta = v[:20] / -v[20]
+    rtol = 1e-8 if variant == "forgetting-ls" else 1e-5  # (TLS: warm-started tracking)
+    assert np.allclose(est.F, eta[16:][None], rtol=rtol)
