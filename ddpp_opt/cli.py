@@ -115,7 +115,7 @@ def _cmd_place(args: argparse.Namespace) -> dict[str, Any]:
     if args.states or args.inputs:
         kwargs = {"states": _split(args.states), "inputs": _split(args.inputs)}
     traj = load(args.data, **kwargs)
-    offset = {"auto": "auto", "true": True, "false": False}[args.offset]
+    offset: bool | str = {"auto": "auto", "true": True, "false": False}[args.offset]
     result = place(traj, parse_poles(args.poles), method=args.method, prefilter=args.prefilter,
                    start=args.start, length=args.length, backend=args.backend, offset=offset,
                    normalize=not args.no_normalize, realization=args.realization,
@@ -141,9 +141,10 @@ def _cmd_place(args: argparse.Namespace) -> dict[str, Any]:
             v = result.verdict
             lines.append(f"verdict: {'SUSPECT' if v.suspect else 'ok'}: {v.reason}")
         if result.offset:
-            lines += [f"offset: c = {np.array2string(result.c, precision=4)}, equilibrium "
-                      f"x* = {np.array2string(result.x_eq, precision=4)}, "
-                      f"u* = {np.array2string(result.u_eq, precision=4)}"]
+            c, x_eq, u_eq = (np.asarray(a, float) for a in (result.c, result.x_eq, result.u_eq))
+            lines += [f"offset: c = {np.array2string(c, precision=4)}, equilibrium "
+                      f"x* = {np.array2string(x_eq, precision=4)}, "
+                      f"u* = {np.array2string(u_eq, precision=4)}"]
         print("\n".join(lines))
     return out
 
