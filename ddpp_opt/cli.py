@@ -115,7 +115,7 @@ def _cmd_place(args: argparse.Namespace) -> dict[str, Any]:
     if args.states or args.inputs:
         kwargs = {"states": _split(args.states), "inputs": _split(args.inputs)}
     traj = load(args.data, **kwargs)
-    offset: bool | str = {"auto": "auto", "true": True, "false": False}[args.offset]
+    offset: bool | str = "auto" if args.offset == "auto" else args.offset == "true"
     result = place(traj, parse_poles(args.poles), method=args.method, prefilter=args.prefilter,
                    start=args.start, length=args.length, backend=args.backend, offset=offset,
                    normalize=not args.no_normalize, realization=args.realization,
