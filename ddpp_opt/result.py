@@ -90,7 +90,7 @@ class Placement:
         ``eig(A + B F)`` of the identified model (NaN when not ok). By (1.19) this equals
         the target's poles whenever T is nonsingular; it says nothing about the true plant.
     target : Target
-        The reference model used.
+        The reference model used (see ``scaling`` for its coordinates).
     status : Status
     message : str
         Human-readable explanation of the status.
@@ -127,8 +127,10 @@ class Placement:
         (zeros without offset; NaN when ``I - A - B F`` is singular).
     scaling : Scaling or None
         The internal units (:class:`~ddpp_opt.scaling.Scaling`) the problem was solved in;
-        None without normalization. ``T``, ``eta``, ``residual``, ``cond_T``, ``cond_V`` refer
-        to the internal units; F, A, B, c, x_eq, u_eq and ``target`` to the user's.
+        None without normalization. ``T``, ``eta``, ``target`` (for poles given as a list: the
+        realization chosen), ``residual``, ``cond_T`` and ``cond_V`` refer to the internal
+        units (``T`` acts on the internal states ``x~ = x / x_scale``); F, A, B, c, x_eq, u_eq
+        and ``poles`` to the user's. An explicit Target is used as given.
     realization : str
         How the reference model was built (``"canonical"``, ``"given"``, ``"refined: ..."``;
         see :mod:`ddpp_opt.realization`).
