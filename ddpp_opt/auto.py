@@ -36,6 +36,10 @@ from .scaling import Scaling
 __all__ = ["place_auto"]
 
 FLOOR = 0.05
+MARGIN = 2.0
+"""eiv is replaced by two-step when its gain misses the poles on the consistent model by more than
+two-step's plus this many 1-sigma bands (0 made auto worse than 2x eiv-with-the-true-noise in
+7-13 cells of the batteries, 1 and 2 gave the same results)."""
 
 
 def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -> Any:
@@ -91,7 +95,7 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
             # eiv unless it is clearly worse
             e1, b1 = evidence.closed_loop(ref, sc.gain_internal(p.F), p.target.poles)[:2]
             e2, b2 = evidence.closed_loop(ref, sc.gain_internal(alt.F), p.target.poles)[:2]
-            if e1 - e2 > 2 * max(b1, b2):
+            if e1 - e2 > MARGIN * max(b1, b2):
                 decision += (f"; on the {ref.method.upper()} model eiv's gain misses by "
                              f"{e1:.3g}, two-step's by {e2:.3g} (+-{max(b1, b2):.2g}): "
                              "two-step instead")
