@@ -88,6 +88,18 @@ def eig_error(A_true: Any, A_est: Any, pairing: str = "sorted") -> float:
     return eig_distance(np.linalg.eigvals(A), np.linalg.eigvals(E), pairing)
 
 
+def char_poly_error(M: Any, poles: Any) -> float:
+    """Relative error of the characteristic polynomial of M against the one of ``poles``.
+
+    ``max |coef(det(sI - M)) - coef(prod (s - p_i))| / max(1, max |coef|)``: symmetric functions
+    of the eigenvalues, well conditioned even for repeated poles, where the eigenvalues
+    themselves split by ``eps^(1/k)`` (the self-check of :func:`ddpp_opt.place`).
+    """
+    want = np.real(np.poly(np.asarray(poles, dtype=complex)))
+    got = np.real(np.poly(np.asarray(M, dtype=float)))
+    return float(np.max(np.abs(got - want)) / max(1.0, float(np.max(np.abs(want)))))
+
+
 def spectral_radius(M: Any) -> float:
     """``rho(M) = max_j |lambda_j(M)|``, (2.21)."""
     return float(np.max(np.abs(np.linalg.eigvals(as_matrix("M", M)))))

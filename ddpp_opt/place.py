@@ -13,6 +13,7 @@ from . import evidence
 from .data import Trajectory
 from .errors import IllPosedError, InvalidParameterError, NonFiniteError
 from .identity import IdentityProblem, recover
+from .metrics import char_poly_error
 from .realization import REALIZATIONS, refined_target
 from .regression import Formulation, Solution, resolve
 from .result import Placement, Status, Timings
@@ -190,13 +191,6 @@ def place(
     return result
 
 
-def _char_error(M: np.ndarray, poles: np.ndarray) -> float:
-    """Relative error of the characteristic polynomial of M against the poles' one (symmetric
-    functions of the eigenvalues: well conditioned even for repeated poles)."""
-    want = np.real(np.poly(poles))
-    return float(np.max(np.abs(np.real(np.poly(M)) - want)) / max(1.0, np.max(np.abs(want))))
-
-
 def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: Solution,
               t_cond_max: float, window: tuple[int, int], setup: float, t0: float,
               poles: np.ndarray, scaling: Scaling | None, realization: str,
@@ -232,7 +226,7 @@ def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: So
     cond_V, verdict = np.nan, None
     if status.ok:
         Acl = A + B @ F
-        err = _char_error(Acl, poles)
+        err = char_poly_error(Acl, poles)
         if not err <= SELF_CHECK_TOL:
             status = Status.SUSPECT
             message = (f"the gain does not place the poles even on its own identified model "

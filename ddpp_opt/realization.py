@@ -24,18 +24,12 @@ import warnings
 import numpy as np
 
 from .errors import DDPPError
+from .metrics import char_poly_error
 from .target import Target
 
 __all__ = ["REALIZATIONS", "refined_target"]
 
 REALIZATIONS = ("refined", "canonical")
-
-
-def _char_error(Ad: np.ndarray, poles: np.ndarray) -> float:
-    """Relative error of the characteristic polynomial of Ad against the poles' one."""
-    want = np.real(np.poly(poles))
-    got = np.real(np.poly(Ad))
-    return float(np.max(np.abs(got - want)) / max(1.0, float(np.max(np.abs(want)))))
 
 
 def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
@@ -69,7 +63,7 @@ def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
             warnings.simplefilter("ignore")
             K = place_poles(A0, B0, poles, maxiter=50).gain_matrix
         Ad = A0 - B0 @ K  # F0 = -K
-        if _char_error(Ad, poles) <= 1e-9 * scale ** n:
+        if char_poly_error(Ad, poles) <= 1e-9 * scale ** n:
             return (Target.with_poles(Ad, B0, poles),
                     "refined: A0 + B0 F0 of the least-squares model (place_poles)")
     except (ValueError, np.linalg.LinAlgError, DDPPError):

@@ -14,16 +14,11 @@ import ddpp_opt
 from ddpp_opt import Status, Target, Trajectory, evidence, place
 from ddpp_opt import battery as bt
 from ddpp_opt.errors import IllPosedError
-from ddpp_opt.metrics import eig_distance
+from ddpp_opt.metrics import char_poly_error, eig_distance
 
 
 def true_error(case, F):
     return bt.evaluate_gain(case.A, case.B, F, case.poles)[0]
-
-
-def char_error(M, poles):
-    want = np.real(np.poly(poles))
-    return np.max(np.abs(np.real(np.poly(M)) - want)) / max(1.0, np.max(np.abs(want)))
 
 
 def affine_case(seed=0, c_scale=1e-2):
@@ -249,7 +244,7 @@ def test_two_step_with_repeated_poles_uses_the_exact_poles():
     for n, m, pole in ((10, 3, 0.3), (4, 2, 0.5)):
         A, B, _, traj = random_closed_loop(n, m, seed=2, K=20 * (n + m))
         p = place(traj, [pole] * n, method="two-step", verify=False)
-        assert char_error(A + B @ p.F, [pole] * n) <= 1e-8, (n, m)
+        assert char_poly_error(A + B @ p.F, [pole] * n) <= 1e-8, (n, m)
 
 
 def test_large_poles_are_not_uncontrollable():

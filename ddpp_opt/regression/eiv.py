@@ -63,6 +63,7 @@ import numpy as np
 from ..backends.numpy_ import model_identity, two_step_model
 from ..errors import DimensionError, InvalidParameterError
 from ..identity import IdentityProblem, recover
+from ..metrics import char_poly_error
 from ..result import Status
 from ..validate import as_float, as_int, as_vector, check_choice
 from .base import Formulation, Solution
@@ -79,8 +80,7 @@ def _identity_is_exact(eta: np.ndarray, A: np.ndarray, B: np.ndarray,
     except np.linalg.LinAlgError:
         return False
     scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]))))
-    want = np.real(np.poly(problem.target.poles))
-    char = np.max(np.abs(np.real(np.poly(A + B @ F)) - want)) / max(1.0, np.max(np.abs(want)))
+    char = char_poly_error(A + B @ F, problem.target.poles)
     return bool(np.linalg.norm(np.hstack([Ar - A, Br - B])) <= 1e-8 * scale and char <= 1e-9)
 
 
