@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["Case", "GridCase", "run", "grid", "grid_markdown", "grid_plot", "grid_slopes",
-           "acceptance", "markdown", "random_data", "blas_threads"]
+           "acceptance", "markdown", "random_data", "blas_threads", "closed_loop_data",
+           "front_door", "front_door_markdown", "eiv_sweep", "eiv_markdown"]
 
 
 WARMUP = 0.3
@@ -482,4 +483,156 @@ def overhead_markdown(rows: list[dict[str, Any]]) -> str:
         lines.append(f"| {r['method']} | {r['backend']} | {r['first_setup_ms']:.3g} | "
                      f"{r['first_solve_ms']:.3g} | {r['resolve_setup_ms']:.3g} | "
                      f"{r['resolve_solve_ms']:.3g} | {path} |")
+    return "\n".join(lines) + "\n"
+
+
+def closed_loop_data(n: int, m: int, N: int, seed: int = 0, noise: float = 1e-3) -> Any:
+    """A random plant (spectral radius in [0.5, 1.3]) under a stabilizing gain, excitation
+    ``v ~ U(-1, 1)``, measurement noise of standard deviation ``noise`` on the states (as
+    ``tests/problems.py:random_closed_loop``). Returns a :class:`~ddpp_opt.data.Trajectory`."""
+    from scipy.signal import place_poles
+
+    from .data import Trajectory
+
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    A *= rng.uniform(0.5, 1.3) / max(abs(np.linalg.eigvals(A)))
+    B = rng.standard_normal((n, m))
+    F0 = -place_poles(A, B, 0.7 * np.linspace(-0.8, 0.8, n)).gain_matrix
+    x = np.zeros((n, N + 1))
+    x[:, 0] = rng.standard_normal(n)
+    v = rng.uniform(-1, 1, (m, N))
+    u = np.zeros((m, N))
+    for k in range(N):
+        u[:, k] = F0 @ x[:, k] + v[:, k]
+        x[:, k + 1] = A @ x[:, k] + B @ u[:, k]
+    return Trajectory(x + noise * rng.standard_normal(x.shape), u, v)
+
+
+def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
+               dense: bool = True) -> list[dict[str, Any]]:
+    """``place(method="ls", backend="structured")`` against its kernel and the dense lstsq.
+
+    On :func:`random_data` (noiseless, open loop), two targets: the poles (the library's
+    refined realization, :mod:`ddpp_opt.realization`) and a given :class:`~ddpp_opt.target.Target`
+    (``Target.from_poles``). Per row, medians over ``repeats`` calls after one untimed call:
+    ``total`` the wall time of ``place()`` (every diagnostic, the offset test, normalization,
+    realization and the independent verdict), ``setup`` / ``solve`` its
+    :class:`~ddpp_opt.result.Timings`, ``kernel`` the LS solve alone on a ready problem with the
+    same target (the thread settings in force, i.e. outside :mod:`ddpp_opt.threads`),
+    ``dense`` numpy's ``lstsq`` on the explicit Kronecker system of the same (normalized)
+    problem and ``dF`` the relative difference of its gain to ``place()``'s.
+    """
+    from .data import Trajectory
+    from .identity import IdentityProblem, kron_system, recover
+    from .place import place
+    from .regression import LS
+    from .target import Target
+
+    x, u = random_data(n, m, N)
+    traj = Trajectory(x, u)
+    poles = np.linspace(-0.8, 0.8, n)
+    rows = []
+    for kind, target in (("poles", poles), ("Target", Target.from_poles(poles, m))):
+        call = functools.partial(place, traj, target, method="ls", backend="structured")
+        call()
+        runs, walls = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            runs.append(call())
+            walls.append(time.perf_counter() - t0)
+        p = runs[-1]
+        X0, U0 = p.scaling.data(x, u) if p.scaling is not None else (x, u)
+        Y1, Y0 = X0[:, 1:], X0[:, :-1]
+
+        def kernel(Y1: np.ndarray = Y1, Y0: np.ndarray = Y0, U0: np.ndarray = U0,
+                   tgt: Any = p.target) -> Any:
+            return LS().solve(IdentityProblem(Y1, Y0, U0, tgt), "structured")
+
+        kernel()
+        ker = float(np.median([_seconds(kernel) for _ in range(repeats)]))
+        row = {"target": kind, "n": n, "m": m, "N": N, "status": p.status.value,
+               "total_ms": 1e3 * float(np.median(walls)),
+               "setup_ms": 1e3 * float(np.median([r.timings.setup for r in runs])),
+               "solve_ms": 1e3 * float(np.median([r.timings.solve for r in runs])),
+               "kernel_ms": 1e3 * ker, "dense_ms": float("nan"), "dF": float("nan")}
+        if dense:
+            X, U = kron_system(Y1, Y0, U0, p.target.Ad, p.target.Bd)
+            t0 = time.perf_counter()
+            eta = np.linalg.lstsq(X, U, rcond=None)[0]
+            row["dense_ms"] = 1e3 * (time.perf_counter() - t0)
+            del X
+            F = recover(eta, p.target)[1]
+            F = p.scaling.gain(F) if p.scaling is not None else F
+            row["dF"] = float(np.linalg.norm(F - p.F) / np.linalg.norm(p.F))
+        rows.append(row)
+    return rows
+
+
+def front_door_markdown(rows: list[dict[str, Any]]) -> str:
+    """:func:`front_door` as a Markdown table."""
+    lines = ["| target | n | m | N | place() total ms | setup ms | solve ms | total / solve | "
+             "kernel ms | dense lstsq ms | dense / total | dF | status |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(
+            f"| {r['target']} | {r['n']} | {r['m']} | {r['N']} | {r['total_ms']:.3g} | "
+            f"{r['setup_ms']:.3g} | {r['solve_ms']:.3g} | {r['total_ms'] / r['solve_ms']:.2f} | "
+            f"{r['kernel_ms']:.3g} | {r['dense_ms']:.4g} | {r['dense_ms'] / r['total_ms']:.1f}x | "
+            f"{r['dF']:.1e} | {r['status']} |")
+    return "\n".join(lines) + "\n"
+
+
+def eiv_sweep(sizes: Sequence[int] = (400, 2000, 10_000), repeats: int = 3,
+              casadi_max: int = 2000) -> list[dict[str, Any]]:
+    """``place(method="eiv")`` against the window length N for both backends (n = 4, m = 1,
+    closed loop, 1e-3 noise on every state: :func:`closed_loop_data`), in this process.
+
+    Per (backend, N): ``first`` the first call at this N (for ``casadi`` the symbolic build
+    for this N; the lazy imports are done before, on a tiny problem), ``next`` the median of
+    ``repeats`` calls on new data of the same N (wall time of ``place()``, and the
+    formulation's own time ``Timings.setup + solve``), ``dF`` the structured gain against
+    IPOPT's on the same data. ``casadi`` only up to ``casadi_max`` samples.
+    ``benchmarks/bench_eiv.py`` measures the same in a fresh process per cell.
+    """
+    from .place import place
+
+    poles = np.linspace(0.2, 0.6, 4)
+    opts: dict[str, Any] = {"method": "eiv", "noise_std": [1e-3] * 4}
+    for backend in ("structured", "casadi"):
+        place(closed_loop_data(4, 1, 40, seed=99), poles, backend=backend, **opts)
+    rows = []
+    for N in sizes:
+        data = [closed_loop_data(4, 1, N, seed=s) for s in range(repeats + 1)]
+        F: dict[str, np.ndarray] = {}
+        for backend in ("structured", "casadi"):
+            if backend == "casadi" and N > casadi_max:
+                continue
+            walls, solver, status = [], [], []
+            for traj in data:
+                t0 = time.perf_counter()
+                p = place(traj, poles, backend=backend, **opts)
+                walls.append(time.perf_counter() - t0)
+                solver.append(p.timings.setup + p.timings.solve)
+                status.append(p.status.value)
+                F.setdefault(backend, p.F)
+            dF = (float(np.linalg.norm(F["structured"] - F["casadi"])
+                        / np.linalg.norm(F["casadi"])) if len(F) == 2 else float("nan"))
+            rows.append({"backend": backend, "N": N, "first_ms": 1e3 * walls[0],
+                         "first_solver_ms": 1e3 * solver[0],
+                         "next_ms": 1e3 * float(np.median(walls[1:])),
+                         "next_solver_ms": 1e3 * float(np.median(solver[1:])),
+                         "status": status[0], "dF": dF})
+    return rows
+
+
+def eiv_markdown(rows: list[dict[str, Any]]) -> str:
+    """:func:`eiv_sweep` as a Markdown table."""
+    lines = ["| backend | N | first: place ms | first: solver ms | next: place ms | "
+             "next: solver ms | status | dF |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        dF = f"{r['dF']:.1e}" if np.isfinite(r["dF"]) else ""
+        lines.append(f"| {r['backend']} | {r['N']} | {r['first_ms']:.3g} | "
+                     f"{r['first_solver_ms']:.3g} | {r['next_ms']:.3g} | "
+                     f"{r['next_solver_ms']:.3g} | {r['status']} | {dF} |")
     return "\n".join(lines) + "\n"

@@ -22,8 +22,10 @@ best-conditioned T (:func:`best_member`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
+from typing import Any, TypeVar
 
 import numpy as np
 import scipy.optimize
@@ -54,6 +56,19 @@ NORMAL_RCOND_MIN = 1e-5
 """``structure="normal"`` falls back to the compressed QR when the Cholesky factor's reciprocal
 condition estimate (LAPACK ``dtrcon``) is below this."""
 COMPRESS_CHUNK = 4096
+_V = TypeVar("_V")
+
+
+def _target_key(target: Target) -> tuple[bytes, bytes, tuple[int, int]]:
+    """Cache key of a target: its (read-only) arrays' bytes, so that equal targets built anew
+    (every :func:`ddpp_opt.place` call builds its own) hit the caches below."""
+    Ad, Bd = (np.ascontiguousarray(a, dtype=float) for a in (target.Ad, target.Bd))
+    return Ad.tobytes(), Bd.tobytes(), Bd.shape
+
+
+def _from_key(key: tuple[bytes, bytes, tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
+    n, m = key[2]
+    return (np.frombuffer(key[0]).reshape(n, n), np.frombuffer(key[1]).reshape(n, m))
 
 
 def kron_system(
@@ -85,17 +100,25 @@ def kron_system(
     return X, U
 
 
-@lru_cache(maxsize=64)
 def coupling_bases(target: Target) -> tuple[np.ndarray, np.ndarray]:
     """Orthonormal bases ``(L, S)`` of the long- and short-chain input subspaces of the target.
 
     With generic controllability indices (``q + 1`` for r inputs, ``q`` for ``m - r``), S is
     ``{w : A_d^q B_d w in span(B_d, ..., A_d^(q-1) B_d)}`` (dimension ``m - r``) and L its
     orthogonal complement. Both are empty (``m x 0``) when all indices are equal or the indices
-    are not of that generic two-level kind.
+    are not of that generic two-level kind. Cached on the target's array bytes (read-only
+    arrays: do not modify them in place).
     """
     n, m = target.n, target.m
-    Ad, Bd = target.Ad, target.Bd
+    if divmod(n, m)[1] == 0:
+        return np.zeros((m, 0)), np.zeros((m, 0))
+    return _coupling_bases(_target_key(target))
+
+
+@lru_cache(maxsize=64)
+def _coupling_bases(key: tuple[bytes, bytes, tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
+    Ad, Bd = _from_key(key)
+    n, m = Bd.shape
     q, r = divmod(n, m)
     empty = np.zeros((m, 0))
     if r == 0:
@@ -109,7 +132,10 @@ def coupling_bases(target: Target) -> tuple[np.ndarray, np.ndarray]:
     short = sv <= 1e-9 * max(1.0, float(np.linalg.norm(Ad, 2))) ** q
     if short.sum() != m - r:
         return empty, empty
-    return Vt[~short].T, Vt[short].T
+    L, S = Vt[~short].T, Vt[short].T
+    for a in (L, S):
+        a.setflags(write=False)  # shared by every caller of the cache
+    return L, S
 
 
 def coupling_columns(U0: np.ndarray, target: Target) -> np.ndarray:
@@ -148,18 +174,23 @@ def recover(eta: np.ndarray, target: Target) -> tuple[np.ndarray, np.ndarray, np
     return T, F, AB[:, :n], AB[:, n:], W
 
 
-@lru_cache(maxsize=64)
 def family_dim(target: Target) -> int:
     """Dimension of the exact-solution family of the identity for plants equivalent to
     ``target`` (with the input coupling of :func:`coupling_columns`).
 
     The nullity of ``(S, G, Z) -> (S B_d - B_d L Z S_c^T, S A_d - A_d S + B_d G)``: zero for
     m = 1 and for equal controllability indices, ``r (m - r)`` for the generic indices when
-    ``n = q m + r``.
+    ``n = q m + r``. An SVD of size ``n (n + m)``; cached on the target's array bytes, so equal
+    targets built anew hit the cache.
     """
-    n, m = target.n, target.m
-    Ad, Bd = target.Ad, target.Bd
-    L, Sc = coupling_bases(target)
+    return _family_dim(_target_key(target))
+
+
+@lru_cache(maxsize=64)
+def _family_dim(key: tuple[bytes, bytes, tuple[int, int]]) -> int:
+    Ad, Bd = _from_key(key)
+    n, m = Bd.shape
+    L, Sc = _coupling_bases(key) if n % m else (np.zeros((m, 0)), np.zeros((m, 0)))
     eye = np.eye(n)
     # vec (row-major) of S Bd, S Ad - Ad S, Bd G, Bd L Z Sc^T as linear maps of the unknowns
     Zmap = -np.kron(Bd @ L, Sc)
@@ -360,6 +391,19 @@ class IdentityProblem:
     V0: np.ndarray | None = None
     structure: str = "auto"
     offset: bool = False
+    memo: dict[str, Any] = field(default_factory=dict, repr=False)
+    """Results shared with the copies made by ``dataclasses.replace`` (which passes this dict
+    on): the R factor per resolved structure and the rank, each stored with the arrays (and
+    target) it was computed from and reused only when those are the same objects."""
+
+    def _shared(self, name: str, deps: tuple[Any, ...], compute: Callable[[], _V]) -> _V:
+        hit = self.memo.get(name)
+        if hit is not None and len(hit[0]) == len(deps) and all(
+                a is b for a, b in zip(hit[0], deps)):
+            return hit[1]  # type: ignore[no-any-return]
+        value = compute()
+        self.memo[name] = (deps, value)
+        return value
 
     @classmethod
     def from_window(cls, X0: np.ndarray, U0: np.ndarray, target: Target,
@@ -402,6 +446,7 @@ class IdentityProblem:
         if offset:
             Y1, Y0, Uf = (a - a.mean(axis=1, keepdims=True) for a in (Y1, Y0, Uf))
         rank = data_rank(Y0, Uf)
+        memo: dict[str, Any] = {"rank": ((Y0, Uf), rank)}
         if rank < n + m:
             centred = " (centred for the offset)" if offset else ""
             raise RankDeficientError(
@@ -411,7 +456,7 @@ class IdentityProblem:
         if V0 is not None and V0.shape != U0.shape:
             raise DimensionError(f"V0: expected shape {U0.shape} like U0, got {V0.shape}")
         check_choice("structure", structure, STRUCTURES)
-        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0), V0, structure, bool(offset))
+        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0), V0, structure, bool(offset), memo)
 
     @property
     def n(self) -> int:
@@ -454,6 +499,12 @@ class IdentityProblem:
         if mode == "auto":
             big = self.n * self.N * (self.p + 1) > AUTO_COMPRESS_ENTRIES
             mode = "compressed" if big and self.N > 2 * (2 * self.n + self.m) else "dense"
+        # copies made by replace() (another structure resolving to the same mode, e.g. the LS
+        # solve's "compressed" copy of an "auto" problem) share the factor: no second QR
+        return self._shared(f"R/{mode}", (self.Y1, self.Y0, self.U0, self.target),
+                            lambda: self._r(mode))
+
+    def _r(self, mode: str) -> np.ndarray:
         if mode == "normal":
             from scipy.linalg import lapack
 
@@ -489,7 +540,39 @@ class IdentityProblem:
 
     @cached_property
     def cond_X(self) -> float:
-        """``sigma_1 / sigma_{p-d}`` of X: its conditioning off the solution family."""
+        """Condition number of X off the solution family, an O(p^2) estimate.
+
+        Without a solution family (d = 0) the LAPACK ``dtrcon`` estimate of the 1-norm
+        condition number of ``R[:p, :p]`` (X and R share their 2-norm condition number;
+        ``cond_1`` and ``cond_2`` of a p x p matrix differ by at most a factor p, the estimate
+        of ``||R^-1||_1`` is a lower bound, usually within a factor 3); with d > 0 the exact
+        :attr:`cond_X_exact`. Use :attr:`cond_X_exact` for the exact value (a full SVD of R).
+        """
+        if self.family_dim > 0:
+            return self.cond_X_exact
+        rcond = self.r11_rcond[1]
+        return float(1.0 / rcond) if rcond > 0 else np.inf
+
+    @property
+    def r11_rcond(self) -> tuple[np.ndarray, float]:
+        """``(R[:p, :p]`` in Fortran order, its LAPACK ``dtrcon`` reciprocal 1-norm condition
+        estimate ``)``: computed once per R factor (shared with the copies of this problem)
+        for :attr:`cond_X` and :func:`solve_triangular_ls`."""
+        from scipy.linalg import lapack
+
+        R = self.R
+
+        def compute() -> tuple[np.ndarray, float]:
+            R11 = np.asfortranarray(R[: self.p, : self.p])
+            rcond, info = lapack.dtrcon(R11, norm="1", uplo="U", diag="N")
+            return R11, float(rcond) if info == 0 else 0.0
+
+        return self._shared("rcond", (R,), compute)
+
+    @cached_property
+    def cond_X_exact(self) -> float:
+        """``sigma_1 / sigma_{p-d}`` of X: its conditioning off the solution family (from
+        :attr:`singular_values`)."""
         s = self.singular_values
         small = s[self.p - self.family_dim - 1]
         return float(s[0] / small) if small > 0 else np.inf
@@ -501,8 +584,9 @@ class IdentityProblem:
 
     @cached_property
     def rank(self) -> int:
-        """``rank [X0 P2; U0]`` of the (filtered) window, (4.1)."""
-        return data_rank(self.Y0, self.U0)
+        """``rank [X0 P2; U0]`` of the (filtered) window, (4.1) (from :meth:`from_window`'s
+        rank test when it built this problem or the one it was copied from)."""
+        return self._shared("rank", (self.Y0, self.U0), lambda: data_rank(self.Y0, self.U0))
 
     def residual(self, eta: np.ndarray) -> float:
         """``||X eta - U||_2`` (computed from R)."""
@@ -510,14 +594,19 @@ class IdentityProblem:
         return float(np.hypot(np.linalg.norm(R[:p, :p] @ eta - R[:p, p]), R[p, p]))
 
 
-def solve_triangular_ls(R: np.ndarray, p: int, rcond_min: float = 1e-13) -> np.ndarray | None:
+def solve_triangular_ls(R: np.ndarray, p: int, rcond_min: float = 1e-13,
+                        r11_rcond: tuple[np.ndarray, float] | None = None) -> np.ndarray | None:
     """LS solution ``R[:p, :p]^-1 R[:p, p]`` from the R factor, or None when ``R[:p, :p]`` is
     too ill-conditioned (LAPACK ``dtrcon`` estimate below ``rcond_min``) for a triangular solve.
-    O(p^2); the structured backends use it instead of an SVD."""
+    O(p^2); the structured backends use it instead of an SVD. ``r11_rcond``:
+    :attr:`IdentityProblem.r11_rcond` of this R, if known."""
     from scipy.linalg import lapack
 
-    R11 = np.asfortranarray(R[:p, :p])
-    rcond, info = lapack.dtrcon(R11, norm="1", uplo="U", diag="N")
+    if r11_rcond is None:
+        R11 = np.asfortranarray(R[:p, :p])
+        rcond, info = lapack.dtrcon(R11, norm="1", uplo="U", diag="N")
+    else:
+        (R11, rcond), info = r11_rcond, 0
     if info != 0 or not rcond >= rcond_min:
         return None
     eta, info = lapack.dtrtrs(R11, R[:p, p], lower=0)

@@ -18,6 +18,7 @@ from .regression import Formulation, Solution, resolve
 from .result import Placement, Status, Timings
 from .scaling import Scaling
 from .target import Target, as_target
+from .threads import blas_limit
 from .validate import as_float, check_choice
 
 __all__ = ["place"]
@@ -100,6 +101,13 @@ def place(
     -------
     Placement
 
+    Notes
+    -----
+    Problems with fewer than ``threads.MULTI_THREAD_MIN_P`` unknowns ``n (n + m)`` run with
+    one thread in every loaded BLAS (:mod:`ddpp_opt.threads`; the user's setting is restored on
+    return): with two thread pools (numpy's and SciPy's OpenBLAS) more threads made these calls
+    slower. ``Placement.cond_X`` is an O(p^2) estimate (:attr:`IdentityProblem.cond_X`).
+
     Raises
     ------
     InvalidParameterError, DimensionError, NonFiniteError, RankDeficientError
@@ -125,6 +133,17 @@ def place(
         raise InvalidParameterError(
             f"traj: expected a ddpp_opt.Trajectory (build one with Trajectory(x, u)), got "
             f"{type(traj).__name__}")
+    with blas_limit(traj.n, traj.m):  # one BLAS thread for small and medium problems
+        return _place(traj, target, method, prefilter, start, length, backend, offset,
+                      normalize, realization, verify, raise_on_failure, t_cond_max, options, t0)
+
+
+def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
+           method: str | Formulation, prefilter: int | None, start: int, length: int | None,
+           backend: str | None, offset: bool | str, normalize: bool, realization: str,
+           verify: bool, raise_on_failure: bool, t_cond_max: float, options: dict[str, Any],
+           t0: float) -> Placement:
+    """The body of :func:`place` (inside its BLAS thread limit)."""
     common = dict(prefilter=prefilter, start=start, length=length, offset=offset,
                   normalize=normalize, realization=realization, verify=verify,
                   raise_on_failure=raise_on_failure, t_cond_max=t_cond_max)

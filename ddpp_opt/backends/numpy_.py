@@ -155,7 +155,7 @@ def ls_fast(problem: IdentityProblem) -> tuple[np.ndarray | None, str]:
     from ..identity import solve_triangular_ls
 
     if problem.family_dim == 0:
-        eta = solve_triangular_ls(problem.R, problem.p)
+        eta = solve_triangular_ls(problem.R, problem.p, r11_rcond=problem.r11_rcond)
         if eta is not None:
             return eta, "solved (triangular solve on R)"
     split = ls_split(problem)
