@@ -100,7 +100,10 @@ class Placement:
         ``rank [X0 P2; U0]`` of the window and the ``n + m`` that (4.1) requires.
     cond_X : float
         Condition number of the regression matrix (1.17) on the complement of the solution
-        family (``sigma_1 / sigma_{p-d}``).
+        family (``sigma_1 / sigma_{p-d}``): without a family (d = 0) an O(p^2) estimate, the
+        LAPACK ``dtrcon`` 1-norm condition estimate of its R factor (within a factor p of the
+        2-norm value, typically 3-30x above it); exact with d > 0
+        (:attr:`IdentityProblem.cond_X` / ``cond_X_exact``).
     cond_T : float
         Condition number of T (inf if singular, NaN without T).
     family_dim : int

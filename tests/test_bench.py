@@ -36,3 +36,21 @@ def test_bench_quick_json(capsys, tmp_path):
     for r in over.values():  # (the build-once caches are tested in test_cvxpy / test_casadi;
         # no timing is asserted here: this machine is shared and noisy)
         assert all(r[k] >= 0 for k in r if k.endswith("_ms")), r
+
+
+def test_front_door_and_eiv_sweep_tables():
+    """The issue-13 benchmarks run at a small size; the structured gain equals the dense lstsq
+    one and the two eiv backends agree (no timing is asserted)."""
+    from ddpp_opt import bench
+
+    rows = bench.front_door(4, 1, 200, repeats=1)
+    assert [r["target"] for r in rows] == ["poles", "Target"]
+    for r in rows:
+        assert r["status"] == "optimal" and r["dF"] <= 1e-9, r
+        assert all(r[k] > 0 for k in r if k.endswith("_ms")), r
+    assert "| poles |" in bench.front_door_markdown(rows)
+    eiv = bench.eiv_sweep((120,), repeats=1)
+    assert {(r["backend"], r["N"]) for r in eiv} == {("structured", 120), ("casadi", 120)}
+    casadi = next(r for r in eiv if r["backend"] == "casadi")
+    assert casadi["dF"] <= 1e-5, eiv
+    assert "| structured | 120 |" in bench.eiv_markdown(eiv)

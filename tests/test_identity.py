@@ -136,3 +136,41 @@ def test_structure_choice_is_validated():
     with pytest.raises(InvalidParameterError, match="structure: unknown value 'sparse'"):
         IdentityProblem.from_window(*traj.window(), Target.from_poles([0.1, 0.2]),
                                     structure="sparse")
+
+
+@pytest.mark.parametrize("n,m", [(4, 1), (6, 2), (3, 2), (8, 2)])
+def test_cond_x_estimate_brackets_the_exact_value(n, m):
+    """cond_X is the dtrcon 1-norm estimate (d = 0; within a factor p of the 2-norm value) or
+    the exact value (d > 0)."""
+    _A, _B, _, traj = random_closed_loop(n, m, seed=2, noise=1e-3)
+    problem = IdentityProblem.from_window(*traj.window(),
+                                          Target.from_poles(np.linspace(-0.5, 0.5, n), m))
+    est, exact, p = problem.cond_X, problem.cond_X_exact, problem.p
+    if problem.family_dim > 0:
+        assert est == exact
+    else:
+        assert exact / p <= est <= p * exact
+
+
+def test_copies_share_the_r_factor_and_rank_and_targets_hit_the_caches():
+    """replace() copies (another structure resolving to the same mode) reuse R and the rank;
+    a different target or data do not; equal targets built anew hit the family_dim cache."""
+    from dataclasses import replace
+
+    from ddpp_opt.identity import _family_dim
+
+    _A, _B, _, traj = random_closed_loop(6, 2, seed=0, K=2000)  # "auto" compresses
+    t = Target.from_poles(np.linspace(-0.5, 0.5, 6), 2)
+    a = IdentityProblem.from_window(*traj.window(), t)
+    b = replace(a, structure="compressed")
+    assert b.R is a.R and b.rank == a.rank == 8
+    assert replace(a, structure="dense").R is not a.R
+    t2 = Target.from_poles(np.linspace(-0.4, 0.4, 6), 2)
+    c = replace(a, target=t2)
+    assert c.R is not a.R and np.allclose(c.R[-1, -1] ** 2, c.residual(
+        np.linalg.lstsq(c.R[:-1, :-1], c.R[:-1, -1], rcond=None)[0]) ** 2)
+    d = replace(a, Y1=a.Y1.copy())
+    assert d.R is not a.R and np.allclose(np.abs(d.R), np.abs(a.R))
+    hits = _family_dim.cache_info().hits
+    assert family_dim(Target.from_poles(np.linspace(-0.5, 0.5, 6), 2)) == family_dim(t)
+    assert _family_dim.cache_info().hits >= hits + 1

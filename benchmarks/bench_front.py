@@ -1,0 +1,58 @@
+"""The front door against its kernel, and eiv against N (issue 13); prints Markdown tables.
+
+1. ``place(method="ls", backend="structured")`` at n = 20, m = 4, N = 2000 (poles, i.e. the
+   refined realization, and a given Target): the wall time of ``place()`` against its solve
+   (``Timings.solve``), the kernel alone and the dense lstsq on the explicit Kronecker matrix
+   (:func:`ddpp_opt.bench.front_door`).
+2. ``place(method="eiv")`` against N for both backends, first and next call
+   (:func:`ddpp_opt.bench.eiv_sweep`; ``bench_eiv.py`` section 0 does it in a fresh process per
+   cell).
+
+Each thread setting runs in its own process (``--threads default,1``: default = the
+environment's, 1 = ``OPENBLAS_NUM_THREADS=1``).
+
+Run:  python benchmarks/bench_front.py [--quick] [--threads default,1] [--sizes 400,2000,10000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+
+
+def child(quick: bool, sizes: list[int]) -> None:
+    from ddpp_opt import bench
+
+    print(bench.blas_threads(), flush=True)
+    size = (4, 1, 200) if quick else (20, 4, 2000)
+    print(bench.front_door_markdown(bench.front_door(*size, repeats=2 if quick else 7)),
+          flush=True)
+    print(bench.eiv_markdown(bench.eiv_sweep(sizes, repeats=2 if quick else 5)), flush=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--threads", default="default,1")
+    ap.add_argument("--sizes", default=None, help="eiv window lengths, comma-separated")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    sizes = [int(s) for s in (args.sizes or ("200" if args.quick else "400,2000,10000"))
+             .split(",")]
+    if args.child:
+        child(args.quick, sizes)
+        return 0
+    for th in args.threads.split(","):
+        env = dict(os.environ)
+        if th != "default":
+            env["OPENBLAS_NUM_THREADS"] = th
+        print(f"\n## threads: {th}\n", flush=True)
+        cmd = [sys.executable, __file__, "--child", "--sizes", ",".join(map(str, sizes))]
+        subprocess.run(cmd + (["--quick"] if args.quick else []), env=env, check=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
