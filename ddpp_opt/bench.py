@@ -2,7 +2,9 @@
 
 Everything is measured side by side in one run (this machine is small and noisy: ratios, not
 absolute times, are the result). ``ddpp bench`` and ``benchmarks/bench_structured.py`` call
-:func:`run`.
+:func:`run`; ``benchmarks/bench_front.py`` calls :func:`front_door` (``place()`` against its
+kernel and the dense lstsq, issue 13) and :func:`eiv_sweep` (eiv against N, both backends),
+once per BLAS thread setting.
 """
 
 from __future__ import annotations
