@@ -210,8 +210,9 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
 
 
 def _char_error(M: np.ndarray, poles: np.ndarray) -> float:
-    """Relative error of the characteristic polynomial of M against the poles' one (symmetric
-    functions of the eigenvalues: well conditioned even for repeated poles)."""
+    """Relative error of the characteristic polynomial of M (a matrix, or its eigenvalues)
+    against the poles' one (symmetric functions of the eigenvalues: well conditioned even for
+    repeated poles)."""
     want = np.real(np.poly(poles))
     return float(np.max(np.abs(np.real(np.poly(M)) - want)) / max(1.0, np.max(np.abs(want))))
 
@@ -248,10 +249,11 @@ def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: So
     if status.ok and not all(np.isfinite(a).all() for a in (F, A, B)):
         status, message = Status.SOLVER_ERROR, "the solver returned non-finite values"
     c, x_eq, u_eq = np.zeros(n), np.zeros(n), np.zeros(m)
-    cond_V, verdict = np.nan, None
+    cond_V, verdict, lam = np.nan, None, None
     if status.ok:
         Acl = A + B @ F
-        err = _char_error(Acl, poles)
+        lam = np.linalg.eigvals(Acl)  # np.poly(Acl) would compute them again
+        err = _char_error(lam, poles)
         if not err <= SELF_CHECK_TOL:
             status = Status.SUSPECT
             message = (f"the gain does not place the poles even on its own identified model "
@@ -270,8 +272,12 @@ def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: So
         F, A, B = np.full((m, n), np.nan), np.full((n, n), np.nan), np.full((n, m), np.nan)
         if problem.offset:
             c, x_eq, u_eq = np.full(n, np.nan), np.full(n, np.nan), np.full(m, np.nan)
-    identified = np.linalg.eigvals(A + B @ F) if np.isfinite(A).all() and np.isfinite(F).all() \
-        else np.full(n, np.nan + 0j)
+    if lam is not None:  # status ok or suspect since: A, B, F unchanged
+        identified = lam
+    elif np.isfinite(A).all() and np.isfinite(F).all():
+        identified = np.linalg.eigvals(A + B @ F)
+    else:
+        identified = np.full(n, np.nan + 0j)
     if scaling is not None:
         F = scaling.gain(F)
         A, B = scaling.model(A, B)

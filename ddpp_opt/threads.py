@@ -18,7 +18,10 @@ __all__ = ["MULTI_THREAD_MIN_P", "blas_limit", "single_blas_thread"]
 
 MULTI_THREAD_MIN_P = 2000
 """From this many unknowns ``p = n (n + m)`` (n = 40, m = 10) on, :func:`blas_limit` leaves the
-BLAS thread pools as they are: the O(p^3) factorizations are then large enough for threads."""
+BLAS thread pools as they are: the O(p^3) factorizations are then large enough for threads.
+Measured (SciPy ``dgeqrf``, 2 cores, other jobs running): 880 x 481 (the compressed system at
+n = 20, m = 4) 9.6 ms with 1 thread, 34 ms with 2; 2000 x 1000: 82 / 485 ms; 4000 x 2000:
+707 / 491 ms."""
 
 _CONTROLLER: Any = None
 
