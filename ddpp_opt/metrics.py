@@ -89,14 +89,15 @@ def eig_error(A_true: Any, A_est: Any, pairing: str = "sorted") -> float:
 
 
 def char_poly_error(M: Any, poles: Any) -> float:
-    """Relative error of the characteristic polynomial of M against the one of ``poles``.
+    """Relative error of the characteristic polynomial of M (a square matrix, or its
+    eigenvalues as a 1-D array) against the one of ``poles``.
 
     ``max |coef(det(sI - M)) - coef(prod (s - p_i))| / max(1, max |coef|)``: symmetric functions
     of the eigenvalues, well conditioned even for repeated poles, where the eigenvalues
     themselves split by ``eps^(1/k)`` (the self-check of :func:`ddpp_opt.place`).
     """
     want = np.real(np.poly(np.asarray(poles, dtype=complex)))
-    got = np.real(np.poly(np.asarray(M, dtype=float)))
+    got = np.real(np.poly(np.asarray(M)))
     return float(np.max(np.abs(got - want)) / max(1.0, float(np.max(np.abs(want)))))
 
 

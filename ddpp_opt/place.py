@@ -19,6 +19,7 @@ from .regression import Formulation, Solution, resolve
 from .result import Placement, Status, Timings
 from .scaling import Scaling
 from .target import Target, as_target
+from .threads import blas_limit
 from .validate import as_float, check_choice
 
 __all__ = ["place"]
@@ -101,6 +102,13 @@ def place(
     -------
     Placement
 
+    Notes
+    -----
+    Problems with fewer than ``threads.MULTI_THREAD_MIN_P`` unknowns ``n (n + m)`` run with
+    one thread in every loaded BLAS (:mod:`ddpp_opt.threads`; the user's setting is restored on
+    return): with two thread pools (numpy's and SciPy's OpenBLAS) more threads made these calls
+    slower. ``Placement.cond_X`` is an O(p^2) estimate (:attr:`IdentityProblem.cond_X`).
+
     Raises
     ------
     InvalidParameterError, DimensionError, NonFiniteError, RankDeficientError
@@ -126,6 +134,17 @@ def place(
         raise InvalidParameterError(
             f"traj: expected a ddpp_opt.Trajectory (build one with Trajectory(x, u)), got "
             f"{type(traj).__name__}")
+    with blas_limit(traj.n, traj.m):  # one BLAS thread for small and medium problems
+        return _place(traj, target, method, prefilter, start, length, backend, offset,
+                      normalize, realization, verify, raise_on_failure, t_cond_max, options, t0)
+
+
+def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
+           method: str | Formulation, prefilter: int | None, start: int, length: int | None,
+           backend: str | None, offset: bool | str, normalize: bool, realization: str,
+           verify: bool, raise_on_failure: bool, t_cond_max: float, options: dict[str, Any],
+           t0: float) -> Placement:
+    """The body of :func:`place` (inside its BLAS thread limit)."""
     common = dict(prefilter=prefilter, start=start, length=length, offset=offset,
                   normalize=normalize, realization=realization, verify=verify,
                   raise_on_failure=raise_on_failure, t_cond_max=t_cond_max)
@@ -223,10 +242,11 @@ def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: So
     if status.ok and not all(np.isfinite(a).all() for a in (F, A, B)):
         status, message = Status.SOLVER_ERROR, "the solver returned non-finite values"
     c, x_eq, u_eq = np.zeros(n), np.zeros(n), np.zeros(m)
-    cond_V, verdict = np.nan, None
+    cond_V, verdict, lam = np.nan, None, None
     if status.ok:
         Acl = A + B @ F
-        err = char_poly_error(Acl, poles)
+        lam = np.linalg.eigvals(Acl)  # np.poly(Acl) would compute them again
+        err = char_poly_error(lam, poles)
         if not err <= SELF_CHECK_TOL:
             status = Status.SUSPECT
             message = (f"the gain does not place the poles even on its own identified model "
@@ -245,8 +265,12 @@ def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: So
         F, A, B = np.full((m, n), np.nan), np.full((n, n), np.nan), np.full((n, m), np.nan)
         if problem.offset:
             c, x_eq, u_eq = np.full(n, np.nan), np.full(n, np.nan), np.full(m, np.nan)
-    identified = np.linalg.eigvals(A + B @ F) if np.isfinite(A).all() and np.isfinite(F).all() \
-        else np.full(n, np.nan + 0j)
+    if lam is not None:  # status ok or suspect since: A, B, F unchanged
+        identified = lam
+    elif np.isfinite(A).all() and np.isfinite(F).all():
+        identified = np.linalg.eigvals(A + B @ F)
+    else:
+        identified = np.full(n, np.nan + 0j)
     if scaling is not None:
         F = scaling.gain(F)
         A, B = scaling.model(A, B)
