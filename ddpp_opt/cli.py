@@ -249,9 +249,17 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
     over = bench.overhead(windows=2 if args.quick else 10)
     if show:
         sys.stderr.write("\n")
+    progress("place() total against its kernel; eiv against N")
+    front = bench.front_door(*((4, 1, 200) if args.quick else (20, 4, 2000)),
+                             repeats=1 if args.quick else repeats, dense=not args.quick)
+    eiv = bench.eiv_sweep((200,) if args.quick else (400, 2000, 10_000),
+                          repeats=1 if args.quick else min(repeats, 3))
+    if show:
+        sys.stderr.write("\n")
     grid_table = bench.grid_markdown(grid, skipped)
     grid_slopes = bench.grid_slopes(grid)
-    table += "\n" + bench.overhead_markdown(over)
+    table += ("\n" + bench.overhead_markdown(over) + "\n" + bench.front_door_markdown(front)
+              + "\n" + bench.eiv_markdown(eiv))
     out = Path(args.out) if args.out else None
     if out is not None:
         import csv
@@ -283,7 +291,7 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
     return {"blas": bench.blas_threads(), "cases": [c.__dict__ for c in cases],
             "slopes": slopes, "acceptance": acc, "overhead": over,
             "grid": [c.__dict__ for c in grid], "grid_skipped": skipped,
-            "grid_slopes": grid_slopes}
+            "grid_slopes": grid_slopes, "front_door": front, "eiv": eiv}
 
 
 def _cmd_online(args: argparse.Namespace) -> dict[str, Any]:

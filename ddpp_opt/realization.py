@@ -10,7 +10,8 @@ estimate ``(A0, B0)`` (the least-squares model of the window), the target
     ``A_d = A0 + B0 F0``, ``B_d = B0``  with F0 from ``scipy.signal.place_poles`` (F0 = -K)
 
 has ``T ~ I`` for the true plant (T is exactly I if the estimate is exact) and, for m >= 2,
-the robust eigenstructure that ``place_poles`` chooses (Kautsky-Nichols-Van Dooren / Tits-Yang).
+the robust eigenstructure that ``place_poles`` chooses (Kautsky-Nichols-Van Dooren for real
+poles, Tits-Yang for complex ones, a few iterations: :data:`PLACE_ITER`).
 When ``place_poles`` refuses (a pole repeated more than rank B times) or the result is not
 accurate, the canonical form is moved into the estimate's coordinates instead:
 ``A_d = T0^-1 A_c T0``, ``B_d = T0^-1 B_c`` with T0 of the model-based identity, so again
@@ -30,6 +31,12 @@ from .target import Target
 __all__ = ["REALIZATIONS", "refined_target"]
 
 REALIZATIONS = ("refined", "canonical")
+PLACE_ITER = 3
+"""Iterations of ``place_poles`` for the refined target (KNV0 for real poles, YT otherwise).
+Any gain that places the poles on the first estimate gives T ~ I; the iterations only make the
+eigenvectors robust. Measured on random plants (n, m) = (20, 4), (10, 3), (6, 2): KNV0 with 3
+iterations costs 7 / 2.2 / 2.1 ms and its eigenvector condition number is 1.3 / 1.03 / 1.7
+times that of scipy's default (YT, 30 iterations: 790 / 166 / 7.5 ms)."""
 
 
 def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
@@ -59,9 +66,11 @@ def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
         return canonical, "canonical (the first estimate is not finite)"
     scale = max(1.0, float(np.linalg.norm(A0, 2)))
     try:
+        real = bool(np.all(np.asarray(poles).imag == 0))
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            K = place_poles(A0, B0, poles, maxiter=50).gain_matrix
+            warnings.simplefilter("ignore")  # "convergence not reached": the poles are placed
+            K = place_poles(A0, B0, poles, method="KNV0" if real else "YT",
+                            maxiter=PLACE_ITER).gain_matrix
         Ad = A0 - B0 @ K  # F0 = -K
         if char_poly_error(Ad, poles) <= 1e-9 * scale ** n:
             return (Target.with_poles(Ad, B0, poles),

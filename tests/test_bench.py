@@ -36,6 +36,10 @@ def test_bench_quick_json(capsys, tmp_path):
     for r in over.values():  # (the build-once caches are tested in test_cvxpy / test_casadi;
         # no timing is asserted here: this machine is shared and noisy)
         assert all(r[k] >= 0 for k in r if k.endswith("_ms")), r
+    # the place() total against its kernel (issue 13) and eiv against N, both in the JSON
+    front = d["front_door"]
+    assert front and all(r["dF"] <= 1e-9 for r in front if "dF" in r and r["dF"] is not None)
+    assert d["eiv"] and {r["backend"] for r in d["eiv"]} >= {"structured"}
 
 
 def test_front_door_and_eiv_sweep_tables():
