@@ -285,7 +285,7 @@ class OnlineEstimator:
         :func:`ddpp_opt.evidence.offset_test` on the last ``window`` consecutive samples (the
         memory ``1 / (1 - lambda)`` of the forgetting variants, ``4 (n + m + 1)`` for
         Algorithm 1) rejects ``c = 0`` at the 1e-3 level, re-deciding every such stretch
-        (first after ``2 (n + m + 1)`` samples).
+        (first after ``5 (n + m + 1)`` samples).
     F_init, A_init, B_init : array_like, optional
         The initial gain and model ``F(0), A(0), B(0)`` (default zeros, as in section 4.3).
         A given ``A_init, B_init`` serves ``check="previous"`` and the prediction of dropped
@@ -382,7 +382,7 @@ class OnlineEstimator:
         if gate == "auto":
             gate = None if kind == "algorithm1" else 6.0
         self.gate = None if gate is None else as_float("gate", gate, lo=1.0)
-        w0 = 2 * (n + m + 1)  # the fewest samples evidence.offset_test decides on
+        w0 = 5 * (n + m + 1)  # the fewest samples evidence.offset_test decides on
         memory = {"algorithm1": 2 * w0, "window": N,
                   "forgetting": round(min(1e3, 1.0 / max(1.0 - (self.forgetting or 1.0), 1e-3)))
                   }[kind]
@@ -537,7 +537,7 @@ class OnlineEstimator:
     def _auto_offset(self, z: np.ndarray, k: int) -> None:
         """``offset="auto"``: keep the last consecutive transitions and decide whether to fit
         the constant by :func:`ddpp_opt.evidence.offset_test` on them, first after
-        ``2 (n + m + 1)`` transitions, then every ``window`` (memory) transitions."""
+        ``5 (n + m + 1)`` transitions, then every ``window`` (memory) transitions."""
         n, m = self.n, self.m
         W0, W = self._auto_w
         self._traw[self._traw_count % W] = z
