@@ -104,7 +104,8 @@ class StableT(Formulation):
     def __post_init__(self) -> None:
         object.__setattr__(self, "eps", as_float("eps", self.eps, lo=0.0, hi=1.0, lo_open=True))
         if self.t_max is not None:
-            object.__setattr__(self, "t_max", as_float("t_max", self.t_max, lo=0.0,
+            # at most 1e8: beyond, the cone data overflow Clarabel (a Rust panic at 1e300)
+            object.__setattr__(self, "t_max", as_float("t_max", self.t_max, lo=0.0, hi=1e8,
                                                        lo_open=True))
         object.__setattr__(self, "prior", as_prior(self.prior))
         object.__setattr__(self, "solver", cvxpy_.check_solver(self.solver))
