@@ -61,7 +61,7 @@ class ModelFit:
     ginv : ndarray, shape (n + m (+1), n + m (+1))
         Inverse (effective) regressor Gram matrix: ``cov(row_i [A B c], row_j) = sigma_ij ginv``.
     method : str
-        ``"ls"`` or ``"iv"``.
+        ``"ls"``, ``"iv"`` or ``"bc"`` (bias-compensated).
     """
 
     A: np.ndarray

@@ -282,3 +282,24 @@ def test_singular_t_has_no_gain():
     p = place(traj, [0.1, 0.2, 0.3], t_cond_max=1.0 + 1e-12, realization="canonical")
     assert p.status is Status.SINGULAR_T
     assert np.isnan(p.F).all() and np.isnan(p.A).all()
+
+
+@pytest.mark.slow
+def test_verdict_hit_rate_on_a_small_battery():
+    """Item 4's acceptance on a slice of formulations/real-plants.toml (3 lightly damped or
+    fast-sampled plants x 2 noise levels x 3 seeds, ls/tls in the dissertation's setting and with
+    the defaults): every bad gain (true pole missed by > 0.1, or unstable) is not optimal, and at
+    most 10 % of the good ones (<= 0.02) are flagged."""
+    paper = {"realization": "canonical", "normalize": False, "offset": False}
+    spec = {"title": "slice", "seeds": 3,
+            "plants": ["two-mass-spring", "light-modes", "cartpole-fast"],
+            "conditions": ["meas-1e-3", "meas-1e-2"],
+            "methods": [{"label": "ls", "method": "ls"}, {"label": "tls", "method": "tls"},
+                        {"label": "ls-paper", "method": "ls", **paper},
+                        {"label": "tls-paper", "method": "tls", **paper}]}
+    rows = bt.run_battery(spec)
+    bad = [r for r in rows if r["bad"]]
+    good = [r for r in rows if r["good"]]
+    assert len(bad) >= 20 and len(good) >= 20  # both kinds are present
+    assert all(r["status"] != "optimal" for r in bad), [r for r in bad if r["status"] == "optimal"]
+    assert sum(r["status"] != "optimal" for r in good) <= 0.1 * len(good)
