@@ -683,14 +683,9 @@ class OnlineEstimator:
             Ra = np.multiply(Ra, self._triu_a[: Ra.shape[0]], out=self._Rab[: Ra.shape[0]])
             self._zbar = Ra[0, 1:] / Ra[0, 0]
             XU = np.matmul(Ra[1:, 1:], self._L, out=self._ZL[: self.n + self.m])
-            XU = XU.reshape(p, p + 1)
-            X = XU[:, :p]
-            lu, piv, info = lapack.dgetrf(X)
-            rcond = lapack.dgecon(lu, lapack.dlange("1", X), norm="1")[0] if info == 0 else 0.0
-            verdict = self._verdict(rcond)
+            verdict, rcond, eta = self._square_solve(XU.reshape(p, p + 1), p)
             if verdict:
                 return verdict, _inv(rcond), None, None, None
-            eta = lapack.dgetrs(lu, piv, XU[:, p])[0]
         elif self._kind == "algorithm1":
             ring = self._ring
             if self._o:  # "auto", not fitted: Algorithm 1 on the newest n + m transitions
@@ -699,14 +694,10 @@ class OnlineEstimator:
                                                           else 0)) % N  # oldest first
                 ring = ring[keep[-(self.n + self.m):], 1:]
             XU = np.matmul(ring, self._L, out=self._ZL[: self.n + self.m])
-            XU = XU.reshape(p, p + 1)  # [X U] of (1.17)-(1.18), rows permuted
-            X = XU[:, :p]
-            lu, piv, info = lapack.dgetrf(X)
-            rcond = lapack.dgecon(lu, lapack.dlange("1", X), norm="1")[0] if info == 0 else 0.0
-            verdict = self._verdict(rcond)
+            # [X U] of (1.17)-(1.18), rows permuted
+            verdict, rcond, eta = self._square_solve(XU.reshape(p, p + 1), p)
             if verdict:
                 return verdict, _inv(rcond), None, None, None
-            eta = lapack.dgetrs(lu, piv, XU[:, p])[0]  # (4.2): eta = X^-1 U
         else:
             if self._o:
                 # [1, Z] = Q R_a: R_a[1:, 1:] is the factor of the (weighted) centred Z, the
@@ -742,6 +733,19 @@ class OnlineEstimator:
         if not math.isfinite(float(eta @ eta)):
             return "nonfinite", _inv(rcond), None, None, None
         return self._recover(eta, _inv(rcond))
+
+    def _square_solve(self, XU: np.ndarray, p: int) -> tuple[str | None, float, Any]:
+        """(4.2) ``eta = X^-1 U`` for the square ``[X U]`` by LU, with the reciprocal condition
+        estimate and the hold verdict of :meth:`_verdict` (eta None when held)."""
+        from scipy.linalg import lapack
+
+        X = XU[:, :p]
+        lu, piv, info = lapack.dgetrf(X)
+        rcond = lapack.dgecon(lu, lapack.dlange("1", X), norm="1")[0] if info == 0 else 0.0
+        verdict = self._verdict(rcond)
+        if verdict:
+            return verdict, rcond, None
+        return None, rcond, lapack.dgetrs(lu, piv, XU[:, p])[0]
 
     def _verdict(self, rcond: float) -> str:
         """The nonsingularity test: ``singular`` for a reciprocal condition estimate below
