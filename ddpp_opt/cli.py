@@ -18,7 +18,7 @@ import json
 import os
 import sys
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -212,6 +212,33 @@ def _cmd_compare(args: argparse.Namespace) -> dict[str, Any]:
             "out": str(out), "files": [str(p) for p in paths]}
 
 
+@contextlib.contextmanager
+def _bar(show: bool, desc: str, total: int | None = None) -> Iterator[Callable[[str], None]]:
+    """A tqdm bar on stderr for one phase of ``ddpp bench`` (nothing drawn unless ``show``).
+
+    Yields the ``progress(msg)`` callback of :mod:`ddpp_opt.bench`: each call marks the case
+    before it done and shows ``msg`` (the case starting); leaving the block marks the last one
+    done. With ``total`` the bar shows an ETA, without it a count, elapsed time and rate.
+    """
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit="case", file=sys.stderr, disable=not show,
+               dynamic_ncols=True)
+    started = False
+
+    def progress(msg: str) -> None:
+        nonlocal started
+        if started:
+            bar.update()
+        started = True
+        bar.set_postfix_str(msg)
+
+    with bar:
+        yield progress
+        if started:
+            bar.update()
+
+
 def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
     from pathlib import Path
 
@@ -230,32 +257,23 @@ def _cmd_bench(args: argparse.Namespace) -> dict[str, Any]:
                       for N in (100, 1000, 10_000) if m <= n]
         repeats, warmup = args.repeats, bench.WARMUP
     show = not args.json and sys.stderr.isatty()
-
-    def progress(msg: str) -> None:
-        if show:
-            sys.stderr.write(f"\r{msg:60s}")
-            sys.stderr.flush()
-
-    cases = bench.run(sizes, repeats=repeats, progress=progress, warmup=warmup)
-    if show:
-        sys.stderr.write("\n")
+    with _bar(show, "scaling") as progress:
+        cases = bench.run(sizes, repeats=repeats, progress=progress, warmup=warmup)
     table = bench.markdown(cases)
     slopes = bench.slopes(cases)
     acc = bench.acceptance(cases)
-    grid, skipped = bench.grid(grid_sizes, repeats=min(repeats, 3), progress=progress)
-    if show:
-        sys.stderr.write("\n")
-    progress("overhead breakdown (CVXPY, CasADi)")
-    over = bench.overhead(windows=2 if args.quick else 10)
-    if show:
-        sys.stderr.write("\n")
-    progress("place() total against its kernel; eiv against N")
-    front = bench.front_door(*((4, 1, 200) if args.quick else (20, 4, 2000)),
-                             repeats=1 if args.quick else repeats, dense=not args.quick)
-    eiv = bench.eiv_sweep((200,) if args.quick else (400, 2000, 10_000),
-                          repeats=1 if args.quick else min(repeats, 3))
-    if show:
-        sys.stderr.write("\n")
+    with _bar(show, "grid") as progress:
+        grid, skipped = bench.grid(grid_sizes, repeats=min(repeats, 3), progress=progress)
+    with _bar(show, "overhead", total=1) as progress:
+        progress("breakdown (CVXPY, CasADi)")
+        over = bench.overhead(windows=2 if args.quick else 10)
+    with _bar(show, "front door", total=2) as progress:
+        progress("place() total against its kernel")
+        front = bench.front_door(*((4, 1, 200) if args.quick else (20, 4, 2000)),
+                                 repeats=1 if args.quick else repeats, dense=not args.quick)
+        progress("eiv against N")
+        eiv = bench.eiv_sweep((200,) if args.quick else (400, 2000, 10_000),
+                              repeats=1 if args.quick else min(repeats, 3))
     grid_table = bench.grid_markdown(grid, skipped)
     grid_slopes = bench.grid_slopes(grid)
     table += ("\n" + bench.overhead_markdown(over) + "\n" + bench.front_door_markdown(front)

@@ -4,7 +4,7 @@ Every error the library raises on purpose derives from :class:`DDPPError`; each 
 derives from the built-in exception a numpy/scipy user would expect (``ValueError`` for bad
 input, ``RuntimeError`` for a solver crash), so ``except ValueError`` keeps working.
 
-Policy (DESIGN.md): an inaccurate solve is a warning, an infeasible or ill-posed problem is a
+Policy: an inaccurate solve is a warning, an infeasible or ill-posed problem is a
 status on the result, a solver crash raises :class:`SolverError`.
 """
 

@@ -824,15 +824,6 @@ class OnlineEstimator:
         Ri = np.multiply(lapack.dtrtri(R11)[0], self._triu_h[:r, :r])
         return Ri @ self._Rh[:r, r: self._q + self._o]  # least squares [(c) A B]^T
 
-    def reference_model(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """The model ``(A_ref, B_ref)`` of the stability check: the previously accepted one
-        (``check="previous"``) or the least-squares fit ``[A B] = X0 P1 [X0 P2; U0]^+`` over the
-        exponentially weighted history (``check="history"``); None before one exists."""
-        theta = self._reference()
-        if theta is not None and self.check == "history":
-            theta = theta[self._o:]
-        return None if theta is None else (theta[: self.n].T.copy(), theta[self.n:].T.copy())
-
     def __repr__(self) -> str:
         opts = {"window": self.window if self._kind == "window" else None,
                 "prefilter": self.prefilter, "forgetting": self.forgetting, "check": self.check,

@@ -35,6 +35,7 @@ import numpy as np
 
 from .errors import DDPPError, InvalidParameterError, SpecError
 from .metrics import METRICS
+from .result import Status
 from .validate import (
     read_toml,
     spec_get,
@@ -475,7 +476,7 @@ def run_unit(spec: Spec, unit: Unit) -> dict[str, Any]:
         inp = sub["inputs"] or list(range(B_lin.shape[1]))
         A, B = A_lin[np.ix_(st, st)], B_lin[np.ix_(st, inp)]
         poles = np.array([complex(*p) for p in sub["poles"]])
-        status, message, solve_ms = "optimal", "", np.nan
+        status, message, solve_ms = Status.OPTIMAL.value, "", np.nan
         if col.method == "initial":
             if sub["initial_A"] is None or sub["initial_B"] is None:
                 raise SpecError(f"subsystem {sub['name']}: the 'initial' column needs "
@@ -582,21 +583,13 @@ class StudyResult:
         return out
 
 
-def _progress(total: int, enabled: bool) -> Callable[[int], None]:
-    start = time.perf_counter()
+def _progress(total: int, enabled: bool) -> Any:
+    """A tqdm bar over ``total`` units on stderr (with rate and ETA); a disabled one (drawing
+    nothing) unless ``enabled``."""
+    from tqdm import tqdm
 
-    def update(done: int) -> None:
-        if not enabled:
-            return
-        frac = done / max(total, 1)
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r[{bar:<30s}] {done}/{total} units, "
-                         f"{time.perf_counter() - start:5.1f} s")
-        if done == total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-    return update
+    return tqdm(total=total, disable=not enabled, unit="unit", file=sys.stderr,
+                dynamic_ncols=True)
 
 
 def _units(spec: Spec, seeds: int) -> Iterator[Unit]:
@@ -692,7 +685,7 @@ def run_study(
         Output folder; finished units are cached under ``out/cache`` and reused (a damaged or
         foreign entry is recomputed, see :func:`read_cached`).
     progress : bool
-        Draw a progress bar on stderr.
+        Draw a progress bar (tqdm: units done, rate, ETA) on stderr.
 
     Returns
     -------
@@ -714,22 +707,19 @@ def run_study(
     root = None if out is None else Path(out)
     records: dict[Unit, dict[str, Any]] = {}
     t0 = time.perf_counter()
-    update = _progress(total, progress)
-    done = 0
+    bar = _progress(total, progress)
     computed = 0
 
     def tasks() -> Iterator[list[Unit]]:
         """Units to compute, one task per seed and sweep value (its columns share the
         simulations); cached units are read on the way."""
-        nonlocal done
         group: list[Unit] = []
         key: tuple[int, int | None] | None = None
         for u in _units(spec, seeds):
             rec = None if root is None else read_cached(_cache_path(root, spec, u), spec, u)
             if rec is not None:
                 records[u] = rec
-                done += 1
-                update(done)
+                bar.update()
                 continue
             if group and (u.seed, u.sweep) != key:
                 yield group
@@ -740,27 +730,26 @@ def run_study(
             yield group
 
     def finish(u: Unit, rec: dict[str, Any]) -> None:
-        nonlocal done, computed
+        nonlocal computed
         records[u] = rec
         if root is not None:
             _write_atomic(_cache_path(root, spec, u), json.dumps(rec))
-        done += 1
         computed += 1
-        update(done)
+        bar.update()
 
-    update(done)
-    todo = tasks()
-    first = list(itertools.islice(todo, 2))  # a single task is not worth a process pool
-    todo = itertools.chain(first, todo)
-    if scheduler is not None:
-        _run_dask(spec, todo, scheduler, finish, workers)
-    elif workers > 1 and len(first) > 1:
-        with _single_threaded_blas():  # workers are spawned at the first submits
-            _run_pool(spec, todo, workers, finish)
-    else:
-        for t in todo:
-            for u in t:
-                finish(u, run_unit(spec, u))
+    with bar:
+        todo = tasks()
+        first = list(itertools.islice(todo, 2))  # a single task is not worth a process pool
+        todo = itertools.chain(first, todo)
+        if scheduler is not None:
+            _run_dask(spec, todo, scheduler, finish, workers)
+        elif workers > 1 and len(first) > 1:
+            with _single_threaded_blas():  # workers are spawned at the first submits
+                _run_pool(spec, todo, workers, finish)
+        else:
+            for t in todo:
+                for u in t:
+                    finish(u, run_unit(spec, u))
     return StudyResult(spec, [records[u] for u in _units(spec, seeds)], seeds,
                        time.perf_counter() - t0, computed, total - computed)
 
@@ -951,10 +940,24 @@ def summarize(result: StudyResult) -> list[dict[str, Any]]:
                     "sweep": None if s is None or result.spec.sweep is None
                     else result.spec.sweep["values"][s],
                     **stats, "printed": col.printed.get(sub, {}),
-                    "failed": sum(r["status"] not in ("optimal", "inaccurate", "suspect")
-                                  for r in runs),
-                    "suspect": sum(r["status"] == "suspect" for r in runs)})
+                    "failed": sum(_failed(r["status"]) for r in runs),
+                    "suspect": sum(_status(r["status"]) is Status.SUSPECT for r in runs)})
     return out
+
+
+def _status(value: str) -> Status | None:
+    """The :class:`~ddpp_opt.result.Status` of a record's status string (records, also cached
+    ones, store its value); None for a string that is no status."""
+    try:
+        return Status(value)
+    except ValueError:
+        return None
+
+
+def _failed(value: str) -> bool:
+    """A placement without a gain: a status neither ok nor suspect (or no status at all)."""
+    st = _status(value)
+    return st is None or not (st.ok or st is Status.SUSPECT)
 
 
 def markdown_table(result: StudyResult) -> str:

@@ -52,11 +52,6 @@ class LSSplit:
     message: str
 
     @property
-    def basis(self) -> np.ndarray:
-        """p x d directions of the family in eta coordinates."""
-        return self.scale[:, None] * self.Vt[self.r:].T
-
-    @property
     def complement(self) -> np.ndarray:
         """p x r map from complement coordinates to eta (``D V_r``)."""
         return self.scale[:, None] * self.Vt[: self.r].T
