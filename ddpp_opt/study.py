@@ -662,8 +662,8 @@ def run_study(
         Local worker processes (1 = run in this process; at most 4 per CPU).
     scheduler : str or distributed.Client, optional
         A Dask scheduler address (``tcp://host:port``, also ``tls://``, ``ucx://``, ``ws://``,
-        ``wss://``, ``inproc://``) or client: run the units on that cluster instead of local
-        processes (needs ``dask[distributed]``).
+        ``wss://``, ``inproc://``; or ``host:port``) or client: run the units on that cluster
+        instead of local processes (needs ``dask[distributed]``).
     out : path, optional
         Output folder; finished units are cached under ``out/cache`` and reused (a damaged or
         foreign entry is recomputed, see :func:`read_cached`).
@@ -827,12 +827,12 @@ _SCHEMES = ("tcp", "tls", "ucx", "ws", "wss", "inproc")
 
 
 def _check_scheduler(scheduler: Any) -> None:
-    """A scheduler is a Dask Client or an address ``scheme://host[:port]``."""
+    """A scheduler is a Dask Client or an address ``scheme://host[:port]`` or ``host:port``."""
     import re
 
     if isinstance(scheduler, str):
-        if re.fullmatch(rf"({'|'.join(_SCHEMES)})://[^\s/]+(:\d+)?/?", scheduler):
-            return
+        if re.fullmatch(rf"({'|'.join(_SCHEMES)})://[^\s/]+/?|[^\s/:]+:\d+", scheduler):
+            return  # scheme://host[:port], or host:port (Dask's default scheme tcp)
         raise InvalidParameterError(
             f"scheduler: expected a Dask scheduler address like tcp://host:8786 (schemes "
             f"{', '.join(_SCHEMES)}), got {scheduler!r}")
