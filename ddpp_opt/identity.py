@@ -32,7 +32,7 @@ import scipy.optimize
 
 from .errors import DimensionError, RankDeficientError
 from .prefilter import apply_prefilter
-from .target import Target
+from .target import Target, _coupling_bases, _from_key, _target_key, coupling_bases
 from .validate import as_int, check_choice
 
 __all__ = [
@@ -43,6 +43,7 @@ __all__ = [
     "data_rank",
     "family_dim",
     "kron_system",
+    "selection_matrices",
     "recover",
     "compress",
     "structured_gram",
@@ -59,16 +60,15 @@ COMPRESS_CHUNK = 4096
 _V = TypeVar("_V")
 
 
-def _target_key(target: Target) -> tuple[bytes, bytes, tuple[int, int]]:
-    """Cache key of a target: its (read-only) arrays' bytes, so that equal targets built anew
-    (every :func:`ddpp_opt.place` call builds its own) hit the caches below."""
-    Ad, Bd = (np.ascontiguousarray(a, dtype=float) for a in (target.Ad, target.Bd))
-    return Ad.tobytes(), Bd.tobytes(), Bd.shape
+def selection_matrices(Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``S1 = [I_n 0]`` and ``S2 = [-A_d B_d]`` of (1.13), each n x (n + m).
 
-
-def _from_key(key: tuple[bytes, bytes, tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
-    n, m = key[2]
-    return (np.frombuffer(key[0]).reshape(n, n), np.frombuffer(key[1]).reshape(n, m))
+    The identity (1.8) reads ``(S1 kron Y1^T + S2 kron Y0^T) eta = U`` (1.17); the one
+    construction of S1 and S2 that :func:`kron_system`, :func:`structured_gram` and the online
+    estimator's row maps share.
+    """
+    n, m = Bd.shape
+    return np.hstack([np.eye(n), np.zeros((n, m))]), np.hstack([-Ad, Bd])
 
 
 def kron_system(
@@ -92,50 +92,11 @@ def kron_system(
     X : ndarray, shape (n N, (n + m) n)
     U : ndarray, shape (n N,)
     """
-    n, m = Bd.shape
-    S1 = np.hstack([np.eye(n), np.zeros((n, m))])
-    S2 = np.hstack([-Ad, Bd])
+    m = Bd.shape[1]
+    S1, S2 = selection_matrices(Ad, Bd)
     X = np.kron(S1, Y1.T) + np.kron(S2, Y0.T)
     U = np.kron(Bd, U0.T) @ np.eye(m).reshape(-1, order="F")
     return X, U
-
-
-def coupling_bases(target: Target) -> tuple[np.ndarray, np.ndarray]:
-    """Orthonormal bases ``(L, S)`` of the long- and short-chain input subspaces of the target.
-
-    With generic controllability indices (``q + 1`` for r inputs, ``q`` for ``m - r``), S is
-    ``{w : A_d^q B_d w in span(B_d, ..., A_d^(q-1) B_d)}`` (dimension ``m - r``) and L its
-    orthogonal complement. Both are empty (``m x 0``) when all indices are equal or the indices
-    are not of that generic two-level kind. Cached on the target's array bytes (read-only
-    arrays: do not modify them in place).
-    """
-    n, m = target.n, target.m
-    if divmod(n, m)[1] == 0:
-        return np.zeros((m, 0)), np.zeros((m, 0))
-    return _coupling_bases(_target_key(target))
-
-
-@lru_cache(maxsize=64)
-def _coupling_bases(key: tuple[bytes, bytes, tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
-    Ad, Bd = _from_key(key)
-    n, m = Bd.shape
-    q, r = divmod(n, m)
-    empty = np.zeros((m, 0))
-    if r == 0:
-        return empty, empty
-    K = np.hstack([np.linalg.matrix_power(Ad, j) @ Bd for j in range(q)])
-    Qk = np.linalg.svd(K, full_matrices=False)[0][:, : q * m]
-    R = np.linalg.matrix_power(Ad, q) @ Bd
-    R = R - Qk @ (Qk.T @ R)
-    _, sv, Vt = np.linalg.svd(R)
-    sv = np.concatenate([sv, np.zeros(m - sv.size)])
-    short = sv <= 1e-9 * max(1.0, float(np.linalg.norm(Ad, 2))) ** q
-    if short.sum() != m - r:
-        return empty, empty
-    L, S = Vt[~short].T, Vt[short].T
-    for a in (L, S):
-        a.setflags(write=False)  # shared by every caller of the cache
-    return L, S
 
 
 def coupling_columns(U0: np.ndarray, target: Target) -> np.ndarray:
@@ -164,10 +125,9 @@ def recover(eta: np.ndarray, target: Target) -> tuple[np.ndarray, np.ndarray, np
     T, F, A, B, W : ndarray
     """
     n, m = target.n, target.m
-    T = eta[: n * n].reshape(n, n)
-    Ft = eta[n * n : n * n + m * n].reshape(m, n)
+    T, Ft, Z = target.layout.split(eta)
     L, S = coupling_bases(target)
-    LZS = L @ eta[n * n + m * n :].reshape(L.shape[1], S.shape[1]) @ S.T
+    LZS = L @ Z @ S.T
     W = np.eye(m) + LZS
     F = Ft - LZS @ Ft  # W^-1 = I - L Z S^T because S^T L = 0
     AB = np.linalg.solve(T, np.hstack([target.Ad @ T - target.Bd @ Ft, target.Bd @ W]))
@@ -238,7 +198,7 @@ def _system_matrix(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targe
     C = coupling_columns(U0, target)
     p0, d = (n + m) * n, C.shape[1]
     M = np.empty((n * N, p0 + d + 1), order="F")
-    S = np.stack([np.hstack([np.eye(n), np.zeros((n, m))]), np.hstack([-target.Ad, target.Bd])])
+    S = np.stack(selection_matrices(target.Ad, target.Bd))
     # row i N + k, column j n + a: a view [k, i, a, j] of the first p0 (contiguous) columns
     view = M[:, :p0].reshape((N, n, n, n + m), order="F")
     np.einsum("sij,sak->kiaj", S, np.stack([Y1, Y0]), out=view)
@@ -285,7 +245,7 @@ def structured_gram(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targ
     Z = np.triu(Z) + np.triu(Z, 1).T
     Y, H, Guu = Z[: 2 * n, : 2 * n], Z[: 2 * n, 2 * n:], Z[2 * n:, 2 * n:]
     G = Y.reshape(2, n, 2, n).transpose(0, 2, 1, 3)  # G[s, t] = Y_s Y_t^T (1 = Y1, 0 = Y0)
-    S = np.stack([np.hstack([np.eye(n), np.zeros((n, m))]), np.hstack([-target.Ad, Bd])])
+    S = np.stack(selection_matrices(target.Ad, Bd))
     L, Sc = coupling_bases(target)
     p0, d = (n + m) * n, L.shape[1] * Sc.shape[1]
     out = np.empty((p0 + d + 1, p0 + d + 1))

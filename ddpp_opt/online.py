@@ -94,6 +94,7 @@ from . import evidence
 from .errors import DimensionError, InvalidParameterError, SpecError
 from .identity import family_dim
 from .metrics import matlab_sort
+from .regression.two_step import ideal_gain
 from .target import Target, as_target
 from .validate import (
     as_float,
@@ -841,30 +842,6 @@ def _inv(rcond: float) -> float:
 
 
 # ---------------------------------------------------------------------- closed loop
-
-def ideal_gain(A: Any, B: Any, poles: Any) -> np.ndarray:
-    """The model-based pole-placement gain ``F0`` with ``eig(A + B F0)`` = poles.
-
-    SciPy's ``place_poles`` returns K for ``A - B K``; this returns ``F0 = -K`` (sign
-    convention ``u = F x + v``). Used as the reference of ``||F(k) - F0||`` (Figs. 4.3, 4.5).
-
-    Raises
-    ------
-    DimensionError, InvalidParameterError
-        Bad shapes or poles.
-    """
-    from scipy.signal import place_poles
-
-    A = as_matrix("A", A)
-    A = as_matrix("A", A, cols=A.shape[0])
-    B = as_matrix("B", B, rows=A.shape[0])
-    p = as_poles("poles", poles, n=A.shape[0])
-    try:
-        K = place_poles(A, B, p).gain_matrix
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        raise InvalidParameterError(f"poles: scipy place_poles failed: {exc}") from exc
-    return -np.asarray(K)
-
 
 def measurement_noise(n: int, K: int, std: Any, *, dropout: float = 0.0,
                       burst: tuple[int, int, float] | None = None,

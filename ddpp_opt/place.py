@@ -223,7 +223,7 @@ def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: So
     try:
         if sol.eta is not None and status.ok:
             eta = sol.eta
-            T = eta[: n * n].reshape(n, n)
+            T = problem.target.layout.split(eta)[0]
             residual = problem.residual(eta)
             cond_T = float(np.linalg.cond(T)) if np.isfinite(eta).all() else np.inf
             if not cond_T <= t_cond_max:

@@ -78,7 +78,7 @@ def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
     except (ValueError, np.linalg.LinAlgError, DDPPError):
         pass
     try:
-        T0 = model_identity(A0, B0, canonical)[: n * n].reshape(n, n)
+        T0 = canonical.layout.split(model_identity(A0, B0, canonical))[0]
         if np.linalg.cond(T0) < 1e10:
             Ad = np.linalg.solve(T0, canonical.Ad @ T0)
             Bd = np.linalg.solve(T0, canonical.Bd)

@@ -518,10 +518,9 @@ def _ideal_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray |
     identity, which also handles repeated poles); None for several inputs (not unique)."""
     if B.shape[1] != 1:
         return None
-    from .regression.two_step import model_based_gain
-    from .target import Target
+    from .regression.two_step import ideal_gain
 
-    return model_based_gain(A, B, Target.from_poles(poles, 1))
+    return ideal_gain(A, B, poles)
 
 
 def run_units(spec: Spec, units: list[Unit]) -> list[dict[str, Any]]:

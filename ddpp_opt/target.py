@@ -5,6 +5,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -12,7 +13,7 @@ import numpy as np
 from .errors import DimensionError, InvalidParameterError, UnstablePoleWarning
 from .validate import as_int, as_matrix, as_poles, check_controllable
 
-__all__ = ["Target", "block_sizes"]
+__all__ = ["Layout", "Target", "block_sizes", "coupling_bases"]
 
 
 def block_sizes(n: int, m: int) -> list[int]:
@@ -61,6 +62,68 @@ def _group(poles: np.ndarray, sizes: list[int]) -> list[list[complex]] | None:
     if not place(pairs, 2) or not place([complex(r) for r in reals], 1):
         return None
     return groups
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Layout of the unknown vector ``eta = [t_1 ... t_n f~_1 ... f~_m vec(Z)]`` (1.16).
+
+    The rows of T (n x n) and of F~ (m x n) stacked, then the input-coupling unknowns Z
+    (``d_rows x d_cols``, row-major; empty unless m >= 2 with unequal controllability indices,
+    see :mod:`ddpp_opt.identity`). Owned by the target (:attr:`Target.layout`); every
+    formulation, backend and the online estimator split and pack eta through it.
+
+    Examples
+    --------
+    >>> lay = Layout(2, 1)
+    >>> T, F, Z = lay.split(np.arange(6.0))
+    >>> T.tolist(), F.tolist(), Z.shape
+    ([[0.0, 1.0], [2.0, 3.0]], [[4.0, 5.0]], (0, 0))
+    >>> lay.pack(T, F).tolist()
+    [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    """
+
+    n: int
+    m: int
+    d_rows: int = 0
+    d_cols: int = 0
+
+    @property
+    def T(self) -> slice:
+        """Slice of the entries of T (row-major)."""
+        return slice(0, self.n * self.n)
+
+    @property
+    def F(self) -> slice:
+        """Slice of the entries of F~ (row-major)."""
+        return slice(self.n * self.n, (self.n + self.m) * self.n)
+
+    @property
+    def Z(self) -> slice:
+        """Slice of the coupling unknowns Z (row-major)."""
+        return slice((self.n + self.m) * self.n, self.size)
+
+    @property
+    def p0(self) -> int:
+        """Number of unknowns of (1.16) without the coupling: ``(n + m) n``."""
+        return (self.n + self.m) * self.n
+
+    @property
+    def size(self) -> int:
+        """Length of eta."""
+        return self.p0 + self.d_rows * self.d_cols
+
+    def split(self, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(T, F~, Z)`` as views of ``eta`` (a missing coupling part reads as zeros)."""
+        n = self.n
+        Z = eta[self.Z] if eta.size == self.size else np.zeros(self.d_rows * self.d_cols)
+        return (eta[self.T].reshape(n, n), eta[self.F].reshape(self.m, n),
+                Z.reshape(self.d_rows, self.d_cols))
+
+    def pack(self, T: np.ndarray, F: np.ndarray, Z: np.ndarray | None = None) -> np.ndarray:
+        """Stack ``T``, ``F~`` (and ``Z``, zeros if omitted) into eta."""
+        z = np.zeros(self.d_rows * self.d_cols) if Z is None else np.ravel(Z)
+        return np.concatenate([np.ravel(T), np.ravel(F), z])
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,6 +224,12 @@ class Target:
         return self.Bd.shape[1]
 
     @property
+    def layout(self) -> Layout:
+        """The :class:`Layout` of eta for this target (with its coupling unknowns)."""
+        L, S = coupling_bases(self)
+        return Layout(self.n, self.m, L.shape[1], S.shape[1])
+
+    @property
     def poles(self) -> np.ndarray:
         """The prescribed poles: exact when the target was built from them
         (:meth:`from_poles`, :meth:`with_poles`), else the eigenvalues of ``Ad``."""
@@ -241,3 +310,53 @@ def as_target(value: Any, m: int, n: int) -> Target:
         return value
     poles = as_poles("poles", value, n=n)
     return Target.from_poles(poles, m)
+
+
+def _target_key(target: Target) -> tuple[bytes, bytes, tuple[int, int]]:
+    """Cache key of a target: its (read-only) arrays' bytes, so that equal targets built anew
+    (every :func:`ddpp_opt.place` call builds its own) hit the caches below."""
+    Ad, Bd = (np.ascontiguousarray(a, dtype=float) for a in (target.Ad, target.Bd))
+    return Ad.tobytes(), Bd.tobytes(), Bd.shape
+
+
+def _from_key(key: tuple[bytes, bytes, tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
+    n, m = key[2]
+    return (np.frombuffer(key[0]).reshape(n, n), np.frombuffer(key[1]).reshape(n, m))
+
+
+def coupling_bases(target: Target) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal bases ``(L, S)`` of the long- and short-chain input subspaces of the target.
+
+    With generic controllability indices (``q + 1`` for r inputs, ``q`` for ``m - r``), S is
+    ``{w : A_d^q B_d w in span(B_d, ..., A_d^(q-1) B_d)}`` (dimension ``m - r``) and L its
+    orthogonal complement. Both are empty (``m x 0``) when all indices are equal or the indices
+    are not of that generic two-level kind. Cached on the target's array bytes (read-only
+    arrays: do not modify them in place).
+    """
+    n, m = target.n, target.m
+    if divmod(n, m)[1] == 0:
+        return np.zeros((m, 0)), np.zeros((m, 0))
+    return _coupling_bases(_target_key(target))
+
+
+@lru_cache(maxsize=64)
+def _coupling_bases(key: tuple[bytes, bytes, tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
+    Ad, Bd = _from_key(key)
+    n, m = Bd.shape
+    q, r = divmod(n, m)
+    empty = np.zeros((m, 0))
+    if r == 0:
+        return empty, empty
+    K = np.hstack([np.linalg.matrix_power(Ad, j) @ Bd for j in range(q)])
+    Qk = np.linalg.svd(K, full_matrices=False)[0][:, : q * m]
+    R = np.linalg.matrix_power(Ad, q) @ Bd
+    R = R - Qk @ (Qk.T @ R)
+    _, sv, Vt = np.linalg.svd(R)
+    sv = np.concatenate([sv, np.zeros(m - sv.size)])
+    short = sv <= 1e-9 * max(1.0, float(np.linalg.norm(Ad, 2))) ** q
+    if short.sum() != m - r:
+        return empty, empty
+    L, S = Vt[~short].T, Vt[short].T
+    for a in (L, S):
+        a.setflags(write=False)  # shared by every caller of the cache
+    return L, S

@@ -131,9 +131,9 @@ def model_identity(A: np.ndarray, B: np.ndarray, target: Target,
     sol = best_member(sol, null, n)
     if F is None:
         return sol
-    T, z = sol[: n * n], sol[n * n:]
-    Ft = F + L @ z.reshape(L.shape[1], S.shape[1]) @ S.T @ F
-    return np.concatenate([T, Ft.ravel(), z])
+    lay = target.layout
+    T, z = sol[: n * n], sol[n * n:].reshape(lay.d_rows, lay.d_cols)
+    return lay.pack(T, F + L @ z @ S.T @ F, z)
 
 
 def two_step_model(problem: IdentityProblem) -> tuple[np.ndarray, np.ndarray]:

@@ -155,8 +155,7 @@ class GainBounded(Formulation):
     def _bound_values(self, problem: IdentityProblem, E: np.ndarray) -> dict[str, Any]:
         if not self.bounded:
             return {}
-        n, m = problem.n, problem.m
-        values: dict[str, Any] = {"EF": E[n * n: n * n + m * n]}
+        values: dict[str, Any] = {"EF": E[problem.target.layout.F]}
         if self.f_max is not None:
             values["f_max"] = self.f_max
         if self.f_norm_max is not None:
@@ -184,8 +183,8 @@ class GainBounded(Formulation):
         """
         if not self.bounded or sol.eta is None or eta_ref is None:
             return sol
-        n, m, p = problem.n, problem.m, problem.p
-        if self.within_bounds(eta_ref[n * n: n * n + m * n].reshape(m, n)):
+        p = problem.p
+        if self.within_bounds(problem.target.layout.split(eta_ref)[1]):
             return sol  # the bounds are inactive
         import scipy.stats
 

@@ -126,12 +126,11 @@ class StableT(Formulation):
 
     def reference(self, problem: IdentityProblem) -> np.ndarray:
         """T0 for ``problem``."""
-        n = problem.n
         if self.prior is None:
             eta = model_identity(*two_step_model(problem), problem.target)
         else:
             eta = prior_eta(self.prior, problem)
-        return eta[: n * n].reshape(n, n)
+        return problem.target.layout.split(eta)[0]
 
     def solve_cvxpy(self, problem: IdentityProblem) -> Solution:
         """Solve the SDP on CVXPY."""
@@ -154,7 +153,8 @@ class StableT(Formulation):
                                      t_max=self.t_max is not None)
         cvxpy_.pick_solver(self.solver, structure)  # an SDP solver, also when not needed below
         Li, Ri = balanced_factors(T0)
-        T_ls = split.eta[: n * n].reshape(n, n)
+        lay = problem.target.layout
+        T_ls = lay.split(split.eta)[0]
         M_ls = Li @ T_ls @ Ri
         if t_margin(T_ls, T0) >= self.eps and (
                 self.t_max is None or np.linalg.norm(M_ls, 2) <= self.t_max):
@@ -166,12 +166,12 @@ class StableT(Formulation):
                                         "active": False}), t0)
         K = np.kron(Li, Ri.T)  # vec(L^-1 T R^-1) = K vec(T), row-major
         R11, c = problem.R[:p, :p], problem.R[:p, p]
-        values: dict[str, Any] = {"A": R11 @ E, "b": c - R11 @ e0, "G": K @ E[: n * n],
-                                  "g": K @ e0[: n * n], "eps": self.eps}
+        values: dict[str, Any] = {"A": R11 @ E, "b": c - R11 @ e0, "G": K @ E[lay.T],
+                                  "g": K @ e0[lay.T], "eps": self.eps}
         if self.t_max is not None:
             values["t_max"] = self.t_max
         eta, sol = solve_compressed(problem, structure, values, E, e0, self.solver)
         info = dict(sol.info, t0=T0, active=True)
         if eta is not None:
-            info["t_margin"] = t_margin(eta[: n * n].reshape(n, n), T0)
+            info["t_margin"] = t_margin(lay.split(eta)[0], T0)
         return timed(replace(sol, info=info), t0)

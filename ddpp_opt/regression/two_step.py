@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -36,6 +36,42 @@ def place_on_model(A: np.ndarray, B: np.ndarray, target: Target) -> tuple[np.nda
     except (ValueError, np.linalg.LinAlgError) as exc:
         return (model_based_gain(A, B, target),
                 f"model-based identity; place_poles refused: {exc}")
+
+
+def ideal_gain(A: Any, B: Any, poles: Any) -> np.ndarray:
+    """The model-based pole-placement gain ``F0`` with ``eig(A + B F0)`` = poles.
+
+    The one ideal-gain function of the library (the online estimator's reference
+    ``||F(k) - F0||`` of Figs. 4.3, 4.5, the studies' ``dF``, the ``two-step`` baseline):
+    ``scipy.signal.place_poles`` (which returns K for ``A - B K``; ``F0 = -K``, sign convention
+    ``u = F x + v``), or the model-based identity when it refuses (a pole repeated more than
+    rank B times).
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    poles : sequence of complex
+        A self-conjugate set of n poles (repeats allowed).
+
+    Raises
+    ------
+    DimensionError, InvalidParameterError
+        Bad shapes or poles.
+
+    Examples
+    --------
+    >>> F0 = ideal_gain([[1.0, 1.0], [0.0, 1.0]], [[0.0], [1.0]], [0.5, 0.5])
+    >>> np.round(np.linalg.eigvals(np.array([[1.0, 1.0], [0.0, 1.0]]) + [[0.0], [1.0]] @ F0), 6)
+    array([0.5, 0.5])
+    """
+    from ..validate import as_matrix, as_poles
+
+    A = as_matrix("A", A)
+    A = as_matrix("A", A, cols=A.shape[0])
+    B = as_matrix("B", B, rows=A.shape[0])
+    p = as_poles("poles", poles, n=A.shape[0])
+    return place_on_model(A, B, Target.from_poles(p, B.shape[1]))[0]
 
 
 @dataclass(frozen=True)
