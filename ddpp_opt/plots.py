@@ -99,12 +99,12 @@ def study_figures(summary: list[dict[str, Any]], records: list[dict[str, Any]], 
     plt = _plt()
     paths = [responses(trajs, root / "responses.png")]
     for sub in spec.subsystems:
-        name = sub["name"]
+        name = sub.name
         if spec.sweep is not None:
-            paths.append(sweep_curves(summary, spec.sweep["parameter"],
+            paths.append(sweep_curves(summary, spec.sweep.parameter,
                                       root / f"sweep-{name}.png", name))
             continue
-        target = np.array([complex(*p) for p in sub["poles"]])
+        target = np.array(sub.poles, dtype=complex)
         poles: dict[str, list[complex]] = {}
         for rec in records:
             label = spec.columns[rec["unit"][0]].label

@@ -1,22 +1,27 @@
-"""Typed tables of the TOML specifications shared by studies (``ddpp compare``) and online runs.
+"""Typed tables of the TOML specifications shared by studies (``ddpp compare``), batteries
+(``ddpp battery``) and online runs.
 
 Each table is a small frozen dataclass with its own ``from_toml(table, path)`` that validates
 the raw TOML value (messages name the key, e.g. ``plant.preset``) and returns a hashable
-value: caches key on the dataclass, not on a JSON string.
+value: caches key on the dataclass (:func:`canonical` gives the stable form of the on-disk
+cache keys), not on a JSON string.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
-from .errors import SpecError
-from .validate import spec_get, spec_number, spec_unknown
+from .errors import DDPPError, SpecError
+from .validate import spec_get, spec_number, spec_unknown, spec_value
 
-__all__ = ["PlantSpec", "spec_matrix"]
+__all__ = ["EXCITATIONS", "ExcitationSpec", "PlaceOptions", "PlantSpec", "canonical",
+           "canonical_json", "spec_matrix", "spec_poles"]
 
 MODEL_SIZES = {"robot-3d": (6, 2), "robot-2d": (4, 1)}
 """(states, inputs) of the mechanics models, known before deriving them."""
@@ -132,3 +137,195 @@ def _build(spec: PlantSpec) -> tuple[Any, np.ndarray, np.ndarray, float, tuple[s
 
     A, B = np.array(spec.A, float), np.array(spec.B, float)
     return LinearPlant(A, B, spec.h), A, B, spec.h, ()
+
+
+# ------------------------------------------------------------------------------ shared values
+
+def spec_poles(value: Any, path: str) -> tuple[complex, ...]:
+    """A list of poles, each a number or ``[re, im]`` (TOML has no complex numbers).
+
+    Raises
+    ------
+    SpecError
+        Not a list, or an entry neither a finite number nor a pair of them (names
+        ``path[i]``).
+    """
+    if not isinstance(value, list):
+        raise SpecError(f"{path}: expected a list of poles, got {type(value).__name__}")
+    out = []
+    for i, p in enumerate(value):
+        full = f"{path}[{i}]"
+        if isinstance(p, (int, float)) and not isinstance(p, bool):
+            out.append(complex(spec_value(p, full), 0.0))
+        elif (isinstance(p, list) and len(p) == 2
+              and all(isinstance(q, (int, float)) and not isinstance(q, bool) for q in p)):
+            out.append(complex(spec_value(p[0], full), spec_value(p[1], full)))
+        else:
+            raise SpecError(f"{full}: expected a number or [re, im], got {p!r}")
+    return tuple(out)
+
+
+def _freeze(value: Any) -> Any:
+    """Lists (also nested) as tuples, so that a TOML value can be hashed."""
+    return tuple(_freeze(v) for v in value) if isinstance(value, (list, tuple)) else value
+
+
+def _thaw(value: Any) -> Any:
+    return [_thaw(v) for v in value] if isinstance(value, tuple) else value
+
+
+def canonical(value: Any) -> Any:
+    """A JSON-ready canonical form of a spec value: dataclasses as dicts of their fields
+    (those with ``compare=False`` left out), tuples as lists, complex numbers as
+    ``[re, im]``; the on-disk caches hash its JSON (:func:`canonical_json`)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: canonical(getattr(value, f.name)) for f in dataclasses.fields(value)
+                if f.compare}
+    if isinstance(value, dict):
+        return {str(k): canonical(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [canonical(v) for v in value]
+    if isinstance(value, complex):
+        return [value.real, value.imag]
+    if isinstance(value, np.ndarray):
+        return canonical(value.tolist())
+    return value
+
+
+def canonical_json(value: Any) -> str:
+    """The stable JSON text of :func:`canonical` (sorted keys)."""
+    return json.dumps(canonical(value), sort_keys=True, default=str)
+
+
+# ------------------------------------------------------------------------------- excitation
+
+EXCITATIONS = {"uniform": ("low", "high"), "gaussian": ("std", "mean"),
+               "chirp": ("f0", "f1", "amplitude", "phase"),
+               "prbs": ("amplitude", "order", "hold")}
+"""Excitation kinds of :mod:`ddpp_opt.signals` and the parameters a spec may give."""
+
+
+@dataclass(frozen=True)
+class ExcitationSpec:
+    """An ``excitation`` table: a signal of :mod:`ddpp_opt.signals` and its parameters.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`EXCITATIONS`.
+    params : tuple of (str, value)
+        The parameters as given (lists frozen to tuples), in spec order.
+    """
+
+    kind: str
+    params: tuple[tuple[str, Any], ...] = ()
+
+    @classmethod
+    def from_toml(cls, d: Any, path: str = "excitation") -> ExcitationSpec:
+        """Validate an excitation table (kind and parameter names; values are checked by
+        :meth:`check`, which needs the number of inputs).
+
+        Raises
+        ------
+        SpecError
+            Not a table, unknown kind or parameter (names the key).
+        """
+        if not isinstance(d, dict):
+            raise SpecError(f"{path}: expected a table, got {type(d).__name__}")
+        kind = spec_get(d, "kind", path, str)
+        if kind not in EXCITATIONS:
+            raise SpecError(f"{path}.kind: unknown excitation {kind!r}; valid: "
+                            f"{', '.join(EXCITATIONS)}")
+        spec_unknown(d, ("kind",) + EXCITATIONS[kind], path)
+        return cls(kind, tuple((k, _freeze(v)) for k, v in d.items() if k != "kind"))
+
+    def kwargs(self) -> dict[str, Any]:
+        """The parameters as keyword arguments of the signal function."""
+        return {k: _thaw(v) for k, v in self.params}
+
+    def to_dict(self) -> dict[str, Any]:
+        """The table as TOML/JSON-ready values."""
+        return {"kind": self.kind, **self.kwargs()}
+
+    def signal(self, m: int, K: int, h: float, rng: np.random.Generator) -> np.ndarray:
+        """``m x K`` samples (the chirp needs ``h``; the random kinds draw from ``rng``)."""
+        from . import signals
+
+        if self.kind == "chirp":
+            return signals.chirp(m, K, h, **self.kwargs())
+        out: np.ndarray = getattr(signals, self.kind)(m, K, **self.kwargs(), rng=rng)
+        return out
+
+    def check(self, path: str, m: int, h: float) -> None:
+        """Draw two samples, so that a bad value fails here, naming its key.
+
+        Raises
+        ------
+        SpecError
+            A parameter the signal function rejects (``path.<its message>``).
+        """
+        try:
+            self.signal(m, 2, h, np.random.default_rng(0))
+        except DDPPError as exc:
+            raise SpecError(f"{path}.{exc}") from exc
+        except TypeError as exc:
+            raise SpecError(f"{path}: bad excitation parameters {self.to_dict()!r}") from exc
+
+
+# ---------------------------------------------------------------------------- place options
+
+_PLACE_KINDS: dict[str, Any] = {"offset": (bool, str), "normalize": bool, "realization": str,
+                                "verify": bool}
+
+
+@dataclass(frozen=True)
+class PlaceOptions:
+    """A ``[place]`` table: options of :func:`ddpp_opt.place` itself (None: not given).
+
+    Attributes
+    ----------
+    offset : bool or "auto", optional
+    normalize : bool, optional
+    realization : str, optional
+        One of :data:`ddpp_opt.realization.REALIZATIONS`.
+    verify : bool, optional
+    """
+
+    offset: bool | str | None = None
+    normalize: bool | None = None
+    realization: str | None = None
+    verify: bool | None = None
+
+    @classmethod
+    def from_toml(cls, d: Any, path: str = "place") -> PlaceOptions:
+        """Validate a ``[place]`` table.
+
+        Raises
+        ------
+        SpecError
+            Unknown key, wrong type, ``offset`` other than true/false/"auto" or an unknown
+            ``realization`` (names the key).
+        """
+        from .realization import REALIZATIONS
+
+        if not isinstance(d, dict):
+            raise SpecError(f"{path}: expected a table, got {type(d).__name__}")
+        spec_unknown(d, tuple(_PLACE_KINDS), path)
+        out = {key: spec_get(d, key, path, kind) for key, kind in _PLACE_KINDS.items()
+               if key in d}
+        if isinstance(out.get("offset"), str) and out["offset"] != "auto":
+            raise SpecError(f"{path}.offset: expected true, false or \"auto\", got "
+                            f"{out['offset']!r}")
+        if out.get("realization", "refined") not in REALIZATIONS:
+            raise SpecError(f"{path}.realization: expected one of {', '.join(REALIZATIONS)}, "
+                            f"got {out['realization']!r}")
+        return cls(**out)
+
+    def kwargs(self) -> dict[str, Any]:
+        """The options given, as keyword arguments of :func:`ddpp_opt.place`."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if getattr(self, f.name) is not None}
+
+    def merged(self, other: PlaceOptions) -> PlaceOptions:
+        """These options overridden by those ``other`` gives."""
+        return dataclasses.replace(self, **other.kwargs())

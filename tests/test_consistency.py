@@ -129,7 +129,7 @@ def test_bench_phase_bar(capsys, show):
 def test_summarize_counts_through_status(tmp_path):
     spec = small_spec(tmp_path)
     statuses = [s.value for s in Status] + ["no-such-status"]  # cached records hold strings
-    sub = spec.subsystems[0]["name"]
+    sub = spec.subsystems[0].name
     records = [{"unit": [0, None, k],
                 "subsystems": {sub: {"metrics": {"dA": 1.0}, "status": st, "message": ""}}}
                for k, st in enumerate(statuses)]

@@ -450,7 +450,7 @@ def test_d08_model_plant_preset_and_sizes_checked_before_running():
     with pytest.raises(SpecError, match="plant.preset: unknown preset 'nope' for robot-3d"):
         study.parse_spec(raw)
     raw["plant"]["preset"] = "chapter3"
-    assert study.parse_spec(raw).subsystems[0]["states"] == [4, 5]
+    assert study.parse_spec(raw).subsystems[0].states == (4, 5)
     raw["subsystem"][0]["states"] = [5, 6]
     with pytest.raises(SpecError, match=r"states\[1\]: expected a value in \[0, 5\]"):
         study.parse_spec(raw)
@@ -503,13 +503,13 @@ def test_property_study_spec_clean_error_or_runs(edits):
     except SpecError:
         return
     event("parsed")
-    if parsed.sweep is None or len(parsed.sweep["values"]) <= 3:
+    if parsed.sweep is None or len(parsed.sweep.values) <= 3:
         try:  # a spec that parses runs (one seed) or fails cleanly
             res = study.run_study(parsed, seeds=1)
         except DDPPError:
             return
         assert len(res.records) == len(parsed.columns) * (
-            len(parsed.sweep["values"]) if parsed.sweep else 1)
+            len(parsed.sweep.values) if parsed.sweep else 1)
 
 
 # -------------------------------------------------------------------------- TOML: online

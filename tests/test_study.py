@@ -228,7 +228,7 @@ def test_noise_sweep_orders_the_formulations():
     def med(label, scale, metric="dA"):
         return rows_by(summary, label, "1", scale)["median"][metric]
 
-    scales = spec.sweep["values"]
+    scales = spec.sweep.values
     tls = [med("TLS", s) for s in scales]  # (LS saturates: its bias dominates at high noise)
     assert all(a < b for a, b in zip(tls, tls[1:]))
     assert med("EIV", 1.0) < med("TLS+PF", 1.0) / 30
