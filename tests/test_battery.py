@@ -1,4 +1,4 @@
-"""Tests of the real-plant battery (ddpp_opt/battery.py, issue 11 deliverable 7)."""
+"""Tests of the real-plant battery (ddpp_opt/battery/, issue 11 deliverable 7)."""
 
 from __future__ import annotations
 

@@ -1,0 +1,215 @@
+"""The battery's plants: a catalogue of discrete-time test plants with initial gains and
+target poles (see :mod:`ddpp_opt.battery` for the list)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+from ..errors import SpecError
+from ..metrics import matlab_sort
+
+__all__ = ["PLANTS", "Plant", "c2d", "lqr_gain", "make_plant"]
+
+
+def c2d(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretization of ``dx/dt = A x + B u`` with period ``h``."""
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n = A.shape[0]
+    Ad, Bd, *_ = scipy.signal.cont2discrete((A, B, np.eye(n), np.zeros((n, B.shape[1]))), h,
+                                            method="zoh")
+    return np.asarray(Ad), np.asarray(Bd)
+
+
+def lqr_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Discrete LQR gain with Q = I, R = I, as ``F = -K`` (closed loop ``A + B F``)."""
+    n, m = B.shape
+    P = scipy.linalg.solve_discrete_are(A, B, np.eye(n), np.eye(m))
+    K = np.linalg.solve(np.eye(m) + B.T @ P @ B, B.T @ P @ A)
+    return -K
+
+
+@dataclass(frozen=True, eq=False)
+class Plant:
+    """A discrete-time test plant with its initial gain and target poles.
+
+    Attributes
+    ----------
+    name : str
+    A, B : ndarray
+        The true discrete-time model ``x(k+1) = A x(k) + B u(k)``.
+    h : float
+        Sampling period [s] (1 for plants defined in discrete time).
+    F0 : ndarray, shape (m, n)
+        Stabilizing initial gain (discrete LQR, Q = I, R = I), ``u = F0 x + v``.
+    poles : ndarray
+        Target poles (self-conjugate, inside the unit circle).
+    window : int
+        Window length N of the data handed to ``place``.
+    amplitude : float
+        Excitation amplitude a of ``v ~ U(-a, a)``.
+    """
+
+    name: str
+    A: np.ndarray
+    B: np.ndarray
+    h: float
+    F0: np.ndarray
+    poles: np.ndarray
+    window: int = 240
+    amplitude: float = 1.0
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.A.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Number of inputs."""
+        return self.B.shape[1]
+
+
+_KNV_A = np.array([1.380, -0.2077, 6.715, -5.676, -0.5814, -4.290, 0, 0.6750, 1.067, 4.273,
+                   -6.654, 5.893, 0.0480, 4.273, 1.343, -2.104]).reshape(4, 4)
+_KNV_B = np.array([[0, 0], [5.679, 0], [1.136, -3.146], [1.136, 0]])
+# scipy's test_real reads the same eight numbers row by row: a different (still controllable) B
+_SCIPY_REAL_B = np.array([0, 5.679, 1.136, 1.136, 0, 0, -3.146, 0], dtype=float).reshape(4, 2)
+_CAR_A = np.array([[0, 7, 0, 0], [0, 0, 0, 7 / 3.0], [0, 0, 0, 0], [0, 0, 0, 0]])
+_CAR_B = np.array([[0, 0], [0, 0], [1, 0], [0, 1]], dtype=float)
+_CAR5_A = np.array([0, 7, 0, 0, 0, 0, 0, 7 / 3.0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 5, 0, 0, 0,
+                    0, 9]).reshape(5, 5)
+_CAR5_B = np.array([0, 0, 0, 0, 1, 0, 0, 1, 2, 3], dtype=float).reshape(5, 2)
+_MC_A = np.array([-2148, -2902, -2267, -598, -1722, -1829, -165, -283, -2546, -167, -754, -2285,
+                  -543, -1700, -584, -2978, -925, -1300, -1583, -984, -386, -2650, -764, -897,
+                  -517, -1598, 2, -1709, -291, -338, -153, -1804, -1106, -1168, -867, -2297],
+                 dtype=float).reshape(6, 6)
+_MC_B = np.array([-108, -374, -524, -1285, -1232, -161, -1204, -672, -637, -15, -483, -23, -931,
+                  -780, -1245, -1129, -1290, -1502, -952, -1374, -62, -964, -930, -939, -792,
+                  -756, -1437, -491, -1543, -686], dtype=float).reshape(6, 5)
+
+
+def _two_mass(c: float = 0.02, k: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    A = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [-k, k, -c, c], [k, -k, c, -c]], dtype=float)
+    B = np.array([[0], [0], [1], [0]], dtype=float)
+    return A, B
+
+
+def _light_modes(w: Sequence[float] = (1.0, 3.0), zeta: float = 0.01) -> tuple[np.ndarray,
+                                                                                 np.ndarray]:
+    A = scipy.linalg.block_diag(*[np.array([[0, 1], [-wi**2, -2 * zeta * wi]]) for wi in w])
+    B = np.array([[0], [1], [0], [1]], dtype=float)
+    return A, B
+
+
+def _cartpole(M: float = 1.0, mp: float = 0.1, ell: float = 0.5,
+              g: float = 9.81) -> tuple[np.ndarray, np.ndarray]:
+    A = np.array([[0, 1, 0, 0], [0, 0, -mp * g / M, 0], [0, 0, 0, 1],
+                  [0, 0, (M + mp) * g / (M * ell), 0]])
+    B = np.array([[0], [1 / M], [0], [-1 / (M * ell)]])
+    return A, B
+
+
+def _big() -> tuple[np.ndarray, np.ndarray]:
+    A = np.ones((11, 11)) - np.eye(11)
+    B = np.ones((11, 10)) - np.diag([1.0] * 10, 1)[:, 1:]
+    A[:6, :6] = _MC_A
+    B[:6, :5] = _MC_B
+    return A, B
+
+
+def _random(n: int = 6, m: int = 2, rho: float = 1.05, seed: int = 0) -> tuple[np.ndarray,
+                                                                               np.ndarray]:
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    A *= rho / np.max(np.abs(np.linalg.eigvals(A)))
+    return A, rng.standard_normal((n, m))
+
+
+# name -> (continuous (A, B) builder or None for discrete, default h, default window)
+_CATALOGUE: dict[str, tuple[Callable[[], tuple[np.ndarray, np.ndarray]], bool, float, int]] = {
+    "batch-reactor": (lambda: (_KNV_A, _KNV_B), True, 0.1, 240),
+    "batch-reactor-15": (lambda: (_KNV_A, _KNV_B), True, 0.1, 15),
+    "two-mass-spring": (_two_mass, True, 0.1, 240),
+    "light-modes": (_light_modes, True, 0.1, 240),
+    "cartpole-fast": (_cartpole, True, 0.02, 240),
+    "random-6x2": (_random, False, 1.0, 240),
+    "scipy-real": (lambda: (_KNV_A, _SCIPY_REAL_B), True, 0.1, 240),
+    "scipy-car": (lambda: (_CAR_A, _CAR_B), True, 0.1, 240),
+    "scipy-car-5": (lambda: (_CAR5_A, _CAR5_B), True, 0.05, 240),
+    "scipy-tricky-b1": (lambda: (_KNV_A, np.array([[0.0], [0.0], [1.0], [5.0]])), True, 0.1, 240),
+    "scipy-mc-6x5": (lambda: (_MC_A, _MC_B), True, 2e-4, 240),
+    "scipy-big-11x10": (_big, True, 2e-4, 240),
+}
+PLANTS: tuple[str, ...] = tuple(_CATALOGUE)
+"""Names accepted by :func:`make_plant`."""
+
+
+def _spread(p: np.ndarray, tol: float = 1e-3, step: float = 0.01) -> np.ndarray:
+    """Real poles within ``tol`` of each other are spread ``step`` apart around their mean
+    (repeated target poles make the true poles hypersensitive; not what this battery tests)."""
+    p = np.where(np.abs(p.imag) < 1e-12, p.real + 0j, p)
+    real = np.sort(p[p.imag == 0].real)
+    groups: list[list[float]] = []
+    for r in real:
+        if groups and r - groups[-1][-1] < tol:
+            groups[-1].append(float(r))
+        else:
+            groups.append([float(r)])
+    spread = [float(np.mean(g)) + step * (j - (len(g) - 1) / 2) for g in groups
+              for j in range(len(g))]
+    return np.concatenate([np.array(spread, dtype=complex), p[p.imag != 0]])
+
+
+def make_plant(name: str, *, h: float | None = None, window: int | None = None,
+               amplitude: float = 1.0, shrink: float = 0.9, seed: int = 0,
+               poles: Sequence[complex] | None = None) -> Plant:
+    """Build a catalogue plant (see the module docstring for the list).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`PLANTS`.
+    h : float, optional
+        Sampling period (default per plant); ignored for plants defined in discrete time.
+    window : int, optional
+        Window length N (default 240, 15 for ``batch-reactor-15``).
+    amplitude : float
+        Excitation amplitude a.
+    shrink : float
+        Target poles = LQR closed-loop poles times ``shrink`` (ignored when ``poles`` given).
+    seed : int
+        Seed of the random plant (``random-6x2`` only).
+    poles : sequence of complex, optional
+        Explicit target poles.
+
+    Raises
+    ------
+    SpecError
+        Unknown name (the message lists the valid ones) or bad values.
+    """
+    if name not in _CATALOGUE:
+        raise SpecError(f"plant: unknown plant {name!r}; valid: {', '.join(PLANTS)}")
+    build, continuous, h0, n0 = _CATALOGUE[name]
+    A, B = _random(seed=seed) if name == "random-6x2" else build()
+    hh = float(h0 if h is None or not continuous else h)
+    if continuous:
+        A, B = c2d(A, B, hh)
+    F0 = lqr_gain(A, B)
+    if poles is None:
+        p = matlab_sort(_spread(shrink * np.linalg.eigvals(A + B @ F0)))
+    else:
+        p = np.asarray(poles, dtype=complex)
+        if p.size != A.shape[0]:
+            raise SpecError(f"plant.poles: expected {A.shape[0]} poles for {name}, got {p.size}")
+    if not np.all(np.abs(p) < 1):
+        raise SpecError(f"plant {name}: target poles must lie inside the unit circle")
+    for a in (A, B, F0):
+        a.setflags(write=False)
+    return Plant(name, A, B, hh, F0, p, int(n0 if window is None else window), float(amplitude))
+

@@ -1,0 +1,174 @@
+"""Reports of a battery run: per-cell medians, verdict hit rates, the ``auto`` ratios, their
+Markdown tables and the tidy CSV (see :mod:`ddpp_opt.battery`)."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..result import Status
+
+if TYPE_CHECKING:
+    from .spec import BatterySpec
+
+__all__ = ["json_safe", "markdown", "summarize", "write_rows"]
+
+
+def _median(values: list[float]) -> float:
+    return float(np.median(values)) if values else math.nan
+
+
+def _verdict(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    bad = [r for r in rows if r["bad"]]
+    good = [r for r in rows if r["good"]]
+    bad_flag = sum(r["status"] != Status.OPTIMAL for r in bad)
+    good_flag = sum(r["status"] != Status.OPTIMAL for r in good)
+    return {"placements": len(rows), "bad": len(bad), "bad_flagged": bad_flag,
+            "bad_optimal": len(bad) - bad_flag,
+            "hit_rate": bad_flag / len(bad) if bad else math.nan,
+            "good": len(good), "good_flagged": good_flag,
+            "false_alarm_rate": good_flag / len(good) if good else math.nan}
+
+
+def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None) -> dict[str, Any]:
+    """Per-cell medians, verdict hit rates and the ``auto`` ratios.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The output of :func:`run_battery`.
+    spec : BatterySpec, optional
+        Gives ``verdict_labels``, ``auto_label``, ``compare_labels`` and ``eiv_label``
+        (default: ls/tls, "auto", ls/tls/two-step/iv, "eiv-true").
+
+    Returns
+    -------
+    dict
+        ``cells``: list of {plant, condition, method, n, median_pole_error, bad, good,
+        optimal, bad_optimal}; ``verdict``: {labels, placements, bad, bad_flagged,
+        bad_optimal, hit_rate (target >= 0.95), good, good_flagged, false_alarm_rate (target
+        <= 0.10)} over the verdict labels, with the same per condition (``by_condition``) and
+        per plant (``by_plant``);
+        ``auto``: per (plant, condition) ratios of the auto median to the best compare median
+        and to the eiv median, with counts (None when the rows hold no auto label).
+    """
+    vlabels = spec.verdict_labels if spec else ("ls", "tls")
+    alabel = spec.auto_label if spec else "auto"
+    clabels = spec.compare_labels if spec else ("ls", "tls", "two-step", "iv")
+    elabel = spec.eiv_label if spec else "eiv-true"
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["plant"], r["condition"], r["method"]), []).append(r)
+    cells = []
+    med: dict[tuple[str, str, str], float] = {}
+    for (pl, cd, me), rs in groups.items():
+        opt = [r["status"] == Status.OPTIMAL for r in rs]
+        med[(pl, cd, me)] = m_ = _median([r["pole_error"] for r in rs])
+        cells.append({"plant": pl, "condition": cd, "method": me, "n": len(rs),
+                      "median_pole_error": m_, "bad": sum(r["bad"] for r in rs),
+                      "good": sum(r["good"] for r in rs), "optimal": sum(opt),
+                      "bad_optimal": sum(r["bad"] and o for r, o in zip(rs, opt))})
+    vr = [r for r in rows if r["method"] in vlabels]
+    verdict = _verdict(vr)
+    verdict["labels"] = list(vlabels)
+    verdict["by_condition"] = {cd: _verdict([r for r in vr if r["condition"] == cd])
+                               for cd in dict.fromkeys(r["condition"] for r in vr)}
+    verdict["by_plant"] = {pl: _verdict([r for r in vr if r["plant"] == pl])
+                           for pl in dict.fromkeys(r["plant"] for r in vr)}
+    auto = None
+    if alabel and any(r["method"] == alabel for r in rows):
+        per = []
+        for pl, cd in dict.fromkeys((r["plant"], r["condition"]) for r in rows):
+            a = med.get((pl, cd, alabel), math.nan)
+            best = min((med[(pl, cd, c)] for c in clabels if (pl, cd, c) in med),
+                       default=math.nan)
+            e = med.get((pl, cd, elabel), math.nan) if elabel else math.nan
+            per.append({"plant": pl, "condition": cd, "auto": a, "best": best, "eiv": e,
+                        "ratio_best": a / best if best > 0 else (1.0 if a == best else math.inf),
+                        "ratio_eiv": a / e if e > 0 else (1.0 if a == e else math.inf)})
+        auto = {"label": alabel, "cells": per,
+                "within_1.25_best": sum(c["ratio_best"] <= 1.25 for c in per),
+                "worse_2x_eiv": sum(c["ratio_eiv"] > 2 for c in per), "n_cells": len(per)}
+    return {"cells": cells, "verdict": verdict, "auto": auto}
+
+
+def _fmt(x: float) -> str:
+    return "nan" if x != x else ("inf" if math.isinf(x) else f"{x:.3g}")
+
+
+def markdown(summary: dict[str, Any]) -> str:
+    """Markdown tables of a :func:`summarize` result."""
+    cells = summary["cells"]
+    methods = list(dict.fromkeys(c["method"] for c in cells))
+    keys = list(dict.fromkeys((c["plant"], c["condition"]) for c in cells))
+    by = {(c["plant"], c["condition"], c["method"]): c for c in cells}
+    out = ["### Median true pole error (bad / n, bad-but-optimal in brackets)", "",
+           "| plant | condition | " + " | ".join(methods) + " |",
+           "|---|---|" + "---|" * len(methods)]
+    for pl, cd in keys:
+        vals = []
+        for me in methods:
+            c = by.get((pl, cd, me))
+            vals.append("" if c is None else f"{_fmt(c['median_pole_error'])} "
+                        f"({c['bad']}/{c['n']} [{c['bad_optimal']}])")
+        out.append(f"| {pl} | {cd} | " + " | ".join(vals) + " |")
+    v = summary["verdict"]
+    out += ["", f"### Verdict over {', '.join(v['labels'])} ({v['placements']} placements)"]
+    for key, head in (("by_condition", "condition"), ("by_plant", "plant")):
+        out += ["", f"| {head} | placements | bad | bad flagged | bad but optimal | hit rate "
+                "(>= 95%) | good | good flagged | false alarms (<= 10%) |",
+                "|---|---|---|---|---|---|---|---|---|"]
+        for name, w in [*v.get(key, {}).items(), ("**all**", v)]:
+            out.append(f"| {name} | {w['placements']} | {w['bad']} | {w['bad_flagged']} | "
+                       f"{w['bad_optimal']} | {_fmt(w['hit_rate'])} | {w['good']} | "
+                       f"{w['good_flagged']} | {_fmt(w['false_alarm_rate'])} |")
+    per_method: dict[str, list[int]] = {}
+    for c in cells:
+        t = per_method.setdefault(c["method"], [0, 0, 0, 0])
+        t[0] += c["n"]
+        t[1] += c["bad"]
+        t[2] += c["bad_optimal"]
+        t[3] += c["good"]
+    out += ["", "### Per method", "", "| method | placements | bad | bad but optimal | good |",
+            "|---|---|---|---|---|"]
+    out += [f"| {me} | {t[0]} | {t[1]} | {t[2]} | {t[3]} |" for me, t in per_method.items()]
+    a = summary.get("auto")
+    if a:
+        out += ["", f"### `{a['label']}` against the best of the compare labels and eiv", "",
+                "| plant | condition | auto | best | ratio | eiv | ratio |",
+                "|---|---|---|---|---|---|---|"]
+        out += [f"| {c['plant']} | {c['condition']} | {_fmt(c['auto'])} | {_fmt(c['best'])} | "
+                f"{_fmt(c['ratio_best'])} | {_fmt(c['eiv'])} | {_fmt(c['ratio_eiv'])} |"
+                for c in a["cells"]]
+        out += ["", f"within 1.25x best: {a['within_1.25_best']} of {a['n_cells']} cells; "
+                f"worse than 2x eiv: {a['worse_2x_eiv']} (target <= 2)"]
+    return "\n".join(out) + "\n"
+
+
+def json_safe(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None if x != x else ("inf" if x > 0 else "-inf")
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [json_safe(v) for v in x]
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    return x
+
+
+def write_rows(rows: list[dict[str, Any]], path: str | Path) -> Path:
+    """Write the rows as a tidy CSV."""
+    path = Path(path)
+    cols = ["plant", "condition", "seed", "method", "status", "pole_error", "rho", "bad", "good",
+            "cond_T", "seconds", "message", "warnings"]
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    return path
+

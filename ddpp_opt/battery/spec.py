@@ -1,0 +1,207 @@
+"""The typed tables of a battery specification (``formulations/real-plants.toml``).
+
+A ``plants`` entry is a :class:`PlantEntry`, a ``conditions`` entry a
+:class:`~ddpp_opt.battery.cases.Condition`, a ``[[methods]]`` table a :class:`MethodSpec`;
+:class:`BatterySpec` composes them with the ``[verdict]`` and ``[auto]`` tables
+(:func:`load_spec`). Poles are read as in a study (:func:`ddpp_opt.spec.spec_poles`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..errors import SpecError
+from ..spec import spec_poles
+from ..validate import read_toml, spec_get, spec_unknown
+from .cases import Condition
+from .plants import PLANTS, Plant, make_plant
+
+__all__ = ["BatterySpec", "MethodSpec", "PlantEntry", "load_spec"]
+
+
+@dataclass(frozen=True)
+class PlantEntry:
+    """A ``plants`` entry: a catalogue plant and its overrides (see :func:`make_plant`).
+
+    Attributes
+    ----------
+    name : str
+        One of :data:`~ddpp_opt.battery.PLANTS`.
+    h : float, optional
+    window : int, optional
+    amplitude, shrink : float
+    seed : int
+    poles : tuple of complex, optional
+    """
+
+    name: str
+    h: float | None = None
+    window: int | None = None
+    amplitude: float = 1.0
+    shrink: float = 0.9
+    seed: int = 0
+    poles: tuple[complex, ...] | None = None
+
+    @classmethod
+    def from_toml(cls, d: Any, path: str) -> PlantEntry:
+        """A plant name or a table ``{name, h, window, amplitude, shrink, seed, poles}``.
+
+        Raises
+        ------
+        SpecError
+            Unknown name or key, wrong type, a window below 2 (names the key).
+        """
+        if isinstance(d, str):
+            d = {"name": d}
+        if not isinstance(d, dict):
+            raise SpecError(f"{path}: expected a plant name or a table, got {d!r}")
+        spec_unknown(d, ("name", "h", "window", "amplitude", "shrink", "seed", "poles"), path)
+        name = spec_get(d, "name", path, str)
+        if name not in PLANTS:
+            raise SpecError(f"{path}.name: unknown plant {name!r}; valid: {', '.join(PLANTS)}")
+        poles = d.get("poles")
+        if poles is not None:
+            poles = spec_poles(spec_get(d, "poles", path, list), f"{path}.poles")
+        window = spec_get(d, "window", path, int, None)
+        if window is not None and window < 2:
+            raise SpecError(f"{path}.window: expected an integer >= 2, got {window}")
+        return cls(name, spec_get(d, "h", path, float, None), window,
+                   spec_get(d, "amplitude", path, float, 1.0),
+                   spec_get(d, "shrink", path, float, 0.9), spec_get(d, "seed", path, int, 0),
+                   poles)
+
+    def build(self) -> Plant:
+        """The plant (:func:`~ddpp_opt.battery.make_plant`)."""
+        return make_plant(self.name, h=self.h, window=self.window, amplitude=self.amplitude,
+                          shrink=self.shrink, seed=self.seed, poles=self.poles)
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A ``[[methods]]`` table: a label and the keyword arguments of :func:`ddpp_opt.place`.
+
+    ``noise_std = "true"`` stands for the case's true noise level.
+    """
+
+    label: str
+    options: dict[str, Any] = field(default_factory=dict, hash=False)
+
+    @classmethod
+    def from_toml(cls, d: Any, path: str) -> MethodSpec:
+        """Validate one method table (``label`` and ``method`` required).
+
+        Raises
+        ------
+        SpecError
+            Not a table, a missing key or a ``noise_std`` string other than ``"true"``.
+        """
+        if not isinstance(d, dict):
+            raise SpecError(f"{path}: expected a table, got {d!r}")
+        opts = dict(d)
+        label = spec_get(opts, "label", path, str)
+        spec_get(opts, "method", path, str)
+        ns = opts.get("noise_std")
+        if isinstance(ns, str) and ns != "true":
+            raise SpecError(f"{path}.noise_std: expected \"true\" or a list of numbers, got "
+                            f"{ns!r}")
+        del opts["label"]
+        return cls(label, opts)
+
+
+@dataclass(frozen=True, eq=False)
+class BatterySpec:
+    """A validated battery specification (see ``formulations/real-plants.toml``).
+
+    Attributes
+    ----------
+    title : str
+    plants : tuple of Plant
+    conditions : tuple of Condition
+    seeds : tuple of int
+    methods : dict
+        label -> keyword arguments of :func:`ddpp_opt.place` (``noise_std = "true"`` is
+        replaced by the case's true noise level).
+    verdict_labels : tuple of str
+        Labels counted in the verdict hit rates (ls and tls).
+    auto_label : str or None
+        The label scored against ``compare_labels`` and ``eiv_label``.
+    compare_labels : tuple of str
+    eiv_label : str or None
+    burn_in : int
+    bad_tol, good_tol : float
+    """
+
+    title: str
+    plants: tuple[Plant, ...]
+    conditions: tuple[Condition, ...]
+    seeds: tuple[int, ...]
+    methods: dict[str, dict[str, Any]]
+    verdict_labels: tuple[str, ...] = ("ls", "tls")
+    auto_label: str | None = "auto"
+    compare_labels: tuple[str, ...] = ("ls", "tls", "two-step", "iv")
+    eiv_label: str | None = "eiv-true"
+    burn_in: int = 100
+    bad_tol: float = 0.1
+    good_tol: float = 0.02
+    source: str = field(default="")
+
+
+_TOP = ("kind", "title", "seeds", "burn_in", "bad_tol", "good_tol", "plants", "conditions",
+        "methods", "verdict", "auto")
+
+
+def load_spec(source: str | Path | dict[str, Any]) -> BatterySpec:
+    """Read and validate a battery specification (a TOML path or its parsed dict).
+
+    Raises
+    ------
+    SpecError
+        Unreadable file, unknown or missing keys, wrong types, unknown plant or condition
+        names; the message names the key.
+    """
+    raw = source if isinstance(source, dict) else read_toml(source)
+    spec_unknown(raw, _TOP, "")
+    if spec_get(raw, "kind", "", str, "battery") != "battery":
+        raise SpecError(f"kind: expected \"battery\", got {raw['kind']!r}")
+    title = spec_get(raw, "title", "", str, "battery")
+    seeds = spec_get(raw, "seeds", "", int, 5)
+    if seeds < 1:
+        raise SpecError(f"seeds: expected an integer >= 1, got {seeds}")
+    burn_in = spec_get(raw, "burn_in", "", int, 100)
+    if burn_in < 0:
+        raise SpecError(f"burn_in: expected an integer >= 0, got {burn_in}")
+    bad_tol = spec_get(raw, "bad_tol", "", float, 0.1)
+    good_tol = spec_get(raw, "good_tol", "", float, 0.02)
+    plants = tuple(PlantEntry.from_toml(d, f"plants[{i}]").build()
+                   for i, d in enumerate(spec_get(raw, "plants", "", list)))
+    conditions = tuple(Condition.from_toml(d, f"conditions[{i}]")
+                       for i, d in enumerate(spec_get(raw, "conditions", "", list)))
+    methods: dict[str, dict[str, Any]] = {}
+    for i, d in enumerate(spec_get(raw, "methods", "", list)):
+        method = MethodSpec.from_toml(d, f"methods[{i}]")
+        if method.label in methods:
+            raise SpecError(f"methods[{i}].label: duplicate label {method.label!r}")
+        methods[method.label] = method.options
+    vlabels, auto = _verdict_and_auto(raw)
+    return BatterySpec(title, plants, conditions, tuple(range(seeds)), methods, vlabels,
+                       auto[0], auto[1], auto[2], burn_in, bad_tol, good_tol,
+                       str(source) if not isinstance(source, dict) else "")
+
+
+def _verdict_and_auto(raw: dict[str, Any]) -> tuple[tuple[str, ...],
+                                                     tuple[str, tuple[str, ...], str]]:
+    """The ``[verdict]`` labels and the ``[auto]`` (label, compare labels, eiv label)."""
+    verdict = spec_get(raw, "verdict", "", dict, {})
+    spec_unknown(verdict, ("labels",), "verdict")
+    auto = spec_get(raw, "auto", "", dict, {})
+    spec_unknown(auto, ("label", "compare", "eiv"), "auto")
+    vlabels = tuple(spec_get(verdict, "labels", "verdict", list, ["ls", "tls"]))
+    compare = tuple(spec_get(auto, "compare", "auto", list, ["ls", "tls", "two-step", "iv"]))
+    for key, labels in (("verdict.labels", vlabels), ("auto.compare", compare)):
+        for lab in labels:
+            if not isinstance(lab, str):
+                raise SpecError(f"{key}: expected method labels (strings), got {lab!r}")
+    return vlabels, (spec_get(auto, "label", "auto", str, "auto"), compare,
+                     spec_get(auto, "eiv", "auto", str, "eiv-true"))
