@@ -21,7 +21,7 @@ from .errors import DDPPError, SpecError
 from .validate import spec_get, spec_number, spec_unknown, spec_value
 
 __all__ = ["EXCITATIONS", "ExcitationSpec", "PlaceOptions", "PlantSpec", "canonical",
-           "canonical_json", "spec_matrix", "spec_poles"]
+           "canonical_json", "spec_matrix", "spec_poles", "spec_table"]
 
 MODEL_SIZES = {"robot-3d": (6, 2), "robot-2d": (4, 1)}
 """(states, inputs) of the mechanics models, known before deriving them."""
@@ -140,6 +140,20 @@ def _build(spec: PlantSpec) -> tuple[Any, np.ndarray, np.ndarray, float, tuple[s
 
 
 # ------------------------------------------------------------------------------ shared values
+
+def spec_table(value: Any, path: str, allowed: tuple[str, ...]) -> dict[str, Any]:
+    """``value`` if it is a table with keys among ``allowed``.
+
+    Raises
+    ------
+    SpecError
+        Not a table (``path: expected a table``) or an unknown key (listing the valid ones).
+    """
+    if not isinstance(value, dict):
+        raise SpecError(f"{path}: expected a table, got {type(value).__name__}")
+    spec_unknown(value, allowed, path)
+    return value
+
 
 def spec_poles(value: Any, path: str) -> tuple[complex, ...]:
     """A list of poles, each a number or ``[re, im]`` (TOML has no complex numbers).
@@ -308,9 +322,7 @@ class PlaceOptions:
         """
         from .realization import REALIZATIONS
 
-        if not isinstance(d, dict):
-            raise SpecError(f"{path}: expected a table, got {type(d).__name__}")
-        spec_unknown(d, tuple(_PLACE_KINDS), path)
+        spec_table(d, path, tuple(_PLACE_KINDS))
         out = {key: spec_get(d, key, path, kind) for key, kind in _PLACE_KINDS.items()
                if key in d}
         if isinstance(out.get("offset"), str) and out["offset"] != "auto":

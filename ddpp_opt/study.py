@@ -36,42 +36,22 @@ from .executors import check_scheduler, make_executor
 from .report import markdown_table, summarize, write_atomic, write_outputs
 from .result import Status
 from .spec import PlantSpec, canonical_json
-from .study_spec import (
-    MAX_STEPS,
-    STUDY_METRICS,
-    SWEEP_PARAMETERS,
-    Column,
-    ExperimentSpec,
-    Spec,
-    SubsystemSpec,
-    SweepSpec,
-    WindowSpec,
-    load_spec,
-    parse_spec,
-)
+from .study_spec import MAX_STEPS as MAX_STEPS
+from .study_spec import STUDY_METRICS as STUDY_METRICS
+from .study_spec import SWEEP_PARAMETERS as SWEEP_PARAMETERS
+from .study_spec import Column as Column
+from .study_spec import ExperimentSpec as ExperimentSpec
+from .study_spec import Spec as Spec
+from .study_spec import SubsystemSpec as SubsystemSpec
+from .study_spec import SweepSpec as SweepSpec
+from .study_spec import WindowSpec as WindowSpec
+from .study_spec import load_spec as load_spec
+from .study_spec import parse_spec as parse_spec
 
-__all__ = [
-    "MAX_STEPS",
-    "STUDY_METRICS",
-    "SWEEP_PARAMETERS",
-    "Column",
-    "ExperimentSpec",
-    "Spec",
-    "StudyResult",
-    "SubsystemSpec",
-    "SweepSpec",
-    "Unit",
-    "WindowSpec",
-    "load_spec",
-    "markdown_table",
-    "parse_spec",
-    "read_cached",
-    "run_study",
-    "run_unit",
-    "simulate_experiment",
-    "summarize",
-    "write_outputs",
-]
+__all__ = ["StudyResult", "Unit", "markdown_table", "read_cached", "run_study", "run_unit",
+           "simulate_experiment", "summarize", "write_outputs"]
+"""Also importable from here (the specs live in :mod:`ddpp_opt.study_spec`): :class:`Spec`
+and its tables, :func:`load_spec`, :func:`parse_spec`, :data:`STUDY_METRICS`."""
 
 
 # ------------------------------------------------------------------------------- running

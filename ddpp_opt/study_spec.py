@@ -26,6 +26,7 @@ from .spec import (
     canonical,
     spec_matrix,
     spec_poles,
+    spec_table,
 )
 from .validate import (
     read_toml,
@@ -242,9 +243,7 @@ class SubsystemSpec:
         SpecError
             The first problem found, naming its key (e.g. ``subsystem[0].poles``).
         """
-        if not isinstance(s, dict):
-            raise SpecError(f"{path}: expected a table")
-        spec_unknown(s, ("name", "states", "inputs", "poles", "initial_A", "initial_B"), path)
+        spec_table(s, path, ("name", "states", "inputs", "poles", "initial_A", "initial_B"))
         name = str(spec_get(s, "name", path, (str, int), default_name))
         idx: dict[str, tuple[int, ...] | None] = {}
         for key, size in (("states", sizes[0]), ("inputs", sizes[1])):
@@ -302,10 +301,8 @@ class Column:
         SpecError
             The first problem found, naming its key (e.g. ``column[2].method``).
         """
-        if not isinstance(c, dict):
-            raise SpecError(f"{path}: expected a table")
-        spec_unknown(c, ("label", "method", "options", "prefilter", "backend", "noise",
-                         "excitation", "window", "printed", "place"), path)
+        spec_table(c, path, ("label", "method", "options", "prefilter", "backend", "noise",
+                             "excitation", "window", "printed", "place"))
         method = spec_get(c, "method", path, str)
         options = _table(c, "options", path, {})
         place = spec.place.merged(PlaceOptions.from_toml(_table(c, "place", path, {}),
@@ -476,15 +473,9 @@ class Spec:
 
 
 def load_spec(path: str | Path) -> Spec:
-    """Read and validate a TOML study specification.
-
-    Raises
-    ------
-    SpecError
-        Unreadable file, bad TOML, or an invalid entry (the message names the key).
-    """
-    raw = read_toml(path)
-    return parse_spec(raw, str(path))
+    """:func:`parse_spec` of a TOML file (a :class:`~ddpp_opt.errors.SpecError` also for an
+    unreadable file or bad TOML)."""
+    return parse_spec(read_toml(path), str(path))
 
 
 def parse_spec(raw: dict[str, Any], source: str = "") -> Spec:
