@@ -272,10 +272,28 @@ def test_shipped_spec_loads() -> None:
     ({"seeds": "five"}, "seeds"),
     ({"verdict": {"label": ["ls"]}}, "verdict"),
     ({"kind": "study"}, "kind"),
+    ({"plants": [{"name": "batch-reactor", "poles": [0.1, [0.2], 0.3, 0.4]}]},
+     "plants[0].poles[1]"),
+    ({"plants": [{"name": "batch-reactor", "window": 1}]}, "plants[0].window"),
+    ({"conditions": [{"name": "x", "units": [0.0]}]}, "conditions[0].units"),
 ])
 def test_spec_errors_name_the_key(over: dict, key: str) -> None:
     with pytest.raises(SpecError, match=key.replace("[", r"\[").replace("]", r"\]")):
         bt.load_spec(_spec(**over))
+
+
+def test_spec_tables_are_typed() -> None:
+    entry = bt.PlantEntry.from_toml({"name": "batch-reactor", "poles": [0.1, [0.2, 0.1],
+                                                                        [0.2, -0.1], 0.3]},
+                                    "plants[0]")
+    assert entry.poles == (0.1, 0.2 + 0.1j, 0.2 - 0.1j, 0.3) and entry.window is None
+    assert bt.PlantEntry.from_toml("light-modes", "plants[0]") == bt.PlantEntry("light-modes")
+    np.testing.assert_array_equal(entry.build().poles, [0.1, 0.2 + 0.1j, 0.2 - 0.1j, 0.3])
+    assert bt.Condition.from_toml("meas-1e-3", "c") is bt.CONDITIONS["meas-1e-3"]
+    assert bt.Condition.from_toml({"name": "u", "units": [2]}, "c") == bt.Condition(
+        "u", units=(2.0,))
+    method = bt.MethodSpec.from_toml({"label": "e", "method": "eiv", "noise_std": "true"}, "m")
+    assert method == bt.MethodSpec("e", {"method": "eiv", "noise_std": "true"})
 
 
 def test_main_json_and_outputs(tmp_path, capsys) -> None:  # noqa: ANN001

@@ -233,3 +233,88 @@ def test_noise_sweep_orders_the_formulations():
     assert all(a < b for a, b in zip(tls, tls[1:]))
     assert med("EIV", 1.0) < med("TLS+PF", 1.0) / 30
     assert med("EIV", 1.0, "dlambda_A") < med("TLS+PF", 1.0, "dlambda_A") / 10
+
+
+# ------------------------------------------------------------------ typed specs, executors
+
+@pytest.mark.parametrize("edit,recomputed", [
+    (('label = "LS"', 'label = "least squares"'), 0),     # names do not change numbers
+    (('title = "small"', 'title = "other"'), 0),
+    (('method = "ls"', 'method = "ls"\nprinted."1" = { dA = 1.0 }'), 0),
+    (('method = "ls"', 'method = "ridge"\noptions = { lam = 1e-3 }'), 1),
+    (("prefilter = 3", "prefilter = 4"), 1),
+    (('method = "ls"', 'method = "ls"\nplace = { normalize = false }'), 1),
+    (("noise_std = [1e-3, 1e-3]", "noise_std = [2e-3, 1e-3]"), 2),
+    (("B = [[0.0], [1.0]]", "B = [[0.0], [1.1]]"), 2),
+    (("length = 40", "length = 41"), 2),
+    (("poles = [0.3, 0.4]", "poles = [0.3, 0.45]"), 2),
+    (('kind = "uniform", low = -1.0', 'kind = "uniform", low = -0.9'), 2),
+])
+def test_cache_key_follows_the_spec(tmp_path, edit, recomputed):
+    """The on-disk cache keys on the canonical form of the spec's tables: a change of any
+    number-making entry recomputes the columns it touches, a new label, title or printed value
+    does not."""
+    out = tmp_path / "o"
+    study.run_study(study.load_spec(small(tmp_path)), seeds=1, out=out)
+    edited = small(tmp_path, SMALL.replace(*edit, 1))
+    assert edited.read_text() != SMALL
+    res = study.run_study(study.load_spec(edited), seeds=1, out=out)
+    assert (res.computed, res.cached) == (recomputed, 2 - recomputed)
+
+
+def test_spec_tables_are_typed_and_hashable(tmp_path):
+    from ddpp_opt.spec import ExcitationSpec, PlaceOptions, PlantSpec, canonical
+
+    spec = study.load_spec(small(tmp_path))
+    assert isinstance(spec.plant, PlantSpec) and spec.plant.sizes == (2, 1)
+    assert isinstance(spec.experiment, study.ExperimentSpec) and spec.experiment.steps == 60
+    assert spec.experiment.excitation == ExcitationSpec("uniform", (("low", -1.0),
+                                                                    ("high", 1.0)))
+    assert spec.window == study.WindowSpec(5, 40)
+    assert spec.subsystems == (study.SubsystemSpec("1", (0.3 + 0j, 0.4 + 0j)),)
+    assert spec.columns[1].prefilter == 3 and spec.columns[1].place == PlaceOptions()
+    assert hash(spec) == hash(study.load_spec(small(tmp_path)))  # equal specs, equal keys
+    assert canonical(spec.subsystems[0])["poles"] == [[0.3, 0.0], [0.4, 0.0]]
+    study.simulate_experiment.cache_clear()
+    study.run_study(spec, seeds=1)  # both columns share the experiment of seed 0
+    info = study.simulate_experiment.cache_info()
+    assert (info.misses, info.hits) == (1, 1)
+
+
+def test_place_table_and_poles_name_the_key(tmp_path):
+    from ddpp_opt.spec import PlaceOptions, spec_poles
+
+    assert PlaceOptions.from_toml({"offset": "auto"}).merged(
+        PlaceOptions(normalize=False)).kwargs() == {"offset": "auto", "normalize": False}
+    with pytest.raises(SpecError, match=r'place.offset: expected true, false or "auto"'):
+        PlaceOptions.from_toml({"offset": "yes"})
+    with pytest.raises(SpecError, match=r"column\[0\].place: unknown key"):
+        study.load_spec(small(tmp_path, SMALL.replace('method = "ls"',
+                                                      'method = "ls"\nplace = { foo = 1 }')))
+    assert spec_poles([0.5, [0.1, 0.2]], "p") == (0.5 + 0j, 0.1 + 0.2j)
+    with pytest.raises(SpecError, match=r"p\[1\]: expected a finite number"):
+        spec_poles([0.5, float("nan")], "p")
+    with pytest.raises(SpecError, match=r"p\[0\]: expected a number or \[re, im\]"):
+        spec_poles([[1, 2, 3]], "p")
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def test_executors_give_the_same_results():
+    from ddpp_opt.executors import (
+        ProcessExecutor,
+        SerialExecutor,
+        make_executor,
+    )
+
+    got: dict[str, dict[int, int]] = {}
+    for name, ex in (("serial", SerialExecutor()), ("processes", ProcessExecutor(2))):
+        out: dict[int, int] = {}
+        ex.run(_square, iter(range(7)), out.__setitem__)
+        got[name] = out
+    assert got["serial"] == got["processes"] == {k: k * k for k in range(7)}
+    assert isinstance(make_executor(2, parallel=False), SerialExecutor)
+    assert isinstance(make_executor(2), ProcessExecutor)
+    assert make_executor(1).local and not make_executor(2).local
