@@ -27,7 +27,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -48,6 +48,9 @@ from .study_spec import WindowSpec as WindowSpec
 from .study_spec import load_spec as load_spec
 from .study_spec import parse_spec as parse_spec
 
+if TYPE_CHECKING:
+    from .data import Trajectory
+
 __all__ = ["StudyResult", "Unit", "markdown_table", "read_cached", "run_study", "run_unit",
            "simulate_experiment", "summarize", "write_outputs"]
 """Also importable from here (the specs live in :mod:`ddpp_opt.study_spec`): :class:`Spec`
@@ -66,7 +69,7 @@ class Unit:
 
 
 @lru_cache(maxsize=16)
-def simulate_experiment(plant: PlantSpec, exp: ExperimentSpec, seed: int) -> Any:
+def simulate_experiment(plant: PlantSpec, exp: ExperimentSpec, seed: int) -> Trajectory:
     """Simulate one experiment of ``plant`` (a :class:`~ddpp_opt.data.Trajectory`; cached
     per process: columns share data for the same seed).
 

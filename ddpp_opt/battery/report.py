@@ -150,6 +150,8 @@ def markdown(summary: dict[str, Any]) -> str:
 
 
 def json_safe(x: Any) -> Any:
+    """``x`` with non-finite floats as JSON can hold them (NaN as null, inf as "inf") and numpy
+    bools as bools, recursively through dicts and lists."""
     if isinstance(x, float) and not math.isfinite(x):
         return None if x != x else ("inf" if x > 0 else "-inf")
     if isinstance(x, dict):
