@@ -201,6 +201,17 @@ def test_rows_reproducible_and_flags() -> None:
         assert r["good"] == (r["pole_error"] <= 0.02)
 
 
+def test_workers_give_the_same_rows_in_the_same_order() -> None:
+    spec = _spec(seeds=2)
+    seen: list[int] = []
+    serial = bt.run_battery(spec, progress=lambda i, tot, row: seen.append(i))
+    pool = bt.run_battery(spec, workers=2)
+    drop = ("seconds",)
+    assert [{k: v for k, v in r.items() if k not in drop} for r in pool] == \
+           [{k: v for k, v in r.items() if k not in drop} for r in serial]
+    assert seen == list(range(1, len(serial) + 1))  # one callback per placement, in order
+
+
 def test_summarize_counts() -> None:
     rows = [
         {"plant": "p", "condition": "c", "seed": 0, "method": "ls", "status": "optimal",

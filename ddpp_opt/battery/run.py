@@ -4,9 +4,11 @@ the true plant (see :mod:`ddpp_opt.battery`)."""
 from __future__ import annotations
 
 import argparse
+import functools
 import itertools
 import json
 import math
+import os
 import sys
 import time
 import warnings
@@ -15,7 +17,10 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import DDPPError, SpecError
-from .cases import Case, evaluate_gain, make_case
+from ..executors import make_executor
+from ..validate import as_int
+from .cases import Case, Condition, evaluate_gain, make_case
+from .plants import Plant
 from .report import json_safe, markdown, summarize, write_rows
 from .spec import BatterySpec, load_spec
 
@@ -69,6 +74,7 @@ def run_battery(
     *,
     plants: Sequence[str] | None = None,
     conditions: Sequence[str] | None = None,
+    workers: int = 1,
 ) -> list[dict[str, Any]]:
     """Run every plant x condition x seed x method and score it on the true plant.
 
@@ -85,6 +91,9 @@ def run_battery(
         ``(done, total, row)``.
     plants, conditions : sequence of str, optional
         Restrict to these plant / condition names.
+    workers : int
+        Local worker processes (:class:`~ddpp_opt.executors.ProcessExecutor`; 1 = this
+        process). The rows are the same, in the same order.
 
     Returns
     -------
@@ -101,14 +110,42 @@ def run_battery(
     cds = [c for c in spec.conditions if conditions is None or c.name in conditions]
     total = len(pls) * len(cds) * len(seed_list) * len(meths)
     cb = _report if progress is True else (progress or None)
-    rows: list[dict[str, Any]] = []
-    for plant, cond, seed in itertools.product(pls, cds, seed_list):
-        case = make_case(plant, cond, int(seed), burn_in=spec.burn_in)
-        for label, opts in meths.items():
-            row = _place_row(case, label, opts, spec.bad_tol, spec.good_tol)
-            rows.append(row)
-            if cb is not None:
-                cb(len(rows), total, row)
+    workers = as_int("workers", workers, lo=1, hi=4 * (os.cpu_count() or 1))
+    cases = list(itertools.product(pls, cds, seed_list))
+    executor = make_executor(workers, parallel=len(cases) > 1)
+    done_rows = 0
+
+    def report(row: dict[str, Any]) -> None:
+        nonlocal done_rows
+        done_rows += 1
+        if cb is not None:
+            cb(done_rows, total, row)
+
+    results: dict[int, list[dict[str, Any]]] = {}
+
+    def done(task: tuple[int, Any, Any, int], rows: list[dict[str, Any]]) -> None:
+        results[task[0]] = rows
+        if not executor.local:  # rows of a worker are reported as its case arrives
+            for row in rows:
+                report(row)
+
+    fn = functools.partial(_case_rows, meths, spec.burn_in, spec.bad_tol, spec.good_tol,
+                           report if executor.local else None)
+    executor.run(fn, ((k, *c) for k, c in enumerate(cases)), done)
+    return [row for k in range(len(cases)) for row in results[k]]
+
+
+def _case_rows(methods: dict[str, dict[str, Any]], burn_in: int, bad_tol: float,
+               good_tol: float, on_row: Callable[[dict[str, Any]], None] | None,
+               task: tuple[int, Plant, Condition, int]) -> list[dict[str, Any]]:
+    """The rows of one case (plant, condition, seed): one per method."""
+    _, plant, cond, seed = task
+    case = make_case(plant, cond, int(seed), burn_in=burn_in)
+    rows = []
+    for label, opts in methods.items():
+        rows.append(_place_row(case, label, opts, bad_tol, good_tol))
+        if on_row is not None:
+            on_row(rows[-1])
     return rows
 
 
