@@ -228,7 +228,8 @@ class ExcitationSpec:
     kind : str
         One of :data:`EXCITATIONS`.
     params : tuple of (str, value)
-        The parameters as given (lists frozen to tuples), in spec order.
+        The parameters as given (lists frozen to tuples), sorted by name (so that the order
+        of the keys in the file does not change the cache key).
     """
 
     kind: str
@@ -251,7 +252,7 @@ class ExcitationSpec:
             raise SpecError(f"{path}.kind: unknown excitation {kind!r}; valid: "
                             f"{', '.join(EXCITATIONS)}")
         spec_unknown(d, ("kind",) + EXCITATIONS[kind], path)
-        return cls(kind, tuple((k, _freeze(v)) for k, v in d.items() if k != "kind"))
+        return cls(kind, tuple(sorted((k, _freeze(v)) for k, v in d.items() if k != "kind")))
 
     def kwargs(self) -> dict[str, Any]:
         """The parameters as keyword arguments of the signal function."""

@@ -5,13 +5,15 @@ experiment (initial gain, x0, excitation, per-channel noise, steps), a data wind
 subsystems (states, inputs, target poles, initial model) and the columns to compare (formulation,
 options, prefilter, backend, and per-column overrides of noise, excitation or window). An
 optional ``[sweep]`` repeats every column over the values of one parameter (``window.start``,
-``window.length`` or ``noise_scale``).
+``window.length`` or ``noise_scale``). The tables are typed in :mod:`ddpp_opt.study_spec`.
 
 Every (column, sweep value, seed) is one independent unit: it simulates its data from the seed
 (the same seed gives the same excitation and noise in every column, so columns are compared on
-the same data), runs the placement per subsystem and returns the metrics. Units run in local
-worker processes by default, or on a Dask cluster; each finished unit is cached as a JSON file
-(written atomically) under the output folder, so a killed run resumes where it stopped.
+the same data), runs the placement per subsystem and returns the metrics. Units run in this
+process, in local worker processes or on a Dask cluster (:mod:`ddpp_opt.executors`); each
+finished unit is cached as a JSON file (written atomically) under the output folder, keyed on
+the canonical form of the spec's tables, so a killed run resumes where it stopped. Summaries,
+the Markdown table and the output files are made by :mod:`ddpp_opt.report`.
 """
 
 from __future__ import annotations

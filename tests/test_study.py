@@ -268,8 +268,8 @@ def test_spec_tables_are_typed_and_hashable(tmp_path):
     spec = study.load_spec(small(tmp_path))
     assert isinstance(spec.plant, PlantSpec) and spec.plant.sizes == (2, 1)
     assert isinstance(spec.experiment, study.ExperimentSpec) and spec.experiment.steps == 60
-    assert spec.experiment.excitation == ExcitationSpec("uniform", (("low", -1.0),
-                                                                    ("high", 1.0)))
+    assert spec.experiment.excitation == ExcitationSpec("uniform", (("high", 1.0),
+                                                                    ("low", -1.0)))
     assert spec.window == study.WindowSpec(5, 40)
     assert spec.subsystems == (study.SubsystemSpec("1", (0.3 + 0j, 0.4 + 0j)),)
     assert spec.columns[1].prefilter == 3 and spec.columns[1].place == PlaceOptions()
