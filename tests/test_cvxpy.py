@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import types
+import warnings
 
 import numpy as np
 import pytest
@@ -14,9 +16,11 @@ import ddpp_opt
 from ddpp_opt import Status
 from ddpp_opt.backends import cvxpy_
 from ddpp_opt.errors import (
+    DimensionError,
     IllPosedError,
     InaccurateSolutionWarning,
     InvalidParameterError,
+    NonFiniteError,
     SolverError,
 )
 from ddpp_opt.regression import LS, Ridge
@@ -138,25 +142,29 @@ def test_solver_crash_raises_solver_error(monkeypatch):
     def crash(self, *args, **kwargs):
         raise cp.error.SolverError("Solver 'CLARABEL' failed.")
 
-    cvxpy_.clear_cache()  # the first solve of a structure goes through Problem.solve
+    cvxpy_.clear_cache()
+    monkeypatch.setattr(cvxpy_, "DEFAULT_PATH", "cvxpy")  # the reference path
     monkeypatch.setattr(cp.Problem, "solve", crash)
     with pytest.raises(SolverError, match="solver: CLARABEL failed on this QP"):
         place(random_closed_loop(2, 1, 0)[3], [0.1, 0.2], backend="cvxpy")
 
 
-def test_solver_crash_on_the_direct_path_raises_solver_error(monkeypatch):
+def test_numerical_failure_on_the_direct_path_raises_solver_error(monkeypatch):
+    """As ``Problem.solve`` raises for Clarabel's failure statuses, so does the direct path."""
     import clarabel
 
-    traj = random_closed_loop(2, 1, 0)[3]
+    class Failed:
+        def __init__(self, *args):
+            pass
+
+        def solve(self):
+            return types.SimpleNamespace(status="NumericalError", x=[], iterations=3,
+                                         solve_time=1e-4)
+
     cvxpy_.clear_cache()
-    place(traj, [0.1, 0.2], backend="cvxpy")  # compiles; the re-solves go direct
-
-    def crash(*args, **kwargs):
-        raise ValueError("bad data")
-
-    monkeypatch.setattr(clarabel, "DefaultSolver", crash)
-    with pytest.raises(SolverError, match="solver: CLARABEL failed on this QP .bad data"):
-        place(traj, [0.1, 0.2], backend="cvxpy", start=1)
+    monkeypatch.setattr(clarabel, "DefaultSolver", Failed)
+    with pytest.raises(SolverError, match="solver: CLARABEL failed on this QP .NumericalError"):
+        place(random_closed_loop(2, 1, 0)[3], [0.1, 0.2], backend="cvxpy")
 
 
 # ------------------------------------------------------------------ compiled once, re-solved
@@ -176,6 +184,7 @@ def test_second_window_reuses_the_compiled_problem():
         ref = place(traj, poles, start=p.window[0], length=p.window[1])
         assert rel(p.eta, ref.eta) <= 1e-8
     assert rel(second.eta, first.eta) > 1e-6
+    assert first.info["direct"] and second.info["direct"]  # Clarabel on the library's data
     place(random_closed_loop(3, 1, seed=0)[3], [0.1, 0.2, 0.3], backend="cvxpy")
     assert cvxpy_.cache_info()["builds"] == builds + 1  # another size compiles once more
 
@@ -210,36 +219,153 @@ def _values(s, rng, **over):
     return {**v, **over}
 
 
+STRUCTURES = [{}, {"f_box": True}, {"f_norm": "fro"}, {"f_norm": "spectral"},
+              {"f_norm": "spectral", "f_box": True}, {"lmi": True}, {"lmi": True, "t_max": True},
+              {"lmi": True, "t_max": True, "f_box": True, "f_norm": "spectral"}]
+"""Every constraint kind and combination the formulations pose (and one with all of them)."""
+
+
+def test_svec_is_clarabels_psd_triangle():
+    """Upper triangle by columns, sqrt(2) off the diagonal: svec(S) . svec(T) = trace(S T)."""
+    from ddpp_opt.backends.clarabel_ import svec_index
+
+    rng = np.random.default_rng(0)
+    S, T = (a + a.T for a in rng.standard_normal((2, 4, 4)))
+    r, c = svec_index(4)
+    w = np.where(r == c, 1.0, np.sqrt(2.0))
+    assert r.tolist() == [0, 0, 1, 0, 1, 2, 0, 1, 2, 3] and (r <= c).all()
+    assert np.isclose((w * S[r, c]) @ (w * T[r, c]), np.trace(S @ T))
+
+
 @pytest.mark.parametrize("m", [1, 2])
-@pytest.mark.parametrize("extra", [{}, {"f_box": True}, {"f_norm": "fro"},
-                                   {"f_norm": "spectral", "f_box": True}, {"lmi": True},
-                                   {"lmi": True, "t_max": True}])
-def test_direct_resolve_matches_problem_solve(m, extra, monkeypatch):
-    """The re-solve fast path (Clarabel on CVXPY's cached compiled data) gives what
-    ``Problem.solve`` gives for the same Parameter values: solution and status."""
+@pytest.mark.parametrize("extra", STRUCTURES)
+def test_conic_data_are_the_constraints(m, extra):
+    """The slacks ``s = b - A x`` of the library's Clarabel data, at any (y, r), are exactly the
+    constraint functions of the Structure (computed here independently), cone by cone."""
+    from ddpp_opt.backends.clarabel_ import ConicData, svec_index
+
+    s = cvxpy_.Structure(rows=2 * 12, cols=12, n=3, m=m, **extra)
+    rng = np.random.default_rng(3)
+    v = _values(s, rng)
+    data = ConicData(s)
+    P, q, A, b = data.problem_data(v)
+    y, r = rng.standard_normal(s.cols), rng.standard_normal(s.rows)
+    x = np.concatenate([y, r])
+    assert np.isclose(x @ (P @ x) / 2, r @ r) and not q.any()
+    assert (P.toarray() == np.triu(P.toarray())).all()  # Clarabel reads the upper triangle
+    slack = b - A @ x
+
+    def svec(S):
+        i, j = svec_index(S.shape[0])
+        return np.where(i == j, 1.0, np.sqrt(2.0)) * S[i, j]
+
+    expected = [v["b"] - (v["A"] @ y - r)]  # zero cone: r = A y - b
+    if s.f_box or s.f_norm:
+        f = v["EF"] @ y
+        F = f.reshape(s.m, s.n)
+    if s.f_box:
+        expected += [v["f_max"] - f, v["f_max"] + f]
+    if s.f_norm and not (s.f_norm == "spectral" and m > 1):
+        expected += [[v["f_norm_max"]], f]
+    if s.f_norm == "spectral" and m > 1:
+        c = v["f_norm_max"]
+        expected.append(svec(np.block([[c * np.eye(m), F], [F.T, c * np.eye(s.n)]])))
+    if s.lmi:
+        M = (v["G"] @ y + v["g"]).reshape(s.n, s.n)
+        expected.append(svec(M + M.T - 2 * v["eps"] * np.eye(s.n)))
+    if s.t_max:
+        t, In = v["t_max"], np.eye(s.n)
+        expected.append(svec(np.block([[t * In, M], [M.T, t * In]])))
+    assert np.allclose(slack, np.concatenate(expected), rtol=1e-13, atol=1e-13)
+    sizes = [getattr(cone, "dim", None) for cone in data.cones]
+    assert len(data.cones) == 1 + s.f_box + bool(s.f_norm) + s.lmi + s.t_max, sizes
+
+
+def _objective(v, y):
+    return float(np.sum((v["A"] @ y - v["b"]) ** 2))
+
+
+@pytest.mark.parametrize("m", [1, 2])
+@pytest.mark.parametrize("extra", STRUCTURES)
+def test_direct_path_matches_cvxpy(m, extra):
+    """Clarabel on the library's data (``path="direct"``) against CVXPY's ``Problem.solve``
+    (the reference) for the same Parameter values: the same status and optimal value (1e-7
+    relative) and the same minimiser to what the solver tolerance (1e-8 on the gap) fixes: 1e-4
+    on these unscaled random problems (on the library's own scaled problems the minimisers agree
+    to 5e-7: the next test). That the data are exactly the constraints is the test above."""
     s = cvxpy_.Structure(rows=2 * 12, cols=12, n=3, m=m, **extra)
     rng = np.random.default_rng(5)
-    first, second = _values(s, rng), _values(s, rng)
-    cvxpy_.clear_cache()
-    a = cvxpy_.solve_lsq(s, first)
-    b = cvxpy_.solve_lsq(s, second)
-    assert not a.info["direct"] and b.info["direct"]  # verified after the first solve
-    entry = cvxpy_._CACHE[(s, "CLARABEL")]
-    for name, value in second.items():  # the same solver data as CVXPY builds itself
-        entry.params[name].value = value
-    entry.direct.data = entry.problem.get_problem_data("CLARABEL")[0]
-    assert entry.direct.matches(second)
+    feasible = _values(s, rng)
     infeasible = _values(s, rng, **({"G": np.zeros((9, 12)), "g": -np.eye(3).ravel()}
                                     if s.lmi else {}))
-    c = cvxpy_.solve_lsq(s, infeasible)
-    monkeypatch.setattr(cvxpy_, "_try_direct", lambda entry, values: None)
-    for res, values in ((b, second), (c, infeasible)):
-        cvxpy_.clear_cache()  # a freshly compiled problem solved by Problem.solve
-        ref = cvxpy_.solve_lsq(s, values)
-        assert not ref.info["direct"] and ref.status is res.status
-        if ref.y is not None:  # same data, same solver settings: the same iterates
-            assert rel(res.y, ref.y) <= 1e-12
-    assert (c.status is Status.INFEASIBLE) == s.lmi
+    cvxpy_.clear_cache()
+    for values in (feasible, infeasible):
+        a = cvxpy_.solve_lsq(s, values)
+        b = cvxpy_.solve_lsq(s, values, path="cvxpy")
+        assert a.info["direct"] and not b.info["direct"]
+        assert a.status is b.status and a.message == b.message.replace(
+            f"{b.info['iterations']} it", f"{a.info['iterations']} it")
+        assert (a.status is Status.INFEASIBLE) == (s.lmi and values is infeasible)
+        if b.y is not None:
+            fa, fb = _objective(values, a.y), _objective(values, b.y)
+            assert abs(fa - fb) <= 1e-7 * fb + 1e-9
+            assert rel(a.y, b.y) <= 1e-4
+
+
+BOUNDED = [{"f_max": 0.9}, {"f_norm_max": 0.9, "f_norm": "spectral"},
+           {"f_norm_max": 0.9, "f_norm": "fro"}, {"f_max": 0.9, "f_norm_max": 0.95},
+           {"method": "ridge", "lam": 1e-2, "f_max": 0.9}]
+"""Gain bounds as fractions of the LS gain's size (active), for the test below."""
+
+
+@pytest.mark.parametrize("n,m", [(4, 1), (3, 1), (6, 3)])
+@pytest.mark.parametrize("kwargs", [{}, *BOUNDED, {"method": "stable_t", "eps": 0.3},
+                                    {"method": "stable_t", "eps": 0.05, "t_max": 2.0}])
+def test_formulations_direct_equal_cvxpy(n, m, kwargs, monkeypatch):
+    """Every formulation's CVXPY-backend problem on both paths: same status, eta to 5e-7."""
+    _, _, _, traj = random_closed_loop(n, m, seed={4: 2, 3: 0, 6: 1}[n], noise=1e-2)
+    poles = poles_for(n)
+    ls = place(traj, poles)
+    size = {"f_max": np.abs(ls.F).max(), "spectral": np.linalg.norm(ls.F, 2),
+            "fro": np.linalg.norm(ls.F)}
+    kwargs = dict(kwargs)
+    for key in ("f_max", "f_norm_max"):
+        if key in kwargs:
+            kwargs[key] *= size[kwargs.get("f_norm", "spectral") if key == "f_norm_max" else key]
+    out = {}
+    for path in ("auto", "cvxpy"):
+        monkeypatch.setattr(cvxpy_, "DEFAULT_PATH", path)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", InaccurateSolutionWarning)
+            out[path] = place(traj, poles, backend="cvxpy", **kwargs)
+    a, b = out["auto"], out["cvxpy"]
+    assert a.status is b.status
+    assert a.info.get("direct", True) and not b.info.get("direct", False)
+    if b.ok:
+        assert rel(a.eta, b.eta) <= 5e-7
+
+
+def test_bad_values_name_the_parameter():
+    s = cvxpy_.Structure(rows=4, cols=3, n=1, m=2, f_box=True)
+    good = {"A": np.eye(4, 3), "b": np.ones(4), "EF": np.ones((2, 3)), "f_max": 1.0}
+    with pytest.raises(InvalidParameterError, match=r"values: expected the Parameters \['A', "
+                                                    r"'EF', 'b', 'f_max'\].*got \['A', 'b'\]"):
+        cvxpy_.solve_lsq(s, {"A": good["A"], "b": good["b"]})
+    with pytest.raises(DimensionError, match=r"values\['EF'\]: expected shape \(2, 3\), got "
+                                             r"\(3, 2\)"):
+        cvxpy_.solve_lsq(s, dict(good, EF=np.ones((3, 2))))
+    with pytest.raises(NonFiniteError, match=r"values\['b'\]: expected finite numbers"):
+        cvxpy_.solve_lsq(s, dict(good, b=np.array([1.0, np.nan, 0, 0])))
+    with pytest.raises(InvalidParameterError, match=r"values\['f_max'\]: expected a bound >= 0"):
+        cvxpy_.solve_lsq(s, dict(good, f_max=-1.0))
+    with pytest.raises(InvalidParameterError, match="path: expected one of auto, direct, cvxpy, "
+                                                    "got 'fast'"):
+        cvxpy_.solve_lsq(s, good, path="fast")
+    if "SCS" in cvxpy_.installed_solvers():
+        with pytest.raises(InvalidParameterError, match="path: 'direct' needs solver CLARABEL, "
+                                                        "got SCS"):
+            cvxpy_.solve_lsq(s, good, "SCS", path="direct")
+    assert cvxpy_.solve_lsq(s, good).status is Status.OPTIMAL
 
 
 def test_timings_split_setup_and_solver():

@@ -1,4 +1,4 @@
-"""CVXPY backend: least-squares problems compiled once (DPP) and re-solved for each window.
+"""CVXPY backend: the compressed least-squares problems, on Clarabel directly or through CVXPY.
 
 Every CVXPY formulation of ddpp_opt is the *compressed* problem
 
@@ -10,14 +10,23 @@ Every CVXPY formulation of ddpp_opt is the *compressed* problem
 
 (each constraint optional), where A has as few rows as the R factor of ``[X U]``
 (:attr:`~ddpp_opt.identity.IdentityProblem.R`): the solver sees p = (n + m) n unknowns and
-about p rows instead of the n N rows of (1.17). Every number that depends on the data
-(A, b, the maps E_F and G, the bounds) is a ``cvxpy.Parameter`` multiplied by the variable
-(parameter-affine times parameter-free), so the problem is DPP: it is built and compiled once
-per :class:`Structure` and solver, cached, and a new window only assigns Parameter values.
-(A Kronecker product ``cp.kron(Parameter, ...)`` would not be DPP; the Kronecker maps are
-formed in numpy and enter as one Parameter matrix.)
+about p rows instead of the n N rows of (1.17). The numbers that depend on the data (A, b,
+the maps E_F and G, the bounds) are the problem's *Parameters* (:func:`parameter_shapes`).
 
-``import ddpp_opt`` does not import CVXPY; it is imported on the first solve.
+Two paths solve it (``path=`` of :func:`solve_lsq`):
+
+- **direct** (Clarabel, the default): :mod:`.clarabel_` writes Clarabel's conic data
+  ``(P, q, A, b, cones)`` for these few constraint kinds itself and calls
+  ``clarabel.DefaultSolver``; only the cones and index maps are built once per
+  :class:`Structure`. No CVXPY import, no CVXPY internals.
+- **cvxpy** (the reference, and every other solver): a ``cvxpy.Problem`` in which every
+  Parameter multiplies the variable (parameter-affine times parameter-free), so it is DPP:
+  built and compiled once per :class:`Structure` and solver, cached, and a new window only
+  assigns Parameter values. (A Kronecker product ``cp.kron(Parameter, ...)`` would not be DPP;
+  the Kronecker maps are formed in numpy and enter as one Parameter matrix.)
+
+``tests/test_cvxpy.py`` checks that both paths give the same solution for every structure.
+``import ddpp_opt`` imports neither CVXPY nor Clarabel; they are imported on the first solve.
 """
 
 from __future__ import annotations
@@ -33,12 +42,19 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InaccurateSolutionWarning, InvalidParameterError, SolverError
+from ..errors import (
+    DimensionError,
+    InaccurateSolutionWarning,
+    InvalidParameterError,
+    NonFiniteError,
+    SolverError,
+)
 from ..result import Status
 
 __all__ = [
     "SOLVERS", "STATUS_MAP", "Structure", "LsqResult", "installed_solvers", "check_solver",
-    "pick_solver", "solve_lsq", "cache_info", "clear_cache",
+    "pick_solver", "solve_lsq", "cache_info", "clear_cache", "PATHS", "DEFAULT_PATH",
+    "parameter_shapes", "check_values",
 ]
 
 SOLVERS: dict[str, tuple[str, frozenset[str]]] = {
@@ -145,110 +161,12 @@ class Structure:
 
 @dataclass
 class _Compiled:
+    """A CVXPY problem built for one :class:`Structure`: the reference path."""
+
     problem: Any
     y: Any
     params: dict[str, Any]
     lock: threading.Lock
-    direct: _Direct | None = None  # the Clarabel fast path, once verified
-    checked: bool = False  # whether the fast path was tried
-
-
-class _Direct:
-    """Clarabel called directly on the data CVXPY compiled: the re-solve fast path.
-
-    ``Problem.solve`` on a cached DPP problem still spends about 1 ms of this project's
-    machine per call in generic Python (``apply_parameters`` builds and slices SciPy sparse
-    matrices; the solving chain converts the data and inverts the solution) for a solver call
-    of about 0.2 ms. This class keeps CVXPY's compiled parameter-to-data map (the reduced
-    tensors of its ``ParamConeProg``: data = tensor @ [parameter values; 1]) with its fixed
-    sparsity pattern, and calls Clarabel with CVXPY's own cone list and settings
-    (``dims_to_solver_cones``, ``CLARABEL.parse_solver_opts``) and status map. It is used
-    only after :meth:`matches` has confirmed, for the first window, that the data equal what
-    ``Problem.get_problem_data`` produces; anything unexpected (another CVXPY version, a
-    reduction that renames parameters) leaves the standard path in place.
-    """
-
-    def __init__(self, problem: Any, y: Any, params: dict[str, Any], opts: dict[str, Any]):
-        from cvxpy.reductions.solvers.conic_solvers import clarabel_conif as conif
-
-        data = problem.get_problem_data("CLARABEL", solver_opts=opts)[0]
-        prog = data["param_prob"]
-        self.prog, self.data = prog, data
-        self.ids = {name: par.id for name, par in params.items()}
-        self.params = {par.id: par for par in params.values()}
-        self.cones = conif.dims_to_solver_cones(data["dims"])
-        self.settings = conif.CLARABEL.parse_solver_opts(False, dict(opts))
-        self.status_map = conif.CLARABEL.STATUS_MAP
-        start = prog.var_id_to_col[y.id]
-        self.y = slice(start, start + y.size)
-        self.nx = prog.x.size
-        prog.reduced_A.cache()
-        self.A = prog.reduced_A.reduced_mat, *prog.reduced_A.problem_data_index
-        self.P = None
-        if prog.P is not None:
-            rP = prog.reduced_P
-            rP.cache()
-            mat, (indices, indptr, shape) = rP.reduced_mat, rP.problem_data_index
-            cols = np.repeat(np.arange(shape[1]), np.diff(indptr))
-            keep = indices <= cols  # the upper triangle, as the CVXPY interface passes it
-            self.P = (mat[keep], indices[keep],
-                      np.concatenate([[0], np.cumsum(np.bincount(cols[keep],
-                                                                 minlength=shape[1]))]), shape)
-
-    def _vector(self, values: dict[str, Any]) -> np.ndarray:
-        from cvxpy.cvxcore.python import canonInterface
-
-        by_id = {self.ids[k]: np.asarray(v, dtype=float) for k, v in values.items()}
-
-        def value(pid: int) -> np.ndarray:  # not given: the Parameter's value, as Problem.solve
-            return by_id[pid] if pid in by_id else np.asarray(self.params[pid].value, float)
-
-        prog = self.prog
-        return canonInterface.get_parameter_vector(
-            prog.total_param_size, prog.param_id_to_col, prog.param_id_to_size, value)
-
-    def problem_data(self, values: dict[str, Any]) -> tuple[Any, np.ndarray, Any, np.ndarray]:
-        """``(P_upper, q, A, b)`` in Clarabel's form for the given Parameter values."""
-        import scipy.sparse as sp
-
-        vec = self._vector(values)
-        q = np.asarray(self.prog.q @ vec).ravel()[: self.nx]
-        mat, indices, indptr, shape = self.A
-        vals = mat @ vec
-        split = indptr[-2]  # the last column of the stuffed matrix is the offset b
-        A = sp.csc_array((-vals[:split], indices[:split], indptr[:-1]),
-                         shape=(shape[0], shape[1] - 1))
-        b = np.zeros(shape[0])
-        b[indices[split:]] = vals[split:]
-        if self.P is None:
-            P = sp.csc_array((self.nx, self.nx))
-        else:
-            mat, indices, indptr, shape = self.P
-            P = sp.csc_array((mat @ vec, indices, indptr), shape=shape)
-        return P, q, A, b
-
-    def matches(self, values: dict[str, Any]) -> bool:
-        """Whether :meth:`problem_data` reproduces CVXPY's own data for these values."""
-        ref = self.data  # compiled for the same values (the first window)
-        P, q, A, b = self.problem_data(values)
-        import scipy.sparse as sp
-
-        def same(a: Any, r: Any) -> bool:
-            a = a.toarray() if sp.issparse(a) else np.asarray(a)
-            r = r.toarray() if sp.issparse(r) else np.asarray(r)
-            return a.shape == r.shape and np.allclose(a, r, rtol=1e-13, atol=0)
-
-        return (same(q, ref["c"]) and same(A, ref["A"]) and same(b, ref["b"])
-                and same(P, sp.triu(ref["P"]) if "P" in ref else sp.csc_array(P.shape)))
-
-    def solve(self, values: dict[str, Any]) -> tuple[Any, float]:
-        """Clarabel's result for the given values and the seconds spent before the call."""
-        import clarabel
-
-        t0 = time.perf_counter()
-        data = self.problem_data(values)
-        t1 = time.perf_counter()
-        return clarabel.DefaultSolver(*data, self.cones, self.settings).solve(), t1 - t0
 
 
 @dataclass(frozen=True)
@@ -277,7 +195,16 @@ class LsqResult:
     info: dict[str, Any]
 
 
-_CACHE: OrderedDict[tuple[Structure, str], _Compiled] = OrderedDict()
+PATHS = ("auto", "direct", "cvxpy")
+"""The ``path=`` choices of :func:`solve_lsq`: ``"direct"`` Clarabel on the library's own data
+(:mod:`.clarabel_`), ``"cvxpy"`` the reference ``Problem.solve``, ``"auto"`` direct for
+Clarabel and CVXPY for every other solver."""
+
+DEFAULT_PATH = "auto"
+"""The path :func:`solve_lsq` takes when called without ``path`` (as the formulations call it);
+``"cvxpy"`` runs every formulation on the reference path (tests, ``benchmarks/``)."""
+
+_CACHE: OrderedDict[tuple[Structure, str, str], Any] = OrderedDict()
 _CACHE_LOCK = threading.Lock()
 _CACHE_SIZE = 64
 _BUILDS = 0
@@ -289,38 +216,80 @@ def cache_info() -> dict[str, int]:
 
 
 def clear_cache() -> None:
-    """Forget all compiled problems (the next solve of each structure compiles again)."""
+    """Forget all built problems (the next solve of each structure builds again)."""
     with _CACHE_LOCK:
         _CACHE.clear()
+
+
+_BOUNDS = ("f_max", "f_norm_max", "eps", "t_max")
+"""The scalar Parameters, all >= 0."""
+
+
+def parameter_shapes(s: Structure) -> dict[str, tuple[int, ...]]:
+    """The Parameters of structure ``s`` (the keys of ``values`` in :func:`solve_lsq`) and
+    their shapes; ``()`` for the scalar bounds."""
+    shapes: dict[str, tuple[int, ...]] = {"A": (s.rows, s.cols), "b": (s.rows,)}
+    if s.f_box or s.f_norm:
+        shapes["EF"] = (s.m * s.n, s.cols)
+    if s.f_box:
+        shapes["f_max"] = ()
+    if s.f_norm:
+        shapes["f_norm_max"] = ()
+    if s.lmi:
+        shapes.update(G=(s.n * s.n, s.cols), g=(s.n * s.n,), eps=())
+        if s.t_max:
+            shapes["t_max"] = ()
+    return shapes
+
+
+def check_values(s: Structure, values: dict[str, Any]) -> dict[str, np.ndarray]:
+    """``values`` as float arrays, checked against :func:`parameter_shapes`.
+
+    Raises
+    ------
+    InvalidParameterError
+        A Parameter missing or unknown, or a bound < 0.
+    DimensionError
+        A value of the wrong shape.
+    NonFiniteError
+        A value with NaN or infinite entries.
+    """
+    shapes = parameter_shapes(s)
+    if set(values) != set(shapes):
+        raise InvalidParameterError(
+            f"values: expected the Parameters {sorted(shapes)} of {s}, got {sorted(values)}")
+    out = {}
+    for name, shape in shapes.items():
+        value = np.asarray(values[name], dtype=float)
+        if value.shape != shape:
+            raise DimensionError(f"values[{name!r}]: expected shape {shape}, got {value.shape}")
+        if not np.isfinite(value).all():
+            raise NonFiniteError(f"values[{name!r}]: expected finite numbers, got NaN or inf")
+        if name in _BOUNDS and value < 0:
+            raise InvalidParameterError(f"values[{name!r}]: expected a bound >= 0, got {value}")
+        out[name] = value
+    return out
 
 
 def _build(s: Structure) -> _Compiled:
     import cvxpy as cp
 
     y = cp.Variable(s.cols, name="y")
-    P: dict[str, Any] = {"A": cp.Parameter((s.rows, s.cols), name="A"),
-                         "b": cp.Parameter(s.rows, name="b")}
+    P: dict[str, Any] = {name: cp.Parameter(shape, name=name, nonneg=name in _BOUNDS)
+                         for name, shape in parameter_shapes(s).items()}
     cons = []
     if s.f_box or s.f_norm:
-        P["EF"] = cp.Parameter((s.m * s.n, s.cols), name="EF")
         f = P["EF"] @ y  # vec(F), row-major
     if s.f_box:
-        P["f_max"] = cp.Parameter(nonneg=True, name="f_max")
         cons.append(cp.abs(f) <= P["f_max"])
-    if s.f_norm:
-        P["f_norm_max"] = cp.Parameter(nonneg=True, name="f_norm_max")
-        if s.f_norm == "spectral" and s.m > 1:
-            cons.append(cp.sigma_max(cp.reshape(f, (s.m, s.n), order="C")) <= P["f_norm_max"])
-        else:
-            cons.append(cp.norm(f, 2) <= P["f_norm_max"])
+    if s.f_norm == "spectral" and s.m > 1:
+        cons.append(cp.sigma_max(cp.reshape(f, (s.m, s.n), order="C")) <= P["f_norm_max"])
+    elif s.f_norm:
+        cons.append(cp.norm(f, 2) <= P["f_norm_max"])
     if s.lmi:
-        P["G"] = cp.Parameter((s.n * s.n, s.cols), name="G")
-        P["g"] = cp.Parameter(s.n * s.n, name="g")
-        P["eps"] = cp.Parameter(nonneg=True, name="eps")
         M = cp.reshape(P["G"] @ y + P["g"], (s.n, s.n), order="C")
         cons.append(M + M.T >> 2 * P["eps"] * np.eye(s.n))
         if s.t_max:
-            P["t_max"] = cp.Parameter(nonneg=True, name="t_max")
             cons.append(cp.sigma_max(M) <= P["t_max"])
     problem = cp.Problem(cp.Minimize(cp.sum_squares(P["A"] @ y - P["b"])), cons)
     if not problem.is_dpp():  # an internal invariant, not an input check
@@ -328,30 +297,27 @@ def _build(s: Structure) -> _Compiled:
     return _Compiled(problem, y, P, threading.Lock())
 
 
-def _compiled(s: Structure, solver: str) -> tuple[_Compiled, bool]:
+def _cached(s: Structure, solver: str, path: str) -> tuple[Any, bool]:
+    """The built problem for ``(s, solver, path)`` and whether this call built it."""
     global _BUILDS
-    key = (s, solver)
+    key = (s, solver, path)
     with _CACHE_LOCK:
         entry = _CACHE.get(key)
         if entry is not None:
             _CACHE.move_to_end(key)
             return entry, False
-    entry = _build(s)
+    if path == "direct":
+        from .clarabel_ import ConicData
+
+        entry = ConicData(s, SOLVER_OPTIONS["CLARABEL"])
+    else:
+        entry = _build(s)
     with _CACHE_LOCK:
         _BUILDS += 1
         _CACHE[key] = entry
         while len(_CACHE) > _CACHE_SIZE:
             _CACHE.popitem(last=False)
     return entry, True
-
-
-def _try_direct(entry: _Compiled, values: dict[str, Any]) -> _Direct | None:
-    """The verified fast path for ``entry`` (just solved with ``values``), or None."""
-    try:
-        direct = _Direct(entry.problem, entry.y, entry.params, SOLVER_OPTIONS["CLARABEL"])
-        return direct if direct.matches(values) else None
-    except Exception:  # noqa: BLE001 - CVXPY internals differ: keep the standard path
-        return None
 
 
 def pick_solver(solver: str | None, s: Structure) -> str:
@@ -376,17 +342,81 @@ def pick_solver(solver: str | None, s: Structure) -> str:
     return solver
 
 
-def solve_lsq(s: Structure, values: dict[str, Any], solver: str | None = None) -> LsqResult:
+@dataclass(frozen=True)
+class _Run:
+    """What one solver call returned (seconds: data preparation, solver call, compilation)."""
+
+    raw: str
+    y: np.ndarray | None
+    iterations: int
+    solver_time: float
+    prepare: float
+    call: float
+    compile: float = 0.0
+
+
+def _crash(solver: str, s: Structure, why: object) -> SolverError:
+    return SolverError(f"solver: {solver} failed on this {s.kind.upper()} ({why}); try "
+                       f"another solver= ({', '.join(installed_solvers())})")
+
+
+def _solve_direct(data: Any, values: dict[str, np.ndarray], s: Structure) -> _Run:
+    """Clarabel on :class:`.clarabel_.ConicData`; its failure statuses raise as CVXPY's do."""
+    from .clarabel_ import CVXPY_STATUS
+
+    t0 = time.perf_counter()
+    result, prepare = data.solve(values)
+    call = time.perf_counter() - t0 - prepare
+    raw = CVXPY_STATUS.get(str(result.status), "solver_error")
+    if raw == "solver_error":  # what Problem.solve raises for the same status
+        raise _crash("CLARABEL", s, result.status)
+    y = np.array(result.x, dtype=float)[: s.cols] if STATUS_MAP[raw].ok else None
+    return _Run(raw, y, int(result.iterations), float(result.solve_time), prepare, call)
+
+
+def _solve_cvxpy(entry: _Compiled, values: dict[str, np.ndarray], s: Structure,
+                 solver: str) -> _Run:
+    """``Problem.solve`` on the cached DPP problem (the reference path)."""
+    import cvxpy as cp
+
+    with entry.lock:
+        t0 = time.perf_counter()
+        for name, value in values.items():
+            entry.params[name].value = value
+        prob = entry.problem
+        t1 = time.perf_counter()
+        with warnings.catch_warnings():
+            for text in _CVXPY_NOISE:  # reported through the status (and our own warning)
+                warnings.filterwarnings("ignore", message=text)
+            try:
+                prob.solve(solver=solver, **SOLVER_OPTIONS[solver])
+            except cp.error.SolverError as exc:
+                raise _crash(solver, s, exc) from exc
+        t2 = time.perf_counter()
+        y = np.array(entry.y.value, dtype=float) if STATUS_MAP.get(
+            prob.status, Status.SOLVER_ERROR).ok else None
+        return _Run(prob.status, y, prob.solver_stats.num_iters,
+                    prob.solver_stats.solve_time, t1 - t0, t2 - t1,
+                    float(prob.compilation_time or 0.0))
+
+
+def solve_lsq(s: Structure, values: dict[str, Any], solver: str | None = None, *,
+              path: str | None = None) -> LsqResult:
     """Solve the compressed problem of structure ``s`` for the given Parameter values.
 
     Parameters
     ----------
     s : Structure
     values : dict
-        Parameter name -> value (``A``, ``b`` and those of the constraints present).
+        Parameter name -> value (``A``, ``b`` and those of the constraints present:
+        :func:`parameter_shapes`).
     solver : str, optional
         As validated by :func:`check_solver`; None picks the first capable installed solver
         (Clarabel).
+    path : {"auto", "direct", "cvxpy"}, optional
+        ``"direct"``: Clarabel on the library's own conic data (:mod:`.clarabel_`, Clarabel
+        only); ``"cvxpy"``: CVXPY's ``Problem.solve`` on a cached DPP problem (the reference);
+        ``"auto"``: direct for Clarabel, CVXPY otherwise. None: :data:`DEFAULT_PATH`.
 
     Returns
     -------
@@ -395,62 +425,36 @@ def solve_lsq(s: Structure, values: dict[str, Any], solver: str | None = None) -
     Raises
     ------
     InvalidParameterError
-        The solver cannot solve this problem class.
+        The solver cannot solve this problem class; an unknown ``path``; bad ``values``
+        (:func:`check_values`).
     SolverError
-        The solver crashed (``cvxpy.error.SolverError``).
+        The solver crashed or reports a numerical failure.
 
     Warns
     -----
     InaccurateSolutionWarning
         The solver reports reduced accuracy (status ``INACCURATE``).
     """
-    import cvxpy as cp
-
     t0 = time.perf_counter()
+    path = DEFAULT_PATH if path is None else path
+    if path not in PATHS:
+        raise InvalidParameterError(f"path: expected one of {', '.join(PATHS)}, got {path!r}")
     solver = pick_solver(solver, s)
-    entry, built = _compiled(s, solver)
-    with entry.lock:
-        direct, extra = entry.direct is not None, 0.0
-        if entry.direct is not None:  # re-solve: Clarabel on the cached compiled data
-            try:
-                result, prep = entry.direct.solve(values)
-            except Exception as exc:  # Clarabel raises plain Python errors on bad data
-                raise SolverError(
-                    f"solver: {solver} failed on this {s.kind.upper()} ({exc}); try "
-                    f"another solver= ({', '.join(installed_solvers())})") from exc
-            t1, t2 = t0 + prep, time.perf_counter()
-            raw = entry.direct.status_map.get(str(result.status), "solver_error")
-            status = STATUS_MAP.get(raw, Status.SOLVER_ERROR)
-            y = np.array(result.x, dtype=float)[entry.direct.y] if status.ok else None
-            iterations, solver_time, compile_time = result.iterations, result.solve_time, 0.0
-        else:
-            for name, value in values.items():
-                entry.params[name].value = value
-            prob = entry.problem
-            t1 = time.perf_counter()
-            with warnings.catch_warnings():
-                for text in _CVXPY_NOISE:  # reported through the status (and our own warning)
-                    warnings.filterwarnings("ignore", message=text)
-                try:
-                    prob.solve(solver=solver, **SOLVER_OPTIONS[solver])
-                except cp.error.SolverError as exc:
-                    raise SolverError(
-                        f"solver: {solver} failed on this {s.kind.upper()} ({exc}); try "
-                        f"another solver= ({', '.join(installed_solvers())})") from exc
-            t2 = time.perf_counter()
-            compile_time = float(prob.compilation_time or 0.0)
-            raw = prob.status
-            status = STATUS_MAP.get(raw, Status.SOLVER_ERROR)
-            y = np.array(entry.y.value, dtype=float) if status.ok else None
-            iterations, solver_time = prob.solver_stats.num_iters, prob.solver_stats.solve_time
-            if solver == "CLARABEL" and status.ok and not entry.checked:
-                entry.checked = True
-                entry.direct = _try_direct(entry, values)
-                extra = time.perf_counter() - t2  # part of the first solve's setup
-        info = {"solver": solver, "iterations": iterations, "solver_time": solver_time,
-                "compiled": built, "direct": direct}
+    if path == "direct" and solver != "CLARABEL":
+        raise InvalidParameterError(f"path: 'direct' needs solver CLARABEL, got {solver}")
+    path = "direct" if path == "auto" and solver == "CLARABEL" else \
+        "cvxpy" if path == "auto" else path
+    checked = check_values(s, values)
+    entry, built = _cached(s, solver, path)
+    t1 = time.perf_counter()
+    run = (_solve_direct(entry, checked, s) if path == "direct"
+           else _solve_cvxpy(entry, checked, s, solver))
+    status = STATUS_MAP.get(run.raw, Status.SOLVER_ERROR)
+    raw = run.raw
+    info = {"solver": solver, "iterations": run.iterations, "solver_time": run.solver_time,
+            "compiled": built, "direct": path == "direct"}
     message = {
-        Status.OPTIMAL: f"solved ({solver}, {iterations} iterations)",
+        Status.OPTIMAL: f"solved ({solver}, {run.iterations} iterations)",
         Status.INACCURATE: f"solved with reduced accuracy ({solver}: {raw})",
         Status.INFEASIBLE: f"the constraints cannot be met ({solver}: {raw})",
         Status.UNBOUNDED: f"the problem is unbounded ({solver}: {raw})",
@@ -459,5 +463,5 @@ def solve_lsq(s: Structure, values: dict[str, Any], solver: str | None = None) -
     if status is Status.INACCURATE:
         warnings.warn(f"{solver} reports an inaccurate solution ({raw}); check the result or "
                       f"try another solver=", InaccurateSolutionWarning, stacklevel=2)
-    return LsqResult(y, status, message, (t1 - t0) + compile_time + extra,
-                     (t2 - t1) - compile_time, info)
+    return LsqResult(run.y, status, message, (t1 - t0) + run.prepare + run.compile,
+                     run.call - run.compile, info)
