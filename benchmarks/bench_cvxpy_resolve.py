@@ -5,12 +5,16 @@ stabilising gain, uniform excitation, measurement noise 1e-3), over windows at d
 
 (a) naive: a fresh ``cp.Problem`` on the full nN x p matrix X of (1.17) for every window,
 (b) the library's first solve (build + DPP compilation of the compressed p-sized problem),
-(c) the library's re-solve for a new window (only Parameter values change),
+(c) the library's re-solve for a new window: Clarabel on the library's own conic data
+    (``path="direct"``, the default),
+(d) the same re-solve on the reference path: CVXPY's ``Problem.solve`` on the cached DPP problem
+    (``path="cvxpy"``: only Parameter values change),
 
 each from an IdentityProblem whose X, U are already formed (the library's time includes the QR
 factor R of [X U]). Medians with quartiles in milliseconds, split into setup (building,
-compiling, parameter updates, numpy) and solve (the solver call); the ratio (a)/(c) of the
-medians is measured in the same run. Solver: Clarabel with the library's tolerances for all.
+compiling, parameter updates, numpy) and solve (the solver call); the ratios (a)/(c) and (d)/(c)
+of the medians are measured in the same run. Solver: Clarabel with the library's tolerances for
+all.
 
 Run:  python benchmarks/bench_cvxpy_resolve.py [--quick]
 """
@@ -135,7 +139,7 @@ def main() -> None:
           f"repeats: naive {reps['naive']}, first {reps['first']}, re-solve {reps['resolve']}")
     print("ms: median [q1, q3] (setup/solve medians)")
     head = f"{'method':9s} {'(a) naive fresh':>36s} {'(b) first solve':>36s} " \
-           f"{'(c) re-solve':>36s} {'(a)/(c)':>8s}"
+           f"{'(c) re-solve':>36s} {'(d) re-solve, CVXPY':>36s} {'(a)/(c)':>8s} {'(d)/(c)':>8s}"
     print(head)
     print("-" * len(head))
     ratios = []
@@ -145,9 +149,14 @@ def main() -> None:
         b = measure(library, form, windows(reps["first"], 2), fresh=True)
         library(form, windows(1, 3)[0])
         c = measure(library, form, windows(reps["resolve"], 4), fresh=False)
+        cvxpy_.DEFAULT_PATH = "cvxpy"
+        library(form, windows(1, 3)[0])
+        d = measure(library, form, windows(reps["resolve"], 4), fresh=False)
+        cvxpy_.DEFAULT_PATH = "auto"
         ratio = np.median(a[:, 0]) / np.median(c[:, 0])
         ratios.append(np.median(a[:, 0]) / (np.median(c[:, 0]) - qr))
-        print(f"{form.name:9s} {cell(a):>36s} {cell(b):>36s} {cell(c):>36s} {ratio:7.1f}x")
+        print(f"{form.name:9s} {cell(a):>36s} {cell(b):>36s} {cell(c):>36s} {cell(d):>36s} "
+              f"{ratio:7.1f}x {np.median(d[:, 0]) / np.median(c[:, 0]):7.1f}x")
     print(f"(c) includes the QR factor R of [X U] ({qr:.2f} ms, in setup); without it (a)/(c) is "
           + ", ".join(f"{f.name} {r:.1f}x" for f, r in zip(forms, ratios)))
 

@@ -449,16 +449,15 @@ def overhead(windows: int = 10) -> list[dict[str, Any]]:
     cleared first, so the first call pays the build.
     """
     from .backends import casadi_, cvxpy_
+    from .mechanics.robot import printed
     from .place import place
     from .signals import uniform
     from .simulate import LinearPlant, simulate
 
-    A = np.array([[1, 0.1719, 0.0226, 0.0830], [0, 1.1722, 0.0113, 0.0944],
-                  [0, 3.5363, 0.1388, 1.0332], [0, 3.5399, 0.1386, 1.0336]])  # (3.31)
-    B = np.array([[0.0641], [-0.0094], [0.7131], [-0.1148]])
-    F = [[1.5216, 124.181, 2.3915, 18.3089]]  # (3.35)
-    traj = simulate(LinearPlant(A, B, 0.1), F, uniform(1, 400 + 10 * windows, -0.5, 0.5, rng=0),
-                    np.zeros(4), noise_std=[1e-3, 0, 0, 1e-4], rng=1)
+    M = printed("3.31")  # (3.31), the initial gain (3.35)
+    v = uniform(1, 400 + 10 * windows, -0.5, 0.5, rng=0)
+    traj = simulate(LinearPlant(M["A1"], M["B1"], 0.1), M["F1"], v, np.zeros(4),
+                    noise_std=[1e-3, 0, 0, 1e-4], rng=1)
     poles = [6.0355e-5, 0.5253, 0.5745, 0.7630]  # (3.33)
     rows = []
     for method, backend, opts in OVERHEAD_CASES:
@@ -480,7 +479,7 @@ def overhead_markdown(rows: list[dict[str, Any]]) -> str:
     lines = ["| method | backend | first: setup ms | first: solve ms | re-solve: setup ms | "
              "re-solve: solve ms | re-solve path |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-        path = ("cached data, Clarabel direct" if r["resolve_direct"]
+        path = ("Clarabel on the library's data" if r["resolve_direct"]
                 else "Problem.solve (DPP)" if r["backend"] == "cvxpy" else "cached Function")
         lines.append(f"| {r['method']} | {r['backend']} | {r['first_setup_ms']:.3g} | "
                      f"{r['first_solve_ms']:.3g} | {r['resolve_setup_ms']:.3g} | "

@@ -17,19 +17,16 @@ import numpy as np
 
 import ddpp_opt
 from ddpp_opt import metrics, signals
+from ddpp_opt.mechanics.robot import printed
 from ddpp_opt.simulate import LinearPlant, simulate
 
 H = 0.1
-A1 = np.array([[1, 0.1719, 0.0226, 0.0830], [0, 1.1722, 0.0113, 0.0944],
-               [0, 3.5363, 0.1388, 1.0332], [0, 3.5399, 0.1386, 1.0336]])  # (3.31)
-B1 = np.array([[0.0641], [-0.0094], [0.7131], [-0.1148]])
-A2 = np.array([[1, 0.0113], [0, 0.0001]])
-B2 = np.array([[0.0306], [0.3450]])
+M = printed("3.31")  # (3.31) and the initial gains (3.35)
 SUBSYSTEMS = {
-    1: {"A": A1, "B": B1, "F": [[1.5216, 124.181, 2.3915, 18.3089]],  # (3.35)
-            "poles": [6.0355e-5, 0.5253, 0.5745, 0.7630], "v": 0.5, "noise": [1e-3, 0, 0, 1e-4]},
-    2: {"A": A2, "B": B2, "F": [[-6.2764, -0.0646]], "poles": [6.0426e-5, 0.7835], "v": 0.1,
-            "noise": [1e-4, 0]},
+    1: {"A": M["A1"], "B": M["B1"], "F": M["F1"], "poles": [6.0355e-5, 0.5253, 0.5745, 0.7630],
+        "v": 0.5, "noise": [1e-3, 0, 0, 1e-4]},  # (3.33)
+    2: {"A": M["A2"], "B": M["B2"], "F": M["F2"], "poles": [6.0426e-5, 0.7835], "v": 0.1,
+        "noise": [1e-4, 0]},  # (3.34)
 }
 COLUMNS = [("(a) LS noiseless", "ls", None, False), ("(b) LS", "ls", None, True),
            ("(c) TLS", "tls", None, True), ("(d) TLS+PF", "tls", 6, True)]

@@ -6,31 +6,19 @@ import numpy as np
 from scipy.signal import place_poles
 
 from ddpp_opt import Trajectory
+from ddpp_opt.mechanics.robot import printed
 
-# (3.31) as printed, except A1[3, 1]: the print's 3.5299 is a typo for 3.5399. Evidence
-# (tests/test_metrics.py): with 3.5399, ||A1(3.32) - A1||_2 = 0.5317 = Table 3.1's initial dA1
-# and max eig(A1) = 1.7838 = section 3.3.2's "unstable eigenvalue"; with 3.5299 they are
-# 0.5388 and 1.7831.
-A1 = np.array([[1, 0.1719, 0.0226, 0.0830],
-               [0, 1.1722, 0.0113, 0.0944],
-               [0, 3.5363, 0.1388, 1.0332],
-               [0, 3.5399, 0.1386, 1.0336]])
+# (3.31) and (3.32) as printed, from their one home ddpp_opt.mechanics.robot.printed, which
+# corrects A1[3, 1]: the print's 3.5299 is a typo for 3.5399. Evidence (tests/test_metrics.py):
+# with 3.5399, ||A1(3.32) - A1||_2 = 0.5317 = Table 3.1's initial dA1 and max eig(A1) = 1.7838 =
+# section 3.3.2's "unstable eigenvalue"; with 3.5299 they are 0.5388 and 1.7831.
+_P331, _P332 = printed("3.31"), printed("3.32")
+A1, B1, A2, B2 = (_P331[k] for k in ("A1", "B1", "A2", "B2"))
 A1_PRINTED_ENTRY = 3.5299
-B1 = np.array([[0.0641], [-0.0094], [0.7131], [-0.1148]])
-A2 = np.array([[1, 0.0113], [0, 0.0001]])
-B2 = np.array([[0.0306], [0.3450]])
-# (3.32): the uncertain model
-A1u = np.array([[1, 0.1897, 0.0218, 0.0844],
-                [0, 1.1900, 0.0115, 0.0947],
-                [0, 3.9115, 0.1408, 1.0489],
-                [0, 3.9151, 0.1407, 1.0492]])
-B1u = np.array([[0.0648], [-0.0095], [0.7115], [-0.1165]])
-A2u = np.array([[1, 0.0103], [0, 0.0001]])
-B2u = np.array([[0.0310], [0.3450]])
+A1u, B1u, A2u, B2u = (_P332[k] for k in ("A1", "B1", "A2", "B2"))  # (3.32): the uncertain model
 LAMBDA1 = np.array([6.0355e-5, 0.5253, 0.5745, 0.7630])  # (3.33)
 LAMBDA2 = np.array([6.0426e-5, 0.7835])  # (3.34)
-F1 = np.array([[1.5216, 124.181, 2.3915, 18.3089]])  # (3.35)
-F2 = np.array([[-6.2764, -0.0646]])
+F1, F2 = _P331["F1"], _P331["F2"]  # (3.35)
 
 
 def spread_poles(rng: np.random.Generator, n: int, gap: float = 0.08) -> np.ndarray:
