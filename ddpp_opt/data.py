@@ -246,6 +246,34 @@ def load_npz(path: str | Path) -> Trajectory:
     DimensionError, NonFiniteError
         Inconsistent shapes or non-finite values (as :class:`Trajectory`).
     """
+    d = _read_npz(path)
+    for key in ("x", "u"):
+        if key not in d:
+            raise InvalidParameterError(f"path: NPZ file {path} has no array '{key}'")
+    h = None
+    if "h" in d:
+        hv = d["h"]
+        if hv.shape != () or hv.dtype.kind not in "iuf":
+            raise InvalidParameterError(f"h: NPZ file {path}: expected a real scalar, got "
+                                        f"shape {hv.shape} and dtype {hv.dtype}")
+        h = as_float(f"{path}[h]", hv.item(), lo=0.0, lo_open=True)
+    names = {}
+    for key in ("state_names", "input_names"):
+        arr = d.get(key)
+        if arr is not None and (arr.ndim != 1 or arr.dtype.kind != "U"):
+            raise InvalidParameterError(f"{key}: NPZ file {path}: expected a 1-D string array, "
+                                        f"got shape {arr.shape} and dtype {arr.dtype}")
+        names[key] = () if arr is None else tuple(str(v) for v in arr)
+    arrays: dict[str, Any] = {
+        k: as_matrix(f"{path}[{k}]", d[k], allow_nan=k == "x", allow_vector=k in ("u", "v"))
+        if k in d else None for k in ("x", "u", "v", "x_true")}
+    return Trajectory(arrays["x"], arrays["u"], arrays["v"], h, arrays["x_true"],
+                      names["state_names"], names["input_names"], _npz_meta(d, path))
+
+
+def _read_npz(path: str | Path) -> dict[str, np.ndarray]:
+    """The members of an NPZ file (headers checked first, :func:`_npz_headers`); only the
+    members of :data:`_NPZ_MEMBERS`."""
     import zipfile
     import zlib
 
@@ -264,42 +292,22 @@ def load_npz(path: str | Path) -> Trajectory:
     if unknown or set(d) != set(headers):
         raise InvalidParameterError(f"path: NPZ file {path} has unknown member(s) {unknown}; "
                                     f"valid: {', '.join(_NPZ_MEMBERS)}")
-    for key in ("x", "u"):
-        if key not in d:
-            raise InvalidParameterError(f"path: NPZ file {path} has no array '{key}'")
+    return d
 
-    def member(key: str) -> str:
-        return f"{path}[{key}]"
 
-    h = None
-    if "h" in d:
-        hv = d["h"]
-        if hv.shape != () or hv.dtype.kind not in "iuf":
-            raise InvalidParameterError(f"h: NPZ file {path}: expected a real scalar, got "
-                                        f"shape {hv.shape} and dtype {hv.dtype}")
-        h = as_float(member("h"), hv.item(), lo=0.0, lo_open=True)
-    names = {}
-    for key in ("state_names", "input_names"):
-        arr = d.get(key)
-        if arr is not None and (arr.ndim != 1 or arr.dtype.kind != "U"):
-            raise InvalidParameterError(f"{key}: NPZ file {path}: expected a 1-D string array, "
-                                        f"got shape {arr.shape} and dtype {arr.dtype}")
-        names[key] = () if arr is None else tuple(str(v) for v in arr)
-    meta: Any = {}
-    if "meta" in d:
-        try:
-            meta = json.loads(str(d["meta"].item()) if d["meta"].shape == () else "?")
-        except (json.JSONDecodeError, ValueError) as exc:
-            raise InvalidParameterError(f"meta: NPZ file {path}: expected a JSON object "
-                                        "string") from exc
-        if not isinstance(meta, dict):
-            raise InvalidParameterError(f"meta: NPZ file {path}: expected a JSON object, got "
-                                        f"{type(meta).__name__}")
-    arrays: dict[str, Any] = {
-        k: as_matrix(member(k), d[k], allow_nan=k == "x", allow_vector=k in ("u", "v"))
-        if k in d else None for k in ("x", "u", "v", "x_true")}
-    return Trajectory(arrays["x"], arrays["u"], arrays["v"], h, arrays["x_true"],
-                      names["state_names"], names["input_names"], meta)
+def _npz_meta(d: dict[str, np.ndarray], path: str | Path) -> dict[str, Any]:
+    """The ``meta`` member: a JSON object string (``{}`` when absent)."""
+    if "meta" not in d:
+        return {}
+    try:
+        meta = json.loads(str(d["meta"].item()) if d["meta"].shape == () else "?")
+    except (json.JSONDecodeError, ValueError) as exc:
+        raise InvalidParameterError(f"meta: NPZ file {path}: expected a JSON object "
+                                    "string") from exc
+    if not isinstance(meta, dict):
+        raise InvalidParameterError(f"meta: NPZ file {path}: expected a JSON object, got "
+                                    f"{type(meta).__name__}")
+    return meta
 
 
 _CSV_PREFIXES = ("x", "u", "v", "xtrue")
@@ -329,48 +337,14 @@ def load_csv(
         Unreadable or non-UTF-8 file, unknown/duplicate/empty column names, no state or input
         columns, rows of unequal length, bad numbers, unevenly spaced ``t``.
     """
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise InvalidParameterError(f"path: cannot read CSV file {path}: {exc}") from exc
-    except UnicodeDecodeError as exc:
-        raise InvalidParameterError(f"path: CSV file {path} is not UTF-8 text (byte "
-                                    f"{exc.start}: {exc.reason})") from exc
-    except csv.Error as exc:
-        raise InvalidParameterError(f"path: CSV file {path} is not valid CSV: {exc}") from exc
-    if len(rows) < 3:
-        raise InvalidParameterError(f"path: CSV file {path} needs a header and >= 2 data rows")
-    header = [c.strip() for c in rows[0]]
-    body = [(i + 2, r) for i, r in enumerate(rows[1:]) if any(c.strip() for c in r)]
-    if len(body) < 2:
-        raise InvalidParameterError(f"path: CSV file {path} needs a header and >= 2 data rows "
-                                    f"(it has {len(body)} non-empty rows)")
-    for line, r in body:
-        if len(r) != len(header):
-            raise InvalidParameterError(
-                f"path: CSV file {path} has rows of unequal length: line {line} has {len(r)} "
-                f"cells, the header {len(header)}")
-    prefixed = [c for c in header if c.partition(":")[0] in _CSV_PREFIXES and ":" in c]
-    if states is None and inputs is None and prefixed:  # every column must be recognised
-        for c in header:
-            prefix, sep, rest = c.partition(":")
-            if not (c == "t" or (sep and prefix in _CSV_PREFIXES and rest)):
-                raise InvalidParameterError(
-                    f"path: CSV file {path} has an unknown column {c!r}; expected 't', "
-                    "'x:NAME', 'u:NAME', 'v:NAME' or 'xtrue:NAME' (prefixes are lower case)")
+    header, body = _read_csv(path)
+    if states is None and inputs is None and any(
+            c.partition(":")[0] in _CSV_PREFIXES and ":" in c for c in header):
+        _check_prefixed(header, path)  # every column must be recognised
     dup = sorted({c for c in header if header.count(c) > 1})
     if dup:
         raise InvalidParameterError(f"path: CSV file {path} has duplicate column(s) {dup}")
-    data = np.empty((len(body), len(header)))
-    for k, (line, r) in enumerate(body):
-        for j, c in enumerate(r):
-            try:
-                data[k, j] = float(c) if c.strip() else np.nan
-            except ValueError:
-                raise InvalidParameterError(
-                    f"path: CSV file {path} has a non-numeric cell {c[:30]!r} at line {line}, "
-                    f"column {header[j]!r}") from None
+    data = _csv_numbers(header, body, path)
     col = {name: data[:, i] for i, name in enumerate(header)}
 
     def pick(prefix: str, names: list[str] | None) -> tuple[list[str], np.ndarray | None]:
@@ -397,6 +371,59 @@ def load_csv(
         h = _step_from_time(col["t"], path)
     return Trajectory(x, u[:, :-1], None if v is None else v[:, :-1], h,
                       xt, tuple(snames), tuple(inames))
+
+
+def _read_csv(path: str | Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """The header (stripped cells) and the non-empty rows with their line numbers; at least
+    two rows, each as long as the header."""
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise InvalidParameterError(f"path: cannot read CSV file {path}: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise InvalidParameterError(f"path: CSV file {path} is not UTF-8 text (byte "
+                                    f"{exc.start}: {exc.reason})") from exc
+    except csv.Error as exc:
+        raise InvalidParameterError(f"path: CSV file {path} is not valid CSV: {exc}") from exc
+    if len(rows) < 3:
+        raise InvalidParameterError(f"path: CSV file {path} needs a header and >= 2 data rows")
+    header = [c.strip() for c in rows[0]]
+    body = [(i + 2, r) for i, r in enumerate(rows[1:]) if any(c.strip() for c in r)]
+    if len(body) < 2:
+        raise InvalidParameterError(f"path: CSV file {path} needs a header and >= 2 data rows "
+                                    f"(it has {len(body)} non-empty rows)")
+    for line, r in body:
+        if len(r) != len(header):
+            raise InvalidParameterError(
+                f"path: CSV file {path} has rows of unequal length: line {line} has {len(r)} "
+                f"cells, the header {len(header)}")
+    return header, body
+
+
+def _check_prefixed(header: list[str], path: str | Path) -> None:
+    """Every column of a prefixed header is ``t`` or ``PREFIX:NAME``."""
+    for c in header:
+        prefix, sep, rest = c.partition(":")
+        if not (c == "t" or (sep and prefix in _CSV_PREFIXES and rest)):
+            raise InvalidParameterError(
+                f"path: CSV file {path} has an unknown column {c!r}; expected 't', "
+                "'x:NAME', 'u:NAME', 'v:NAME' or 'xtrue:NAME' (prefixes are lower case)")
+
+
+def _csv_numbers(header: list[str], body: list[tuple[int, list[str]]],
+                 path: str | Path) -> np.ndarray:
+    """The cells as floats (an empty cell is NaN), samples x columns."""
+    data = np.empty((len(body), len(header)))
+    for k, (line, r) in enumerate(body):
+        for j, c in enumerate(r):
+            try:
+                data[k, j] = float(c) if c.strip() else np.nan
+            except ValueError:
+                raise InvalidParameterError(
+                    f"path: CSV file {path} has a non-numeric cell {c[:30]!r} at line {line}, "
+                    f"column {header[j]!r}") from None
+    return data
 
 
 def _step_from_time(t: np.ndarray, path: str | Path) -> float:
