@@ -465,6 +465,46 @@ def _quiet_stdout() -> None:
         os.dup2(devnull, sys.stdout.fileno())
 
 
+def _fail(msg: str, code: int, want_json: bool, prefix: str = "error: ") -> int:
+    """Report an error (one stderr line; with ``--json`` also ``{"error": msg}`` on stdout)."""
+    try:
+        if want_json:
+            print(json.dumps({"error": msg}), flush=True)
+        print(f"ddpp: {prefix}{_one_line(msg)}", file=sys.stderr)
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 141
+    return code
+
+
+def _dispatch(parser: _Parser, commands: dict[str, Callable[[argparse.Namespace],
+                                                             dict[str, Any]]],
+              argv: list[str], want_json: bool) -> int:
+    """Parse ``argv`` and run its command; returns the exit code (errors raise)."""
+    with _warnings_one_line():
+        help_text = io.StringIO()
+        try:
+            with contextlib.redirect_stdout(help_text if want_json else sys.stdout):
+                args = parser.parse_args(argv)
+        except _Exit as done:
+            if want_json:
+                print(json.dumps({"help": help_text.getvalue()}))
+            return done.status
+        if args.command is None:
+            if want_json:
+                return _fail("expected a command: " + ", ".join(commands), 2, want_json)
+            parser.print_help()
+            return 2
+        with contextlib.redirect_stdout(io.StringIO()) if want_json \
+                else contextlib.nullcontext():
+            out = commands[args.command](args)
+        code = int(out.pop(_EXIT_KEY, 0))
+        if want_json:
+            print(json.dumps(_json_safe(out), allow_nan=False))
+        sys.stdout.flush()
+        return code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``ddpp`` command; returns the exit code.
 
@@ -474,51 +514,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     want_json = "--json" in argv[:argv.index("--")] if "--" in argv else "--json" in argv
     parser, commands = _build_parser()
-
-    def fail(msg: str, code: int, prefix: str = "error: ") -> int:
-        try:
-            if want_json:
-                print(json.dumps({"error": msg}), flush=True)
-            print(f"ddpp: {prefix}{_one_line(msg)}", file=sys.stderr)
-        except BrokenPipeError:
-            _quiet_stdout()
-            return 141
-        return code
-
     try:
-        with _warnings_one_line():
-            help_text = io.StringIO()
-            try:
-                with contextlib.redirect_stdout(help_text if want_json else sys.stdout):
-                    args = parser.parse_args(argv)
-            except _Exit as done:
-                if want_json:
-                    print(json.dumps({"help": help_text.getvalue()}))
-                return done.status
-            if args.command is None:
-                if want_json:
-                    return fail("expected a command: " + ", ".join(commands), 2)
-                parser.print_help()
-                return 2
-            with contextlib.redirect_stdout(io.StringIO()) if want_json \
-                    else contextlib.nullcontext():
-                out = commands[args.command](args)
-            code = int(out.pop(_EXIT_KEY, 0))
-            if want_json:
-                print(json.dumps(_json_safe(out), allow_nan=False))
-            sys.stdout.flush()
-            return code
+        return _dispatch(parser, commands, argv, want_json)
     except BrokenPipeError:
         _quiet_stdout()
         return 141
     except KeyboardInterrupt:
-        return fail("interrupted", 130, "")
+        return _fail("interrupted", 130, want_json, "")
     except (DDPPError, OSError) as exc:
-        return fail(str(exc), 2)
+        return _fail(str(exc), 2, want_json)
     except (SystemExit, GeneratorExit):
         raise
     except BaseException as exc:  # a bug (also a Rust panic of a solver): one line, exit 1
-        return fail(f"internal error ({type(exc).__name__}: {exc}); please report it", 1, "")
+        return _fail(f"internal error ({type(exc).__name__}: {exc}); please report it", 1,
+                     want_json, "")
 
 
 if __name__ == "__main__":  # pragma: no cover
