@@ -154,15 +154,12 @@ def _cmd_battery(args: argparse.Namespace) -> dict[str, Any]:
 
     from . import battery
 
-    def split(text: str | None) -> list[str] | None:
-        return None if text is None else [t.strip() for t in text.split(",") if t.strip()]
-
     spec = battery.load_spec(args.spec)
     if args.seeds is not None and args.seeds < 1:
         raise InvalidParameterError(f"--seeds: expected an integer >= 1, got {args.seeds}")
-    rows = battery.run_battery(spec, seeds=args.seeds, methods=split(args.methods),
-                               progress=not args.json, plants=split(args.plants),
-                               conditions=split(args.conditions))
+    rows = battery.run_battery(spec, seeds=args.seeds, methods=_split(args.methods),
+                               progress=not args.json, plants=_split(args.plants),
+                               conditions=_split(args.conditions))
     summary = battery.summarize(rows, spec)
     md = f"## {spec.title}\n\n" + battery.markdown(summary)
     out = Path(args.out) if args.out else Path("results") / Path(args.spec).stem

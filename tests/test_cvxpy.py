@@ -43,6 +43,16 @@ def test_import_ddpp_opt_does_not_import_cvxpy():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
+def test_the_direct_path_does_not_import_cvxpy():
+    """Clarabel on the library's own data: CVXPY is needed only for the reference path."""
+    code = ("import sys, numpy as np, ddpp_opt; rng = np.random.default_rng(0); "
+            "x = rng.standard_normal((2, 31)); u = rng.standard_normal((1, 30)); "
+            "p = ddpp_opt.place(ddpp_opt.Trajectory(x, u), [0.1, 0.2], backend='cvxpy'); "
+            "assert p.info['direct'], p.message; "
+            "assert 'cvxpy' not in sys.modules, 'cvxpy imported'")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
 # ------------------------------------------------------------------ LS: numpy vs cvxpy
 
 @pytest.mark.parametrize("n,m", [(2, 1), (4, 1), (6, 1), (4, 2), (6, 3), (3, 2), (5, 2), (5, 3)])
@@ -366,6 +376,16 @@ def test_bad_values_name_the_parameter():
                                                         "got SCS"):
             cvxpy_.solve_lsq(s, good, "SCS", path="direct")
     assert cvxpy_.solve_lsq(s, good).status is Status.OPTIMAL
+
+
+def test_a_bad_clarabel_setting_names_it(monkeypatch):
+    from ddpp_opt.backends.clarabel_ import ConicData
+
+    s = cvxpy_.Structure(rows=4, cols=3, n=1, m=2)
+    with pytest.raises(InvalidParameterError, match="settings: tol_gapp=1e-09 is not a Clarabel "
+                                                    "setting"):
+        ConicData(s, {"tol_gapp": 1e-9})
+    assert ConicData(s, {"max_iter": 50}).clarabel_settings.max_iter == 50
 
 
 def test_timings_split_setup_and_solver():

@@ -42,6 +42,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..errors import InvalidParameterError
+
 if TYPE_CHECKING:
     from .cvxpy_ import Structure
 
@@ -95,6 +97,7 @@ class _Lmi:
 
     @property
     def dim(self) -> int:
+        """The side d of the matrix (``ia`` has d (d + 1) / 2 entries)."""
         return int(round((np.sqrt(8 * self.ia.size + 1) - 1) / 2))
 
 
@@ -122,6 +125,11 @@ class ConicData:
     :meth:`problem_data` fills ``A`` and ``b`` for given Parameter values and :meth:`solve`
     calls ``clarabel.DefaultSolver``. ``settings`` are applied to ``clarabel.DefaultSettings``
     (``verbose`` is off).
+
+    Raises
+    ------
+    InvalidParameterError
+        A key of ``settings`` that is not a Clarabel setting, or a value of the wrong type.
     """
 
     structure: Structure
@@ -155,8 +163,12 @@ class ConicData:
         self.q = np.zeros(self.nx)
         self.clarabel_settings = clarabel.DefaultSettings()
         self.clarabel_settings.verbose = False
-        for key, value in self.settings.items():  # AttributeError: not a Clarabel setting
-            setattr(self.clarabel_settings, key, value)
+        for key, value in self.settings.items():
+            try:
+                setattr(self.clarabel_settings, key, value)
+            except (AttributeError, TypeError) as exc:  # unknown setting / wrong type
+                raise InvalidParameterError(
+                    f"settings: {key}={value!r} is not a Clarabel setting ({exc})") from exc
 
     def problem_data(self, values: dict[str, Any]) -> tuple[Any, np.ndarray, Any, np.ndarray]:
         """``(P, q, A, b)`` for the given Parameter values (``P`` upper triangular, CSC)."""
