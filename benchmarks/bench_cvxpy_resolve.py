@@ -1,7 +1,8 @@
-"""CVXPY re-solves without recompiling: naive fresh problems vs the library's cached DPP problems.
+"""CVXPY-backend re-solves: naive fresh problems vs the library's cached problems.
 
-For ``ls``, ``ridge`` and ``stable_t`` at n = 4, m = 1, N = 400 (a random unstable plant under a
-stabilising gain, uniform excitation, measurement noise 1e-3), over windows at different starts:
+For ``ls``, ``ridge`` and ``stable_t`` (eps = 1e-2: the LMI inactive; eps = 1: active) at
+n = 4, m = 1, N = 400 (a random unstable plant under a stabilising gain, uniform excitation,
+measurement noise 1e-3), over windows at different starts:
 
 (a) naive: a fresh ``cp.Problem`` on the full nN x p matrix X of (1.17) for every window,
 (b) the library's first solve (build + DPP compilation of the compressed p-sized problem),
@@ -134,11 +135,13 @@ def main() -> None:
     probs = windows(reps["resolve"], 4)
     qr = np.median([_timed(lambda pr=pr: np.linalg.qr(np.column_stack(pr.XU), mode="r"))
                     for pr in probs]) * 1e3
-    forms = [LS(), Ridge(lam=1e-3), StableT(eps=1e-2)]
+    # stable_t at eps = 1e-2 keeps the LS solution here (the LMI is inactive: no SDP solved);
+    # at eps = 1 the LMI is active and every window solves the SDP
+    forms = [LS(), Ridge(lam=1e-3), StableT(eps=1e-2), StableT(eps=1.0)]
     print(f"n = {n}, m = {m}, N = {N}: p = {(n + m) * n} unknowns, X is {n * N} x {(n + m) * n}; "
           f"repeats: naive {reps['naive']}, first {reps['first']}, re-solve {reps['resolve']}")
     print("ms: median [q1, q3] (setup/solve medians)")
-    head = f"{'method':9s} {'(a) naive fresh':>36s} {'(b) first solve':>36s} " \
+    head = f"{'method':13s} {'(a) naive fresh':>36s} {'(b) first solve':>36s} " \
            f"{'(c) re-solve':>36s} {'(d) re-solve, CVXPY':>36s} {'(a)/(c)':>8s} {'(d)/(c)':>8s}"
     print(head)
     print("-" * len(head))
@@ -155,10 +158,11 @@ def main() -> None:
         cvxpy_.DEFAULT_PATH = "auto"
         ratio = np.median(a[:, 0]) / np.median(c[:, 0])
         ratios.append(np.median(a[:, 0]) / (np.median(c[:, 0]) - qr))
-        print(f"{form.name:9s} {cell(a):>36s} {cell(b):>36s} {cell(c):>36s} {cell(d):>36s} "
+        label = form.name if not isinstance(form, StableT) else f"{form.name} {form.eps:g}"
+        print(f"{label:13s} {cell(a):>36s} {cell(b):>36s} {cell(c):>36s} {cell(d):>36s} "
               f"{ratio:7.1f}x {np.median(d[:, 0]) / np.median(c[:, 0]):7.1f}x")
     print(f"(c) includes the QR factor R of [X U] ({qr:.2f} ms, in setup); without it (a)/(c) is "
-          + ", ".join(f"{f.name} {r:.1f}x" for f, r in zip(forms, ratios)))
+          + ", ".join(f"{f.name} {r:.1f}x" for f, r in zip(forms, ratios)), flush=True)
 
 
 if __name__ == "__main__":

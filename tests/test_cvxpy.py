@@ -344,6 +344,7 @@ def test_formulations_direct_equal_cvxpy(n, m, kwargs, monkeypatch):
             kwargs[key] *= size[kwargs.get("f_norm", "spectral") if key == "f_norm_max" else key]
     out = {}
     for path in ("auto", "cvxpy"):
+        cvxpy_.clear_cache()  # a fresh CVXPY problem (a cached one re-solves by update())
         monkeypatch.setattr(cvxpy_, "DEFAULT_PATH", path)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", InaccurateSolutionWarning)
