@@ -33,6 +33,7 @@ def test_bench_quick_json(capsys, tmp_path):
     over = {(r["method"], r["backend"]): r for r in d["overhead"]}
     assert set(over) == {("ls", "cvxpy"), ("ridge", "cvxpy"), ("stable_t", "cvxpy"),
                          ("tls", "casadi"), ("eiv", "casadi")}
+    assert over[("ls", "cvxpy")]["resolve_direct"] and over[("ridge", "cvxpy")]["resolve_direct"]
     for r in over.values():  # (the build-once caches are tested in test_cvxpy / test_casadi;
         # no timing is asserted here: this machine is shared and noisy)
         assert all(r[k] >= 0 for k in r if k.endswith("_ms")), r

@@ -180,11 +180,12 @@ class LsqResult:
     status : Status
     message : str
     setup, solve : float
-        Seconds: building the problem (first time only), assigning Parameters and CVXPY's
-        compilation (``problem.compilation_time``) / the solver call including its interface.
+        Seconds: checking the values, building the problem (first time only) and filling the
+        solver's data (direct path) or assigning Parameters and CVXPY's compilation
+        (``problem.compilation_time``, CVXPY path) / the solver call including its interface.
     info : dict
-        ``solver``, ``iterations``, ``solver_time`` (as reported by the solver) and
-        ``compiled`` (True when this call built and compiled the problem).
+        ``solver``, ``iterations``, ``solver_time`` (as reported by the solver), ``compiled``
+        (True when this call built the problem) and ``direct`` (True on the direct path).
     """
 
     y: np.ndarray | None
