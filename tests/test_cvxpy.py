@@ -379,7 +379,18 @@ def test_bad_values_name_the_parameter():
     assert cvxpy_.solve_lsq(s, good).status is Status.OPTIMAL
 
 
-def test_a_bad_clarabel_setting_names_it(monkeypatch):
+@pytest.mark.parametrize("kwargs,match", [
+    ({"rows": 0}, "rows: expected an integer >= 1, got 0"),
+    ({"m": 1.5}, "m: expected an integer >= 1, got 1.5"),
+    ({"f_norm": "nuclear"}, "f_norm: expected '', 'fro' or 'spectral', got 'nuclear'"),
+    ({"t_max": True}, "t_max: the bound on sigma_max.M. needs lmi=True"),
+])
+def test_bad_structure_names_the_field(kwargs, match):
+    with pytest.raises(InvalidParameterError, match=match):
+        cvxpy_.Structure(**{"rows": 4, "cols": 3, "n": 1, "m": 2, **kwargs})
+
+
+def test_a_bad_clarabel_setting_names_it():
     from ddpp_opt.backends.clarabel_ import ConicData
 
     s = cvxpy_.Structure(rows=4, cols=3, n=1, m=2)

@@ -140,6 +140,11 @@ class Structure:
         ``M + M^T >= 2 eps I`` with ``M = reshape(G y + g, (n, n))``.
     t_max : bool
         ``sigma_max(M) <= t_max`` (only with ``lmi``).
+
+    Raises
+    ------
+    InvalidParameterError
+        A size < 1, an unknown ``f_norm``, or ``t_max`` without ``lmi``.
     """
 
     rows: int
@@ -150,6 +155,17 @@ class Structure:
     f_norm: str = ""
     lmi: bool = False
     t_max: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("rows", "cols", "n", "m"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise InvalidParameterError(f"{name}: expected an integer >= 1, got {value!r}")
+        if self.f_norm not in ("", "fro", "spectral"):
+            raise InvalidParameterError(
+                f"f_norm: expected '', 'fro' or 'spectral', got {self.f_norm!r}")
+        if self.t_max and not self.lmi:
+            raise InvalidParameterError("t_max: the bound on sigma_max(M) needs lmi=True")
 
     @property
     def kind(self) -> str:
