@@ -453,14 +453,29 @@ class IdentityProblem:
         Every formulation that only needs ``[X U]^T [X U]`` (LS, TLS, ridge, ...) works on R:
         ``||X eta - U||^2 = ||R[:p, :p] eta - R[:p, p]||^2 + R[p, p]^2`` and ``[X U]`` and R
         share their singular values and right singular vectors. When X has fewer rows than
-        columns, R is padded with zero rows. ``structure`` selects how it is computed.
+        columns, R is padded with zero rows. ``structure`` selects how it is computed
+        (:meth:`r_factor`).
         """
-        mode = self.structure
+        return self.r_factor()
+
+    def r_factor(self, structure: str | None = None) -> np.ndarray:
+        """The R factor of ``[X U]`` computed as ``structure`` says (default: this problem's
+        :attr:`structure`; see there), computed once per resolved structure and shared with
+        the copies of this problem. Solvers pick their factorization here instead of copying
+        the problem with another ``structure``.
+
+        Raises
+        ------
+        InvalidParameterError
+            ``structure`` is not one of :data:`STRUCTURES`.
+        """
+        mode = self.structure if structure is None else check_choice(
+            "structure", structure, STRUCTURES)
         if mode == "auto":
             big = self.n * self.N * (self.p + 1) > AUTO_COMPRESS_ENTRIES
             mode = "compressed" if big and self.N > 2 * (2 * self.n + self.m) else "dense"
-        # copies made by replace() (another structure resolving to the same mode, e.g. the LS
-        # solve's "compressed" copy of an "auto" problem) share the factor: no second QR
+        # another structure resolving to the same mode (e.g. "compressed" of an "auto"
+        # problem) shares the factor: no second QR
         return self._shared(f"R/{mode}", (self.Y1, self.Y0, self.U0, self.target),
                             lambda: self._r(mode))
 
@@ -516,11 +531,14 @@ class IdentityProblem:
     @property
     def r11_rcond(self) -> tuple[np.ndarray, float]:
         """``(R[:p, :p]`` in Fortran order, its LAPACK ``dtrcon`` reciprocal 1-norm condition
-        estimate ``)``: computed once per R factor (shared with the copies of this problem)
-        for :attr:`cond_X` and :func:`solve_triangular_ls`."""
-        from scipy.linalg import lapack
+        estimate ``)`` of :attr:`R` (:meth:`r11_rcond_of`)."""
+        return self.r11_rcond_of(self.R)
 
-        R = self.R
+    def r11_rcond_of(self, R: np.ndarray) -> tuple[np.ndarray, float]:
+        """``(R[:p, :p]`` in Fortran order, its ``dtrcon`` estimate ``)`` for an R factor of
+        this problem (:meth:`r_factor`): computed once per factor (shared with the copies of
+        this problem) for :attr:`cond_X` and :func:`solve_triangular_ls`."""
+        from scipy.linalg import lapack
 
         def compute() -> tuple[np.ndarray, float]:
             R11 = np.asfortranarray(R[: self.p, : self.p])

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
-from dataclasses import replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -40,6 +40,7 @@ def place(
     start: int = 0,
     length: int | None = None,
     backend: str | None = None,
+    solver_options: Mapping[str, Any] | None = None,
     offset: bool | str = "auto",
     normalize: bool = True,
     realization: str = "refined",
@@ -68,6 +69,10 @@ def place(
         ``start``.
     backend : str, optional
         ``"numpy"``, ``"cvxpy"``, ``"casadi"``, ... (default: the formulation's first).
+    solver_options : dict, optional
+        Options of the backend's solver for the formulation's problem kind, e.g.
+        ``{"factorization": "normal"}`` for the numpy least-squares and TLS solvers
+        (docs/solvers.md; the old backends ``"structured"`` and ``"normal"``).
     offset : {"auto", True, False}
         Fit an affine plant ``x(k+1) = A x + B u + c`` (sensor bias, constant disturbance,
         operating point away from 0): the identity gains the unknowns ``T c``, eliminated by
@@ -104,10 +109,8 @@ def place(
 
     Notes
     -----
-    Problems with fewer than ``threads.MULTI_THREAD_MIN_P`` unknowns ``n (n + m)`` run with
-    one thread in every loaded BLAS (:mod:`ddpp_opt.threads`; the user's setting is restored on
-    return): with two thread pools (numpy's and SciPy's OpenBLAS) more threads made these calls
-    slower. ``Placement.cond_X`` is an O(p^2) estimate (:attr:`IdentityProblem.cond_X`).
+    Small problems run with one BLAS thread (:mod:`ddpp_opt.threads`); ``Placement.cond_X``
+    is an O(p^2) estimate (:attr:`IdentityProblem.cond_X`).
 
     Raises
     ------
@@ -134,61 +137,96 @@ def place(
         raise InvalidParameterError(
             f"traj: expected a ddpp_opt.Trajectory (build one with Trajectory(x, u)), got "
             f"{type(traj).__name__}")
+    call = _Call(prefilter, start, length, offset, normalize, realization, verify,
+                 raise_on_failure, t_cond_max)
     with blas_limit(traj.n, traj.m):  # one BLAS thread for small and medium problems
-        return _place(traj, target, method, prefilter, start, length, backend, offset,
-                      normalize, realization, verify, raise_on_failure, t_cond_max, options, t0)
+        return _place(traj, target, method, backend, solver_options, call, options, t0)
+
+
+@dataclass(frozen=True)
+class _Call:
+    """The keyword arguments of one :func:`place` call that every method shares."""
+
+    prefilter: int | None
+    start: int
+    length: int | None
+    offset: bool | str
+    normalize: bool
+    realization: str
+    verify: bool
+    raise_on_failure: bool
+    t_cond_max: float
+
+    def check(self) -> _Call:
+        """This call with ``t_cond_max`` validated; the flags checked.
+
+        Raises
+        ------
+        InvalidParameterError
+            A bad ``t_cond_max``, ``realization``, ``normalize``, ``verify`` or ``offset``.
+        """
+        t_cond_max = as_float("t_cond_max", self.t_cond_max, lo=1.0)
+        check_choice("realization", self.realization, REALIZATIONS)
+        for name, flag in (("normalize", self.normalize), ("verify", self.verify)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise InvalidParameterError(f"{name}: expected True or False, got {flag!r}")
+        offset = self.offset
+        if not any(offset is o or (isinstance(offset, str) and offset == o) for o in OFFSETS):
+            raise InvalidParameterError(
+                f"offset: expected True, False or 'auto', got {offset!r}")
+        return replace(self, t_cond_max=t_cond_max)
+
+
+def _window(traj: Trajectory, call: _Call) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """``(X0, U0, V0)`` of the window; NaN samples raise :class:`NonFiniteError`."""
+    X0, U0 = traj.window(call.start, call.length)
+    if np.isnan(X0).any():
+        k = int(call.start) + int(np.flatnonzero(np.isnan(X0).any(axis=0))[0])
+        raise NonFiniteError(f"traj: the window holds a dropped (NaN) state sample at k = {k}")
+    V0 = None if traj.v is None else traj.v[:, int(call.start): int(call.start) + U0.shape[1]]
+    return X0, U0, V0
 
 
 def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
-           method: str | Formulation, prefilter: int | None, start: int, length: int | None,
-           backend: str | None, offset: bool | str, normalize: bool, realization: str,
-           verify: bool, raise_on_failure: bool, t_cond_max: float, options: dict[str, Any],
+           method: str | Formulation, backend: str | None,
+           solver_options: Mapping[str, Any] | None, call: _Call, options: dict[str, Any],
            t0: float) -> Placement:
     """The body of :func:`place` (inside its BLAS thread limit)."""
-    common = dict(prefilter=prefilter, start=start, length=length, offset=offset,
-                  normalize=normalize, realization=realization, verify=verify,
-                  raise_on_failure=raise_on_failure, t_cond_max=t_cond_max)
     if isinstance(method, str) and method == "auto":
         from .auto import place_auto
 
-        if backend is not None:
-            raise InvalidParameterError("backend: not with method='auto' (it picks its own)")
-        return place_auto(traj, target, options, **common)
+        for name, value in (("backend", backend), ("solver_options", solver_options)):
+            if value is not None:
+                raise InvalidParameterError(f"{name}: not with method='auto' (it picks its own)")
+        return place_auto(traj, target, options, **{
+            f.name: getattr(call, f.name) for f in fields(call)})
     form = resolve(method, options)
-    backend = form.check_backend(backend)
-    t_cond_max = as_float("t_cond_max", t_cond_max, lo=1.0)
-    check_choice("realization", realization, REALIZATIONS)
-    for name, flag in (("normalize", normalize), ("verify", verify)):
-        if not isinstance(flag, (bool, np.bool_)):
-            raise InvalidParameterError(f"{name}: expected True or False, got {flag!r}")
-    if not any(offset is o or (isinstance(offset, str) and offset == o) for o in OFFSETS):
-        raise InvalidParameterError(f"offset: expected True, False or 'auto', got {offset!r}")
-    X0, U0 = traj.window(start, length)
-    if np.isnan(X0).any():
-        k = int(start) + int(np.flatnonzero(np.isnan(X0).any(axis=0))[0])
-        raise NonFiniteError(f"traj: the window holds a dropped (NaN) state sample at k = {k}")
-    V0 = None if traj.v is None else traj.v[:, int(start): int(start) + U0.shape[1]]
+    backend, _, solver_opts = form.solver_for(backend, solver_options)
+    call = call.check()
+    X0, U0, V0 = _window(traj, call)
     info: dict[str, Any] = {}
-    if isinstance(offset, str):
+    if isinstance(call.offset, str):
         use_offset, stat = evidence.offset_test(X0, U0)
         info["offset"] = (f"auto: Wald statistic {stat:.3g} for c = 0 (chi2, n = {traj.n}, "
                           f"level 1e-3): {'fitted' if use_offset else 'not fitted'}")
     else:
-        use_offset = bool(offset)
+        use_offset = bool(call.offset)
+    if solver_opts:
+        info["solver_options"] = solver_opts
     given = isinstance(target, Target)
     canonical = as_target(target, traj.m, traj.n)
     scaling, form_i = None, form
-    if normalize:
+    if call.normalize:
         sc = Scaling.from_window(X0, U0, centre=use_offset, common_input=given)
         mapped = form.in_units(sc)
         if mapped is not None:
             scaling, form_i = sc, mapped
-    if scaling is not None:
-        X0, U0 = scaling.data(X0, U0)
-        V0 = None if V0 is None else V0 / scaling.u_scale[:, None]
-    problem = IdentityProblem.from_window(X0, U0, canonical, prefilter, V0, offset=use_offset)
+            X0, U0 = sc.data(X0, U0)
+            V0 = None if V0 is None else V0 / sc.u_scale[:, None]
+    problem = IdentityProblem.from_window(X0, U0, canonical, call.prefilter, V0,
+                                          offset=use_offset)
     how = "given" if given else "canonical"
-    if (not given and realization == "refined" and form_i.uses_realization
+    if (not given and call.realization == "refined" and form_i.uses_realization
             and not form_i.fixed_target()):
         from .backends.numpy_ import two_step_model
 
@@ -198,91 +236,129 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
     setup = time.perf_counter() - t0
     with np.errstate(all="ignore"):
         try:
-            sol = form_i.solve(problem, backend)
+            sol = form_i.solve(problem, backend, solver_opts)
         except np.linalg.LinAlgError as exc:
             sol = Solution(None, Status.SOLVER_ERROR, f"linear algebra failure: {exc}")
-        result = _assemble(problem, form, backend, sol, t_cond_max,
-                           (int(start), problem.raw[1].shape[1] if problem.raw else 0),
-                           setup, t0, canonical.poles, scaling, how, info, verify)
-    if raise_on_failure and not result.ok:
+        result = _assemble(problem, form, backend, sol, call, setup, t0, canonical.poles,
+                           scaling, how, info)
+    if call.raise_on_failure and not result.ok:
         raise IllPosedError(f"placement failed with status '{result.status.value}': "
                             f"{result.message}")
     return result
 
 
-def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: Solution,
-              t_cond_max: float, window: tuple[int, int], setup: float, t0: float,
-              poles: np.ndarray, scaling: Scaling | None, realization: str,
-              info: dict[str, Any], verify: bool) -> Placement:
+@dataclass
+class _Answer:
+    """The parts of a Placement :func:`_assemble` works out step by step."""
+
+    status: Status
+    message: str
+    F: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    T: np.ndarray | None = None
+    eta: np.ndarray | None = None
+    cond_T: float = np.nan
+    residual: float = np.nan
+    cond_X: float = np.nan
+
+
+def _from_solution(problem: IdentityProblem, sol: Solution, t_cond_max: float,
+                   info: dict[str, Any]) -> _Answer:
+    """T, F, A, B from the solution (recovered by (1.19) from eta, or given), with the
+    singular-T test and the check for non-finite values."""
     n, m = problem.n, problem.m
-    status, message = sol.status, sol.message
-    T = eta = None
-    F, A, B = np.full((m, n), np.nan), np.full((n, n), np.nan), np.full((n, m), np.nan)
-    cond_T, residual = np.nan, np.nan
-    info = {**info, **sol.info}
+    ans = _Answer(sol.status, sol.message, np.full((m, n), np.nan), np.full((n, n), np.nan),
+                  np.full((n, m), np.nan))
     try:
-        if sol.eta is not None and status.ok:
-            eta = sol.eta
-            T = problem.target.layout.split(eta)[0]
-            residual = problem.residual(eta)
-            cond_T = float(np.linalg.cond(T)) if np.isfinite(eta).all() else np.inf
-            if not cond_T <= t_cond_max:
-                status = Status.SINGULAR_T
-                message = (f"T is singular or ill-conditioned (cond {cond_T:.3g} > "
-                           f"t_cond_max = {t_cond_max:.3g}); (1.19) cannot recover (A, B)")
+        if sol.eta is not None and ans.status.ok:
+            ans.eta = eta = sol.eta
+            ans.T = problem.target.layout.split(eta)[0]
+            ans.residual = problem.residual(eta)
+            ans.cond_T = float(np.linalg.cond(ans.T)) if np.isfinite(eta).all() else np.inf
+            if not ans.cond_T <= t_cond_max:
+                ans.status = Status.SINGULAR_T
+                ans.message = (f"T is singular or ill-conditioned (cond {ans.cond_T:.3g} > "
+                               f"t_cond_max = {t_cond_max:.3g}); (1.19) cannot recover (A, B)")
             else:
-                T, F, A, B, W = recover(eta, problem.target)
+                ans.T, ans.F, ans.A, ans.B, W = recover(eta, problem.target)
                 if W.shape[0] > 1 and not np.allclose(W, np.eye(m), rtol=0, atol=0):
                     info["W"] = W
-        elif sol.F is not None and sol.A is not None and sol.B is not None and status.ok:
-            F, A, B = sol.F, sol.A, sol.B
-        cond_X = problem.cond_X
+        elif sol.F is not None and sol.A is not None and sol.B is not None and ans.status.ok:
+            ans.F, ans.A, ans.B = sol.F, sol.A, sol.B
+        ans.cond_X = problem.cond_X
     except np.linalg.LinAlgError as exc:
-        status, message, cond_X = Status.SOLVER_ERROR, f"linear algebra failure: {exc}", np.nan
-    if status.ok and not all(np.isfinite(a).all() for a in (F, A, B)):
-        status, message = Status.SOLVER_ERROR, "the solver returned non-finite values"
+        ans.status, ans.message = Status.SOLVER_ERROR, f"linear algebra failure: {exc}"
+        ans.cond_X = np.nan
+    if ans.status.ok and not all(np.isfinite(a).all() for a in (ans.F, ans.A, ans.B)):
+        ans.status, ans.message = Status.SOLVER_ERROR, "the solver returned non-finite values"
+    return ans
+
+
+def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles: np.ndarray,
+                verify: bool) -> tuple[np.ndarray, Any]:
+    """The closed-loop eigenvalues of an ok answer, the self-check of its gain on its own
+    model and the independent verdict (:func:`ddpp_opt.evidence.assess`), which may make it
+    ``SUSPECT``. Returns ``(eigenvalues, verdict or None)``."""
+    Acl = ans.A + ans.B @ ans.F
+    lam = np.linalg.eigvals(Acl)  # np.poly(Acl) would compute them again
+    err = char_poly_error(lam, poles)
+    if not err <= SELF_CHECK_TOL:
+        ans.status = Status.SUSPECT
+        ans.message = (f"the gain does not place the poles even on its own identified model "
+                       f"(characteristic polynomial error {err:.3g} > {SELF_CHECK_TOL:g})")
+    verdict = None
+    if verify:
+        X0, U0 = problem.raw  # type: ignore[misc]
+        models = evidence.evidence_models(X0, U0, problem.V0, problem.offset)
+        verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
+        if verdict.suspect and ans.status.ok:
+            ans.status, ans.message = Status.SUSPECT, verdict.reason
+        elif ans.status.ok:
+            ans.message = f"{ans.message}; {verdict.reason}"
+    return lam, verdict
+
+
+def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: Solution,
+              call: _Call, setup: float, t0: float, poles: np.ndarray,
+              scaling: Scaling | None, realization: str, info: dict[str, Any]) -> Placement:
+    """The Placement of a solution: recovery, checks, equilibrium, the user's units."""
+    n, m = problem.n, problem.m
+    info = {**info, **sol.info}
+    ans = _from_solution(problem, sol, call.t_cond_max, info)
     c, x_eq, u_eq = np.zeros(n), np.zeros(n), np.zeros(m)
     cond_V, verdict, lam = np.nan, None, None
-    if status.ok:
-        Acl = A + B @ F
-        lam = np.linalg.eigvals(Acl)  # np.poly(Acl) would compute them again
-        err = char_poly_error(lam, poles)
-        if not err <= SELF_CHECK_TOL:
-            status = Status.SUSPECT
-            message = (f"the gain does not place the poles even on its own identified model "
-                       f"(characteristic polynomial error {err:.3g} > {SELF_CHECK_TOL:g})")
-        c, x_eq, u_eq = _equilibrium(problem, A, B, F, sol.info.get("c"))
-        cond_V = float(np.linalg.cond(np.linalg.eig(Acl)[1]))
-        if verify:
-            X0, U0 = problem.raw  # type: ignore[misc]
-            models = evidence.evidence_models(X0, U0, problem.V0, problem.offset)
-            verdict = evidence.assess(F, poles, models, ls_is_own=form.uses_ls_model)
-            if verdict.suspect and status.ok:
-                status, message = Status.SUSPECT, verdict.reason
-            elif status.ok:
-                message = f"{message}; {verdict.reason}"
-    if not (status.ok or status is Status.SUSPECT):
-        F, A, B = np.full((m, n), np.nan), np.full((n, n), np.nan), np.full((n, m), np.nan)
+    if ans.status.ok:
+        lam, verdict = _check_gain(problem, form, ans, poles, call.verify)
+        c, x_eq, u_eq = _equilibrium(problem, ans.A, ans.B, ans.F, sol.info.get("c"))
+        cond_V = float(np.linalg.cond(np.linalg.eig(ans.A + ans.B @ ans.F)[1]))
+    if not (ans.status.ok or ans.status is Status.SUSPECT):
+        ans.F, ans.A, ans.B = (np.full((m, n), np.nan), np.full((n, n), np.nan),
+                               np.full((n, m), np.nan))
         if problem.offset:
             c, x_eq, u_eq = np.full(n, np.nan), np.full(n, np.nan), np.full(m, np.nan)
     if lam is not None:  # status ok or suspect since: A, B, F unchanged
         identified = lam
-    elif np.isfinite(A).all() and np.isfinite(F).all():
-        identified = np.linalg.eigvals(A + B @ F)
+    elif np.isfinite(ans.A).all() and np.isfinite(ans.F).all():
+        identified = np.linalg.eigvals(ans.A + ans.B @ ans.F)
     else:
         identified = np.full(n, np.nan + 0j)
+    F, A, B = ans.F, ans.A, ans.B
     if scaling is not None:
         F = scaling.gain(F)
         A, B = scaling.model(A, B)
         c, x_eq, u_eq = scaling.states(c), scaling.states(x_eq), scaling.inputs(u_eq)
-    timings = Timings(setup + sol.setup, sol.solve, time.perf_counter() - t0)
+    timings = Timings(setup=setup + sol.setup, solve=sol.solve,
+                      total=time.perf_counter() - t0)
+    window = (int(call.start), problem.raw[1].shape[1] if problem.raw else 0)
     return Placement(
-        F=F, A=A, B=B, T=T, eta=eta, poles=identified, target=problem.target, status=status,
-        message=message, residual=residual, rank=problem.rank, rank_needed=n + m,
-        cond_X=cond_X, cond_T=cond_T, family_dim=problem.family_dim, method=form.name,
-        backend=backend, formulation=form, prefilter=problem.prefilter, window=window,
-        timings=timings, info=info, offset=problem.offset, c=c, x_eq=x_eq, u_eq=u_eq,
-        scaling=scaling, realization=realization, cond_V=cond_V, verdict=verdict)
+        F=F, A=A, B=B, T=ans.T, eta=ans.eta, poles=identified, target=problem.target,
+        status=ans.status, message=ans.message, residual=ans.residual, rank=problem.rank,
+        rank_needed=n + m, cond_X=ans.cond_X, cond_T=ans.cond_T,
+        family_dim=problem.family_dim, method=form.name, backend=backend, formulation=form,
+        prefilter=problem.prefilter, window=window, timings=timings, info=info,
+        offset=problem.offset, c=c, x_eq=x_eq, u_eq=u_eq, scaling=scaling,
+        realization=realization, cond_V=cond_V, verdict=verdict)
 
 
 def _equilibrium(problem: IdentityProblem, A: np.ndarray, B: np.ndarray, F: np.ndarray,

@@ -128,7 +128,8 @@ class Column:
                 "window": self.window, "place": self.place}
 
 
-PLACE_OPTIONS = {"offset": (bool, str), "normalize": bool, "realization": str, "verify": bool}
+PLACE_OPTIONS = {"offset": (bool, str), "normalize": bool, "realization": str, "verify": bool,
+                 "solver_options": dict}
 
 
 def _place_options(d: dict[str, Any], path: str) -> dict[str, Any]:

@@ -161,9 +161,9 @@ def test_tls_casadi_equals_svd_multi_input(n, m, d, seed):
 def test_tls_casadi_family_subspace_equals_svd(n, m, monkeypatch):
     """d > 0: the TLS family (its min-norm member) agrees to rounding; the member picked
     afterwards only to the tolerance of best_member's BFGS (~1e-6)."""
-    import ddpp_opt.regression.tls as tls_module
+    import ddpp_opt.backends.numpy_ as numpy_module  # where the TLS member is chosen
 
-    monkeypatch.setattr(tls_module, "best_member", lambda eta0, basis, n: eta0)
+    monkeypatch.setattr(numpy_module, "best_member", lambda eta0, basis, n: eta0)
     for seed in range(3):
         _, _, _, traj = random_closed_loop(n, m, seed, K=200, noise=1e-2)
         problem = IdentityProblem.from_window(*traj.window(), Target.from_poles(

@@ -216,15 +216,17 @@ def test_place_raises_only_ddpp_errors(n, m, K, scale, seed, method, prefilter, 
 @pytest.mark.parametrize("method", ["ls", "tls"])
 @pytest.mark.parametrize("n,m", [(4, 1), (3, 2), (4, 2), (5, 3)])
 def test_structured_backends_agree_with_numpy(method, n, m):
-    """Issue 7: backend='structured' (compressed QR) and 'normal' (Gram identities) give the
-    numpy solution on noisy data. With a family (d > 0) the member is the minimiser of the
-    flat function cond(T), found to ~1e-7 in eta; the model and cond(T) agree closely."""
+    """Issue 7: the numpy solver's factorizations "compressed" (compressed QR) and "normal"
+    (Gram identities) give the default solution on noisy data. With a family (d > 0) the member
+    is the minimiser of the flat function cond(T), found to ~1e-7 in eta; the model and cond(T)
+    agree closely."""
     _, _, _, traj = random_closed_loop(n, m, seed=3, K=300, noise=1e-3)
     poles = spread_poles(np.random.default_rng(9), n)
     ref = place(traj, poles, method=method)
-    for backend in ("structured", "normal"):
-        p = place(traj, poles, method=method, backend=backend)
-        assert p.backend == backend and p.ok
+    for backend in ("compressed", "normal"):
+        p = place(traj, poles, method=method, solver_options={"factorization": backend})
+        assert p.backend == "numpy" and p.ok
+        assert p.info["solver_options"] == {"factorization": backend}
         assert rel(p.A, ref.A) <= 1e-9 and rel(p.B, ref.B) <= 1e-9, backend
         if p.family_dim == 0:
             assert rel(p.eta, ref.eta) <= 1e-9, backend
@@ -249,10 +251,39 @@ def test_structured_tls_by_inverse_iteration_agrees(n, m, monkeypatch):
     monkeypatch.setattr(identity, "smallest_right_singular",
                         lambda *a, **k: found.append(iterate(*a, **k)) or found[-1])
     monkeypatch.setattr(numpy_, "SVD_MAX", 0)
-    p = place(traj, poles, method="tls", backend="structured")
+    p = place(traj, poles, method="tls", solver_options={"factorization": "compressed"})
     assert len(found) == 1 and found[0] is not None  # converged: no SVD fallback
     assert rel(p.A, ref.A) <= 1e-9 and rel(p.B, ref.B) <= 1e-9
     assert rel(p.eta, ref.eta) <= (1e-9 if p.family_dim == 0 else 1e-5)
+
+
+@pytest.mark.parametrize("method", ["ls", "tls"])
+@pytest.mark.parametrize("old,factorization", [("structured", "compressed"),
+                                                ("normal", "normal")])
+def test_old_factorization_backends_warn_and_give_the_same_result(method, old, factorization):
+    """The old backend names of the factorizations still work, with a DeprecationWarning, and
+    give bit-identical results to the numpy solver's factorization option."""
+    _, _, _, traj = random_closed_loop(3, 2, seed=3, K=300, noise=1e-3)
+    poles = spread_poles(np.random.default_rng(9), 3)
+    new = place(traj, poles, method=method, solver_options={"factorization": factorization})
+    with pytest.warns(DeprecationWarning, match=f"backend='{old}' is deprecated"):
+        p = place(traj, poles, method=method, backend=old)
+    assert p.backend == "numpy" and np.array_equal(p.eta, new.eta)
+    assert np.array_equal(p.F, new.F)
+
+
+def test_bad_solver_options_name_the_argument():
+    _, _, _, traj = random_closed_loop(2, 1, seed=0)
+    with pytest.raises(InvalidParameterError, match="factorization: unknown value 'qr'"):
+        place(traj, [0.1, 0.2], solver_options={"factorization": "qr"})
+    with pytest.raises(InvalidParameterError, match=r"solver_options: unknown option\(s\) "
+                                                    r"\['tol'\]"):
+        place(traj, [0.1, 0.2], solver_options={"tol": 1})
+    with pytest.raises(InvalidParameterError, match="solver_options: unknown option"):
+        place(traj, [0.1, 0.2], method="ls", backend="cvxpy",
+              solver_options={"factorization": "normal"})
+    with pytest.raises(InvalidParameterError, match="solver_options: not with method='auto'"):
+        place(traj, [0.1, 0.2], method="auto", solver_options={})
 
 
 def test_option_of_the_wrong_type_is_a_clean_error():

@@ -123,7 +123,7 @@ def test_active_constraint_on_table_3_1_changes_the_solution_and_holds():
     kw = dict(start=50, length=400)
     ls = place(traj, LAMBDA1, **kw)
     form = StableT(eps=0.6, prior=(A1u, B1u, F1))
-    T0 = form.solve_cvxpy(IdentityProblem.from_window(*traj.window(50, 400),
+    T0 = form.solve(IdentityProblem.from_window(*traj.window(50, 400),
                                                       Target.from_poles(LAMBDA1))).info["t0"]
     assert t_margin(ls.T, T0) < 0.6
     st = place(traj, LAMBDA1, method=form, **kw)

@@ -201,8 +201,8 @@ def test_self_check_catches_a_gain_that_misses_its_own_model():
 
     @dataclass(frozen=True)
     class Broken(TwoStep):
-        def solve_numpy(self, problem):
-            sol = super().solve_numpy(problem)
+        def finish(self, problem, posed, sol):
+            sol = super().finish(problem, posed, sol)
             return Solution(None, sol.status, sol.message, F=sol.F * 1.5, A=sol.A, B=sol.B)
 
     _, _, _, traj = random_closed_loop(3, 1, seed=1)
@@ -271,7 +271,7 @@ def test_normal_backend_falls_back_when_ill_conditioned():
     poles = spread_poles(np.random.default_rng(0), 8)
     kw = dict(realization="canonical", normalize=False, offset=False, verify=False)
     dense = place(traj, poles, method="ls", **kw)
-    normal = place(traj, poles, method="ls", backend="normal", **kw)
+    normal = place(traj, poles, method="ls", solver_options={"factorization": "normal"}, **kw)
     assert dense.cond_X > 1e5
     assert np.linalg.norm(normal.eta - dense.eta) <= 1e-9 * np.linalg.norm(dense.eta)
 

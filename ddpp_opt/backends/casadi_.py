@@ -7,7 +7,9 @@ first :func:`get_solver` call for a key builds the solver (symbolic setup, spars
 exact Hessian and Jacobian, IPOPT application); later calls with the same key reuse it, so a
 Monte Carlo study or a sliding-window update pays the build once per problem size.
 
-CasADi is imported only when a solver is built or called: ``import ddpp_opt`` does not import
+It registers the casadi solver of TLS problems (:func:`solve_tls_subspace`); the EIV one is
+:func:`ddpp_opt.regression.eiv.solve_eiv_casadi`. CasADi is imported only when a solver is
+built or called: ``import ddpp_opt`` does not import
 it.
 """
 
@@ -17,7 +19,7 @@ import threading
 import time
 import warnings
 from collections import OrderedDict
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field
 from types import ModuleType
 from typing import Any
@@ -25,6 +27,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import InaccurateSolutionWarning, SolverError
+from ..regression.base import Solution
+from ..regression.kinds import TLSSubspace
+from ..regression.registry import Kind, register_solver
 from ..result import Status
 
 __all__ = [
@@ -37,6 +42,7 @@ __all__ = [
     "ipopt_options",
     "map_status",
     "solve_nlp",
+    "solve_tls_subspace",
 ]
 
 IPOPT_STATUS: dict[str, Status] = {
@@ -194,3 +200,81 @@ def solve_nlp(solver: Any, x0: np.ndarray, p: np.ndarray, lbg: Any = 0.0, ubg: A
     info = {"return_status": native, "iterations": int(stats.get("iter_count", -1))}
     return NLPResult(np.asarray(res["x"]).ravel(), np.asarray(res["lam_g"]).ravel(),
                      float(res["f"]), status, f"ipopt: {native}", seconds, info)
+
+
+# ------------------------------------------------------------------ the registered solvers
+
+TLS_IPOPT_TOL = 1e-10
+"""IPOPT tolerance of the TLS solver, on the whitened quotient scaled to 1 at the start."""
+
+
+def _sphere_solver(p: int, d: int) -> Any:
+    """IPOPT for ``max_z c0 ||M z||^2 - c1 ||Q^T z||^2`` s.t. ``z^T z = 1``.
+
+    The parameter is ``(vec M, vec Q, c0, c1)`` with M ``(p+1) x (p+1)`` and Q ``(p+1) x d``.
+    """
+    ca = casadi()
+    z = ca.SX.sym("z", p + 1)
+    M = ca.SX.sym("M", p + 1, p + 1)
+    Q = ca.SX.sym("Q", p + 1, d)
+    c = ca.SX.sym("c", 2)
+    f = -c[0] * ca.sumsqr(ca.mtimes(M, z)) + c[1] * ca.sumsqr(ca.mtimes(Q.T, z))
+    nlp = {"x": z, "p": ca.vertcat(ca.vec(M), ca.vec(Q), c), "f": f, "g": ca.sumsqr(z)}
+    return ca.nlpsol("tls", "ipopt", nlp, ipopt_options(tol=TLS_IPOPT_TOL, max_iter=100))
+
+
+@register_solver(Kind.TLS_SUBSPACE, "casadi")
+def solve_tls_subspace(posed: TLSSubspace, options: Mapping[str, Any]) -> Solution:
+    """Minimise the reduced TLS objective with IPOPT (exact Hessian), started from LS.
+
+    The constrained problem ``min ||[dX dU]||_F^2`` s.t. ``(X + dX) eta = U + dU`` is
+    minimised over ``dX, dU`` in closed form, which leaves the Rayleigh quotient
+    ``||R w||^2 / ||w||^2`` of the compressed factor R over ``w = [eta; -1]``. IPOPT works
+    on it in the whitened variable ``z = R w / ||R w||``: ``max ||R^-1 z||^2`` s.t.
+    ``||z|| = 1``, where the LS solution is ``z = e_(p+1)`` (the start). Whitening keeps the
+    stopping test relative to the singular-value gaps; on the plain quotient the gradient
+    carries ``cond(R)^2`` rounding and IPOPT stalls (``Search_Direction_Becomes_Too_Small``).
+    ``R^-1`` is formed from ``R + tau sign(diag R)`` with ``tau = 10 eps ||R||_F``, a
+    perturbation at the rounding level of the SVD itself, so that exactly consistent
+    (noiseless) data, where R is singular, need no special case.
+
+    With a family (d > 0) the d + 1 smallest right singular vectors are needed: they are
+    found one after another, each vector already found being deflated by a penalty
+    ``c1 (q^T z)^2`` larger than any value of the objective; the member is then chosen as
+    in the numpy solver (:func:`~ddpp_opt.backends.numpy_.tls_from_subspace`).
+    """
+    import scipy.linalg
+
+    from .numpy_ import tls_from_subspace
+
+    t0 = time.perf_counter()
+    problem = posed.problem
+    p, d, R = problem.p, problem.family_dim, problem.R
+    tau = 10 * np.finfo(float).eps * max(float(np.linalg.norm(R)), np.finfo(float).tiny)
+    sign = np.where(np.diag(R) < 0, -1.0, 1.0)
+    M = scipy.linalg.solve_triangular(R + tau * np.diag(sign), np.eye(p + 1))
+    solver, _, built = get_solver(("tls", p, d), lambda: _sphere_solver(p, d))
+    setup = time.perf_counter() - t0
+    shift = 2.0 * float(np.sum(M**2))  # > max ||M z||^2: deflated directions never win
+    zs: list[np.ndarray] = []
+    runs = []
+    for j in range(d + 1):
+        Q = np.column_stack(zs + [np.zeros(p + 1)] * (d - j)) if d else np.zeros((p + 1, 0))
+        z0 = np.eye(p + 1)[-1] if j == 0 else np.ones(p + 1)  # LS, then a generic start
+        z0 = z0 - Q @ (Q.T @ z0)
+        z0 /= np.linalg.norm(z0)
+        c0 = 1.0 / float(np.sum((M @ z0) ** 2))
+        par = np.concatenate([M.ravel("F"), Q.ravel("F"), [c0, c0 * shift]])
+        runs.append(solve_nlp(solver, z0, par, 1.0, 1.0))
+        zs.append(runs[-1].x / np.linalg.norm(runs[-1].x))
+    worst = max(runs, key=lambda r: list(Status).index(r.status))
+    info = {"iterations": sum(r.info.get("iterations", 0) for r in runs),
+            "return_status": worst.info.get("return_status", "unknown"), "cached": not built}
+    sol = Solution(None, worst.status, worst.message)
+    if worst.status.ok:
+        W = M @ np.column_stack(zs[::-1])  # in the order of the SVD: smallest last
+        sol = tls_from_subspace(W / np.linalg.norm(W, axis=0), problem)
+        if sol.status.ok:
+            sol = Solution(sol.eta, worst.status, worst.message)
+    return Solution(sol.eta, sol.status, sol.message, setup=setup,
+                    solve=time.perf_counter() - t0 - setup, info=info)

@@ -1,20 +1,29 @@
-"""Dense numpy helpers shared by the formulations and the CVXPY backend.
+"""The numpy backend: the registered numpy solvers and the dense helpers they share.
 
-All of them work on the compressed R factor of ``[X U]`` (:attr:`IdentityProblem.R`), so their
-cost depends on the number of unknowns p, not on the window length.
+Solvers (:mod:`ddpp_opt.regression.registry`) for the kinds least squares (option
+``factorization``), dense least squares, TLS subspace (option ``factorization``) and model
+fit. They work on an R factor of ``[X U]`` (:meth:`IdentityProblem.r_factor`), so their cost
+depends on the number of unknowns p, not on the window length.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ..identity import IdentityProblem, best_member, coupling_bases
+from ..regression.base import Solution
+from ..regression.kinds import DenseLeastSquares, LeastSquares, ModelFit, TLSSubspace
+from ..regression.registry import Kind, register_solver
+from ..result import Status
 from ..target import Target
 
-__all__ = ["LSSplit", "equilibrate", "ls_split", "model_identity", "rank_message",
-           "two_step_model"]
+__all__ = ["FACTORIZATIONS", "LSSplit", "RANK_RTOL", "V22_TOL", "check_factorization",
+           "equilibrate", "ls_fast", "ls_split", "lsq_split", "model_identity", "rank_message",
+           "tls_from_subspace", "tls_subspace_fast", "two_step_model"]
 
 
 @dataclass(frozen=True)
@@ -63,15 +72,49 @@ def equilibrate(M: np.ndarray) -> np.ndarray:
     return 1.0 / np.where(norms > 0, norms, 1.0)
 
 
+RANK_RTOL = float(np.finfo(float).eps)
+"""The one rank test of the least-squares solvers: a p-column matrix has rank < r when its
+r-th singular value is at most ``RANK_RTOL * p * sigma_1`` (:func:`rank_message`)."""
+
+
 def rank_message(s: np.ndarray, r: int) -> str | None:
-    """None if the singular values ``s`` (descending) of a p x p matrix show rank >= r, else
-    the message of ``Status.DEGENERATE``."""
-    if s[r - 1] <= np.finfo(float).eps * s[0] * s.size:
+    """None if the singular values ``s`` (descending) of a matrix with ``s.size`` columns show
+    rank >= r (:data:`RANK_RTOL`), else the message of ``Status.DEGENERATE``."""
+    if s[r - 1] <= RANK_RTOL * s[0] * s.size:
         return f"the regression matrix has rank < {r} (cond {s[0] / s[r - 1]:.3g})"
     return None
 
 
-def ls_split(problem: IdentityProblem, pick_member: bool = True) -> LSSplit:
+def lsq_split(M: np.ndarray, b: np.ndarray, d: int, n: int, pick_member: bool = True
+              ) -> LSSplit:
+    """Column-equilibrated least squares ``min ||M eta - b||`` split along a family of
+    dimension ``d`` (the weakest singular directions), with the rank test :func:`rank_message`.
+
+    Parameters
+    ----------
+    M : ndarray, shape (k, p), k >= p
+    b : ndarray, shape (k,)
+    d : int
+        Family dimension.
+    n : int
+        Number of states (T is the leading n x n block of eta, for the member choice).
+    pick_member : bool
+        Run :func:`~ddpp_opt.identity.best_member` (only matters when d > 0).
+    """
+    p = M.shape[1]
+    scale = equilibrate(M)
+    Us, s, Vt = np.linalg.svd(M * scale, full_matrices=M.shape[0] == p)
+    r = p - d
+    message = rank_message(s, r)
+    if message:
+        return LSSplit(scale, Us, s, Vt, r, None, None, message)
+    eta0 = scale * (Vt[:r].T @ ((Us[:, :r].T @ b) / s[:r]))
+    eta = best_member(eta0, scale[:, None] * Vt[r:].T, n) if pick_member else eta0
+    return LSSplit(scale, Us, s, Vt, r, eta0, eta, "solved")
+
+
+def ls_split(problem: IdentityProblem, pick_member: bool = True,
+             R: np.ndarray | None = None) -> LSSplit:
     """Least squares on the R factor (1.15), with the rank test and the family split.
 
     Parameters
@@ -79,18 +122,12 @@ def ls_split(problem: IdentityProblem, pick_member: bool = True) -> LSSplit:
     problem : IdentityProblem
     pick_member : bool
         Run :func:`~ddpp_opt.identity.best_member` (only matters when d > 0).
+    R : ndarray, optional
+        The R factor to use (default :attr:`IdentityProblem.R`).
     """
     p = problem.p
-    R11, c = problem.R[:p, :p], problem.R[:p, p]
-    scale = equilibrate(R11)
-    Us, s, Vt = np.linalg.svd(R11 * scale)
-    r = p - problem.family_dim
-    message = rank_message(s, r)
-    if message:
-        return LSSplit(scale, Us, s, Vt, r, None, None, message)
-    eta0 = scale * (Vt[:r].T @ ((Us[:, :r].T @ c) / s[:r]))
-    eta = best_member(eta0, scale[:, None] * Vt[r:].T, problem.n) if pick_member else eta0
-    return LSSplit(scale, Us, s, Vt, r, eta0, eta, "solved")
+    R = problem.R if R is None else R
+    return lsq_split(R[:p, :p], R[:p, p], problem.family_dim, problem.n, pick_member)
 
 
 def model_identity(A: np.ndarray, B: np.ndarray, target: Target,
@@ -143,38 +180,141 @@ def two_step_model(problem: IdentityProblem) -> tuple[np.ndarray, np.ndarray]:
     return AB[:, : problem.n], AB[:, problem.n:]
 
 
-def ls_fast(problem: IdentityProblem) -> tuple[np.ndarray | None, str]:
-    """Least squares through a triangular solve on R (O(p^2) after R), for the structured
-    backends; falls back to :func:`ls_split` (SVD) when the solution family is not trivial or
-    ``R[:p, :p]`` is ill-conditioned. Returns ``(eta, message)``."""
+FACTORIZATIONS = ("auto", "dense", "compressed", "normal")
+"""The ``factorization`` option of the numpy least-squares and TLS solvers (docs/solvers.md):
+how the R factor of ``[X U]`` is computed (:meth:`IdentityProblem.r_factor`). ``"auto"``
+(default: the problem's own ``structure``) and ``"dense"`` solve by an SVD of R;
+``"compressed"`` (QR after :func:`~ddpp_opt.identity.compress`, never forms X) and ``"normal"``
+(Cholesky of the Kronecker Gram identities, squares the condition number) by a triangular solve
+(LS) or inverse iteration (TLS, large R), the fast paths of issue 7."""
+
+
+def check_factorization(value: object) -> str:
+    """Validate the ``factorization`` solver option.
+
+    Raises
+    ------
+    InvalidParameterError
+        Not one of :data:`FACTORIZATIONS` (the message lists them).
+    """
+    from ..validate import check_choice
+
+    return check_choice("factorization", value, FACTORIZATIONS)
+
+
+def ls_fast(problem: IdentityProblem, factorization: str = "compressed"
+            ) -> tuple[np.ndarray | None, str]:
+    """Least squares through a triangular solve on the R factor of ``factorization`` (O(p^2)
+    after R), for the fast paths; falls back to :func:`ls_split` (SVD) when the solution
+    family is not trivial or ``R[:p, :p]`` is ill-conditioned. Returns ``(eta, message)``."""
     from ..identity import solve_triangular_ls
 
+    R = problem.r_factor(factorization)
     if problem.family_dim == 0:
-        eta = solve_triangular_ls(problem.R, problem.p, r11_rcond=problem.r11_rcond)
+        eta = solve_triangular_ls(R, problem.p, r11_rcond=problem.r11_rcond_of(R))
         if eta is not None:
             return eta, "solved (triangular solve on R)"
-    split = ls_split(problem)
+    split = ls_split(problem, R=R)
     return split.eta, split.message
 
 
 SVD_MAX = 160
-"""Up to this size of R the structured TLS takes a full SVD (measured faster than inverse
+"""Up to this size of R the fast TLS takes a full SVD (measured faster than inverse
 iteration's Python loop on this project's machine: 0.1 ms against 2 ms at 25, break-even near
 175)."""
 
 
-def tls_subspace_fast(problem: IdentityProblem) -> np.ndarray:
-    """The d + 1 right singular vectors of R for its smallest singular values (d the family
-    dimension): the TLS subspace of (3.8). A full SVD for R up to ``SVD_MAX`` rows, above that
-    inverse iteration (:func:`~ddpp_opt.identity.smallest_right_singular`) with the full SVD
-    as fallback (SciPy's LAPACK, like the rest of the structured path)."""
+def tls_subspace_fast(problem: IdentityProblem, R: np.ndarray | None = None) -> np.ndarray:
+    """The d + 1 right singular vectors of R (default :attr:`IdentityProblem.R`) for its
+    smallest singular values (d the family dimension): the TLS subspace of (3.8). A full SVD
+    for R up to ``SVD_MAX`` rows, above that inverse iteration
+    (:func:`~ddpp_opt.identity.smallest_right_singular`) with the full SVD as fallback (SciPy's
+    LAPACK, like the rest of the fast path)."""
     from scipy.linalg import svd
 
     from ..identity import smallest_right_singular
 
     k = problem.family_dim + 1
-    R = problem.R
+    R = problem.R if R is None else R
     W = smallest_right_singular(R, k) if R.shape[0] > SVD_MAX else None
     if W is None:
         W = svd(R)[2][-k:].T
     return W
+
+
+V22_TOL = 1e3 * np.finfo(float).eps
+"""``|V22|`` at or below this: no TLS solution (3.7)."""
+
+
+def tls_from_subspace(W: np.ndarray, problem: IdentityProblem) -> Solution:
+    """eta from the d + 1 smallest right singular vectors W ((p + 1) x (d + 1)) of [X U],
+    ordered as the SVD returns them (the smallest last).
+
+    (3.7) for d = 0; for d > 0 the member of the family ``{W c : last entry -1}`` with the
+    best-conditioned T. ``V22 ~ 0`` gives ``Status.DEGENERATE``.
+    """
+    import scipy.linalg
+
+    # fix the sign of each vector (its largest entry positive): the family basis below, and so
+    # the member best_member finds, then do not depend on how the backend signed them
+    W = W * np.sign(W[np.argmax(np.abs(W), axis=0), np.arange(W.shape[1])])
+    w = W[-1]
+    if np.linalg.norm(w) <= V22_TOL:
+        return Solution(None, Status.DEGENERATE,
+                        f"TLS solution does not exist: |V22| = {np.linalg.norm(w):.3g} ~ 0 (3.7)")
+    eta0 = W[:-1] @ (-w / (w @ w))
+    d = W.shape[1] - 1
+    basis = W[:-1] @ scipy.linalg.null_space(w[None, :]) if d else np.zeros((problem.p, 0))
+    return Solution(best_member(eta0, basis, problem.n))
+
+
+# ------------------------------------------------------------------ the registered solvers
+
+FACTORIZATION = {"factorization": check_factorization}
+
+
+@register_solver(Kind.LEAST_SQUARES, "numpy", options=FACTORIZATION)
+def solve_least_squares(posed: LeastSquares, options: Mapping[str, Any]) -> Solution:
+    """The identity's least squares: SVD of R (``factorization`` "auto", "dense") or a
+    triangular solve on R ("compressed", "normal"; :func:`ls_fast`)."""
+    problem, factorization = posed.problem, options.get("factorization", "auto")
+    if factorization in ("compressed", "normal"):
+        eta, message = ls_fast(problem, factorization)
+        return Solution(eta, Status.OPTIMAL if eta is not None else Status.DEGENERATE, message)
+    R = problem.R if factorization == "auto" else problem.r_factor(factorization)
+    split = ls_split(problem, R=R)
+    if split.eta is None:
+        return Solution(None, Status.DEGENERATE, split.message)
+    return Solution(split.eta)
+
+
+@register_solver(Kind.DENSE_LEAST_SQUARES, "numpy")
+def solve_dense_least_squares(posed: DenseLeastSquares, options: Mapping[str, Any]
+                              ) -> Solution:
+    """Column-equilibrated SVD least squares on an explicit matrix (:func:`lsq_split`)."""
+    split = lsq_split(posed.M, posed.b, posed.family_dim, posed.problem.n)
+    if split.eta is None:
+        message = split.message.replace("the regression matrix", posed.label, 1) + posed.hint
+        return Solution(None, Status.DEGENERATE, message)
+    return Solution(split.eta)
+
+
+@register_solver(Kind.TLS_SUBSPACE, "numpy", options=FACTORIZATION)
+def solve_tls_subspace(posed: TLSSubspace, options: Mapping[str, Any]) -> Solution:
+    """TLS (3.7)-(3.8) from the SVD of R (``factorization`` "auto", "dense"; R shares its
+    right singular vectors with ``[X U]``) or the fast subspace of :func:`tls_subspace_fast`
+    ("compressed", "normal")."""
+    problem, factorization = posed.problem, options.get("factorization", "auto")
+    if factorization in ("compressed", "normal"):
+        W = tls_subspace_fast(problem, problem.r_factor(factorization))
+    else:
+        R = problem.R if factorization == "auto" else problem.r_factor(factorization)
+        W = np.linalg.svd(R)[2][-(problem.family_dim + 1):].T
+    return tls_from_subspace(W, problem)
+
+
+@register_solver(Kind.MODEL_FIT, "numpy")
+def solve_model_fit(posed: ModelFit, options: Mapping[str, Any]) -> Solution:
+    """``[A B]`` by least squares (:func:`two_step_model`)."""
+    A, B = two_step_model(posed.problem)
+    return Solution(None, A=A, B=B)

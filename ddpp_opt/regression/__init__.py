@@ -1,7 +1,10 @@
-"""Regression formulations of the identity and their registry.
+"""Regression formulations of the identity, the problems they pose and the solver registry.
 
-Adding a formulation = one new file with a :class:`Formulation` subclass + one line in
-``REGISTRY``.
+A formulation poses a problem of a :class:`Kind` per backend; solvers register for (kind,
+backend) pairs (:func:`register_solver`). Adding a formulation = one file with a
+:class:`Formulation` subclass decorated with :func:`register_formulation` (which checks, at
+import, that every pair it declares has a solver); adding a solver = one function decorated
+with :func:`register_solver`. docs/solvers.md describes the design.
 """
 
 from __future__ import annotations
@@ -11,7 +14,17 @@ from typing import Any
 
 from ..errors import DDPPError, InvalidParameterError
 from .base import Formulation, Solution
-from .eiv import EIV
+from .kinds import Posed
+from .registry import (
+    FORMULATIONS,
+    Kind,
+    RegistrationError,
+    check_formulation,
+    register_formulation,
+    register_solver,
+)
+
+from .eiv import EIV  # isort: skip  (after the registry: the solvers register on import)
 from .iv import IV
 from .ls import LS
 from .ridge import Ridge
@@ -19,18 +32,17 @@ from .stable_t import StableT
 from .tls import TLS
 from .two_step import TwoStep
 
-__all__ = ["EIV", "IV", "LS", "REGISTRY", "TLS", "Formulation", "Ridge", "Solution", "StableT",
-           "TwoStep", "resolve"]
+__all__ = ["EIV", "IV", "LS", "REGISTRY", "TLS", "Formulation", "Kind", "Posed",
+           "RegistrationError", "Ridge", "Solution", "StableT", "TwoStep",
+           "register_formulation", "register_solver", "resolve"]
 
-REGISTRY: dict[str, type[Formulation]] = {
-    LS.name: LS,
-    TLS.name: TLS,
-    TwoStep.name: TwoStep,
-    Ridge.name: Ridge,
-    StableT.name: StableT,
-    EIV.name: EIV,
-    IV.name: IV,
-}
+REGISTRY: dict[str, type[Formulation]] = FORMULATIONS
+"""Registry name -> formulation class (filled by :func:`register_formulation`)."""
+
+_BUILTIN = (LS, TLS, TwoStep, Ridge, StableT, EIV, IV)
+for _cls in _BUILTIN:  # every built-in pair has a solver; the documented order
+    check_formulation(_cls)
+    FORMULATIONS[_cls.name] = FORMULATIONS.pop(_cls.name)
 
 
 def resolve(method: str | Formulation, options: dict[str, Any] | None = None) -> Formulation:

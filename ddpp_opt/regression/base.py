@@ -1,16 +1,27 @@
-"""What every regression formulation is: a frozen configuration that solves an IdentityProblem."""
+"""What every regression formulation is: a frozen configuration that poses an IdentityProblem.
+
+A formulation poses a problem of a :class:`~.registry.Kind` for a backend
+(:meth:`Formulation.pose`); the solver registered for that (kind, backend) pair solves it;
+:meth:`Formulation.finish` turns the solver's answer into the formulation's (bound checks, the
+gain of a fitted model, ...).
+docs/solvers.md describes the registry.
+"""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from ..errors import InvalidParameterError
 from ..identity import IdentityProblem
 from ..result import Status
+from .registry import Kind, SolverEntry, resolve_backend
+
+if TYPE_CHECKING:
+    from .kinds import Posed
 
 __all__ = ["Formulation", "Solution"]
 
@@ -48,12 +59,19 @@ class Solution:
 class Formulation:
     """Base class of the regression formulations (frozen dataclasses of hyperparameters).
 
-    A subclass sets ``name`` (its registry key), ``backends`` (supported backends, the
-    first is the default) and implements ``solve_<backend>(problem) -> Solution`` for each.
+    A subclass sets ``name`` (its registry key) and ``poses``, the kind of problem it poses on
+    each backend it supports (the first is the default), and implements :meth:`pose` (and,
+    when the solver's answer needs work, :meth:`finish`). Registering it with
+    :func:`~ddpp_opt.regression.registry.register_formulation` checks that a solver is
+    registered for every declared pair.
     """
 
     name: ClassVar[str] = ""
-    backends: ClassVar[tuple[str, ...]] = ("numpy",)
+    poses: ClassVar[Mapping[str, Kind]] = {}
+    """backend -> the :class:`~.registry.Kind` of problem posed on it; the first is the
+    default backend."""
+    backends: ClassVar[tuple[str, ...]] = ()
+    """The backends of ``poses``, in order (set from ``poses`` for every subclass)."""
     uses_realization: ClassVar[bool] = True
     """False for formulations whose answer does not depend on the reference model's
     realization (``two-step`` uses its poles only): :func:`ddpp_opt.place` then skips the
@@ -62,6 +80,10 @@ class Formulation:
     uses_ls_model: ClassVar[bool] = False
     """True when the gain comes from the least-squares model of the window (``two-step``): the
     verdict then checks it on the instrumental model only (:func:`ddpp_opt.evidence.assess`)."""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.backends = tuple(cls.poses)
 
     def in_units(self, scaling: Any) -> Formulation | None:
         """This formulation for data in the internal units of ``scaling``
@@ -75,23 +97,56 @@ class Formulation:
         prior eta), so the realization must not be changed."""
         return False
 
-    def check_backend(self, backend: str | None) -> str:
-        """Return the backend to use (the default when ``None``); reject unsupported ones."""
-        if backend is None:
-            return self.backends[0]
-        if backend not in self.backends:
-            raise InvalidParameterError(
-                f"backend: '{self.name}' does not support backend {backend!r}; "
-                f"valid: {', '.join(self.backends)}")
-        return backend
+    def required_backend(self) -> tuple[str, str] | None:
+        """``(backend, reason)`` when this configuration can only run on one backend (gain
+        bounds need CVXPY), else None (the default)."""
+        return None
 
-    def solve(self, problem: IdentityProblem, backend: str | None = None) -> Solution:
-        """Solve ``problem`` on ``backend``; the wall time of the call is the solve time
-        unless the backend reports a setup/solve split itself."""
-        backend = self.check_backend(backend)
-        t0 = time.perf_counter()
-        sol: Solution = getattr(self, f"solve_{backend}")(problem)
-        if sol.setup == 0.0 and sol.solve == 0.0:
-            sol = Solution(sol.eta, sol.status, sol.message, sol.F, sol.A, sol.B, 0.0,
-                           time.perf_counter() - t0, sol.info)
+    def pose(self, problem: IdentityProblem, backend: str) -> Posed | Solution:
+        """The problem of kind ``poses[backend]`` for ``problem``, or a Solution when the
+        answer is known without a solver (a failed rank test, an inactive constraint)."""
+        raise NotImplementedError(f"{type(self).__name__}.pose")
+
+    def finish(self, problem: IdentityProblem, posed: Posed, sol: Solution) -> Solution:
+        """The formulation's answer from the solver's ``sol`` for ``posed`` (default: as is)."""
         return sol
+
+    def check_backend(self, backend: str | None) -> str:
+        """Return the backend to use (the default when ``None``); reject unsupported ones.
+
+        Raises
+        ------
+        InvalidParameterError
+            The backend is not declared, or the configuration needs another one.
+        """
+        return resolve_backend(self, backend)[0]
+
+    def solver_for(self, backend: str | None = None,
+                   solver_options: Mapping[str, Any] | None = None
+                   ) -> tuple[str, SolverEntry, dict[str, Any]]:
+        """``(backend, registered solver, validated solver options)`` for this formulation
+        (:func:`~.registry.resolve_backend`)."""
+        return resolve_backend(self, backend, solver_options)
+
+    def solve(self, problem: IdentityProblem, backend: str | None = None,
+              solver_options: Mapping[str, Any] | None = None) -> Solution:
+        """Pose ``problem`` for ``backend``, solve it with the registered solver, finish.
+
+        The wall time of the call is the solve time unless the solver reports a setup/solve
+        split itself; then everything but its solve time is setup.
+
+        Raises
+        ------
+        InvalidParameterError
+            An unsupported backend or bad ``solver_options``.
+        """
+        backend, entry, options = self.solver_for(backend, solver_options)
+        t0 = time.perf_counter()
+        posed = self.pose(problem, backend)
+        if isinstance(posed, Solution):
+            sol = posed
+        else:
+            sol = self.finish(problem, posed, entry.fn(posed, options))
+        if sol.setup == 0.0 and sol.solve == 0.0:
+            return replace(sol, solve=time.perf_counter() - t0)
+        return replace(sol, setup=time.perf_counter() - t0 - sol.solve)

@@ -31,7 +31,7 @@ unique (family dimension d > 0), so bounds are rejected there.
 
 from __future__ import annotations
 
-import time
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -43,8 +43,10 @@ from ..identity import IdentityProblem
 from ..result import Status
 from ..validate import as_float, check_choice
 from .base import Formulation, Solution
+from .kinds import Conic, Posed
+from .registry import Kind, register_solver
 
-__all__ = ["GainBounded", "BOUND_LEVEL", "solve_compressed", "timed"]
+__all__ = ["GainBounded", "BOUND_LEVEL", "solve_compressed", "solve_conic"]
 
 BOUND_LEVEL = 0.99
 """Confidence level of the residual test for active gain bounds."""
@@ -81,9 +83,11 @@ def solve_compressed(problem: IdentityProblem, structure: cvxpy_.Structure,
                          info=res.info)
 
 
-def timed(sol: Solution, t0: float) -> Solution:
-    """``sol`` with ``setup`` = everything since ``t0`` that was not the solver call."""
-    return replace(sol, setup=time.perf_counter() - t0 - sol.solve)
+@register_solver(Kind.CONIC, "cvxpy")
+def solve_conic(posed: Conic, options: Mapping[str, Any]) -> Solution:
+    """The registered CVXPY solver of conic problems (:func:`solve_compressed`)."""
+    return solve_compressed(posed.problem, posed.structure, posed.values, posed.E, posed.e0,
+                            posed.solver)[1]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -126,17 +130,16 @@ class GainBounded(Formulation):
         """True when a gain bound is set."""
         return self.f_max is not None or self.f_norm_max is not None
 
-    def check_backend(self, backend: str | None) -> str:
-        """Like :meth:`Formulation.check_backend`, but bounds or ``solver`` select CVXPY."""
-        cvx = self.bounded or self.solver is not None
-        if backend is None and cvx:
-            return "cvxpy"
-        backend = super().check_backend(backend)
-        if cvx and backend != "cvxpy":
-            opts = [k for k in ("f_max", "f_norm_max", "solver") if getattr(self, k) is not None]
-            raise InvalidParameterError(
-                f"backend: {', '.join(opts)} need(s) backend='cvxpy', got {backend!r}")
-        return backend
+    def required_backend(self) -> tuple[str, str] | None:
+        """Bounds or ``solver`` need (and select) the CVXPY backend."""
+        opts = [k for k in ("f_max", "f_norm_max", "solver") if getattr(self, k) is not None]
+        return ("cvxpy", ", ".join(opts)) if opts else None
+
+    def finish(self, problem: IdentityProblem, posed: Posed, sol: Solution) -> Solution:
+        """The conic solution with the bound test (:meth:`_check_bounds`)."""
+        if isinstance(posed, Conic):
+            return self._check_bounds(problem, sol, posed.reference)
+        return sol
 
     def _bound_structure(self, problem: IdentityProblem) -> dict[str, Any]:
         """Structure fields for the bounds; rejects bounds when F is not linear in eta."""

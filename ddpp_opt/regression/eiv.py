@@ -1,9 +1,10 @@
 """Errors-in-variables (structured TLS) with the noise model (3.1)-(3.6).
 
-Two backends solve the same problem: ``structured`` (default), variable projection over the
-model with a banded Cholesky factor in time, O(N n^3) per iteration and nothing built per
-window length (:mod:`~ddpp_opt.regression.eiv_structured`), and ``casadi``, IPOPT over the
-model and the corrections together (the reference).
+The formulation poses a structured-EIV problem (:class:`~ddpp_opt.regression.kinds.EIVFit`);
+two registered solvers solve it: ``structured`` (default), variable projection over the model
+with a banded Cholesky factor in time, O(N n^3) per iteration and nothing built per window
+length (:func:`~ddpp_opt.regression.eiv_structured.solve_eiv_structured`), and ``casadi``,
+IPOPT over the model and the corrections together (the reference, :func:`solve_eiv_casadi`).
 
 The measured states are ``x0(k) = x(k) + eps(k)`` (3.1) with independent noise of standard
 deviation ``sigma_i`` in channel i, the inputs u are known exactly (they were computed from the
@@ -54,7 +55,7 @@ does not converge (a status, not a wrong answer; see :mod:`~.eiv_structured`)).
 
 from __future__ import annotations
 
-import time
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
@@ -66,10 +67,13 @@ from ..identity import IdentityProblem, recover
 from ..metrics import char_poly_error
 from ..result import Status
 from ..validate import as_float, as_int, as_vector, check_choice
+from . import eiv_structured as _eiv_structured  # noqa: F401  (registers its solver)
 from .base import Formulation, Solution
+from .kinds import EIVFit, Posed
+from .registry import Kind, register_formulation, register_solver
 from .tls import TLS
 
-__all__ = ["EIV", "eiv_fit"]
+__all__ = ["EIV", "eiv_fit", "solve_eiv_casadi"]
 
 
 def _identity_is_exact(eta: np.ndarray, A: np.ndarray, B: np.ndarray,
@@ -173,6 +177,22 @@ def eiv_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarra
     return {"A": A, "B": B, "c": c, "E": E, "result": res, "setup": setup, "built": built}
 
 
+@register_solver(Kind.STRUCTURED_EIV, "casadi")
+def solve_eiv_casadi(posed: EIVFit, options: Mapping[str, Any]) -> Solution:
+    """The EIV fit with CasADi + IPOPT (:func:`eiv_fit`; exact sparse Hessian, the solver
+    cached per size). ``setup`` is fetching (or, once per size, building) the solver."""
+    fit = eiv_fit(posed.X0, posed.U0, posed.noise_std, posed.A0, posed.B0,
+                  exact_tol=posed.exact_tol, tol=posed.tol, max_iter=posed.max_iter,
+                  offset=posed.offset)
+    res = fit["result"]
+    info = {**res.info, "cached": not fit["built"], "E": fit["E"]}
+    if posed.offset:
+        info["c"] = fit["c"]
+    return Solution(None, res.status, res.message, A=fit["A"], B=fit["B"], setup=fit["setup"],
+                    solve=res.seconds, info=info)
+
+
+@register_formulation
 @dataclass(frozen=True)
 class EIV(Formulation):
     """Errors-in-variables / structured TLS for measurement noise (3.1)-(3.6).
@@ -210,7 +230,8 @@ class EIV(Formulation):
     """
 
     name: ClassVar[str] = "eiv"
-    backends: ClassVar[tuple[str, ...]] = ("structured", "casadi")
+    poses: ClassVar[Mapping[str, Kind]] = {"structured": Kind.STRUCTURED_EIV,
+                                           "casadi": Kind.STRUCTURED_EIV}
 
     noise_std: tuple[float, ...] | None = None
     init: str = "ls"
@@ -228,10 +249,13 @@ class EIV(Formulation):
                     f"{std.tolist()}")
             object.__setattr__(self, "noise_std", tuple(float(s) for s in std))
         check_choice("init", self.init, ("tls", "ls"))
-        as_int("init_prefilter", self.init_prefilter, lo=1)
-        as_float("exact_tol", self.exact_tol, lo=0.0, hi=1.0, lo_open=True)
-        as_float("tol", self.tol, lo=0.0, lo_open=True)
-        as_int("max_iter", self.max_iter, lo=1)
+        for name, value in (
+                ("init_prefilter", as_int("init_prefilter", self.init_prefilter, lo=1)),
+                ("exact_tol", as_float("exact_tol", self.exact_tol, lo=0.0, hi=1.0,
+                                       lo_open=True)),
+                ("tol", as_float("tol", self.tol, lo=0.0, lo_open=True)),
+                ("max_iter", as_int("max_iter", self.max_iter, lo=1))):
+            object.__setattr__(self, name, value)
 
     def in_units(self, scaling: Any) -> EIV:
         """``noise_std`` divided by the state scales (the measurement noise in internal
@@ -271,7 +295,7 @@ class EIV(Formulation):
                     pre = problem
 
         def tls() -> tuple[np.ndarray, np.ndarray] | None:
-            sol = TLS().solve_numpy(pre)
+            sol = TLS().solve(pre)
             if sol.eta is None or np.linalg.cond(sol.eta[: pre.n**2].reshape(pre.n, pre.n)) > 1e12:
                 return None
             _, _, A0, B0, _ = recover(sol.eta, pre.target)
@@ -289,70 +313,36 @@ class EIV(Formulation):
         first, second = (tls, ls) if self.init == "tls" else (ls, tls)
         return first() or second()
 
-    def _solve(self, problem: IdentityProblem, backend: str) -> Solution:
-        """The initial model, the fit on ``backend``, the model-based identity."""
-        t0 = time.perf_counter()
+    def pose(self, problem: IdentityProblem, backend: str) -> EIVFit | Solution:
+        """The EIV fit from the initial model (:meth:`initial_model`), or a Solution when
+        there is none."""
         std = self._std(problem.n)
         if problem.raw is None:
             raise InvalidParameterError(
                 "problem: eiv needs the raw window (build it with IdentityProblem.from_window)")
         X0, U0 = problem.raw
-        offset = bool(getattr(problem, "offset", False))
+        offset = bool(problem.offset)
         with np.errstate(all="ignore"):
             start = self.initial_model(problem, offset)
-        init_time = time.perf_counter() - t0
         if start is None:
             return Solution(None, Status.SOLVER_ERROR,
-                            "eiv: no initial model (TLS and LS on the prefiltered window failed)",
-                            setup=init_time)
-        opts: dict[str, Any] = dict(exact_tol=self.exact_tol, tol=self.tol,
-                                    max_iter=self.max_iter, offset=offset)
-        if backend == "casadi":
-            fit = eiv_fit(X0, U0, std, *start, **opts)
-            res = fit["result"]
-            status, message, seconds = res.status, res.message, res.seconds
-            info = {**res.info, "cached": not fit["built"], "E": fit["E"]}
-            setup = init_time + fit["setup"]
-        else:
-            from .eiv_structured import eiv_vp_fit
+                            "eiv: no initial model (TLS and LS on the prefiltered window failed)")
+        return EIVFit(problem, X0, U0, std, *start, exact_tol=self.exact_tol, tol=self.tol,
+                      max_iter=self.max_iter, offset=offset)
 
-            t1 = time.perf_counter()
-            fit = eiv_vp_fit(X0, U0, std, *start, **opts)
-            status, message, seconds = fit["status"], fit["message"], time.perf_counter() - t1
-            info = {"iterations": fit["iterations"], "f": fit["f"], "E": fit["E"]}
-            setup = init_time
-        if offset:
-            info["c"] = fit["c"]
-        if not status.ok:
-            return Solution(None, status, message, setup=setup, solve=seconds, info=info)
-        t2 = time.perf_counter()
-        A, B = fit["A"], fit["B"]
+    def finish(self, problem: IdentityProblem, posed: Posed, sol: Solution) -> Solution:
+        """eta of the model-based identity of the fitted (A, B), or, when that identity is
+        not exact for this target, the gain placed on the fitted model directly."""
+        if not sol.status.ok or sol.A is None or sol.B is None:
+            return replace(sol, A=None, B=None)
+        A, B = sol.A, sol.B
         eta = model_identity(A, B, problem.target)
         if _identity_is_exact(eta, A, B, problem):
-            return Solution(eta, status, message, setup=setup,
-                            solve=seconds + time.perf_counter() - t2, info=info)
+            return replace(sol, eta=eta, A=None, B=None)
         # no exact model-based identity for this target (e.g. controllability indices other
         # than the generic ones, scipy's 4x2 car): place the poles on the fitted model directly
         from .two_step import place_on_model
 
         F, how = place_on_model(A, B, problem.target)
-        return Solution(None, status, f"{message}; gain by {how} on the fitted model", F=F, A=A,
-                        B=B, setup=setup, solve=seconds + time.perf_counter() - t2, info=info)
+        return replace(sol, message=f"{sol.message}; gain by {how} on the fitted model", F=F)
 
-    def solve_structured(self, problem: IdentityProblem) -> Solution:
-        """Solve by variable projection (:func:`~.eiv_structured.eiv_vp_fit`).
-
-        ``setup`` is the initial model; ``solve`` the iterations plus the model-based identity.
-        """
-        from .eiv_structured import single_blas_thread
-
-        with single_blas_thread():
-            return self._solve(problem, "structured")
-
-    def solve_casadi(self, problem: IdentityProblem) -> Solution:
-        """Solve with CasADi + IPOPT (exact sparse Hessian; the solver is cached per size).
-
-        ``setup`` is the initial model plus fetching (or, once per size, building) the solver;
-        ``solve`` is the IPOPT call plus the model-based identity.
-        """
-        return self._solve(problem, "casadi")

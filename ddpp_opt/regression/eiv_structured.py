@@ -54,7 +54,9 @@ stopping test are always exact) and recomputed otherwise or after a rejected ste
 from __future__ import annotations
 
 import contextlib
+import time
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -63,8 +65,12 @@ from scipy.linalg import lapack
 
 from ..errors import DimensionError, InaccurateSolutionWarning, InvalidParameterError
 from ..result import Status
+from .base import Solution
+from .kinds import EIVFit
+from .registry import Kind, register_solver
 
-__all__ = ["CHUNK", "REUSE", "eiv_vp_fit", "projected_cost", "single_blas_thread"]
+__all__ = ["CHUNK", "REUSE", "eiv_vp_fit", "projected_cost", "single_blas_thread",
+           "solve_eiv_structured"]
 
 REUSE = 0.1
 """The Gauss-Newton matrix is reused while each step is below ``REUSE`` times the last one."""
@@ -372,3 +378,19 @@ def single_blas_thread() -> Any:
             return contextlib.nullcontext()
         _CONTROLLER = ThreadpoolController()
     return _CONTROLLER.limit(limits=1)
+
+
+@register_solver(Kind.STRUCTURED_EIV, "structured")
+def solve_eiv_structured(posed: EIVFit, options: Mapping[str, Any]) -> Solution:
+    """The registered variable-projection solver of the EIV fit (:func:`eiv_vp_fit`), with
+    one BLAS thread (:func:`single_blas_thread`)."""
+    t0 = time.perf_counter()
+    with single_blas_thread():
+        fit = eiv_vp_fit(posed.X0, posed.U0, posed.noise_std, posed.A0, posed.B0,
+                         offset=posed.offset, exact_tol=posed.exact_tol, tol=posed.tol,
+                         max_iter=posed.max_iter)
+    info = {"iterations": fit["iterations"], "f": fit["f"], "E": fit["E"]}
+    if posed.offset:
+        info["c"] = fit["c"]
+    return Solution(None, fit["status"], fit["message"], A=fit["A"], B=fit["B"],
+                    solve=time.perf_counter() - t0, info=info)

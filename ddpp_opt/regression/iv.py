@@ -35,17 +35,20 @@ Noiseless data give the exact eta; under white measurement noise the estimate is
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import numpy as np
 
 from ..errors import InvalidParameterError
-from ..identity import IdentityProblem, best_member
+from ..identity import IdentityProblem
 from ..prefilter import apply_prefilter
 from ..result import Status
 from ..validate import as_int, check_choice
 from .base import Formulation, Solution
+from .kinds import DenseLeastSquares, Posed
+from .registry import Kind, register_formulation
 
 __all__ = ["IV", "excitation"]
 
@@ -69,6 +72,7 @@ def _lagged(S: np.ndarray, lags: range, start: int) -> np.ndarray:
     return np.vstack([S[:, start - j: N - j] for j in lags])
 
 
+@register_formulation
 @dataclass(frozen=True)
 class IV(Formulation):
     """Instrumental variables (two-stage least squares) with the excitation as instrument.
@@ -87,7 +91,7 @@ class IV(Formulation):
     """
 
     name: ClassVar[str] = "iv"
-    backends: ClassVar[tuple[str, ...]] = ("numpy",)
+    poses: ClassVar[Mapping[str, Kind]] = {"numpy": Kind.DENSE_LEAST_SQUARES}
 
     instruments: str = "v+x"
     lags: int | None = None
@@ -97,8 +101,9 @@ class IV(Formulation):
         if self.lags is not None:
             object.__setattr__(self, "lags", as_int("lags", self.lags, lo=1))
 
-    def solve_numpy(self, problem: IdentityProblem) -> Solution:
-        """Solve with numpy: QR of the instruments, then the SVD of the projected system."""
+    def pose(self, problem: IdentityProblem, backend: str) -> DenseLeastSquares | Solution:
+        """The projected system ``(I kron Q)^T X eta = (I kron Q)^T U`` (Q from the QR of the
+        instruments) as a dense least squares, or a Solution when the window is too short."""
         n, m, p, d = problem.n, problem.m, problem.p, problem.family_dim
         M = problem.prefilter or 1
         L = self.lags or (1 if self.instruments == "v+x" else n + m + 1)
@@ -126,14 +131,10 @@ class IV(Formulation):
             return Solution(None, Status.DEGENERATE,
                             f"iv: {XP.shape[0]} instrument equations for {p} unknowns; "
                             "raise lags")
-        norms = np.linalg.norm(XP, axis=0)
-        scale = 1.0 / np.where(norms > 0, norms, 1.0)
-        Us, s, Vt = np.linalg.svd(XP * scale, full_matrices=False)
-        r = p - d
-        if s[r - 1] <= np.finfo(float).eps * s[0] * p * 10:
-            return Solution(None, Status.DEGENERATE,
-                            f"iv: Z^T X has rank < {r} (cond {s[0] / s[r - 1]:.3g}); the "
-                            "instruments do not excite every unknown")
-        eta0 = scale * (Vt[:r].T @ ((Us[:, :r].T @ UP) / s[:r]))
-        return Solution(best_member(eta0, scale[:, None] * Vt[r:].T, n),
-                        info={"instruments": Zk.shape[1], "lags": L})
+        return DenseLeastSquares(problem, XP, UP, d, label="iv: Z^T X",
+                                 hint="; the instruments do not excite every unknown",
+                                 context={"instruments": Zk.shape[1], "lags": L})
+
+    def finish(self, problem: IdentityProblem, posed: Posed, sol: Solution) -> Solution:
+        """The solution with ``info["instruments"]`` and ``info["lags"]`` when solved."""
+        return replace(sol, info=dict(posed.context)) if sol.status.ok else sol

@@ -2,20 +2,23 @@
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, replace
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
 from ..backends import cvxpy_
-from ..backends.numpy_ import equilibrate, ls_fast, ls_split, rank_message
+from ..backends.numpy_ import equilibrate, ls_split, rank_message
 from ..identity import IdentityProblem
 from ..result import Status
 from .base import Solution
-from .constrained import GainBounded, solve_compressed, timed
+from .constrained import GainBounded
+from .kinds import Conic, LeastSquares, Posed
+from .registry import Kind, register_formulation
 
 
+@register_formulation
 @dataclass(frozen=True)
 class LS(GainBounded):
     """Ordinary least squares on (1.15), the method of [5] and Table 3.1 (a)-(b).
@@ -32,9 +35,10 @@ class LS(GainBounded):
     for d > 0 the unknowns are restricted to the complement of the family
     (``eta = D V_r y + e_f``) and the family part ``e_f`` is the move of :func:`best_member`
     from the numpy truncated solution (a non-convex step, done once in numpy), so both backends
-    return the same member. ``backend="structured"`` and ``"normal"`` compute R without
-    forming X (:attr:`IdentityProblem.structure`) and solve by a triangular solve. The gain
-    bounds ``f_max`` / ``f_norm_max``
+    return the same member. The numpy solver's ``factorization`` option
+    (``solver_options={"factorization": "compressed"}`` or ``"normal"``, formerly the backends
+    ``"structured"`` and ``"normal"``) computes R without forming X and solves by a triangular
+    solve (docs/solvers.md). The gain bounds ``f_max`` / ``f_norm_max``
     (:mod:`~ddpp_opt.regression.constrained`) select the CVXPY backend.
 
     Parameters
@@ -45,29 +49,18 @@ class LS(GainBounded):
     """
 
     name: ClassVar[str] = "ls"
-    backends: ClassVar[tuple[str, ...]] = ("numpy", "cvxpy", "structured", "normal")
+    poses: ClassVar[Mapping[str, Kind]] = {"numpy": Kind.LEAST_SQUARES, "cvxpy": Kind.CONIC}
 
-    def solve_numpy(self, problem: IdentityProblem) -> Solution:
-        """Solve with numpy's SVD."""
-        split = ls_split(problem)
-        if split.eta is None:
-            return Solution(None, Status.DEGENERATE, split.message)
-        return Solution(split.eta)
+    def pose(self, problem: IdentityProblem, backend: str) -> Posed | Solution:
+        """numpy: the identity's least squares; cvxpy: the conic problem on the compressed R
+        factor (:meth:`pose_conic`)."""
+        if backend == "cvxpy":
+            return self.pose_conic(problem)
+        return LeastSquares(problem)
 
-    def solve_structured(self, problem: IdentityProblem) -> Solution:
-        """Compressed-QR R factor (never forms X) and a triangular solve (issue 7)."""
-        eta, message = ls_fast(replace(problem, structure="compressed"))
-        return Solution(eta, Status.OPTIMAL if eta is not None else Status.DEGENERATE, message)
-
-    def solve_normal(self, problem: IdentityProblem) -> Solution:
-        """Normal equations from the Kronecker Gram identities, Cholesky, triangular solve:
-        the fastest path; it squares the condition number of X (issue 7)."""
-        eta, message = ls_fast(replace(problem, structure="normal"))
-        return Solution(eta, Status.OPTIMAL if eta is not None else Status.DEGENERATE, message)
-
-    def solve_cvxpy(self, problem: IdentityProblem) -> Solution:
-        """Solve with CVXPY (Clarabel by default) on the compressed R factor."""
-        t0 = time.perf_counter()
+    def pose_conic(self, problem: IdentityProblem) -> Conic | Solution:
+        """The compressed problem ``min ||R11 E y - (c - R11 e0)||`` with the gain bounds
+        (the class docstring), or a Solution when the rank test fails."""
         p, d = problem.p, problem.family_dim
         bounds = self._bound_structure(problem)
         R11, c = problem.R[:p, :p], problem.R[:p, p]
@@ -88,5 +81,4 @@ class LS(GainBounded):
                 E, e0 = np.diag(split.scale), np.zeros(p)
         structure = cvxpy_.Structure(p, E.shape[1], problem.n, problem.m, **bounds)
         values = {"A": R11 @ E, "b": c - R11 @ e0, **self._bound_values(problem, E)}
-        _, sol = solve_compressed(problem, structure, values, E, e0, self.solver)
-        return timed(self._check_bounds(problem, sol, eta_ref), t0)
+        return Conic(problem, structure, values, E, e0, self.solver, eta_ref)

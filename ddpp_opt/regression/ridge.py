@@ -8,49 +8,94 @@ model-based identity ``T0 (A0 + B0 F0) = A_d T0``, ``T0 B0 = B_d``
 
 from __future__ import annotations
 
-import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from ..backends import cvxpy_
-from ..backends.numpy_ import equilibrate, model_identity, rank_message
+from ..backends.numpy_ import lsq_split, model_identity
 from ..errors import DimensionError, InvalidParameterError
 from ..identity import IdentityProblem
 from ..result import Status
 from ..validate import as_float, as_matrix, as_vector
 from .base import Solution
-from .constrained import GainBounded, solve_compressed, timed
+from .constrained import GainBounded
+from .kinds import Conic, DenseLeastSquares, Posed
 from .ls import LS
+from .registry import Kind, register_formulation
 
-__all__ = ["Ridge", "as_prior", "prior_eta"]
+__all__ = ["Prior", "Ridge", "as_prior", "prior_eta"]
 
 
 def _freeze(a: np.ndarray) -> tuple:
     return tuple(map(tuple, a)) if a.ndim == 2 else tuple(a)
 
 
-def as_prior(value: Any) -> tuple | None:
-    """Validate a ``prior=`` option and freeze it (hashable, comparable).
+@dataclass(frozen=True)
+class Prior:
+    """A validated prior of :class:`Ridge` and :class:`~ddpp_opt.regression.StableT`:
+    either the unknowns ``eta`` or an initial model ``(A0, B0[, F0])``, frozen (hashable and
+    comparable, so a formulation holding it is too). Build it with :func:`as_prior`.
 
-    Accepted: None; a vector ``eta_prior`` of length p (T row-major, then F, then any
-    input-coupling entries); a model ``(A0, B0)``; a model with gain ``(A0, B0, F0)``.
+    Attributes
+    ----------
+    eta_values : tuple of float or None
+        ``eta_prior`` (T row-major, then F, then any input-coupling entries).
+    model : tuple or None
+        ``(A0, B0, F0 or None)`` as nested tuples; the arrays are the properties ``A0``,
+        ``B0``, ``F0`` (``eta`` for ``eta_values``).
+    """
 
-    Returns
-    -------
-    tuple or None
-        ``("eta", values)`` or ``("model", A0, B0, F0 or None)`` with nested tuples.
+    eta_values: tuple[float, ...] | None = None
+    model: tuple[tuple, tuple, tuple | None] | None = None
+
+    @property
+    def is_model(self) -> bool:
+        """True for a model prior ``(A0, B0[, F0])``."""
+        return self.model is not None
+
+    @property
+    def eta(self) -> np.ndarray | None:
+        """``eta_prior`` as an array (None for a model prior)."""
+        return None if self.eta_values is None else np.array(self.eta_values)
+
+    @property
+    def A0(self) -> np.ndarray | None:
+        """The model's A0 (None for an eta prior)."""
+        return None if self.model is None else np.array(self.model[0])
+
+    @property
+    def B0(self) -> np.ndarray | None:
+        """The model's B0 (None for an eta prior)."""
+        return None if self.model is None else np.array(self.model[1])
+
+    @property
+    def F0(self) -> np.ndarray | None:
+        """The model's gain F0 (None when not given)."""
+        return None if self.model is None or self.model[2] is None else np.array(self.model[2])
+
+    def value(self) -> Any:
+        """The prior as the user gives it: ``eta`` or ``(A0, B0)`` / ``(A0, B0, F0)``."""
+        if self.model is None:
+            return self.eta
+        return (self.A0, self.B0) if self.model[2] is None else (self.A0, self.B0, self.F0)
+
+
+def as_prior(value: Any) -> Prior | None:
+    """Validate a ``prior=`` option and freeze it (:class:`Prior`).
+
+    Accepted: None; a :class:`Prior`; a vector ``eta_prior`` of length p (T row-major, then
+    F, then any input-coupling entries); a model ``(A0, B0)``; a model with gain
+    ``(A0, B0, F0)``.
 
     Raises
     ------
     DimensionError, NonFiniteError, InvalidParameterError
     """
-    if value is None:
-        return None
-    if isinstance(value, tuple) and value and isinstance(value[0], str) \
-            and value[0] in ("eta", "model"):
-        return value  # already frozen
+    if value is None or isinstance(value, Prior):
+        return value
     if isinstance(value, (tuple, list)) and len(value) in (2, 3) \
             and all(np.ndim(v) == 2 for v in value):
         A0 = as_matrix("prior[0] (A0)", value[0])
@@ -60,16 +105,16 @@ def as_prior(value: Any) -> tuple | None:
         if len(value) == 3:
             F0 = _freeze(as_matrix("prior[2] (F0)", value[2], rows=B0.shape[1],
                                    cols=A0.shape[0]))
-        return ("model", _freeze(A0), _freeze(B0), F0)
+        return Prior(model=(_freeze(A0), _freeze(B0), F0))
     try:
         eta = as_vector("prior", value)
     except DimensionError as exc:
         raise InvalidParameterError(
             "prior: expected None, a vector eta_prior, (A0, B0) or (A0, B0, F0)") from exc
-    return ("eta", _freeze(eta))
+    return Prior(eta_values=_freeze(eta))
 
 
-def prior_eta(prior: tuple | None, problem: IdentityProblem) -> np.ndarray:
+def prior_eta(prior: Prior | None, problem: IdentityProblem) -> np.ndarray:
     """The prior as a vector of length p for ``problem`` (zeros when None).
 
     A model ``(A0, B0[, F0])`` gives the unknowns ``(T0, F0~, Z0)`` of the model-based identity
@@ -83,20 +128,20 @@ def prior_eta(prior: tuple | None, problem: IdentityProblem) -> np.ndarray:
     p, n, m = problem.p, problem.n, problem.m
     if prior is None:
         return np.zeros(p)
-    if prior[0] == "eta":
-        eta = np.array(prior[1])
+    if prior.model is None:
+        eta = np.array(prior.eta_values)
         if eta.size != p:
             raise DimensionError(f"prior: expected eta_prior with p = {p} entries for n = {n}, "
                                  f"m = {m}, got {eta.size}")
         return eta
-    A0, B0 = np.array(prior[1]), np.array(prior[2])
-    F0 = None if prior[3] is None else np.array(prior[3])
+    A0, B0 = np.array(prior.model[0]), np.array(prior.model[1])
     if B0.shape != (n, m):
         raise DimensionError(f"prior: the model has n = {B0.shape[0]}, m = {B0.shape[1]}, the "
                              f"data n = {n}, m = {m}")
-    return model_identity(A0, B0, problem.target, F0)
+    return model_identity(A0, B0, problem.target, prior.F0)
 
 
+@register_formulation
 @dataclass(frozen=True)
 class Ridge(GainBounded):
     """Ridge (Tikhonov) regression of the identity towards a prior.
@@ -123,18 +168,21 @@ class Ridge(GainBounded):
 
     Notes
     -----
-    numpy: the stacked system ``[R11; sqrt(lam) W] eta = [c; sqrt(lam) W eta_prior]`` by
-    column-equilibrated least squares (R11, c from :attr:`IdentityProblem.R`). cvxpy: the QR
+    numpy: the stacked system ``[R11; sqrt(lam) W] eta = [c; sqrt(lam) W eta_prior]`` (R11, c
+    from :attr:`IdentityProblem.R`) by column-equilibrated least squares (a dense
+    least-squares problem with the rank test of :func:`~ddpp_opt.backends.numpy_.rank_message`).
+    cvxpy: the QR
     factor of that stack (p rows, so the compiled problem is the one of ``ls``), with optional
     gain bounds.
     """
 
     name: ClassVar[str] = "ridge"
-    backends: ClassVar[tuple[str, ...]] = ("numpy", "cvxpy")
+    poses: ClassVar[Mapping[str, Kind]] = {"numpy": Kind.DENSE_LEAST_SQUARES,
+                                           "cvxpy": Kind.CONIC}
 
     lam: float = 1e-3
-    prior: Any = None
-    weight: Any = None
+    prior: Prior | None = None
+    weight: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -166,45 +214,38 @@ class Ridge(GainBounded):
         b = np.concatenate([problem.R[:p, p], sw * prior_eta(self.prior, problem)])
         return A, b
 
-    @staticmethod
-    def _lstsq(A: np.ndarray, b: np.ndarray) -> Solution:
-        scale = equilibrate(A)
-        y, _, rank, _ = np.linalg.lstsq(A * scale, b, rcond=None)
-        if rank < A.shape[1]:
-            return Solution(None, Status.DEGENERATE,
-                            f"the stacked ridge matrix has rank {rank} < p = {A.shape[1]} "
-                            f"(zero weights on unidentifiable directions?)")
-        return Solution(scale * y)
+    def _ls(self) -> LS:
+        return LS(f_max=self.f_max, f_norm_max=self.f_norm_max, f_norm=self.f_norm,
+                  solver=self.solver)
 
-    def solve_numpy(self, problem: IdentityProblem) -> Solution:
-        """Closed form by least squares on the stacked system."""
+    def pose(self, problem: IdentityProblem, backend: str) -> Posed | Solution:
+        """numpy: the stacked system as a dense least squares (``lam = 0``: the LS problem on
+        R with its family, as :class:`LS`); cvxpy: :meth:`pose_conic`."""
+        if backend == "cvxpy":
+            return self.pose_conic(problem)
+        p = problem.p
         if self.lam == 0.0:
-            return LS().solve_numpy(problem)
-        return self._lstsq(*self._stack(problem))
+            return DenseLeastSquares(problem, problem.R[:p, :p], problem.R[:p, p],
+                                     problem.family_dim)
+        A, b = self._stack(problem)
+        return DenseLeastSquares(problem, A, b, 0, label="the stacked ridge matrix",
+                                 hint=" (zero weights on unidentifiable directions?)")
 
-    def solve_cvxpy(self, problem: IdentityProblem) -> Solution:
-        """Solve on CVXPY (Clarabel by default), with optional gain bounds."""
-        t0 = time.perf_counter()
+    def pose_conic(self, problem: IdentityProblem) -> Conic | Solution:
+        """The QR factor of the stacked system (p rows: the compiled problem of ``ls``) with
+        the gain bounds; ``lam = 0`` is :meth:`LS.pose_conic`."""
         if self.lam == 0.0:
-            return LS(f_max=self.f_max, f_norm_max=self.f_norm_max, f_norm=self.f_norm,
-                      solver=self.solver).solve_cvxpy(problem)
+            return self._ls().pose_conic(problem)
         bounds = self._bound_structure(problem)
         A, b = self._stack(problem)
         p = problem.p
         R = np.asarray(np.linalg.qr(np.column_stack([A, b]), mode="r"))  # 2p rows -> p
         A, b = R[:p, :p], R[:p, p]
-        scale = equilibrate(A)
-        ref = None
-        if bounds:  # the unbounded solution: reference of the bound test (and the rank test)
-            ref = self._lstsq(A, b)
-            if ref.eta is None:
-                return ref
-        else:
-            message = rank_message(np.linalg.svd(A * scale, compute_uv=False), problem.p)
-            if message:
-                return Solution(None, Status.DEGENERATE, message)
-        E = np.diag(scale)
+        split = lsq_split(A, b, 0, problem.n)  # the rank test; the reference of the bounds
+        if split.eta is None:
+            return Solution(None, Status.DEGENERATE, split.message)
+        E = np.diag(split.scale)
         structure = cvxpy_.Structure(A.shape[0], problem.p, problem.n, problem.m, **bounds)
-        values = {"A": A * scale, "b": b, **self._bound_values(problem, E)}
-        _, sol = solve_compressed(problem, structure, values, E, 0.0, self.solver)
-        return timed(self._check_bounds(problem, sol, None if ref is None else ref.eta), t0)
+        values = {"A": A * split.scale, "b": b, **self._bound_values(problem, E)}
+        return Conic(problem, structure, values, E, 0.0, self.solver,
+                     split.eta if bounds else None)

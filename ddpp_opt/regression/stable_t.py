@@ -34,7 +34,7 @@ returns the ``ls`` solution (to the solver's accuracy) for every d.
 
 from __future__ import annotations
 
-import time
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
@@ -46,8 +46,9 @@ from ..identity import IdentityProblem
 from ..result import Status
 from ..validate import as_float
 from .base import Formulation, Solution
-from .constrained import solve_compressed, timed
-from .ridge import as_prior, prior_eta
+from .kinds import Conic, Posed
+from .registry import Kind, register_formulation
+from .ridge import Prior, as_prior, prior_eta
 
 __all__ = ["StableT", "balanced_factors", "t_margin"]
 
@@ -66,6 +67,7 @@ def t_margin(T: np.ndarray, T0: np.ndarray) -> float:
     return float(np.linalg.eigvalsh(M + M.T).min() / 2)
 
 
+@register_formulation
 @dataclass(frozen=True)
 class StableT(Formulation):
     """LS (1.15) subject to ``sym(L^-1 T R^-1) >= eps I`` (see the module docstring).
@@ -94,10 +96,10 @@ class StableT(Formulation):
     """
 
     name: ClassVar[str] = "stable_t"
-    backends: ClassVar[tuple[str, ...]] = ("cvxpy",)
+    poses: ClassVar[Mapping[str, Kind]] = {"cvxpy": Kind.CONIC}
 
     eps: float = 1e-2
-    prior: Any = None
+    prior: Prior | None = None
     t_max: float | None = None
     solver: str | None = None
 
@@ -114,15 +116,15 @@ class StableT(Formulation):
         """The prior model in the internal units (an eta prior cannot be mapped: None)."""
         if self.prior is None:
             return self
-        if self.prior[0] != "model":
+        if self.prior.model is None:
             return None
-        A0, B0 = scaling.model_internal(np.array(self.prior[1]), np.array(self.prior[2]))
-        F0 = None if self.prior[3] is None else scaling.gain_internal(np.array(self.prior[3]))
-        return replace(self, prior=(A0, B0) if F0 is None else (A0, B0, F0))
+        A0, B0 = scaling.model_internal(self.prior.A0, self.prior.B0)
+        F0 = None if self.prior.F0 is None else scaling.gain_internal(self.prior.F0)
+        return replace(self, prior=as_prior((A0, B0) if F0 is None else (A0, B0, F0)))
 
     def fixed_target(self) -> bool:
         """An eta prior lives in the given reference model's coordinates."""
-        return self.prior is not None and self.prior[0] == "eta"
+        return self.prior is not None and self.prior.model is None
 
     def reference(self, problem: IdentityProblem) -> np.ndarray:
         """T0 for ``problem``."""
@@ -132,9 +134,9 @@ class StableT(Formulation):
             eta = prior_eta(self.prior, problem)
         return problem.target.layout.split(eta)[0]
 
-    def solve_cvxpy(self, problem: IdentityProblem) -> Solution:
-        """Solve the SDP on CVXPY."""
-        t0 = time.perf_counter()
+    def pose(self, problem: IdentityProblem, backend: str) -> Conic | Solution:
+        """The SDP on the compressed R factor, or a Solution: a singular reference, a failed
+        rank test, or an LS solution that satisfies the constraint (then it is optimal)."""
         n, p, d = problem.n, problem.p, problem.family_dim
         T0 = self.reference(problem)
         sv = np.linalg.svd(T0, compute_uv=False) if np.isfinite(T0).all() else np.zeros(n)
@@ -160,18 +162,21 @@ class StableT(Formulation):
                 self.t_max is None or np.linalg.norm(M_ls, 2) <= self.t_max):
             # the unconstrained minimiser is feasible, hence optimal: exact, no SDP (issue 11:
             # the SDP's interior-point tolerance cost 3.4e-2 in residual on such data)
-            return timed(Solution(split.eta, Status.OPTIMAL,
-                                  "solved (the LS solution satisfies the constraint: inactive)",
-                                  info={"t0": T0, "t_margin": t_margin(T_ls, T0),
-                                        "active": False}), t0)
+            return Solution(split.eta, Status.OPTIMAL,
+                            "solved (the LS solution satisfies the constraint: inactive)",
+                            info={"t0": T0, "t_margin": t_margin(T_ls, T0), "active": False})
         K = np.kron(Li, Ri.T)  # vec(L^-1 T R^-1) = K vec(T), row-major
         R11, c = problem.R[:p, :p], problem.R[:p, p]
         values: dict[str, Any] = {"A": R11 @ E, "b": c - R11 @ e0, "G": K @ E[lay.T],
                                   "g": K @ e0[lay.T], "eps": self.eps}
         if self.t_max is not None:
             values["t_max"] = self.t_max
-        eta, sol = solve_compressed(problem, structure, values, E, e0, self.solver)
-        info = dict(sol.info, t0=T0, active=True)
-        if eta is not None:
-            info["t_margin"] = t_margin(lay.split(eta)[0], T0)
-        return timed(replace(sol, info=info), t0)
+        return Conic(problem, structure, values, E, e0, self.solver, context={"t0": T0})
+
+    def finish(self, problem: IdentityProblem, posed: Posed, sol: Solution) -> Solution:
+        """The SDP's solution with ``info["t0"]``, ``"active"`` and ``"t_margin"``."""
+        info = dict(sol.info, t0=posed.context["t0"], active=True)
+        if sol.eta is not None:
+            info["t_margin"] = t_margin(problem.target.layout.split(sol.eta)[0],
+                                        posed.context["t0"])
+        return replace(sol, info=info)

@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
 
 from ..backends.numpy_ import model_identity
 from ..identity import IdentityProblem, recover
-from ..result import Status
 from ..target import Target
 from .base import Formulation, Solution
+from .kinds import ModelFit, Posed
+from .registry import Kind, register_formulation
 
 
 def model_based_gain(A: np.ndarray, B: np.ndarray, target: Target) -> np.ndarray:
@@ -74,6 +76,7 @@ def ideal_gain(A: Any, B: Any, poles: Any) -> np.ndarray:
     return place_on_model(A, B, Target.from_poles(p, B.shape[1]))[0]
 
 
+@register_formulation
 @dataclass(frozen=True)
 class TwoStep(Formulation):
     """Identify ``[A B]`` by least squares from the same window, then place the poles.
@@ -85,15 +88,17 @@ class TwoStep(Formulation):
     """
 
     name: ClassVar[str] = "two-step"
-    backends: ClassVar[tuple[str, ...]] = ("numpy",)
+    poses: ClassVar[Mapping[str, Kind]] = {"numpy": Kind.MODEL_FIT}
     uses_realization: ClassVar[bool] = False
     uses_ls_model: ClassVar[bool] = True
 
-    def solve_numpy(self, problem: IdentityProblem) -> Solution:
-        """Solve with numpy lstsq and scipy place_poles."""
-        n = problem.n
-        W = np.vstack([problem.Y0, problem.U0])
-        AB = np.linalg.lstsq(W.T, problem.Y1.T, rcond=None)[0].T
-        A, B = AB[:, :n], AB[:, n:]
-        F, how = place_on_model(A, B, problem.target)
-        return Solution(None, Status.OPTIMAL, f"solved ({how})", F=F, A=A, B=B)
+    def pose(self, problem: IdentityProblem, backend: str) -> ModelFit:
+        """The least-squares model fit of the window."""
+        return ModelFit(problem)
+
+    def finish(self, problem: IdentityProblem, posed: Posed, sol: Solution) -> Solution:
+        """Place the poles on the fitted model (:func:`place_on_model`)."""
+        if sol.A is None or sol.B is None or not sol.status.ok:
+            return sol
+        F, how = place_on_model(sol.A, sol.B, problem.target)
+        return replace(sol, message=f"solved ({how})", F=F)
