@@ -124,13 +124,14 @@ def _paths(x: np.ndarray, u: np.ndarray, method: str) -> dict[str, Callable[[], 
             return -v[:-1] / v[-1]  # (3.7)
         return tls
 
-    def structured(backend: str) -> Callable[[], Callable[[], Any]]:
+    def structured(factorization: str) -> Callable[[], Callable[[], Any]]:
         def setup() -> Callable[[], Any]:
             problem = IdentityProblem(x[:, 1:], x[:, :-1], u, target)
-            return lambda: form.solve(problem, backend).eta
+            opts = {"factorization": factorization}
+            return lambda: form.solve(problem, "numpy", opts).eta
         return setup
 
-    return {"dense": dense, "structured": structured("structured"),
+    return {"dense": dense, "structured": structured("compressed"),
             "normal": structured("normal")}
 
 
@@ -536,7 +537,8 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
     poles = np.linspace(-0.8, 0.8, n)
     rows = []
     for kind, target in (("poles", poles), ("Target", Target.from_poles(poles, m))):
-        call = functools.partial(place, traj, target, method="ls", backend="structured")
+        call = functools.partial(place, traj, target, method="ls",
+                                 solver_options={"factorization": "compressed"})
         call()
         runs, walls = [], []
         for _ in range(repeats):
@@ -549,7 +551,8 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
 
         def kernel(Y1: np.ndarray = Y1, Y0: np.ndarray = Y0, U0: np.ndarray = U0,
                    tgt: Any = p.target) -> Any:
-            return LS().solve(IdentityProblem(Y1, Y0, U0, tgt), "structured")
+            return LS().solve(IdentityProblem(Y1, Y0, U0, tgt), "numpy",
+                              {"factorization": "compressed"})
 
         kernel()
         ker = float(np.median([_seconds(kernel) for _ in range(repeats)]))

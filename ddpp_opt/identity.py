@@ -267,6 +267,34 @@ def structured_gram(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targ
     return out
 
 
+def _r_by(mode: str, Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Target,
+          p: int) -> np.ndarray:
+    """The ``(p+1) x (p+1)`` R factor of ``[X U]`` by ``mode`` ("dense", "compressed",
+    "normal"; see :attr:`IdentityProblem.structure`)."""
+    if mode == "normal":
+        from scipy.linalg import lapack
+
+        G = structured_gram(Y1, Y0, U0, target)
+        # Cholesky of X^T X only: [X U] itself is singular for noiseless data
+        R11, info = lapack.dpotrf(G[:p, :p], lower=0, clean=1)
+        rcond = lapack.dtrcon(R11, norm="1", uplo="U", diag="N")[0] if info == 0 else 0.0
+        # the Gram matrix squares cond(X): above cond 1e5 (1e10 squared) the normal
+        # equations lose more than 6 digits (issue 11: 2e-2 in pole error at cond_X 2.5e6),
+        # so the exact compressed QR is used instead
+        if info == 0 and rcond >= NORMAL_RCOND_MIN:
+            r12, _ = lapack.dtrtrs(R11, G[:p, p], lower=0, trans=1)
+            R = np.zeros((p + 1, p + 1))
+            R[:p, :p], R[:p, p] = R11, r12
+            R[p, p] = np.sqrt(max(G[p, p] - r12 @ r12, 0.0))
+            return R
+        mode = "compressed"  # not numerically positive definite, or too ill-conditioned
+    blocks = compress(Y1, Y0, U0) if mode == "compressed" else (Y1, Y0, U0)
+    R = _r_factor(_system_matrix(*blocks, target))
+    if R.shape[0] < p + 1:
+        R = np.vstack([R, np.zeros((p + 1 - R.shape[0], p + 1))])
+    return R
+
+
 def _log_cond(T: np.ndarray) -> float:
     s = np.linalg.svd(T, compute_uv=False)
     return float(np.log(s[0]) - np.log(s[-1])) if s[-1] > 0 else np.inf
@@ -477,33 +505,7 @@ class IdentityProblem:
         # another structure resolving to the same mode (e.g. "compressed" of an "auto"
         # problem) shares the factor: no second QR
         return self._shared(f"R/{mode}", (self.Y1, self.Y0, self.U0, self.target),
-                            lambda: self._r(mode))
-
-    def _r(self, mode: str) -> np.ndarray:
-        if mode == "normal":
-            from scipy.linalg import lapack
-
-            G = structured_gram(self.Y1, self.Y0, self.U0, self.target)
-            p = self.p
-            # Cholesky of X^T X only: [X U] itself is singular for noiseless data
-            R11, info = lapack.dpotrf(G[:p, :p], lower=0, clean=1)
-            rcond = lapack.dtrcon(R11, norm="1", uplo="U", diag="N")[0] if info == 0 else 0.0
-            # the Gram matrix squares cond(X): above cond 1e5 (1e10 squared) the normal
-            # equations lose more than 6 digits (issue 11: 2e-2 in pole error at cond_X 2.5e6),
-            # so the exact compressed QR is used instead
-            if info == 0 and rcond >= NORMAL_RCOND_MIN:
-                r12, _ = lapack.dtrtrs(R11, G[:p, p], lower=0, trans=1)
-                R = np.zeros((p + 1, p + 1))
-                R[:p, :p], R[:p, p] = R11, r12
-                R[p, p] = np.sqrt(max(G[p, p] - r12 @ r12, 0.0))
-                return R
-            mode = "compressed"  # not numerically positive definite, or too ill-conditioned
-        blocks = (compress(self.Y1, self.Y0, self.U0) if mode == "compressed"
-                  else (self.Y1, self.Y0, self.U0))
-        R = _r_factor(_system_matrix(*blocks, self.target))
-        if R.shape[0] < self.p + 1:
-            R = np.vstack([R, np.zeros((self.p + 1 - R.shape[0], self.p + 1))])
-        return R
+                            lambda: _r_by(mode, self.Y1, self.Y0, self.U0, self.target, self.p))
 
     @cached_property
     def singular_values(self) -> np.ndarray:
@@ -537,7 +539,8 @@ class IdentityProblem:
     def r11_rcond_of(self, R: np.ndarray) -> tuple[np.ndarray, float]:
         """``(R[:p, :p]`` in Fortran order, its ``dtrcon`` estimate ``)`` for an R factor of
         this problem (:meth:`r_factor`): computed once per factor (shared with the copies of
-        this problem) for :attr:`cond_X` and :func:`solve_triangular_ls`."""
+        this problem) for :attr:`cond_X` and
+        :func:`~ddpp_opt.backends.numpy_.solve_triangular_ls`."""
         from scipy.linalg import lapack
 
         def compute() -> tuple[np.ndarray, float]:
@@ -570,51 +573,3 @@ class IdentityProblem:
         """``||X eta - U||_2`` (computed from R)."""
         R, p = self.R, self.p
         return float(np.hypot(np.linalg.norm(R[:p, :p] @ eta - R[:p, p]), R[p, p]))
-
-
-def solve_triangular_ls(R: np.ndarray, p: int, rcond_min: float = 1e-13,
-                        r11_rcond: tuple[np.ndarray, float] | None = None) -> np.ndarray | None:
-    """LS solution ``R[:p, :p]^-1 R[:p, p]`` from the R factor, or None when ``R[:p, :p]`` is
-    too ill-conditioned (LAPACK ``dtrcon`` estimate below ``rcond_min``) for a triangular solve.
-    O(p^2); the structured backends use it instead of an SVD. ``r11_rcond``:
-    :attr:`IdentityProblem.r11_rcond` of this R, if known."""
-    from scipy.linalg import lapack
-
-    if r11_rcond is None:
-        R11 = np.asfortranarray(R[:p, :p])
-        rcond, info = lapack.dtrcon(R11, norm="1", uplo="U", diag="N")
-    else:
-        (R11, rcond), info = r11_rcond, 0
-    if info != 0 or not rcond >= rcond_min:
-        return None
-    eta, info = lapack.dtrtrs(R11, R[:p, p], lower=0)
-    return eta if info == 0 else None
-
-
-def smallest_right_singular(R: np.ndarray, k: int = 1, iters: int = 60,
-                            tol: float = 1e-13) -> np.ndarray | None:
-    """The k right singular vectors of the square triangular R for its smallest singular values.
-
-    Subspace inverse iteration with ``R^T R`` through two triangular solves per step (O(p^2)),
-    re-orthonormalised by QR; returns None if it does not converge (the caller falls back to a
-    full SVD). Used by the structured TLS (3.7)-(3.8).
-    """
-    from scipy.linalg import solve_triangular
-
-    q = R.shape[0]
-    R = R.copy()
-    diag = np.abs(np.diag(R))
-    floor = np.finfo(float).eps * max(float(diag.max()), np.finfo(float).tiny)
-    R[np.diag_indices(q)] = np.where(diag < floor, np.copysign(floor, np.diag(R) + 0.0),
-                                     np.diag(R))  # exact zeros: shift to eps
-    V = np.linalg.qr(np.random.default_rng(0).standard_normal((q, k)))[0]
-    for _ in range(iters):
-        W = solve_triangular(R, solve_triangular(R, V, trans="T"))
-        if not np.isfinite(W).all():
-            return None
-        V_new = np.linalg.qr(W)[0]
-        # converged when the subspace no longer moves
-        if np.linalg.norm(V_new - V @ (V.T @ V_new)) <= tol * np.sqrt(k):
-            return V_new
-        V = V_new
-    return None

@@ -74,27 +74,22 @@ def place(
         ``{"factorization": "normal"}`` for the numpy least-squares and TLS solvers
         (docs/solvers.md; the old backends ``"structured"`` and ``"normal"``).
     offset : {"auto", True, False}
-        Fit an affine plant ``x(k+1) = A x + B u + c`` (sensor bias, constant disturbance,
-        operating point away from 0): the identity gains the unknowns ``T c``, eliminated by
-        centering the window (:meth:`IdentityProblem.from_window`). ``"auto"`` (default) fits
-        the constant when a Wald test on the least-squares model of the window finds it
-        significant at the 1e-3 level (:func:`ddpp_opt.evidence.offset_test`);
-        ``info["offset"]`` records the statistic.
+        Fit an affine plant ``x(k+1) = A x + B u + c`` (bias, constant disturbance): the
+        unknowns ``T c`` are eliminated by centering the window
+        (:meth:`IdentityProblem.from_window`). ``"auto"`` fits c when a Wald test finds it
+        significant at 1e-3 (:func:`ddpp_opt.evidence.offset_test`, ``info["offset"]``).
     normalize : bool
-        Solve in internal units where every channel has unit rms over the window, and map the
-        answer back (:mod:`ddpp_opt.scaling`): the gain in the user's units then does not
-        depend on the units of the channels. Formulations whose hyperparameters cannot be
-        mapped (gain bounds, ridge penalties) are solved in the user's units.
+        Solve in units where every channel has unit rms and map back (:mod:`ddpp_opt.scaling`):
+        the gain does not depend on the channels' units (not for hyperparameters that cannot be
+        mapped: gain bounds, ridge penalties).
     realization : {"refined", "canonical"}
-        With poles as ``target``: ``"refined"`` (default) poses the identity in the coordinates
-        of a first least-squares estimate, where T is well conditioned and, for m >= 2, the
-        closed-loop eigenstructure is the robust one of ``place_poles``
-        (:mod:`ddpp_opt.realization`); ``"canonical"`` uses :meth:`Target.from_poles` as the
-        dissertation does.
+        With poles as ``target``: ``"refined"`` poses the identity in the coordinates of a first
+        least-squares estimate (T well conditioned; for m >= 2 the robust eigenstructure of
+        ``place_poles``; :mod:`ddpp_opt.realization`); ``"canonical"``:
+        :meth:`Target.from_poles`, as the dissertation does.
     verify : bool
-        Check the gain against independent models of the raw window
-        (:func:`ddpp_opt.evidence.assess`); a gain the evidence says is likely wrong, or cannot
-        vouch for, gets ``Status.SUSPECT`` with the reason.
+        Check the gain on independent models of the raw window (:func:`ddpp_opt.evidence.assess`);
+        a gain the evidence says is wrong, or cannot vouch for, gets ``Status.SUSPECT``.
     raise_on_failure : bool
         Raise :class:`~ddpp_opt.errors.IllPosedError` instead of returning a Placement whose
         status is not ok (``SUSPECT`` included).
@@ -106,17 +101,12 @@ def place(
     Returns
     -------
     Placement
-
-    Notes
-    -----
-    Small problems run with one BLAS thread (:mod:`ddpp_opt.threads`); ``Placement.cond_X``
-    is an O(p^2) estimate (:attr:`IdentityProblem.cond_X`).
+        Small problems run with one BLAS thread (:mod:`ddpp_opt.threads`).
 
     Raises
     ------
     InvalidParameterError, DimensionError, NonFiniteError, RankDeficientError
-        Bad input (the message names the argument), NaN samples in the window, or a window that
-        fails the rank test (4.1).
+        Bad input (the message names the argument), NaN samples, or the rank test (4.1) fails.
     IllPosedError
         Only with ``raise_on_failure=True``.
 

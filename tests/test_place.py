@@ -244,11 +244,9 @@ def test_structured_tls_by_inverse_iteration_agrees(n, m, monkeypatch):
     _, _, _, traj = random_closed_loop(n, m, seed=3, K=300, noise=1e-3)
     poles = spread_poles(np.random.default_rng(9), n)
     ref = place(traj, poles, method="tls")
-    from ddpp_opt import identity
-
     found = []
-    iterate = identity.smallest_right_singular
-    monkeypatch.setattr(identity, "smallest_right_singular",
+    iterate = numpy_.smallest_right_singular
+    monkeypatch.setattr(numpy_, "smallest_right_singular",
                         lambda *a, **k: found.append(iterate(*a, **k)) or found[-1])
     monkeypatch.setattr(numpy_, "SVD_MAX", 0)
     p = place(traj, poles, method="tls", solver_options={"factorization": "compressed"})

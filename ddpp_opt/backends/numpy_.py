@@ -23,7 +23,8 @@ from ..target import Target
 
 __all__ = ["FACTORIZATIONS", "LSSplit", "RANK_RTOL", "V22_TOL", "check_factorization",
            "equilibrate", "ls_fast", "ls_split", "lsq_split", "model_identity", "rank_message",
-           "tls_from_subspace", "tls_subspace_fast", "two_step_model"]
+           "smallest_right_singular", "solve_triangular_ls", "tls_from_subspace",
+           "tls_subspace_fast", "two_step_model"]
 
 
 @dataclass(frozen=True)
@@ -180,6 +181,54 @@ def two_step_model(problem: IdentityProblem) -> tuple[np.ndarray, np.ndarray]:
     return AB[:, : problem.n], AB[:, problem.n:]
 
 
+def solve_triangular_ls(R: np.ndarray, p: int, rcond_min: float = 1e-13,
+                        r11_rcond: tuple[np.ndarray, float] | None = None) -> np.ndarray | None:
+    """LS solution ``R[:p, :p]^-1 R[:p, p]`` from the R factor, or None when ``R[:p, :p]`` is
+    too ill-conditioned (LAPACK ``dtrcon`` estimate below ``rcond_min``) for a triangular solve.
+    O(p^2); the structured backends use it instead of an SVD. ``r11_rcond``:
+    :attr:`IdentityProblem.r11_rcond` of this R, if known."""
+    from scipy.linalg import lapack
+
+    if r11_rcond is None:
+        R11 = np.asfortranarray(R[:p, :p])
+        rcond, info = lapack.dtrcon(R11, norm="1", uplo="U", diag="N")
+    else:
+        (R11, rcond), info = r11_rcond, 0
+    if info != 0 or not rcond >= rcond_min:
+        return None
+    eta, info = lapack.dtrtrs(R11, R[:p, p], lower=0)
+    return eta if info == 0 else None
+
+
+def smallest_right_singular(R: np.ndarray, k: int = 1, iters: int = 60,
+                            tol: float = 1e-13) -> np.ndarray | None:
+    """The k right singular vectors of the square triangular R for its smallest singular values.
+
+    Subspace inverse iteration with ``R^T R`` through two triangular solves per step (O(p^2)),
+    re-orthonormalised by QR; returns None if it does not converge (the caller falls back to a
+    full SVD). Used by the structured TLS (3.7)-(3.8).
+    """
+    from scipy.linalg import solve_triangular
+
+    q = R.shape[0]
+    R = R.copy()
+    diag = np.abs(np.diag(R))
+    floor = np.finfo(float).eps * max(float(diag.max()), np.finfo(float).tiny)
+    R[np.diag_indices(q)] = np.where(diag < floor, np.copysign(floor, np.diag(R) + 0.0),
+                                     np.diag(R))  # exact zeros: shift to eps
+    V = np.linalg.qr(np.random.default_rng(0).standard_normal((q, k)))[0]
+    for _ in range(iters):
+        W = solve_triangular(R, solve_triangular(R, V, trans="T"))
+        if not np.isfinite(W).all():
+            return None
+        V_new = np.linalg.qr(W)[0]
+        # converged when the subspace no longer moves
+        if np.linalg.norm(V_new - V @ (V.T @ V_new)) <= tol * np.sqrt(k):
+            return V_new
+        V = V_new
+    return None
+
+
 FACTORIZATIONS = ("auto", "dense", "compressed", "normal")
 """The ``factorization`` option of the numpy least-squares and TLS solvers (docs/solvers.md):
 how the R factor of ``[X U]`` is computed (:meth:`IdentityProblem.r_factor`). ``"auto"``
@@ -207,8 +256,6 @@ def ls_fast(problem: IdentityProblem, factorization: str = "compressed"
     """Least squares through a triangular solve on the R factor of ``factorization`` (O(p^2)
     after R), for the fast paths; falls back to :func:`ls_split` (SVD) when the solution
     family is not trivial or ``R[:p, :p]`` is ill-conditioned. Returns ``(eta, message)``."""
-    from ..identity import solve_triangular_ls
-
     R = problem.r_factor(factorization)
     if problem.family_dim == 0:
         eta = solve_triangular_ls(R, problem.p, r11_rcond=problem.r11_rcond_of(R))
@@ -228,11 +275,9 @@ def tls_subspace_fast(problem: IdentityProblem, R: np.ndarray | None = None) -> 
     """The d + 1 right singular vectors of R (default :attr:`IdentityProblem.R`) for its
     smallest singular values (d the family dimension): the TLS subspace of (3.8). A full SVD
     for R up to ``SVD_MAX`` rows, above that inverse iteration
-    (:func:`~ddpp_opt.identity.smallest_right_singular`) with the full SVD as fallback (SciPy's
+    (:func:`smallest_right_singular`) with the full SVD as fallback (SciPy's
     LAPACK, like the rest of the fast path)."""
     from scipy.linalg import svd
-
-    from ..identity import smallest_right_singular
 
     k = problem.family_dim + 1
     R = problem.R if R is None else R
