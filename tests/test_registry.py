@@ -95,6 +95,22 @@ def test_a_broken_declaration_raises_at_registration(clean_registry):
         register_formulation(type("Empty", (Formulation,), {"name": "empty"}))
 
 
+def test_a_pose_of_another_kind_raises():
+    from ddpp_opt.regression import TLS
+    from ddpp_opt.regression.kinds import TLSSubspace
+
+    @dataclass(frozen=True)
+    class Liar(TLS):
+        poses: ClassVar[Mapping[str, Kind]] = {"numpy": Kind.LEAST_SQUARES}
+
+        def pose(self, problem, backend):
+            return TLSSubspace(problem)
+
+    _, _, _, traj = random_closed_loop(2, 1, seed=0)
+    with pytest.raises(RegistrationError, match="returned a tls-subspace problem"):
+        place(traj, [0.1, 0.2], method=Liar())
+
+
 def test_a_second_solver_for_a_pair_raises(clean_registry):
     with pytest.raises(RegistrationError, match="already registered"):
         register_solver(Kind.LEAST_SQUARES, "numpy")(lambda posed, options: Solution(None))

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..identity import IdentityProblem
 from ..result import Status
-from .registry import Kind, SolverEntry, resolve_backend
+from .registry import Kind, RegistrationError, SolverEntry, resolve_backend
 
 if TYPE_CHECKING:
     from .kinds import Posed
@@ -139,12 +139,18 @@ class Formulation:
         ------
         InvalidParameterError
             An unsupported backend or bad ``solver_options``.
+        RegistrationError
+            :meth:`pose` returned a problem of another kind than ``poses`` declares.
         """
         backend, entry, options = self.solver_for(backend, solver_options)
         t0 = time.perf_counter()
         posed = self.pose(problem, backend)
         if isinstance(posed, Solution):
             sol = posed
+        elif posed.kind is not entry.kind:
+            raise RegistrationError(
+                f"{type(self).__name__}.pose: returned a {posed.kind.value} problem for backend "
+                f"{backend!r}, where poses declares {entry.kind.value}")
         else:
             sol = self.finish(problem, posed, entry.fn(posed, options))
         if sol.setup == 0.0 and sol.solve == 0.0:
