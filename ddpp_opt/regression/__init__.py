@@ -14,7 +14,10 @@ from typing import Any
 
 from ..errors import DDPPError, InvalidParameterError
 from .base import Formulation, Solution
+from .eiv import EIV
+from .iv import IV
 from .kinds import Posed
+from .ls import LS
 from .registry import (
     FORMULATIONS,
     Kind,
@@ -23,10 +26,6 @@ from .registry import (
     register_formulation,
     register_solver,
 )
-
-from .eiv import EIV  # isort: skip  (after the registry: the solvers register on import)
-from .iv import IV
-from .ls import LS
 from .ridge import Ridge
 from .stable_t import StableT
 from .tls import TLS
