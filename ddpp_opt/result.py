@@ -110,7 +110,8 @@ class Placement:
         Dimension d of the exact-solution family (multi-input, unequal controllability
         indices); 0 when the solution is unique.
     method, backend : str
-        Formulation name and backend used.
+        Formulation name and backend used (the backend whose solver solved the problem kind
+        the formulation poses, docs/solvers.md).
     formulation : object
         The formulation configuration (a frozen dataclass).
     prefilter : int or None
@@ -119,7 +120,8 @@ class Placement:
         ``(start, length)`` = ``(i, N)`` of (1.9)-(1.10).
     timings : Timings
     info : dict
-        Backend-specific extras (iterations, solver name, ...).
+        Backend-specific extras (iterations, solver name, ...); ``info["solver_options"]``
+        holds the validated ``solver_options`` of :func:`ddpp_opt.place` when given.
     offset : bool
         The plant was fitted as affine, ``x(k+1) = A x + B u + c`` (``offset=`` of
         :func:`ddpp_opt.place`; ``info["offset"]`` says how ``"auto"`` decided).
