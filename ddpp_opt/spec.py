@@ -290,7 +290,7 @@ class ExcitationSpec:
 # ---------------------------------------------------------------------------- place options
 
 _PLACE_KINDS: dict[str, Any] = {"offset": (bool, str), "normalize": bool, "realization": str,
-                                "verify": bool}
+                                "verify": bool, "solver_options": dict}
 
 
 @dataclass(frozen=True)
@@ -304,12 +304,16 @@ class PlaceOptions:
     realization : str, optional
         One of :data:`ddpp_opt.realization.REALIZATIONS`.
     verify : bool, optional
+    solver_options : tuple of (str, value) pairs, optional
+        ``solver_options`` of :func:`ddpp_opt.place` (e.g. ``{ factorization = "normal" }``),
+        kept as sorted pairs so that the table stays hashable.
     """
 
     offset: bool | str | None = None
     normalize: bool | None = None
     realization: str | None = None
     verify: bool | None = None
+    solver_options: tuple[tuple[str, Any], ...] | None = None
 
     @classmethod
     def from_toml(cls, d: Any, path: str = "place") -> PlaceOptions:
@@ -332,12 +336,17 @@ class PlaceOptions:
         if out.get("realization", "refined") not in REALIZATIONS:
             raise SpecError(f"{path}.realization: expected one of {', '.join(REALIZATIONS)}, "
                             f"got {out['realization']!r}")
+        if "solver_options" in out:
+            out["solver_options"] = tuple(sorted(out["solver_options"].items()))
         return cls(**out)
 
     def kwargs(self) -> dict[str, Any]:
         """The options given, as keyword arguments of :func:`ddpp_opt.place`."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-                if getattr(self, f.name) is not None}
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+               if getattr(self, f.name) is not None}
+        if "solver_options" in out:
+            out["solver_options"] = dict(out["solver_options"])
+        return out
 
     def merged(self, other: PlaceOptions) -> PlaceOptions:
         """These options overridden by those ``other`` gives."""

@@ -69,7 +69,8 @@ def overhead_markdown(rows: list[dict[str, Any]]) -> str:
 
 def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
                dense: bool = True) -> list[dict[str, Any]]:
-    """``place(method="ls", backend="structured")`` against its kernel and the dense lstsq.
+    """``place(method="ls")`` with the compressed factorization against its kernel and the
+    dense lstsq.
 
     On :func:`random_data` (noiseless, open loop), two targets: the poles (the library's
     refined realization, :mod:`ddpp_opt.realization`) and a given :class:`~ddpp_opt.target.Target`
@@ -92,7 +93,8 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
     poles = np.linspace(-0.8, 0.8, n)
     rows = []
     for kind, target in (("poles", poles), ("Target", Target.from_poles(poles, m))):
-        call = functools.partial(place, traj, target, method="ls", backend="structured")
+        call = functools.partial(place, traj, target, method="ls",
+                                 solver_options={"factorization": "compressed"})
         call()
         runs, walls = [], []
         for _ in range(repeats):
@@ -105,7 +107,8 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
 
         def kernel(Y1: np.ndarray = Y1, Y0: np.ndarray = Y0, U0: np.ndarray = U0,
                    tgt: Any = p.target) -> Any:
-            return LS().solve(IdentityProblem(Y1, Y0, U0, tgt), "structured")
+            return LS().solve(IdentityProblem(Y1, Y0, U0, tgt), "numpy",
+                              {"factorization": "compressed"})
 
         kernel()
         ker = float(np.median([_seconds(kernel) for _ in range(repeats)]))

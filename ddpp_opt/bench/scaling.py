@@ -121,13 +121,14 @@ def _paths(x: np.ndarray, u: np.ndarray, method: str) -> dict[str, Callable[[], 
             return -v[:-1] / v[-1]  # (3.7)
         return tls
 
-    def structured(backend: str) -> Callable[[], Callable[[], Any]]:
+    def structured(factorization: str) -> Callable[[], Callable[[], Any]]:
         def setup() -> Callable[[], Any]:
             problem = IdentityProblem(x[:, 1:], x[:, :-1], u, target)
-            return lambda: form.solve(problem, backend).eta
+            opts = {"factorization": factorization}
+            return lambda: form.solve(problem, "numpy", opts).eta
         return setup
 
-    return {"dense": dense, "structured": structured("structured"),
+    return {"dense": dense, "structured": structured("compressed"),
             "normal": structured("normal")}
 
 
