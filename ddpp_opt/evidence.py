@@ -82,16 +82,43 @@ def _split(theta: np.ndarray, n: int, m: int) -> tuple[np.ndarray, np.ndarray, n
     return theta[:, :n], theta[:, n:n + m], c
 
 
+def _r_only(M: np.ndarray) -> np.ndarray:
+    """The (square, zero-padded) R factor of ``M = Q R`` by LAPACK ``dgeqrf`` (Q is never
+    formed; :func:`ddpp_opt.identity._r_factor`)."""
+    from .identity import _r_factor
+
+    R = _r_factor(np.asfortranarray(M))
+    k = M.shape[1]
+    return R if R.shape[0] == k else np.vstack([R, np.zeros((k - R.shape[0], k))])
+
+
+def _triangular_fit(R: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """From the R factor of ``[Phi^T Y^T]`` (``q`` regressors first): ``theta`` with
+    ``Y ~ theta Phi``, the residual Gram ``E E^T`` and ``R11^-1``."""
+    from scipy.linalg import lapack
+
+    R11 = R[:q, :q]
+    Ri, info = lapack.dtrtri(R11)
+    if info != 0:
+        raise np.linalg.LinAlgError("singular regressors")
+    Ri = np.triu(Ri)
+    theta = (Ri @ R[:q, q:]).T
+    Re = R[q:, q:]
+    return theta, Re.T @ Re, Ri
+
+
 def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: bool = False) -> ModelFit:
-    """Least-squares fit of ``[A B (c)]`` to the raw window (n x (N+1), m x N)."""
+    """Least-squares fit of ``[A B (c)]`` to the raw window (n x (N+1), m x N).
+
+    One QR of ``[Phi^T Y^T]`` (R only): ``theta = R11^-1 R12``, the residual Gram
+    ``E E^T = R22^T R22`` and ``cov = sigma (R11^T R11)^-1``.
+    """
     n, m = X0.shape[0], U0.shape[0]
     Phi, Y = _regressors(X0, U0, offset)
-    Q, R = np.linalg.qr(Phi.T)
-    theta = np.linalg.solve(R, Q.T @ Y.T).T
-    E = Y - theta @ Phi
-    dof = max(Phi.shape[1] - Phi.shape[0], 1)
-    Rinv = np.linalg.inv(R)
-    return ModelFit(*_split(theta, n, m), E @ E.T / dof, Rinv @ Rinv.T, "ls")
+    q = Phi.shape[0]
+    theta, EE, Rinv = _triangular_fit(_r_only(np.vstack([Phi, Y]).T), q)
+    dof = max(Phi.shape[1] - q, 1)
+    return ModelFit(*_split(theta, n, m), EE / dof, Rinv @ Rinv.T, "ls")
 
 
 def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
@@ -107,23 +134,29 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     Phi, Y = _regressors(X0, U0, offset)
     if V0 is None:
         reg = Phi[:n] if not offset else np.vstack([Phi[:n], Phi[-1:]])
-        V0 = U0 - np.linalg.lstsq(reg.T, U0.T, rcond=None)[0].T @ reg
+        F0 = _triangular_fit(_r_only(np.vstack([reg, U0]).T), reg.shape[0])[0]
+        V0 = U0 - F0 @ reg
     Z = np.vstack([V0[:, 1:], X0[:, :N - 1], U0[:, :N - 1]]
                   + ([np.ones((1, N - 1))] if offset else []))
     Phi, Y = Phi[:, 1:], Y[:, 1:]
-    if Z.shape[1] <= Z.shape[0] + 1:
+    r, q = Z.shape[0], Phi.shape[0]
+    if Z.shape[1] <= r + 1:
         return None
-    Qz = np.linalg.qr(Z.T)[0]
-    Ph = (Phi @ Qz) @ Qz.T  # Phi projected on the instruments
-    Q, R = np.linalg.qr(Ph.T)
+    # one QR of [Z^T Phi^T Y^T] = Q_a R_a: with Z^T = Q_z R_z, Q_z^T Phi^T = R_a[:r, r:r+q] and
+    # Q_z^T Y^T = R_a[:r, r+q:], so the projected regressors Phi Q_z Q_z^T have the R factor
+    # of R_a[:r, r:r+q] (two-stage least squares without forming Q)
+    Ra = _r_only(np.vstack([Z, Phi, Y]).T)
+    Qp, R = np.linalg.qr(Ra[:r, r: r + q])
     d = np.abs(np.diag(R))
     if d.min() <= 1e-10 * d.max():
         return None
-    theta = np.linalg.solve(R, Q.T @ Y.T).T
-    E = Y - theta @ Phi
+    theta = np.linalg.solve(R, Qp.T @ Ra[:r, r + q:]).T
+    # E^T = Y^T - Phi^T theta^T = Q_a R_a[:, r:] [-theta^T; I]
+    K = Ra[:, r:] @ np.vstack([-theta.T, np.eye(n)])
+    E2 = K.T @ K
     dof = max(Phi.shape[1] - Phi.shape[0], 1)
     Rinv = np.linalg.inv(R)
-    return ModelFit(*_split(theta, n, m), E @ E.T / dof, Rinv @ Rinv.T, "iv")
+    return ModelFit(*_split(theta, n, m), E2 / dof, Rinv @ Rinv.T, "iv")
 
 
 NOISE_Z = 4.0
@@ -148,8 +181,9 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
     ``Sigma_eps = diag(s)`` each column gives ``s_j = -a_j^T c_j / ||a_j||^2``, with standard
     error ``sqrt(sum_i a_ij^2 C0_ii C0_jj / N) / ||a_j||^2``.
 
-    Returns ``(s, z)``: the estimates (variances, clipped at 0) and ``z_j = s_j / se_j``; None
-    without a model.
+    Returns ``(s, z)``: the estimates (variances, clipped at 0) and ``z_j = s_j / se_j`` (0 for
+    an estimate at the rounding level ``(1e3 eps max_k |x_j(k)|)^2`` of the channel: noiseless
+    data); None without a model.
     """
     if iv is None:
         return None
@@ -164,6 +198,10 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
     s = -np.einsum("ij,ij->j", iv.A, C1) / a2
     se = np.sqrt(np.einsum("ij,i,j->j", iv.A**2, np.diag(C0), np.diag(C0)) / N) / a2
     z = np.where(se > 0, s / np.where(se > 0, se, 1.0), 0.0)
+    # rounding, not noise: a variance at the rounding level of the channel is not significant
+    # (noiseless data gave z up to 20 for std 1e-15 on states of size 15)
+    floor = (1e3 * np.finfo(float).eps * np.max(np.abs(X0), axis=1)) ** 2
+    z = np.where(s > floor, z, 0.0)
     return np.maximum(s, 0.0), z
 
 

@@ -286,12 +286,12 @@ def _from_solution(problem: IdentityProblem, sol: Solution, t_cond_max: float,
 
 
 def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles: np.ndarray,
-                verify: bool) -> tuple[np.ndarray, Any]:
-    """The closed-loop eigenvalues of an ok answer, the self-check of its gain on its own
-    model and the independent verdict (:func:`ddpp_opt.evidence.assess`), which may make it
-    ``SUSPECT``. Returns ``(eigenvalues, verdict or None)``."""
-    Acl = ans.A + ans.B @ ans.F
-    lam = np.linalg.eigvals(Acl)  # np.poly(Acl) would compute them again
+                verify: bool) -> tuple[np.ndarray, float, Any]:
+    """The closed-loop eigenvalues of an ok answer, the condition number of its eigenvectors,
+    the self-check of its gain on its own model and the independent verdict
+    (:func:`ddpp_opt.evidence.assess`), which may make it ``SUSPECT``. Returns
+    ``(eigenvalues, cond_V, verdict or None)``."""
+    lam, V = np.linalg.eig(ans.A + ans.B @ ans.F)  # np.poly(Acl) would compute them again
     err = char_poly_error(lam, poles)
     if not err <= SELF_CHECK_TOL:
         ans.status = Status.SUSPECT
@@ -306,7 +306,7 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
             ans.status, ans.message = Status.SUSPECT, verdict.reason
         elif ans.status.ok:
             ans.message = f"{ans.message}; {verdict.reason}"
-    return lam, verdict
+    return lam, float(np.linalg.cond(V)), verdict
 
 
 def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: Solution,
@@ -319,9 +319,8 @@ def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: So
     c, x_eq, u_eq = np.zeros(n), np.zeros(n), np.zeros(m)
     cond_V, verdict, lam = np.nan, None, None
     if ans.status.ok:
-        lam, verdict = _check_gain(problem, form, ans, poles, call.verify)
+        lam, cond_V, verdict = _check_gain(problem, form, ans, poles, call.verify)
         c, x_eq, u_eq = _equilibrium(problem, ans.A, ans.B, ans.F, sol.info.get("c"))
-        cond_V = float(np.linalg.cond(np.linalg.eig(ans.A + ans.B @ ans.F)[1]))
     if not (ans.status.ok or ans.status is Status.SUSPECT):
         ans.F, ans.A, ans.B = (np.full((m, n), np.nan), np.full((n, n), np.nan),
                                np.full((n, m), np.nan))

@@ -7,20 +7,21 @@ controllable canonical / block-companion form of :meth:`Target.from_poles` cond 
 whenever the sampling is fast or the plant lightly damped. Posed in the coordinates of a first
 estimate ``(A0, B0)`` (the least-squares model of the window), the target
 
-    ``A_d = A0 + B0 F0``, ``B_d = B0``  with F0 from ``scipy.signal.place_poles`` (F0 = -K)
+    ``A_d = A0 + B0 F0``, ``B_d = B0``  with F0 from :func:`robust_gain`
 
 has ``T ~ I`` for the true plant (T is exactly I if the estimate is exact) and, for m >= 2,
-the robust eigenstructure that ``place_poles`` chooses (Kautsky-Nichols-Van Dooren for real
-poles, Tits-Yang for complex ones, a few iterations: :data:`PLACE_ITER`).
-When ``place_poles`` refuses (a pole repeated more than rank B times) or the result is not
-accurate, the canonical form is moved into the estimate's coordinates instead:
+a robust eigenstructure: for real poles the Kautsky-Nichols-Van Dooren method 0 of
+:func:`robust_gain` (:data:`PLACE_ITER` sweeps; the eigenvector conditioning of
+``scipy.signal.place_poles`` at a fraction of its cost), for complex ones ``place_poles``'
+Tits-Yang method (:data:`PLACE_ITER` iterations; it conditions complex eigenvectors better than
+method 0: 3.9 against 12.3 on the battery's scipy-real plant).
+When that fails (a pole repeated more than rank B times, an uncontrollable estimate) or the
+result is not accurate, the canonical form is moved into the estimate's coordinates instead:
 ``A_d = T0^-1 A_c T0``, ``B_d = T0^-1 B_c`` with T0 of the model-based identity, so again
 ``T ~ I``. One step only: iterating the refinement on noisy data was measured to diverge.
 """
 
 from __future__ import annotations
-
-import warnings
 
 import numpy as np
 
@@ -28,15 +29,114 @@ from .errors import DDPPError
 from .metrics import char_poly_error
 from .target import Target
 
-__all__ = ["REALIZATIONS", "refined_target"]
+__all__ = ["REALIZATIONS", "refined_target", "robust_gain"]
 
 REALIZATIONS = ("refined", "canonical")
 PLACE_ITER = 3
-"""Iterations of ``place_poles`` for the refined target (KNV0 for real poles, YT otherwise).
-Any gain that places the poles on the first estimate gives T ~ I; the iterations only make the
-eigenvectors robust. Measured on random plants (n, m) = (20, 4), (10, 3), (6, 2): KNV0 with 3
-iterations costs 7 / 2.2 / 2.1 ms and its eigenvector condition number is 1.3 / 1.03 / 1.7
-times that of scipy's default (YT, 30 iterations: 790 / 166 / 7.5 ms)."""
+"""Sweeps of :func:`robust_gain` (real poles) and iterations of ``place_poles``' Tits-Yang method
+(complex poles) for the refined target. Any gain that places the poles on the
+first estimate gives T ~ I; the sweeps only make the eigenvectors robust. Measured on random
+plants (tests/test_trust.py compares with ``place_poles``): the eigenvector condition numbers
+of 3 sweeps are within 1.0-1.4x of ``place_poles`` (KNV0 / YT, 3 iterations), at 2-3 ms for
+(n, m) = (20, 4) against 5-8 ms, and 0.5-1 ms against 2-10 ms for n <= 10."""
+PBH_TOL = 1e-9
+"""Controllability tolerance (relative to ``||[A0 B0]||``) of the first estimate, as
+:func:`ddpp_opt.validate.check_controllable`."""
+
+
+def _null_bases(A: np.ndarray, B: np.ndarray, lam: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each ``lam_i``: an orthonormal basis ``Q_i`` (n x m) of the state parts of
+    ``null([A - lam_i I, B])``, the map ``G_i`` with ``[Q_i c; G_i c]`` in that null space,
+    and the smallest singular value of ``[A - lam_i I, B]`` (the PBH test). One batched SVD."""
+    n, m = B.shape
+    real = bool(np.all(lam.imag == 0))
+    lam_ = lam.real if real else lam
+    M = np.concatenate([A[None] - lam_[:, None, None] * np.eye(n)[None],
+                        np.broadcast_to(B.astype(lam_.dtype), (lam.size, n, m))], axis=2)
+    _, sv, Vh = np.linalg.svd(M)
+    null = Vh[:, n:, :].conj().transpose(0, 2, 1)  # (k, n + m, m)
+    Q, R = np.linalg.qr(null[:, :n, :])
+    G = null[:, n:, :] @ np.linalg.inv(R)
+    return Q.astype(complex), G.astype(complex), sv[:, -1]
+
+
+def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = PLACE_ITER
+                ) -> tuple[np.ndarray, float]:
+    """A gain F with ``eig(A + B F)`` = poles and well-conditioned eigenvectors.
+
+    The method 0 of Kautsky, Nichols and Van Dooren ("Robust pole assignment in linear state
+    feedback", Int. J. Control 41, 1985): each closed-loop eigenvector ``v_i`` lies in the
+    m-dimensional space ``S_i = {v : [A - lambda_i I, B] [v; w] = 0}``; a sweep replaces every
+    ``v_i`` by the unit vector of ``S_i`` closest to the normal of the other eigenvectors (row
+    i of ``V^-1``, kept up to date by Sherman-Morrison), which lowers ``cond(V)``. Conjugate
+    poles get conjugate vectors and real poles real ones, so ``F = W V^-1`` is real (sign
+    convention ``u = F x``, ``F = -K`` of ``scipy.signal.place_poles``). Repeated poles (at most
+    m times each) start from different basis vectors of their common ``S_i``.
+
+    Returns
+    -------
+    (F, smin)
+        The gain, and the smallest PBH singular value of ``[A - lambda_i I, B]`` over the
+        poles relative to ``||[A B]||`` (0 for a pole at an uncontrollable mode).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        V singular (a pole repeated more than m times, or an uncontrollable pair).
+    """
+    n, m = B.shape
+    p = np.asarray(poles, complex)
+    real, cpx = p[p.imag == 0].real, p[p.imag > 0]
+    nr = real.size
+    lam = np.concatenate([real, np.ravel(np.column_stack([cpx, cpx.conj()]))]).astype(complex)
+    parts = [_null_bases(A, B, real.astype(complex))] if nr else []
+    if cpx.size:
+        Qc, Gc, sc = _null_bases(A, B, cpx)
+        parts.append((np.stack([Qc, Qc.conj()], 1).reshape(-1, n, m),
+                      np.stack([Gc, Gc.conj()], 1).reshape(-1, m, m), np.repeat(sc, 2)))
+    Q, G, smin = (np.concatenate(a) for a in zip(*parts))
+    lead = list(range(nr)) + list(range(nr, n, 2))  # real poles, first of each pair
+    C = np.zeros((n, m), complex)
+    count: dict[tuple[float, float], int] = {}
+    for i in lead:
+        key = (round(lam[i].real, 9), round(lam[i].imag, 9))
+        C[i, count.get(key, 0) % m] = 1.0  # repeated poles: different basis vectors
+        count[key] = count.get(key, 0) + 1
+        if i >= nr:
+            C[i + 1] = C[i]  # Q[i + 1] = conj(Q[i]): the conjugate vector
+    V = np.einsum("inm,im->ni", Q, C)
+    for _ in range(sweeps):
+        Y = np.linalg.inv(V)
+        for i in lead:
+            y = Y[i].conj() if i >= nr else Y[i].real  # a real pole keeps a real vector
+            c = Q[i].conj().T @ y
+            norm = float(np.linalg.norm(c))
+            if not norm > 0:
+                continue
+            C[i] = c / norm
+            new = [(i, Q[i] @ C[i])]
+            if i >= nr:
+                C[i + 1] = C[i].conj()
+                new.append((i + 1, new[0][1].conj()))
+            for j, v in new:  # V[:, j] <- v, and V^-1 by Sherman-Morrison
+                Yd = Y @ (v - V[:, j])
+                Y -= np.outer(Yd, Y[j]) / (1.0 + Yd[j])
+                V[:, j] = v
+    W = np.einsum("imk,ik->mi", G, C)
+    scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]), 2)))
+    return np.real(W @ np.linalg.inv(V)), float(smin.min()) / scale
+
+
+def _tits_yang(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """``F = -K`` of ``scipy.signal.place_poles`` (Tits-Yang, :data:`PLACE_ITER` iterations)."""
+    import warnings
+
+    from scipy.signal import place_poles
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "convergence not reached": the poles are placed
+        return -place_poles(A, B, poles, method="YT", maxiter=PLACE_ITER).gain_matrix
 
 
 def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
@@ -57,8 +157,6 @@ def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
     (Target, str)
         The target and a short description of how it was built.
     """
-    from scipy.signal import place_poles
-
     from .backends.numpy_ import model_identity
 
     n = A0.shape[0]
@@ -66,15 +164,18 @@ def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
         return canonical, "canonical (the first estimate is not finite)"
     scale = max(1.0, float(np.linalg.norm(A0, 2)))
     try:
-        real = bool(np.all(np.asarray(poles).imag == 0))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "convergence not reached": the poles are placed
-            K = place_poles(A0, B0, poles, method="KNV0" if real else "YT",
-                            maxiter=PLACE_ITER).gain_matrix
-        Ad = A0 - B0 @ K  # F0 = -K
-        if char_poly_error(Ad, poles) <= 1e-9 * scale ** n:
-            return (Target.with_poles(Ad, B0, poles),
-                    "refined: A0 + B0 F0 of the least-squares model (place_poles)")
+        if np.all(np.asarray(poles).imag == 0):
+            F0, smin = robust_gain(A0, B0, poles)
+            how = "robust_gain"
+        else:
+            F0, smin, how = _tits_yang(A0, B0, poles), np.inf, "place_poles YT"
+        Ad = A0 + B0 @ F0
+        full_rank = np.linalg.matrix_rank(B0) == B0.shape[1]
+        if full_rank and smin > PBH_TOL and char_poly_error(Ad, poles) <= 1e-9 * scale ** n:
+            # controllable: [Ad - s I, B0] = [A0 - s I, B0] [[I, 0], [F0, I]] (robust_gain's
+            # PBH value), or checked by the Target
+            return (Target.with_poles(Ad, B0, poles, check=how != "robust_gain"),
+                    f"refined: A0 + B0 F0 of the least-squares model ({how})")
     except (ValueError, np.linalg.LinAlgError, DDPPError):
         pass
     try:

@@ -258,13 +258,17 @@ def check_controllable(name: str, A: np.ndarray, B: np.ndarray, *, tol: float = 
     """
     n = A.shape[0]
     scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]), 2)))
-    for s in np.linalg.eigvals(A):
-        sv = np.linalg.svd(np.hstack([A - s * np.eye(n), B]), compute_uv=False)
-        if sv[-1] <= tol * scale:
-            raise UncontrollableError(
-                f"{name}: the pair is not controllable; the mode at {s:.6g} cannot be moved "
-                f"(PBH: smallest singular value {sv[-1]:.3g})"
-            )
+    lam = np.linalg.eigvals(A)
+    M = np.concatenate([A[None] - lam[:, None, None] * np.eye(n)[None],
+                        np.broadcast_to(B.astype(complex), (n,) + B.shape)], axis=2)
+    smin = np.linalg.svd(M, compute_uv=False)[:, -1]  # one batched SVD for all modes
+    bad = np.flatnonzero(smin <= tol * scale)
+    if bad.size:
+        s, sv = lam[bad[0]], smin[bad[0]]
+        raise UncontrollableError(
+            f"{name}: the pair is not controllable; the mode at {s:.6g} cannot be moved "
+            f"(PBH: smallest singular value {sv:.3g})"
+        )
 
 
 def spec_get(d: dict[str, Any], key: str, path: str, kind: Any, default: Any = ...) -> Any:

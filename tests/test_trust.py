@@ -135,6 +135,53 @@ def test_multi_input_eigenstructure_is_as_robust_as_place_poles():
     assert np.isfinite(p.cond_V) and p.cond_V >= 1
 
 
+@pytest.mark.parametrize("n, m, kind", [(20, 4, "real"), (10, 3, "real"), (6, 2, "complex"),
+                                        (8, 3, "complex"), (4, 1, "real"), (6, 2, "repeated")])
+def test_robust_gain_places_the_poles_as_robustly_as_place_poles(n, m, kind):
+    """realization.robust_gain (KNV method 0): the poles exactly (characteristic polynomial),
+    a real gain, and eigenvector conditioning within 1.5x of scipy's place_poles (KNV0 / YT,
+    3 iterations, the realization's previous choice) on random plants."""
+    import warnings
+
+    from ddpp_opt.metrics import char_poly_error
+    from ddpp_opt.realization import robust_gain
+
+    rng = np.random.default_rng(n + m)
+    A, B = rng.standard_normal((n, n)), rng.standard_normal((n, m))
+    if kind == "complex":
+        k = n // 2 - 1
+        z = rng.uniform(0.2, 0.8, k) * np.exp(1j * rng.uniform(0.1, 2.0, k))
+        poles = np.concatenate([z, z.conj(), rng.uniform(-0.8, 0.8, n - 2 * k)])
+    elif kind == "repeated":  # each pole twice (multiplicity m)
+        poles = np.repeat(np.linspace(-0.5, 0.5, n // 2), 2)
+    else:
+        poles = np.linspace(-0.8, 0.8, n)
+    F, smin = robust_gain(A, B, poles)
+    assert F.dtype == float and F.shape == (m, n) and smin > 1e-6
+    assert char_poly_error(A + B @ F, poles) < 1e-9
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "convergence not reached"
+        method = "KNV0" if kind != "complex" else "YT"
+        K = place_poles(A, B, poles, method=method, maxiter=3).gain_matrix
+    cond = np.linalg.cond(np.linalg.eig(A + B @ F)[1])
+    if kind != "repeated":  # (a repeated pole's eigenvectors are not unique)
+        assert cond <= 1.5 * np.linalg.cond(np.linalg.eig(A - B @ K)[1])
+
+
+def test_robust_gain_reports_an_uncontrollable_mode():
+    """A pole placed at an uncontrollable mode: the PBH value is 0, so refined_target falls
+    back to the canonical form."""
+    from ddpp_opt.realization import robust_gain
+
+    A = np.diag([0.5, 0.9]); B = np.array([[1.0], [0.0]])  # the mode 0.9 is uncontrollable
+    with np.errstate(all="ignore"):
+        try:
+            _, smin = robust_gain(A, B, [0.3, 0.9])
+        except np.linalg.LinAlgError:
+            smin = 0.0
+    assert smin < 1e-12
+
+
 def test_explicit_target_is_used_as_given():
     case = bt.make_case(bt.make_plant("light-modes"), bt.CONDITIONS["none"], 0)
     tgt = Target.from_poles(case.poles, case.traj.m)
