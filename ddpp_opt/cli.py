@@ -330,7 +330,7 @@ def _cmd_online(args: argparse.Namespace) -> dict[str, Any]:
     if not args.json:
         head = (f"{'run':44s} {'first k':>7s} {'tilt':>6s} {'rho>1s':>7s} {'rms/ideal':>9s} "
                 f"{'F err':>9s} held")
-        print(spec["title"])
+        print(spec.title)
         print(head)
         def num(value: Any, width: int, fmt: str) -> str:
             return "-".rjust(width) if value is None else f"{value:{width}{fmt}}"
@@ -345,7 +345,7 @@ def _cmd_online(args: argparse.Namespace) -> dict[str, Any]:
                   f"{num(s['final_F_rel_error'], 9, '.3g')} {held}")
         if files:
             print(f"{len(files)} figures in {out}/")
-    return {"title": spec["title"], "runs": summaries, "out": str(out), "files": files}
+    return {"title": spec.title, "runs": summaries, "out": str(out), "files": files}
 
 
 def _split(text: str | None) -> list[str] | None:

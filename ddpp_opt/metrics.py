@@ -25,20 +25,26 @@ __all__ = [
     "model_error",
     "pole_error",
     "spectral_radius",
+    "tracking_errors",
 ]
 
 METRICS = ("dlambda_Ad", "dA", "dB", "dlambda_A", "dG")
 """Metric keys of :func:`evaluate`, in Table 3.1 order."""
 
 
-def matlab_sort(values: Any) -> np.ndarray:
+def matlab_sort(values: Any, axis: int | None = None) -> np.ndarray:
     """Sort complex values like MATLAB ``sort``: by magnitude, ties by angle in (-pi, pi].
 
     Real values (including ``-0.0`` imaginary parts) get angle 0 or pi, as in MATLAB.
+    ``axis=None`` sorts the flattened values; an axis sorts along it (e.g. ``-1`` for the
+    eigenvalues of a stack of matrices, one row each).
     """
-    v = np.asarray(values, dtype=complex).ravel()
+    v = np.asarray(values, dtype=complex)
+    if axis is None:
+        v, axis = v.ravel(), -1
     v = np.where(v.imag == 0, v.real + 0j, v)  # -0.0j would give angle -pi
-    return v[np.lexsort((np.angle(v), np.abs(v)))]
+    order = np.lexsort((np.angle(v), np.abs(v)), axis=axis)
+    return np.take_along_axis(v, order, axis=axis)
 
 
 def eig_distance(a: Any, b: Any, pairing: str = "sorted") -> float:
@@ -158,3 +164,48 @@ def evaluate(F: Any, A_est: Any, B_est: Any, A: Any, B: Any, poles: Any,
             g = impulse_error(Ae, Be, A, B, h=h)
         out["dG"] = g if np.isfinite(g) else np.inf
     return out
+
+
+def _time_first(a: np.ndarray) -> np.ndarray:
+    """A ``(..., K)`` stack as a contiguous ``(K, ...)`` one."""
+    return np.ascontiguousarray(np.moveaxis(a, -1, 0))
+
+
+def tracking_errors(run: Any, A: Any, B: Any, F0: Any, poles: Any) -> dict[str, np.ndarray]:
+    """Per-step errors of Figs. 4.3 / 4.5 against the plant's linearization ``(A, B)``.
+
+    Parameters
+    ----------
+    run : OnlineRun
+        A run of :func:`ddpp_opt.simulate.run_online` (time the last axis of ``F``, ``A``,
+        ``B``, ``x``).
+    A, B : array_like
+        The plant's linearization.
+    F0 : array_like, shape (m, n)
+        The ideal gain (:func:`ddpp_opt.regression.two_step.ideal_gain`).
+    poles : sequence of complex
+
+    Returns
+    -------
+    dict of str to ndarray, each of length ``run.steps``
+        ``dA``, ``dB``: (2.18) ``||A(k) - A||_2``, ``||B(k) - B||_2``; ``dlambda``: (2.19)
+        ``max_j |lambda_j(A + B F(k)) - p_j|`` (MATLAB-sorted pairing, as
+        :func:`pole_error`); ``rho``: (2.21) ``rho(A + B F(k))``;
+        ``F_err``: ``||F(k) - F0||_2``; ``x_norm``: ``||x(k)||_2`` of the true state.
+    """
+    A = as_matrix("A", A)
+    n = A.shape[0]
+    A = as_matrix("A", A, cols=n)
+    B = as_matrix("B", B, rows=n)
+    F0 = as_matrix("F0", F0, rows=B.shape[1], cols=n, allow_vector=B.shape[1] == 1)
+    target = matlab_sort(as_poles("poles", poles, n=n))
+    Fk = _time_first(run.F)
+    lam = matlab_sort(np.linalg.eigvals(A[None] + B[None] @ Fk), axis=-1)
+    return {
+        "dA": np.linalg.norm(_time_first(run.A) - A[None], 2, axis=(1, 2)),
+        "dB": np.linalg.norm(_time_first(run.B) - B[None], 2, axis=(1, 2)),
+        "dlambda": np.abs(lam - target[None]).max(axis=1),
+        "rho": np.abs(lam).max(axis=1),
+        "F_err": np.linalg.norm(Fk - F0[None], 2, axis=(1, 2)),
+        "x_norm": np.linalg.norm(run.x[:, : run.steps], axis=0),
+    }

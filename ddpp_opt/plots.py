@@ -127,80 +127,90 @@ def online_figures(runs: list[dict[str, Any]], root: Path) -> list[Path]:
     ``||x(k)||`` (ideal-gain run dashed); held samples are ticked on the gain-error panel.
 
     Each run is a dict with ``label``, ``states``, ``t`` (K+1), ``x`` and ``x_ideal``
-    (n x (K+1)), ``u`` (m x K), ``F`` (K x m x n), ``F0``, ``held_k`` and the per-step
-    ``dA``, ``dB``, ``dlambda``, ``rho``, ``F_err``, ``x_norm`` (K) of
-    :func:`ddpp_opt.online.tracking_errors`.
+    (n x (K+1)), ``u`` (m x K), ``F`` (m x n x K, time last as in
+    :class:`ddpp_opt.simulate.OnlineRun`), ``F0``, ``held_k`` and the per-step ``dA``, ``dB``,
+    ``dlambda``, ``rho``, ``F_err``, ``x_norm`` (K) of :func:`ddpp_opt.metrics.tracking_errors`.
     """
-    def _positive(values: Any) -> np.ndarray:  # for log axes: <= 0 and non-finite not drawn
-        v = np.asarray(values, float).copy()
-        v[~(v > 0) | ~np.isfinite(v)] = np.nan
-        return v
-
     plt = _plt()
     paths = []
     for run in runs:
-        t = np.asarray(run["t"], float)
-        tk = t[:-1]
-        x, xi = np.asarray(run["x"], float), np.asarray(run["x_ideal"], float)
-        names = list(run["states"])
-        angles = [i for i, s in enumerate(names) if not s.startswith("d")]
-        rates = [i for i, s in enumerate(names) if s.startswith("d")]
         slug = "-".join(w for w in _slug(run["label"]).split("-") if w)
-
-        fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
-        for i in angles:
-            axes[0, 0].plot(t, np.rad2deg(x[i]), lw=0.8, label=names[i])
-        if "theta_b" in names:
-            j = names.index("theta_b")
-            axes[0, 0].plot(t, np.rad2deg(xi[j]), "k--", lw=0.6, label="theta_b, ideal F0")
-        axes[0, 0].set_ylabel("angle [deg]")
-        for i in rates:
-            axes[0, 1].plot(t, x[i], lw=0.8, label=names[i])
-        axes[0, 1].set_ylabel("rate [rad/s]")
-        u = np.atleast_2d(np.asarray(run["u"], float))
-        for i in range(u.shape[0]):
-            axes[1, 0].plot(tk, u[i], lw=0.6, label=f"u{i + 1}" if u.shape[0] > 1 else "u")
-        axes[1, 0].set_ylabel("input u")
-        F, F0 = np.asarray(run["F"], float), np.asarray(run["F0"], float)
-        for i in range(F.shape[1]):
-            for j in range(F.shape[2]):
-                label = f"F[{names[j]}]" if F.shape[1] == 1 else f"F[{i + 1}, {names[j]}]"
-                line = axes[1, 1].plot(tk, F[:, i, j], lw=0.8, label=label)[0]
-                axes[1, 1].axhline(F0[i, j], color=line.get_color(), ls="--", lw=0.6)
-        axes[1, 1].set_ylabel("gain F(k) (dashed: F0)")
-        for ax in axes.ravel():
-            ax.legend(fontsize=7)
-        for ax in axes[1]:
-            ax.set_xlabel("t [s]")
-        fig.suptitle(f"{run['label']}: response")
-        paths.append(_save(fig, root / f"online-{slug}-response.png"))
-
-        fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
-        for key, label in (("dA", r"$\Delta A$"), ("dB", r"$\Delta B$")):
-            axes[0, 0].semilogy(tk, _positive(run[key]), lw=0.8, label=label)
-        axes[0, 0].set_title("identification errors (2.18)")
-        axes[0, 1].semilogy(tk, _positive(run["dlambda"]), lw=0.8, label=r"$\delta\lambda$ (2.19)")
-        axes[0, 1].semilogy(tk, _positive(run["rho"]), lw=0.8, label=r"$\rho(A + BF(k))$ (2.21)")
-        axes[0, 1].axhline(1.0, color="k", lw=0.6)
-        axes[0, 1].set_title("poles of the true linearization under F(k)")
-        axes[1, 0].semilogy(tk, _positive(run["F_err"]), lw=0.8)
-        held = np.asarray(run.get("held_k", []), int)
-        if held.size:
-            axes[1, 0].plot(tk[held], np.full(held.size, np.nanmin(_positive(run["F_err"]))),
-                            "|", color="C3", ms=6, label="held")
-            axes[1, 0].legend(fontsize=7)
-        axes[1, 0].set_title(r"$\|F(k) - F_0\|$")
-        axes[1, 1].semilogy(tk, _positive(run["x_norm"]), lw=0.8, label="online")
-        axes[1, 1].semilogy(t, _positive(np.linalg.norm(xi, axis=0)), "k--", lw=0.6,
-                            label="ideal F0")
-        axes[1, 1].set_title(r"$\|x(k)\|$")
-        for ax in (axes[0, 0], axes[0, 1], axes[1, 1]):
-            ax.legend(fontsize=7)
-        for ax in axes[1]:
-            ax.set_xlabel("t [s]")
-        fig.suptitle(f"{run['label']}: errors")
-        paths.append(_save(fig, root / f"online-{slug}-errors.png"))
+        paths.append(_save(_online_response(plt, run), root / f"online-{slug}-response.png"))
+        paths.append(_save(_online_errors(plt, run), root / f"online-{slug}-errors.png"))
     return paths
+
+
+def _positive(values: Any) -> np.ndarray:
+    """For log axes: values <= 0 and non-finite ones are not drawn."""
+    v = np.asarray(values, float).copy()
+    v[~(v > 0) | ~np.isfinite(v)] = np.nan
+    return v
+
+
+def _online_response(plt: Any, run: dict[str, Any]) -> Any:
+    """Figs. 4.2 / 4.4: angles, rates, input and gain entries of one online run."""
+    t = np.asarray(run["t"], float)
+    tk = t[:-1]
+    x, xi = np.asarray(run["x"], float), np.asarray(run["x_ideal"], float)
+    names = list(run["states"])
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
+    for i, s in enumerate(names):
+        ax = axes[0, 1] if s.startswith("d") else axes[0, 0]
+        ax.plot(t, x[i] if s.startswith("d") else np.rad2deg(x[i]), lw=0.8, label=names[i])
+    if "theta_b" in names:
+        j = names.index("theta_b")
+        axes[0, 0].plot(t, np.rad2deg(xi[j]), "k--", lw=0.6, label="theta_b, ideal F0")
+    axes[0, 0].set_ylabel("angle [deg]")
+    axes[0, 1].set_ylabel("rate [rad/s]")
+    u = np.atleast_2d(np.asarray(run["u"], float))
+    for i in range(u.shape[0]):
+        axes[1, 0].plot(tk, u[i], lw=0.6, label=f"u{i + 1}" if u.shape[0] > 1 else "u")
+    axes[1, 0].set_ylabel("input u")
+    F, F0 = np.asarray(run["F"], float), np.asarray(run["F0"], float)
+    for i in range(F.shape[0]):
+        for j in range(F.shape[1]):
+            label = f"F[{names[j]}]" if F.shape[0] == 1 else f"F[{i + 1}, {names[j]}]"
+            line = axes[1, 1].plot(tk, F[i, j], lw=0.8, label=label)[0]
+            axes[1, 1].axhline(F0[i, j], color=line.get_color(), ls="--", lw=0.6)
+    axes[1, 1].set_ylabel("gain F(k) (dashed: F0)")
+    for ax in axes.ravel():
+        ax.legend(fontsize=7)
+    for ax in axes[1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(f"{run['label']}: response")
+    return fig
+
+
+def _online_errors(plt: Any, run: dict[str, Any]) -> Any:
+    """Figs. 4.3 / 4.5: identification, pole, gain and state errors of one online run."""
+    t = np.asarray(run["t"], float)
+    tk = t[:-1]
+    xi = np.asarray(run["x_ideal"], float)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
+    for key, label in (("dA", r"$\Delta A$"), ("dB", r"$\Delta B$")):
+        axes[0, 0].semilogy(tk, _positive(run[key]), lw=0.8, label=label)
+    axes[0, 0].set_title("identification errors (2.18)")
+    axes[0, 1].semilogy(tk, _positive(run["dlambda"]), lw=0.8, label=r"$\delta\lambda$ (2.19)")
+    axes[0, 1].semilogy(tk, _positive(run["rho"]), lw=0.8, label=r"$\rho(A + BF(k))$ (2.21)")
+    axes[0, 1].axhline(1.0, color="k", lw=0.6)
+    axes[0, 1].set_title("poles of the true linearization under F(k)")
+    axes[1, 0].semilogy(tk, _positive(run["F_err"]), lw=0.8)
+    held = np.asarray(run.get("held_k", []), int)
+    if held.size:
+        axes[1, 0].plot(tk[held], np.full(held.size, np.nanmin(_positive(run["F_err"]))),
+                        "|", color="C3", ms=6, label="held")
+        axes[1, 0].legend(fontsize=7)
+    axes[1, 0].set_title(r"$\|F(k) - F_0\|$")
+    axes[1, 1].semilogy(tk, _positive(run["x_norm"]), lw=0.8, label="online")
+    axes[1, 1].semilogy(t, _positive(np.linalg.norm(xi, axis=0)), "k--", lw=0.6,
+                        label="ideal F0")
+    axes[1, 1].set_title(r"$\|x(k)\|$")
+    for ax in (axes[0, 0], axes[0, 1], axes[1, 1]):
+        ax.legend(fontsize=7)
+    for ax in axes[1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(f"{run['label']}: errors")
+    return fig
 
 
 def _slug(text: str) -> str:

@@ -44,6 +44,10 @@ class Status(str, enum.Enum):
     (:mod:`ddpp_opt.evidence`) says it misses the poles on the plant, or the gain misses the
     poles even on its own identified model. F, A, B are kept for inspection; the message says
     why."""
+    UPDATED = "updated"
+    """Online (:class:`ddpp_opt.online.OnlineStep`): this sample produced a new gain and model."""
+    HELD = "held"
+    """Online: the previous gain and model were kept (the step's ``reason`` says why)."""
 
     @property
     def ok(self) -> bool:

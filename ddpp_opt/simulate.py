@@ -9,6 +9,8 @@ is constructed; ``import ddpp_opt.simulate`` does not need CasADi.
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -18,7 +20,66 @@ from .data import Trajectory
 from .errors import DimensionError, InvalidParameterError, NonFiniteError
 from .validate import as_float, as_int, as_matrix, as_rng, as_vector
 
-__all__ = ["LinearPlant", "NonlinearPlant", "Plant", "simulate"]
+__all__ = ["LinearPlant", "NonlinearPlant", "OnlineRun", "Plant", "closed_loop", "check_plant",
+           "measurement_noise", "run_online", "simulate"]
+
+
+def check_plant(plant: Any) -> tuple[int, int]:
+    """``(n, m)`` of a plant: anything with ``n``, ``m`` and ``step(x, u)``.
+
+    Raises
+    ------
+    InvalidParameterError
+        ``plant`` lacks one of them.
+    """
+    if not all(hasattr(plant, a) for a in ("n", "m", "step")):
+        raise InvalidParameterError(
+            f"plant: expected an object with n, m and step(x, u), got {type(plant).__name__}")
+    return int(plant.n), int(plant.m)
+
+
+def noise_levels(name: str, std: Any, n: int) -> np.ndarray:
+    """Standard deviations of the measurement noise (3.1) per channel: one value for all or
+    n values, each >= 0 (the message names ``name``)."""
+    s = as_vector(name, std)
+    s = np.full(n, s[0]) if s.size == 1 else s
+    if s.size != n:
+        raise DimensionError(f"{name}: expected 1 or {n} entries, got {s.size}")
+    if (s < 0).any():
+        raise InvalidParameterError(f"{name}: expected values >= 0, got {s.tolist()}")
+    return s
+
+
+def closed_loop(plant: Any, x0: np.ndarray, K: int, control: Callable[[int, np.ndarray], Any],
+                x_max: float = math.inf) -> tuple[np.ndarray, np.ndarray, int, bool]:
+    """The loop shared by :func:`simulate` and :func:`run_online`: ``u(k) = control(k, x(k))``
+    from the true state, then one plant step with ``u(k)`` held, for ``k = 0 ... K-1``.
+
+    Returns
+    -------
+    x : ndarray, shape (n, K+1)
+        True states (NaN after a divergence).
+    u : ndarray, shape (m, K)
+    steps : int
+        Steps taken: K, or the sample at which ``||x||_inf`` exceeded ``x_max`` or became
+        non-finite.
+    diverged : bool
+    """
+    n, m = int(plant.n), int(plant.m)
+    xs = np.full((n, K + 1), np.nan)
+    us = np.zeros((m, K))
+    xs[:, 0] = x0
+    x = xs[:, 0].copy()
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(K):
+            uk = control(k, x)
+            us[:, k] = uk
+            x = plant.step(x, uk)
+            xs[:, k + 1] = x
+            size = np.abs(x).max()
+            if not (size <= x_max and size < math.inf):
+                return xs, us, k + 1, True
+    return xs, us, K, False
 
 
 class Plant(Protocol):
@@ -256,10 +317,7 @@ def simulate(
     NonFiniteError
         Non-finite inputs, or the state became non-finite (diverging closed loop).
     """
-    if not all(hasattr(plant, a) for a in ("n", "m", "step")):
-        raise InvalidParameterError(
-            f"plant: expected an object with n, m and step(x, u), got {type(plant).__name__}")
-    n, m = int(plant.n), int(plant.m)
+    n, m = check_plant(plant)
     F = as_matrix("F", F, rows=m, cols=n, allow_vector=m == 1)
     v = as_matrix("v", v, rows=m, allow_vector=True)
     K = v.shape[1]
@@ -270,27 +328,211 @@ def simulate(
     if noise_std is None:
         eps = np.zeros((n, K + 1))
     else:
-        std = as_vector("noise_std", noise_std)
-        if std.size == 1:
-            std = np.full(n, std[0])
-        if std.size != n:
-            raise DimensionError(f"noise_std: expected 1 or {n} entries, got {std.size}")
-        if (std < 0).any():
-            raise InvalidParameterError(f"noise_std: expected values >= 0, got {std.tolist()}")
+        std = noise_levels("noise_std", noise_std, n)
         eps = std[:, None] * gen.standard_normal((n, K + 1))
-    xt = np.empty((n, K + 1))
-    u = np.empty((m, K))
-    xt[:, 0] = x
-    with np.errstate(over="ignore", invalid="ignore"):
-        for k in range(K):
-            u[:, k] = F @ (xt[:, k] + eps[:, k]) + v[:, k]
-            xt[:, k + 1] = plant.step(xt[:, k], u[:, k])
-            if not np.isfinite(xt[:, k + 1]).all():
-                raise NonFiniteError(
-                    f"plant: the state became non-finite at sample {k + 1} of {K} "
-                    "(diverging closed loop?)")
+    xt, u, steps, diverged = closed_loop(plant, x, K,
+                                         lambda k, xk: F @ (xk + eps[:, k]) + v[:, k])
+    if diverged:
+        raise NonFiniteError(
+            f"plant: the state became non-finite at sample {steps} of {K} "
+            "(diverging closed loop?)")
     meta: dict[str, Any] = {"plant": type(plant).__name__}
     if noise_std is not None:
         meta["noise_std"] = std.tolist()
     return Trajectory(xt + eps, u, v, getattr(plant, "h", None), xt,
                       tuple(state_names or ()), tuple(input_names or ()), meta)
+
+
+# ---------------------------------------------------------------------- online closed loop
+
+def measurement_noise(n: int, K: int, std: Any, *, dropout: float = 0.0,
+                      burst: tuple[int, int, float] | None = None,
+                      rng: int | np.random.Generator | None = None) -> np.ndarray:
+    """Additive measurement errors ``eps(k)`` (3.1) for samples ``k = 0 ... K``.
+
+    Parameters
+    ----------
+    n, K : int
+        Number of states and of steps (the result has ``K + 1`` columns).
+    std : float or array_like of shape (n,)
+        Standard deviation of the Gaussian noise per channel (zeros allowed).
+    dropout : float
+        Fraction of samples (columns) replaced by NaN, drawn at random (never sample 0).
+    burst : (start, stop, std), optional
+        Samples ``start <= k < stop`` get additional Gaussian noise of this standard deviation
+        on every channel with ``std > 0`` (on all channels if none).
+    rng : int, numpy.random.Generator or None
+
+    Returns
+    -------
+    ndarray, shape (n, K + 1)
+    """
+    n, K = as_int("n", n, lo=1), as_int("K", K, lo=1)
+    s = noise_levels("std", std, n)
+    dropout = as_float("dropout", dropout, lo=0.0, hi=1.0)
+    gen = as_rng("rng", rng)
+    eps = s[:, None] * gen.standard_normal((n, K + 1))
+    if burst is not None:
+        if not isinstance(burst, (tuple, list)) or len(burst) != 3:
+            raise InvalidParameterError(f"burst: expected (start, stop, std), got {burst!r}")
+        b0 = as_int("burst start", burst[0], lo=0, hi=K + 1)
+        b1 = as_int("burst stop", burst[1], lo=b0, hi=K + 1)
+        bs = as_float("burst std", burst[2], lo=0.0)
+        chans = s > 0 if (s > 0).any() else np.ones(n, bool)
+        eps[np.ix_(chans, np.arange(b0, b1))] += bs * gen.standard_normal((chans.sum(), b1 - b0))
+    if dropout > 0:
+        drop = gen.random(K + 1) < dropout
+        drop[0] = False
+        eps[:, drop] = np.nan
+    return eps
+
+
+@dataclass(frozen=True, eq=False)
+class OnlineRun:
+    """A closed-loop run under the online update (see :func:`run_online`); time is the last
+    axis of every array.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n, K+1)
+        True states.
+    x_meas : ndarray, shape (n, K+1)
+        Measured states (NaN where a sample was dropped).
+    u, v : ndarray, shape (m, K)
+        Applied inputs ``u(k) = F(k) x_fb(k) + v(k)`` and excitation.
+    F : ndarray, shape (m, n, K)
+        Gains ``F(k)``.
+    A, B : ndarray, shape (n, n, K) and (n, m, K)
+        Models ``(A(k), B(k))``.
+    accepted : ndarray of bool, shape (K,)
+    reasons : list of str
+        ``OnlineStep.reason`` per step.
+    cond : ndarray, shape (K,)
+    hold_counts : dict of str to int
+        Hold events by kind.
+    first_update_k : int or None
+    h : float or None
+    steps : int
+        Steps simulated (K, or fewer if the state diverged).
+    diverged_k : int or None
+        Sample at which the true state left ``x_max`` or became non-finite.
+    wall_s : float
+        Wall time of the loop.
+    c : ndarray, shape (n, K) or None
+        The constant ``c(k)`` of the affine model per step (None unless the estimator has
+        ``offset=True`` or ``"auto"``).
+    """
+
+    x: np.ndarray
+    x_meas: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    F: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    accepted: np.ndarray
+    reasons: list[str]
+    cond: np.ndarray
+    hold_counts: dict[str, int]
+    first_update_k: int | None
+    h: float | None
+    steps: int
+    diverged_k: int | None = None
+    wall_s: float = 0.0
+    c: np.ndarray | None = None
+
+
+def run_online(plant: Any, estimator: Any, v: Any, x0: Any, *, noise: Any = None,
+               F: Any = None, x_max: float = 1e6) -> OnlineRun:
+    """Close the loop ``u(k) = F(k) x_meas(k) + v(k)`` with the online update (Algorithm 1).
+
+    At every sample the estimator receives ``x_meas(k) = x(k) + eps(k)`` and ``u(k-1)`` and
+    returns ``F(k)``; the plant is advanced one period with ``u(k)`` held (the loop of
+    :func:`simulate`).
+
+    Parameters
+    ----------
+    plant : object
+        Anything with ``n``, ``m``, ``h`` and ``step(x, u)``.
+    estimator : OnlineEstimator or None
+        The online update (``reset()`` is called first). ``None`` runs the fixed gain ``F``
+        (the ideal-gain reference run).
+    v : array_like, shape (m, K)
+        Excitation; a 1-D array is read as ``1 x K``.
+    x0 : array_like, shape (n,)
+        Initial true state.
+    noise : array_like, shape (n, K+1), optional
+        Additive measurement errors (:func:`measurement_noise`); NaN marks a dropped sample.
+    F : array_like, shape (m, n), optional
+        The fixed gain when ``estimator`` is None (default zeros).
+    x_max : float
+        The run stops when ``||x(k)||_inf`` exceeds this (or is non-finite).
+
+    Returns
+    -------
+    OnlineRun
+
+    Raises
+    ------
+    DimensionError, InvalidParameterError
+        Shapes inconsistent with the plant, or an estimator that is not one.
+    """
+    from .online import HOLD_REASONS, OnlineEstimator
+
+    n, m = check_plant(plant)
+    v = as_matrix("v", v, rows=m, allow_vector=True)
+    K = v.shape[1]
+    x = as_vector("x0", x0, size=n)
+    eps = np.zeros((n, K + 1)) if noise is None else as_matrix(
+        "noise", noise, rows=n, cols=K + 1, allow_nan=True)
+    x_max = as_float("x_max", x_max, lo=0.0, lo_open=True)
+    est = estimator
+    if est is not None:
+        if not isinstance(est, OnlineEstimator):
+            raise InvalidParameterError(
+                f"estimator: expected an OnlineEstimator or None, got {type(est).__name__}")
+        if (est.n, est.m) != (n, m):
+            raise DimensionError(f"estimator: built for n = {est.n}, m = {est.m}, "
+                                 f"the plant has n = {n}, m = {m}")
+        est.reset()
+    F0 = np.zeros((m, n)) if F is None else as_matrix("F", F, rows=m, cols=n,
+                                                       allow_vector=m == 1)
+    xm = np.full((n, K + 1), np.nan)
+    Fs, As, Bs = np.zeros((m, n, K)), np.zeros((n, n, K)), np.zeros((n, m, K))
+    accepted, cond = np.zeros(K, bool), np.full(K, np.nan)
+    cs = np.zeros((n, K)) if est is not None and est.offset is not False else None
+    reasons: list[str] = []
+    u_prev: np.ndarray | None = None
+
+    def control(k: int, x: np.ndarray) -> np.ndarray:
+        nonlocal u_prev
+        meas = x + eps[:, k]
+        xm[:, k] = meas
+        if est is not None:
+            st = est.update(meas, u_prev)
+            Fk, x_fb = st.F, st.x
+            As[:, :, k], Bs[:, :, k] = st.A, st.B
+            accepted[k], cond[k] = st.accepted, st.cond
+            reasons.append(st.reason)
+            if cs is not None and st.c is not None:
+                cs[:, k] = st.c
+        else:
+            Fk = F0
+            x_fb = meas if np.isfinite(meas).all() else (xm[:, k - 1] if k else x)
+        Fs[:, :, k] = Fk
+        uk = Fk @ x_fb + v[:, k]
+        if not np.isfinite(uk).all():  # cannot happen with a finite F and x_fb
+            uk = v[:, k].copy()
+        u_prev = uk
+        return uk
+
+    t0 = time.perf_counter()
+    xs, us, steps, diverged = closed_loop(plant, x, K, control, x_max)
+    wall = time.perf_counter() - t0
+    xm[:, steps] = xs[:, steps] + eps[:, steps]
+    held = dict(est.hold_counts) if est is not None else {r: 0 for r in HOLD_REASONS}
+    return OnlineRun(xs[:, : steps + 1], xm[:, : steps + 1], us[:, :steps], v[:, :steps],
+                     Fs[:, :, :steps], As[:, :, :steps], Bs[:, :, :steps], accepted[:steps],
+                     reasons, cond[:steps], held, est.first_update_k if est is not None else None,
+                     getattr(plant, "h", None), steps, steps if diverged else None, wall,
+                     None if cs is None else cs[:, :steps])

@@ -99,7 +99,7 @@ def test_first_update_at_k_equal_n_plus_m_and_exact_recovery_noiseless():
     assert all(np.array_equal(s.F, np.zeros((1, 4))) for s in steps[:5])
     assert [s.reason for s in steps[:5]] == ["warmup"] * 5
     assert steps[5].status == "updated" and steps[5].accepted and steps[5].cond > 1
-    assert est.held["warmup"] == 5 and est.updates == 7
+    assert est.hold_counts["warmup"] == 5 and est.updates == 7
     assert np.allclose(est.A, A, atol=1e-8) and np.allclose(est.B, B, atol=1e-10)
     assert metrics.pole_error(A, B, est.F, POLES, pairing="optimal") < 1e-8
 
@@ -113,7 +113,7 @@ def test_singular_window_is_held_and_counted():
         u = np.zeros(1)
     assert s.reason == "singular" and s.status == "held" and not s.accepted
     assert np.isinf(s.cond)
-    assert est.held["singular"] == 5 and est.updates == 0
+    assert est.hold_counts["singular"] == 5 and est.updates == 0
     assert np.array_equal(s.F, [[1.0, 2.0, 3.0, 4.0]])  # the initial gain is held
 
 
@@ -203,7 +203,7 @@ def test_dropped_sample_is_held_predicted_and_counted():
     assert s.reason == "nonfinite" and s.held and s.F is F_before
     assert np.allclose(s.x, A @ x_prev + B @ u, atol=1e-8)  # the model's prediction is fed back
     s2 = est.update(A @ s.x + B @ u, u)  # the next transition starts at the dropped sample
-    assert s2.reason == "nonfinite" and est.held["nonfinite"] == 2
+    assert s2.reason == "nonfinite" and est.hold_counts["nonfinite"] == 2
     s3 = est.update(A @ s2.x + B @ u, u)
     assert s3.accepted and np.isfinite(s3.F).all()
 
@@ -232,10 +232,10 @@ def test_destabilizing_gain_is_held_by_the_check_on_the_previous_model():
         assert metrics.pole_error(A, B, F1, poles, pairing="optimal") < 1e-8
         feed(est, A, -B, r, 40, F=F2, x0=A @ xs[:, -1] + B @ us[:, -1], u0=us[:, -1])
         if check == "previous":
-            assert est.held["unstable"] >= 30  # (a few windows mixing both plants pass)
+            assert est.hold_counts["unstable"] >= 30  # (a few windows mixing both plants pass)
             assert metrics.pole_error(A, -B, est.F, poles, pairing="optimal") > 1e-2
         else:
-            assert est.held["unstable"] == 0
+            assert est.hold_counts["unstable"] == 0
             assert metrics.pole_error(A, -B, est.F, poles, pairing="optimal") < 1e-8
 
 
@@ -256,11 +256,11 @@ def test_innovation_gate_rejects_a_burst_and_recovers():
             u = F @ xm + rng.uniform(-1, 1, 1)
             x = A @ x + B @ u
         if burst:
-            assert est.held["outlier"] >= 30
+            assert est.hold_counts["outlier"] >= 30
             assert all(Fk is Fs[199] for Fk in Fs[200:230])  # the last good gain is held
             assert Fs[-1] is not Fs[199]  # updates resume after the burst
         else:
-            assert est.held["outlier"] == 0  # no false alarms
+            assert est.hold_counts["outlier"] == 0  # no false alarms
         finals.append(Fs[-1])
     assert np.allclose(finals[0], finals[1], rtol=1e-6)
 
@@ -272,7 +272,7 @@ def test_online_step_is_frozen_and_read_only():
         s.F = np.ones((1, 4))  # type: ignore[misc]
     with pytest.raises(ValueError):
         s.F[0, 0] = 1.0
-    assert set(est.held) == set(HOLD_REASONS)
+    assert set(est.hold_counts) == set(HOLD_REASONS)
 
 
 @pytest.mark.parametrize("kwargs,exc,match", [
@@ -366,11 +366,12 @@ def test_tracking_errors_agree_with_the_metrics_module():
     F0 = ideal_gain(A, B, POLES)
     err = tracking_errors(run, A, B, F0, POLES)
     for k in (10, 30, 59):
-        assert err["dA"][k] == pytest.approx(metrics.model_error(run.A[k], A))  # (2.18)
-        assert err["dB"][k] == pytest.approx(metrics.model_error(run.B[k], B))
-        assert err["dlambda"][k] == pytest.approx(metrics.pole_error(A, B, run.F[k], POLES))
-        assert err["rho"][k] == pytest.approx(metrics.spectral_radius(A + B @ run.F[k]))
-        assert err["F_err"][k] == pytest.approx(np.linalg.norm(run.F[k] - F0, 2))
+        assert err["dA"][k] == pytest.approx(metrics.model_error(run.A[:, :, k], A))  # (2.18)
+        assert err["dB"][k] == pytest.approx(metrics.model_error(run.B[:, :, k], B))
+        assert err["dlambda"][k] == pytest.approx(
+            metrics.pole_error(A, B, run.F[:, :, k], POLES))
+        assert err["rho"][k] == pytest.approx(metrics.spectral_radius(A + B @ run.F[:, :, k]))
+        assert err["F_err"][k] == pytest.approx(np.linalg.norm(run.F[:, :, k] - F0, 2))
     assert metrics.pole_error(A, B, F0, POLES) < 1e-8  # F0 = -K of scipy's place_poles
 
 
@@ -409,7 +410,7 @@ def assert_stabilized(run, ideal, err, F0, F_tol):
 
 def test_chapter4_algorithm1_noiseless_stabilizes_and_converges(robot):
     run, ideal, err, F0 = chapter4_run(robot, "algorithm1", 0.0)
-    assert run.first_update_k == 5 and not run.F[:5].any()  # F(k) = 0 until k = 5
+    assert run.first_update_k == 5 and not run.F[:, :, :5].any()  # F(k) = 0 until k = 5
     assert_stabilized(run, ideal, err, F0, 1e-2)
     assert err["dA"][-1] < 1e-2 * err["dA"][50] and err["dlambda"][-1] < 1e-3  # Fig. 4.3
 
@@ -432,18 +433,18 @@ def test_chapter4_algorithm1_with_noise_gives_destabilizing_gains(robot):
 
 def test_chapter4_dropouts_hold_and_recover(robot):
     run, ideal, err, F0 = chapter4_run(robot, "window-tls", 0.4e-6, dropout=0.01)
-    assert run.held["nonfinite"] >= 20
+    assert run.hold_counts["nonfinite"] >= 20
     assert np.isnan(run.x_meas).any() and np.isfinite(run.u).all()
     for k in np.flatnonzero(np.isnan(run.x_meas[0, :-1]))[:5]:
-        assert not run.accepted[k] and np.array_equal(run.F[k], run.F[k - 1])
+        assert not run.accepted[k] and np.array_equal(run.F[:, :, k], run.F[:, :, k - 1])
     assert_stabilized(run, ideal, err, F0, 0.1)
 
 
 def test_chapter4_sensor_burst_holds_the_last_good_gain_and_recovers(robot):
     run, ideal, err, F0 = chapter4_run(robot, "window-tls", 0.4e-6, burst=(1000, 1050, 1e-4))
-    assert run.held["outlier"] >= 45
+    assert run.hold_counts["outlier"] >= 45
     assert not run.accepted[1000:1050].any()
-    assert np.array_equal(run.F[1049], run.F[999])  # held through the burst
+    assert np.array_equal(run.F[:, :, 1049], run.F[:, :, 999])  # held through the burst
     assert run.accepted[1100:].mean() > 0.9  # updates resume
     assert_stabilized(run, ideal, err, F0, 0.1)
 
@@ -751,8 +752,8 @@ def test_run_online_records_the_constant_with_the_offset():
 
     v = np.random.default_rng(10).uniform(-1, 1, (1, 300))
     run = run_online(Affine(), OnlineEstimator(poles, "window-tls", offset=True), v, np.ones(4))
-    assert run.c.shape == (300, 4) and np.abs(run.c[-1] - c).max() < 1e-8
-    assert metrics.pole_error(A, B, run.F[-1], poles) < 1e-7
+    assert run.c.shape == (4, 300) and np.abs(run.c[:, -1] - c).max() < 1e-8
+    assert metrics.pole_error(A, B, run.F[:, :, -1], poles) < 1e-7
     assert run_online(Affine(), OnlineEstimator(poles, "window-tls"), v, np.ones(4)).c is None
 
 
