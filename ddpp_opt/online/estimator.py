@@ -93,6 +93,32 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _input(u_prev: Any, m: int) -> np.ndarray:
+    """``u(k-1)`` as a float vector of m entries."""
+    if u_prev is None:
+        raise DimensionError("u_prev: expected the input u(k-1) for k >= 1, got None")
+    uk = np.asarray(u_prev, dtype=float).reshape(-1)
+    if uk.size != m:
+        raise DimensionError(f"u_prev: expected {m} entries, got {uk.size}")
+    return uk
+
+
+def equilibrium(F: np.ndarray, A: np.ndarray, B: np.ndarray, zbar: np.ndarray | None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(c, x*, u*)`` (read-only) of the affine model that goes with an accepted update.
+
+    The constant ``c = mean(x(j+1) - A x(j) - B u(j))`` from the (weighted) mean transition
+    ``zbar`` of the solve (the intercept of the centred fit; zeros for ``zbar=None``, the
+    constant not fitted) and the equilibrium ``x* = (I - A - B F)^-1 c``, ``u* = F x*`` of the
+    identified closed loop (NaN when ``I - A - B F`` is singular).
+    """
+    n, m = B.shape
+    c = np.zeros(n) if zbar is None else zbar[n + m:] - A @ zbar[:n] - B @ zbar[n: n + m]
+    lu, piv, info = lapack.dgetrf(np.eye(n) - A - B @ F)
+    x_eq = lapack.dgetrs(lu, piv, c)[0] if info == 0 else np.full(n, np.nan)
+    return _frozen(c), _frozen(x_eq), _frozen(F @ x_eq)
+
+
 def online_target(target: Target | Any, m: int = 1) -> Target:
     """The target of an online estimator (a Target or n poles); its identity must have a unique
     solution (``m = 1`` or ``m`` dividing ``n``).
@@ -134,10 +160,9 @@ class OnlineEstimator:
         Order M of the moving-average prefilter (3.11) (``window-*``, ``forgetting-*``).
     forgetting : float, optional
         Forgetting factor lambda in (0, 1] of the ``forgetting-*`` variants (default 0.99).
-    cond_max : float
-        Windows with ``cond(X) > cond_max`` are held (``ill_conditioned``).
-    t_cond_max : float
-        T of (1.19) with a larger condition estimate is treated as singular.
+    cond_max, t_cond_max : float
+        Windows with ``cond(X) > cond_max`` are held (``ill_conditioned``); T of (1.19) with
+        a condition estimate over ``t_cond_max`` is treated as singular (``singular_T``).
     check : {"none", "previous", "history"}, optional
         Independent stability check of a new gain (default ``"none"`` for ``algorithm1``,
         ``"history"`` otherwise).
@@ -270,7 +295,7 @@ class OnlineEstimator:
         x_ok = math.isfinite(float(xk @ xk))
         if self._x_prev is None:
             return self._finish(xk, x_ok, None, "warmup", math.nan, k)
-        uk = self._input(u_prev)
+        uk = _input(u_prev, m)
         if not (x_ok and self._x_prev_ok and math.isfinite(float(uk @ uk))):
             if P.auto is not None:
                 P.auto.interrupt()
@@ -293,17 +318,9 @@ class OnlineEstimator:
             else:
                 self.F, self.A, self.B = (_frozen(a) for a in model)
                 if self._o:
-                    self._set_equilibrium()
+                    zbar = self.pipeline.data.zbar if self.use_c else None
+                    self.c, self.x_eq, self.u_eq = equilibrium(self.F, self.A, self.B, zbar)
         return self._finish(xk, x_ok, uk, reason, cond, k)
-
-    def _input(self, u_prev: Any) -> np.ndarray:
-        """``u(k-1)`` as a float vector of m entries."""
-        if u_prev is None:
-            raise DimensionError("u_prev: expected the input u(k-1) for k >= 1, got None")
-        uk = np.asarray(u_prev, dtype=float).reshape(-1)
-        if uk.size != self.m:
-            raise DimensionError(f"u_prev: expected {self.m} entries, got {uk.size}")
-        return uk
 
     def _identify(self, z: np.ndarray) -> tuple[str, float, Any]:
         """Accumulate ``z`` and solve the identity (1.15): ``(reason, cond, (F, A, B) or None)``."""
@@ -326,19 +343,6 @@ class OnlineEstimator:
             return "nonfinite", cond, None
         model = P.recovery.recover(eta)  # (1.19)
         return ("updated" if model is not None else "singular_T"), cond, model
-
-    def _set_equilibrium(self) -> None:
-        """The constant ``c = mean(x(j+1) - A x(j) - B u(j))`` over the (weighted) data of the
-        solve (the intercept of the centred fit) and ``x* = (I - A - B F)^-1 c``, ``u* = F x*``
-        (zeros while the constant is not fitted)."""
-        n, m = self.n, self.m
-        c = np.zeros(n)
-        if self.use_c:
-            zb = self.pipeline.data.zbar
-            c = zb[n + m:] - self.A @ zb[:n] - self.B @ zb[n: n + m]
-        lu, piv, info = lapack.dgetrf(np.eye(n) - self.A - self.B @ self.F)
-        x_eq = lapack.dgetrs(lu, piv, c)[0] if info == 0 else np.full(n, np.nan)
-        self.c, self.x_eq, self.u_eq = _frozen(c), _frozen(x_eq), _frozen(self.F @ x_eq)
 
     def _finish(self, xk: np.ndarray, x_ok: bool, uk: np.ndarray | None, reason: str,
                 cond: float, k: int) -> OnlineStep:

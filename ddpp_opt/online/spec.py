@@ -49,6 +49,14 @@ def _numbers(value: Any, path: str, size: int | None = None) -> list[float]:
     return [float(v) for v in value]
 
 
+def _table(d: Any, keys: tuple[str, ...], path: str) -> dict[str, Any]:
+    """``d`` checked to be a table with no keys outside ``keys``."""
+    if not isinstance(d, dict):
+        raise SpecError(f"{path or 'spec'}: expected a table, got {type(d).__name__}")
+    spec_unknown(d, keys, path)
+    return d
+
+
 def _poles(values: list[Any], n: int) -> tuple[complex, ...]:
     poles: list[complex] = []
     for i, p in enumerate(values):
@@ -83,18 +91,11 @@ class ExperimentSpec:
 
     @classmethod
     def from_toml(cls, d: Any, plant: PlantSpec, path: str = "experiment") -> ExperimentSpec:
-        """Validate the table for the plant (its size and sampling period).
-
-        Raises
-        ------
-        SpecError
-            The first problem found, naming its key.
-        """
+        """Validate the table for the plant (its size and sampling period); a
+        :class:`~ddpp_opt.errors.SpecError` names the first bad key."""
         from ..mechanics.robot import STATES_2D, STATES_3D
 
-        if not isinstance(d, dict):
-            raise SpecError(f"{path}: expected a table, got {type(d).__name__}")
-        spec_unknown(d, _EXPERIMENT_KEYS, path)
+        d = _table(d, _EXPERIMENT_KEYS, path)
         h, n = plant.h, plant.sizes[0]
         duration = spec_number(d, "duration", path)
         if not 10 * h <= duration <= MAX_SAMPLES * h:
@@ -137,16 +138,9 @@ class BurstSpec:
 
     @classmethod
     def from_toml(cls, d: Any, path: str) -> BurstSpec:
-        """Validate the table (each entry finite and >= 0).
-
-        Raises
-        ------
-        SpecError
-            The first problem found, naming its key.
-        """
-        if not isinstance(d, dict):
-            raise SpecError(f"{path}: expected a table, got {type(d).__name__}")
-        spec_unknown(d, ("start", "duration", "std"), path)
+        """Validate the table: each entry finite and >= 0 (else a
+        :class:`~ddpp_opt.errors.SpecError` naming it)."""
+        d = _table(d, ("start", "duration", "std"), path)
         return cls(*(spec_number(d, k, path, lo=0.0) for k in ("start", "duration", "std")))
 
     def samples(self, h: float, K: int) -> tuple[int, int, float]:
@@ -173,17 +167,9 @@ class RunSpec:
     @classmethod
     def from_toml(cls, r: Any, path: str, experiment: ExperimentSpec, samples: int,
                   n: int) -> RunSpec:
-        """Validate one run; the estimator checks its options (values, and whether the variant
-        has them).
-
-        Raises
-        ------
-        SpecError
-            The first problem found, naming its key.
-        """
-        if not isinstance(r, dict):
-            raise SpecError(f"{path}: expected a table, got {type(r).__name__}")
-        spec_unknown(r, _RUN_KEYS, path)
+        """Validate one run (a :class:`~ddpp_opt.errors.SpecError` names the first bad key);
+        the estimator checks its options (values, and whether the variant has them)."""
+        r = _table(r, _RUN_KEYS, path)
         variant = spec_get(r, "variant", path, str)
         if variant not in VARIANTS:
             raise SpecError(f"{path}.variant: unknown variant {variant!r}; valid: "
@@ -254,9 +240,7 @@ class OnlineSpec:
         SpecError
             The first problem found, naming its key (e.g. ``run[2].variant``).
         """
-        if not isinstance(raw, dict):
-            raise SpecError(f"spec: expected a table, got {type(raw).__name__}")
-        spec_unknown(raw, _SPEC_KEYS, "")
+        raw = _table(raw, _SPEC_KEYS, "")
         title = spec_get(raw, "title", "", str, Path(source).stem or "online")
         plant = PlantSpec.from_toml(spec_get(raw, "plant", "", dict), "plant", linear=False)
         exp = ExperimentSpec.from_toml(spec_get(raw, "experiment", "", dict), plant)
