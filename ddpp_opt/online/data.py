@@ -174,7 +174,7 @@ class SlidingWindow(_Ring):
 
     def system(self, use_c: bool) -> np.ndarray:
         """The R factor of ``[X U]`` (upper triangle of ``dgeqrf``)."""
-        Z = self.filled()
+        Z = self.ring[: min(self.count, self.N)]
         if self.o:
             return self.map.factor(self._centre(lapack.dgeqrf(Z)[0][: self.q + 1], use_c))
         if Z.shape[0] > self.q:  # compress the window to its R factor first

@@ -20,7 +20,6 @@ from ..result import Status
 from ..target import Target, as_target
 from ..validate import as_int, as_poles, check_choice
 from .compose import VARIANTS, Pipeline, build, check_offset, options
-from .solve import inverse_cond
 
 __all__ = ["HOLD_REASONS", "OnlineEstimator", "OnlineStep"]
 
@@ -237,6 +236,7 @@ class OnlineEstimator:
         self.check, self.history, self.rho_max = opt.check, opt.history, opt.rho_max
         self.gate, self.offset = opt.gate, opt.offset
         self._o = int(offset is not False)  # the data carry a leading column of ones
+        self._c_fixed = offset is True  # the constant fitted throughout
         self.pipeline: Pipeline = build(tgt, opt)
         self._z = np.zeros(2 * self.n + self.m)
         self.reset()
@@ -264,7 +264,7 @@ class OnlineEstimator:
     def use_c(self) -> bool:
         """Whether the constant of the affine plant is fitted now."""
         auto = self.pipeline.auto
-        return auto.use_c if auto is not None else self.offset is True
+        return auto.use_c if auto is not None else self._c_fixed
 
     def update(self, x: Any, u_prev: Any = None) -> OnlineStep:
         """Take the measurement ``x(k)`` and the input ``u(k-1)``; return ``F(k)``, ``A(k)``,
@@ -330,12 +330,13 @@ class OnlineEstimator:
             if zf is None:
                 return "warmup", math.nan, None
             z = zf
-        P.data.add(z)
-        use_c = self.use_c
-        if not P.data.ready(use_c):
+        data = P.data
+        data.add(z)
+        use_c = self._c_fixed if P.auto is None else P.auto.use_c
+        if not data.ready(use_c):
             return "warmup", math.nan, None
-        verdict, rcond, eta = P.solver.solve(P.data.system(use_c))
-        cond = inverse_cond(rcond)
+        verdict, rcond, eta = P.solver.solve(data.system(use_c))
+        cond = 1.0 / rcond if rcond > 0 else math.inf
         if verdict:
             return verdict, cond, None
         assert eta is not None  # no verdict: a solution

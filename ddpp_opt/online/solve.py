@@ -78,9 +78,11 @@ class LSSolver(_Solver):
         if verdict:
             return verdict, rcond, None
         eta = lapack.dtrtrs(R[:p, :p], R[:p, p])[0]
-        if R.shape[0] > p:  # (p rows: [X U] is p x (p+1), TLS = LS)
+        if self.tls and R.shape[0] > p:  # (p rows: [X U] is p x (p+1), TLS = LS)
             eta = self.refine(R, eta)
         return "", rcond, eta
+
+    tls = False  # whether :meth:`refine` turns the LS solution into the TLS one
 
     def refine(self, R: np.ndarray, eta_ls: np.ndarray) -> np.ndarray:
         """The least-squares solution itself."""
@@ -96,6 +98,8 @@ class TLSSolver(LSSolver):
     (barely identifiable data) a warm start stops after three iterations and the next samples
     continue (tracking). NaN when the TLS solution does not exist (``V22 ~ 0``).
     """
+
+    tls = True
 
     def __init__(self, p: int, cond_max: float) -> None:
         super().__init__(p, cond_max)
@@ -137,10 +141,13 @@ class Recovery:
     def __init__(self, layout: Layout, Ad: np.ndarray, Bd: np.ndarray, t_cond_max: float) -> None:
         self.layout, self.t_cond_max = layout, t_cond_max
         self._Ad, self._Bd = np.array(Ad), np.array(Bd)
+        # the layout's slices and shapes, read once (Layout.split per sample costs ~1 us)
+        self._T, self._F = layout.T, layout.F
+        self._Tshape, self._Fshape = (layout.n, layout.n), (layout.m, layout.n)
 
     def recover(self, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """``(F, A, B)``, or None for a singular T."""
-        T, F, _ = self.layout.split(eta)
+        T, F = eta[self._T].reshape(self._Tshape), eta[self._F].reshape(self._Fshape)
         lu, piv, info = lapack.dgetrf(T)
         if info != 0:
             return None
