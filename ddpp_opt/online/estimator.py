@@ -187,12 +187,10 @@ class OnlineEstimator:
         The gain and model in use (read-only arrays, replaced on every accepted update).
     c, x_eq, u_eq : ndarray or None
         The constant and equilibrium that go with them (None with ``offset=False``).
-    k : int
-        Samples received.
+    k, updates : int
+        Samples received; accepted updates.
     hold_counts : dict of str to int
         Hold events by kind (:data:`HOLD_REASONS`).
-    updates : int
-        Accepted updates.
     first_update_k : int or None
         Sample of the first accepted update.
     pipeline : Pipeline
@@ -223,11 +221,18 @@ class OnlineEstimator:
     """
 
     def __init__(self, target: Target | Any, variant: str = "algorithm1", *, m: int = 1,
-                 **opts: Any) -> None:
+                 window: int | None = None, prefilter: int | None = None,
+                 forgetting: float | None = None, cond_max: float = 1e10,
+                 t_cond_max: float = 1e12, check: str | None = None, history: float = 0.995,
+                 rho_max: float = 0.98, gate: float | None | str = "auto", F_init: Any = None,
+                 A_init: Any = None, B_init: Any = None, offset: bool | str = False) -> None:
         check_choice("variant", variant, tuple(VARIANTS))
-        offset = check_offset(opts.pop("offset", False))
+        offset = check_offset(offset)
         tgt = online_target(target, m)
-        opt = options(tgt, variant, offset=offset, **opts)
+        opt = options(tgt, variant, window=window, prefilter=prefilter, forgetting=forgetting,
+                      cond_max=cond_max, t_cond_max=t_cond_max, check=check, history=history,
+                      rho_max=rho_max, gate=gate, F_init=F_init, A_init=A_init, B_init=B_init,
+                      offset=offset)
         self.target, self.variant, self.n, self.m = tgt, variant, tgt.n, tgt.m
         self.options = opt
         self.window = opt.window if opt.forgetting is None else None
@@ -235,8 +240,8 @@ class OnlineEstimator:
         self.cond_max, self.t_cond_max = opt.cond_max, opt.t_cond_max
         self.check, self.history, self.rho_max = opt.check, opt.history, opt.rho_max
         self.gate, self.offset = opt.gate, opt.offset
-        self._o = int(offset is not False)  # the data carry a leading column of ones
-        self._c_fixed = offset is True  # the constant fitted throughout
+        # the data carry a leading column of ones; the constant is fitted throughout
+        self._o, self._c_fixed = int(offset is not False), offset is True
         self.pipeline: Pipeline = build(tgt, opt)
         self._z = np.zeros(2 * self.n + self.m)
         self.reset()
@@ -246,9 +251,8 @@ class OnlineEstimator:
         opt = self.options
         self.F, self.A, self.B = (_frozen(a.copy()) for a in (opt.F_init, opt.A_init,
                                                               opt.B_init))
-        self.k = 0
+        self.k = self.updates = 0
         self.hold_counts = {r: 0 for r in HOLD_REASONS}
-        self.updates = 0
         self.first_update_k: int | None = None
         self._x_prev: np.ndarray | None = None  # last feedback state (measured or predicted)
         self._x_prev_ok = False  # whether it is a finite measurement
@@ -259,12 +263,6 @@ class OnlineEstimator:
         if self._o:
             self.c, self.x_eq = _frozen(np.zeros(self.n)), _frozen(np.zeros(self.n))
             self.u_eq = _frozen(np.zeros(self.m))
-
-    @property
-    def use_c(self) -> bool:
-        """Whether the constant of the affine plant is fitted now."""
-        auto = self.pipeline.auto
-        return auto.use_c if auto is not None else self._c_fixed
 
     def update(self, x: Any, u_prev: Any = None) -> OnlineStep:
         """Take the measurement ``x(k)`` and the input ``u(k-1)``; return ``F(k)``, ``A(k)``,
@@ -318,7 +316,7 @@ class OnlineEstimator:
             else:
                 self.F, self.A, self.B = (_frozen(a) for a in model)
                 if self._o:
-                    zbar = self.pipeline.data.zbar if self.use_c else None
+                    zbar = P.data.zbar if self._use_c() else None
                     self.c, self.x_eq, self.u_eq = equilibrium(self.F, self.A, self.B, zbar)
         return self._finish(xk, x_ok, uk, reason, cond, k)
 
@@ -332,7 +330,7 @@ class OnlineEstimator:
             z = zf
         data = P.data
         data.add(z)
-        use_c = self._c_fixed if P.auto is None else P.auto.use_c
+        use_c = self._use_c()
         if not data.ready(use_c):
             return "warmup", math.nan, None
         verdict, rcond, eta = P.solver.solve(data.system(use_c))
@@ -382,13 +380,21 @@ class OnlineEstimator:
         x = self.A @ z[:n] + self.B @ z[n: n + m]
         return x + self.c if self._o and self.c is not None else x
 
+    def _use_c(self) -> bool:
+        """Whether the constant of the affine plant is fitted now."""
+        return self._c_fixed if self.pipeline.auto is None else self.pipeline.auto.use_c
+
     def _has_model(self) -> bool:
         """A model to predict with or check against: accepted, or given as A_init, B_init."""
         return bool(self.updates) or self.options.model_given
 
     def __repr__(self) -> str:
-        windowed = VARIANTS[self.variant].data == "window"
-        opts = {"window": self.window if windowed else None, "prefilter": self.prefilter,
-                "forgetting": self.forgetting, "check": self.check, "offset": self.offset or None}
-        text = ", ".join(f"{k}={v}" for k, v in opts.items() if v is not None)
-        return f"OnlineEstimator({self.variant!r}, n={self.n}, m={self.m}, {text})"
+        return _describe(self)
+
+
+def _describe(est: OnlineEstimator) -> str:
+    windowed = VARIANTS[est.variant].data == "window"
+    opts = {"window": est.window if windowed else None, "prefilter": est.prefilter,
+            "forgetting": est.forgetting, "check": est.check, "offset": est.offset or None}
+    text = ", ".join(f"{k}={v}" for k, v in opts.items() if v is not None)
+    return f"OnlineEstimator({est.variant!r}, n={est.n}, m={est.m}, {text})"

@@ -1,5 +1,6 @@
 """Safeguards of the online estimator, each a small part with its own state and ``reset()``.
 
+:class:`ConditionGuard` holds on singular or ill-conditioned windows (the solvers' verdict).
 :class:`InnovationGate` rejects a sample whose one-step prediction error is far beyond its
 running RMS (``outlier``: a sensor burst). :class:`HistoryModel` is a least-squares fit of
 ``[A B]`` (with the offset ``[c A B]``) over a long, exponentially weighted history: the
@@ -17,7 +18,8 @@ from scipy.linalg import lapack
 
 from .. import evidence
 
-__all__ = ["AutoOffset", "HistoryModel", "InnovationGate", "StabilityCheck", "spectral_radius2"]
+__all__ = ["AutoOffset", "ConditionGuard", "HistoryModel", "InnovationGate", "StabilityCheck",
+           "spectral_radius2"]
 
 _EPS = np.finfo(float).eps
 _TINY = np.finfo(float).tiny
@@ -32,6 +34,25 @@ def spectral_radius2(M: np.ndarray) -> float:
     """Squared spectral radius (2.21) of a small matrix (or of its transpose)."""
     wr, wi = lapack.dgeev(M, compute_vl=0, compute_vr=0)[:2]
     return max(a * a + b * b for a, b in zip(wr.tolist(), wi.tolist()))
+
+
+class ConditionGuard:
+    """The hold on singular and ill-conditioned windows: ``singular`` for a reciprocal condition
+    estimate below ``p eps`` (the floating-point reading of ``rank(X) == n N`` in Algorithm 1,
+    (4.1)), ``ill_conditioned`` for ``cond > cond_max`` (stateless)."""
+
+    def __init__(self, p: int, cond_max: float) -> None:
+        self.cond_max = cond_max
+        self._tiny = p * _EPS
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def verdict(self, rcond: float) -> str:
+        """``"singular"``, ``"ill_conditioned"`` or ``""`` for a reciprocal condition estimate."""
+        if not rcond > self._tiny:
+            return "singular"
+        return "ill_conditioned" if rcond * self.cond_max < 1.0 else ""
 
 
 class InnovationGate:

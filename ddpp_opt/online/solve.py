@@ -6,7 +6,8 @@ squares solution (3.7)-(3.8) by inverse iteration on that factor, warm-started f
 sample (its state). Each returns ``(verdict, rcond, eta)``: the verdict is ``""`` or the kind of
 hold (``singular``: a reciprocal condition estimate below ``p eps``, the floating-point reading
 of ``rank(X) == n N`` in Algorithm 1; ``ill_conditioned``: ``cond > cond_max``). LAPACK is
-called directly; the condition number is LAPACK's 1-norm estimate (``dgecon`` / ``dtrcon``).
+called directly; the condition number is LAPACK's 1-norm estimate (``dgecon`` / ``dtrcon``),
+judged by the solver's :class:`~ddpp_opt.online.safeguards.ConditionGuard`.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from ..target import Layout
+from .safeguards import ConditionGuard
 
 __all__ = ["LSSolver", "Recovery", "SquareSolver", "TLSSolver", "inverse_cond"]
 
@@ -31,22 +33,18 @@ def inverse_cond(rcond: float) -> float:
 
 
 class _Solver:
-    """The nonsingularity verdict shared by the solvers (stateless unless overridden)."""
+    """What the solvers share: p unknowns and the hold verdict of a
+    :class:`~ddpp_opt.online.safeguards.ConditionGuard` (stateless unless overridden)."""
 
     square = False  # whether :meth:`solve` takes the square [X U] (else its R factor)
 
     def __init__(self, p: int, cond_max: float) -> None:
-        self.p, self.cond_max = p, cond_max
-        self._tiny = p * _EPS
+        self.p = p
+        self.guard = ConditionGuard(p, cond_max)
+        self.verdict = self.guard.verdict
 
     def reset(self) -> None:
         """Forget any warm start."""
-
-    def verdict(self, rcond: float) -> str:
-        """``"singular"``, ``"ill_conditioned"`` or ``""`` for a reciprocal condition estimate."""
-        if not rcond > self._tiny:
-            return "singular"
-        return "ill_conditioned" if rcond * self.cond_max < 1.0 else ""
 
 
 class SquareSolver(_Solver):
