@@ -5,6 +5,23 @@ A :class:`Pipeline` is the composition, in the style of optax's ``chain``: an op
 and the safeguards (innovation gate, history model, stability check, automatic offset), each a
 small part with its own state and ``reset()``. A variant (:data:`VARIANTS`) names which parts,
 with which defaults: :func:`build` validates the options and assembles them.
+
+Examples
+--------
+A composition built by hand runs like the named variant (here ``window-ls`` without its
+safeguards):
+
+>>> import numpy as np
+>>> from ddpp_opt.online import OnlineEstimator
+>>> from ddpp_opt.online.data import RowMap, SlidingWindow
+>>> from ddpp_opt.online.solve import LSSolver, Recovery
+>>> est = OnlineEstimator([0.5, 0.6], "window-ls", window=20, check="none", gate=None)
+>>> t = est.target
+>>> rows = RowMap(t, 2 * t.n + t.m)
+>>> est.pipeline = Pipeline(SlidingWindow(t, rows, 20), LSSolver(rows.p, 1e10),
+...                         Recovery(t.layout, t.Ad, t.Bd, 1e12))
+>>> type(est.pipeline.data).__name__, [type(p).__name__ for p in est.pipeline.parts()]
+('SlidingWindow', ['SlidingWindow', 'LSSolver'])
 """
 from __future__ import annotations
 

@@ -171,8 +171,7 @@ class OnlineEstimator:
         A new gain with ``rho(A_ref + B_ref F) >= rho_max`` is held (``unstable``) unless it
         is better than the gain in use.
     gate : float or None, optional
-        Innovation gate (``outlier``): default ``"auto"``, None (off) for ``algorithm1``, 6
-        otherwise.
+        Innovation gate (``outlier``); default ``"auto"``: off for ``algorithm1``, else 6.
     offset : {False, True, "auto"}
         Fit an affine plant ``x(k+1) = A x + B u + c`` (see "Offsets" in
         :mod:`ddpp_opt.online`); ``False`` (default) is the dissertation's estimator.
@@ -194,7 +193,8 @@ class OnlineEstimator:
     first_update_k : int or None
         Sample of the first accepted update.
     pipeline : Pipeline
-        The parts (accumulator, solver, safeguards) of the variant.
+        The parts (accumulator, solver, safeguards) of the variant; a hand-built
+        :class:`~ddpp_opt.online.compose.Pipeline` may replace it (then call :meth:`reset`).
 
     Raises
     ------
