@@ -25,7 +25,9 @@ import time
 import numpy as np
 
 from ddpp_opt.mechanics.robot import derive
-from ddpp_opt.online import OnlineEstimator, ideal_gain, measurement_noise, run_online
+from ddpp_opt.online import OnlineEstimator
+from ddpp_opt.regression.two_step import ideal_gain
+from ddpp_opt.simulate import measurement_noise, run_online
 
 POLES = [0.8, 0.9, 0.9 + 0.05j, 0.9 - 0.05j]  # (2.11)
 CASES = [

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ddpp_opt.errors import InvalidParameterError
 from ddpp_opt.identity import kron_system
 from ddpp_opt.metrics import matlab_sort
 from ddpp_opt.online import (
@@ -214,6 +215,18 @@ def test_a_composition_built_by_hand_equals_the_named_variant():
     est.reset()
     named = OnlineEstimator(TARGET, "window-tls", window=50, prefilter=2)
     assert same(feed(est), feed(named))
+
+
+def test_a_pipeline_of_parts_that_do_not_fit_is_refused():
+    rows = RowMap(TARGET, Q)
+    rec = Recovery(TARGET.layout, TARGET.Ad, TARGET.Bd, 1e12)
+    with pytest.raises(InvalidParameterError, match="solver: LSSolver takes the R factor"):
+        Pipeline(SquareWindow(TARGET, rows), LSSolver(rows.p, 1e10), rec)
+    with pytest.raises(InvalidParameterError, match="solver: SquareSolver takes the square"):
+        Pipeline(SlidingWindow(TARGET, rows, 30), SquareSolver(rows.p, 1e10), rec)
+    with pytest.raises(InvalidParameterError, match="check: its history model"):
+        Pipeline(SlidingWindow(TARGET, rows, 30), LSSolver(rows.p, 1e10), rec,
+                 check=StabilityCheck(N_, 0.98, HistoryModel(N_, M_, 0, 0.99)))
 
 
 @pytest.mark.parametrize("variant", VARIANTS)

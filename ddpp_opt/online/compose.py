@@ -112,7 +112,14 @@ class Options:
 
 @dataclass(eq=False)
 class Pipeline:
-    """The parts of one estimator; :meth:`reset` resets each."""
+    """The parts of one estimator; :meth:`reset` resets each.
+
+    Raises
+    ------
+    InvalidParameterError
+        A solver that does not take what the accumulator gives (the square system of
+        Algorithm 1 or an R factor), or a check whose history model is not the pipeline's.
+    """
 
     data: SquareWindow | SlidingWindow | Forgetting
     solver: SquareSolver | LSSolver
@@ -122,6 +129,18 @@ class Pipeline:
     history: HistoryModel | None = None
     check: StabilityCheck | None = None
     auto: AutoOffset | None = None
+
+    def __post_init__(self) -> None:
+        if self.data.square != self.solver.square:
+            raise InvalidParameterError(
+                f"solver: {type(self.solver).__name__} takes "
+                f"{'the square [X U]' if self.solver.square else 'the R factor of [X U]'}, but "
+                f"{type(self.data).__name__} gives "
+                f"{'the square [X U]' if self.data.square else 'the R factor'}")
+        if self.check is not None and self.check.history is not self.history:
+            raise InvalidParameterError(
+                "check: its history model must be the pipeline's history (one fit serves the "
+                "check and the predictor)")
 
     def parts(self) -> list[Any]:
         """The parts present, in pipeline order."""

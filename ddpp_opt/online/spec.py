@@ -260,6 +260,7 @@ class OnlineSpec:
                 "runs": [r.to_dict() for r in self.runs]}
 
     def __getitem__(self, key: str) -> Any:
+        """``spec[key]``: the entry of :meth:`to_dict` (the dict view of earlier versions)."""
         return self.to_dict()[key]
 
 
