@@ -21,7 +21,14 @@ from ddpp_opt.online import (
     load_spec,
     run_online,
 )
-from ddpp_opt.online.data import Forgetting, Prefilter, RowMap, SlidingWindow, SquareWindow
+from ddpp_opt.online.data import (
+    CentredForgetting,
+    Forgetting,
+    Prefilter,
+    RowMap,
+    SlidingWindow,
+    SquareWindow,
+)
 from ddpp_opt.online.safeguards import HistoryModel, InnovationGate, StabilityCheck
 from ddpp_opt.online.solve import LSSolver, Recovery, SquareSolver, TLSSolver
 from ddpp_opt.result import Status
@@ -102,7 +109,7 @@ def test_forgetting_factor_equals_the_weighted_batch_gram():
 
 @pytest.mark.parametrize("make", [
     lambda rows: SlidingWindow(TARGET, rows, 30, o=1),
-    lambda rows: Forgetting(TARGET, rows, 1.0, o=1),
+    lambda rows: CentredForgetting(TARGET, rows, 1.0),
 ])
 def test_offset_accumulators_give_the_centred_gram_and_the_mean(make):
     Z = transitions(30, seed=3, c=0.5)
@@ -235,6 +242,9 @@ def test_each_variant_is_its_composition(variant):
     comp = COMPOSITIONS[variant]
     data = {"square": SquareWindow, "window": SlidingWindow, "forgetting": Forgetting}
     assert type(est.pipeline.data) is data[comp.data]
+    if comp.data == "forgetting":
+        assert type(OnlineEstimator(TARGET, variant, offset=True).pipeline.data) is \
+            CentredForgetting
     assert type(est.pipeline.solver) is comp.solver
     assert (est.pipeline.check is None) == (comp.check == "none")
 

@@ -34,7 +34,7 @@ import numpy as np
 from ..errors import InvalidParameterError
 from ..target import Target
 from ..validate import as_float, as_int, as_matrix, check_choice
-from .data import Forgetting, Prefilter, RowMap, SlidingWindow, SquareWindow
+from .data import CentredForgetting, Forgetting, Prefilter, RowMap, SlidingWindow, SquareWindow
 from .safeguards import AutoOffset, HistoryModel, InnovationGate, StabilityCheck
 from .solve import LSSolver, Recovery, SquareSolver, TLSSolver
 
@@ -121,7 +121,7 @@ class Pipeline:
         Algorithm 1 or an R factor), or a check whose history model is not the pipeline's.
     """
 
-    data: SquareWindow | SlidingWindow | Forgetting
+    data: SquareWindow | SlidingWindow | Forgetting | CentredForgetting
     solver: SquareSolver | LSSolver
     recovery: Recovery
     prefilter: Prefilter | None = None
@@ -217,7 +217,8 @@ def options(target: Target, variant: str, *, window: Any = None, prefilter: Any 
 _DATA: dict[str, Callable[[Target, RowMap, Options, int], Any]] = {
     "square": lambda t, rows, opt, o: SquareWindow(t, rows, o),
     "window": lambda t, rows, opt, o: SlidingWindow(t, rows, opt.window or 0, o),
-    "forgetting": lambda t, rows, opt, o: Forgetting(t, rows, opt.forgetting or 1.0, o),
+    "forgetting": lambda t, rows, opt, o: (CentredForgetting if o else Forgetting)(
+        t, rows, opt.forgetting or 1.0),
 }
 
 

@@ -8,7 +8,8 @@ window's rows Z (rows permuted), and the R factor of ``[X U]`` follows from the
 
 Each accumulator is one small stateful part with ``reset()``, ``add(z)`` and ``ready(use_c)``,
 and hands the solver its system: :class:`SquareWindow` the square ``[X U]`` of Algorithm 1
-(4.2), :class:`SlidingWindow` and :class:`Forgetting` the R factor of ``[X U]`` (3.7)-(3.8).
+(4.2), :class:`SlidingWindow` and :class:`Forgetting` (:class:`CentredForgetting` with the
+offset) the R factor of ``[X U]`` (3.7)-(3.8).
 With the offset (``o = 1``) they keep ``[1, z_j]`` instead: with ``[1, Z] = Q R_a``,
 ``R_a[1:, 1:]`` is the factor of the (weighted) centred Z and ``R_a[0, 1:] / R_a[0, 0]`` the
 (weighted) mean :attr:`zbar` (Frisch-Waugh-Lovell, see :mod:`ddpp_opt.online`).
@@ -24,7 +25,8 @@ from scipy.linalg import lapack
 from ..identity import selection_matrices
 from ..target import Target
 
-__all__ = ["Forgetting", "Prefilter", "RowMap", "SlidingWindow", "SquareWindow"]
+__all__ = ["CentredForgetting", "Forgetting", "Prefilter", "RowMap", "SlidingWindow",
+           "SquareWindow"]
 
 
 class RowMap:
@@ -185,49 +187,69 @@ class SlidingWindow(_Ring):
 
 class Forgetting(_Accumulator):
     """Exponential forgetting with factor lambda: the R factor of the weighted ``[X U]`` updated
-    by one QR of ``[sqrt(lambda) R; z^T L]`` per transition (of ``[sqrt(lambda) R_a; 1, z^T]``
-    with the offset: weights ``lambda^(k-j)``, exponentially weighted means)."""
+    by one QR of ``[sqrt(lambda) R; z^T L]`` per transition (weights ``lambda^(k-j)``)."""
 
-    def __init__(self, target: Target, rows: RowMap, lam: float, o: int = 0) -> None:
-        super().__init__(target, rows, o)
+    def __init__(self, target: Target, rows: RowMap, lam: float) -> None:
+        super().__init__(target, rows, 0)
         self.lam = lam
-        p, q, n = self.p, self.q, self.n
-        self._stack = np.zeros((p + 1 + n, p + 1))  # [sqrt(lambda) R; new rows]
+        p = self.p
+        self._stack = np.zeros((p + 1 + self.n, p + 1))  # [sqrt(lambda) R; new rows]
         self._rows_z = self._stack[p + 1:].reshape(-1)  # a view
         self._mask = math.sqrt(lam) * np.triu(np.ones((p + 1, p + 1)))
-        self._astack = np.zeros((q + 2, q + 1))  # [sqrt(lambda) R_a; 1, z] (offset)
-        self._amask = math.sqrt(lam) * np.triu(np.ones((q + 1, q + 1)))
         self.reset()
 
     def reset(self) -> None:
         """Forget all data."""
         super().reset()
         self._R: np.ndarray | None = None  # R factor of [X U]
-        self._Ra: np.ndarray | None = None  # R factor of [1, z] (offset)
         self._stack[:] = 0.0
-        self._astack[:] = 0.0
 
     def add(self, z: np.ndarray) -> None:
-        """Fold one transition into the factor (a rank-one update by QR)."""
-        if self.o:  # R_a <- qr([sqrt(lambda) R_a; 1, z])
-            S, q = self._astack, self.q
-            if self._Ra is not None:
-                np.multiply(self._Ra[: q + 1], self._amask, out=S[: q + 1])
-            S[q + 1, 0] = 1.0
-            S[q + 1, 1:] = z
-            self._Ra = lapack.dgeqrf(S)[0]
-        else:  # rows of [X U] for z appended to sqrt(lambda) R; the QR restores the triangle
-            S = self._stack
-            if self._R is not None:
-                np.multiply(self._R[: self.p + 1], self._mask, out=S[: self.p + 1])
-            np.dot(z, self.map.L, out=self._rows_z)  # the n new rows of [X U]
-            self._R = lapack.dgeqrf(S)[0]
+        """Fold one transition into the factor: its rows of ``[X U]`` appended to
+        ``sqrt(lambda) R``; the QR restores the triangle."""
+        S = self._stack
+        if self._R is not None:
+            np.multiply(self._R[: self.p + 1], self._mask, out=S[: self.p + 1])
+        np.dot(z, self.map.L, out=self._rows_z)  # the n new rows of [X U]
+        self._R = lapack.dgeqrf(S)[0]
         self.count += 1
 
     def system(self, use_c: bool) -> np.ndarray:
         """The R factor of the weighted ``[X U]``."""
-        if self.o:
-            assert self._Ra is not None  # set by add
-            return self.map.factor(self._centre(self._Ra[: self.q + 1], use_c))
         assert self._R is not None  # set by add
         return self._R
+
+
+class CentredForgetting(_Accumulator):
+    """Exponential forgetting with the offset: the factor ``R_a`` of the weighted ``[1, Z]``
+    updated by one QR of ``[sqrt(lambda) R_a; 1, z^T]`` per transition; :meth:`system` maps
+    the factor of the weighted centred Z (exponentially weighted means) to that of ``[X U]``."""
+
+    def __init__(self, target: Target, rows: RowMap, lam: float) -> None:
+        super().__init__(target, rows, 1)
+        self.lam = lam
+        q = self.q
+        self._stack = np.zeros((q + 2, q + 1))  # [sqrt(lambda) R_a; 1, z]
+        self._mask = math.sqrt(lam) * np.triu(np.ones((q + 1, q + 1)))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all data."""
+        super().reset()
+        self._Ra: np.ndarray | None = None  # R factor of [1, z]
+        self._stack[:] = 0.0
+
+    def add(self, z: np.ndarray) -> None:
+        """Fold one transition in: ``R_a <- qr([sqrt(lambda) R_a; 1, z])``."""
+        S, q = self._stack, self.q
+        if self._Ra is not None:
+            np.multiply(self._Ra[: q + 1], self._mask, out=S[: q + 1])
+        S[q + 1, 0] = 1.0
+        S[q + 1, 1:] = z
+        self._Ra = lapack.dgeqrf(S)[0]
+        self.count += 1
+
+    def system(self, use_c: bool) -> np.ndarray:
+        """The R factor of the weighted (centred, with ``use_c``) ``[X U]``."""
+        assert self._Ra is not None  # set by add
+        return self.map.factor(self._centre(self._Ra[: self.q + 1], use_c))
