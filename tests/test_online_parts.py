@@ -23,6 +23,7 @@ from ddpp_opt.online import (
 )
 from ddpp_opt.online.data import (
     CentredForgetting,
+    CentredSlidingWindow,
     Forgetting,
     Prefilter,
     RowMap,
@@ -108,7 +109,7 @@ def test_forgetting_factor_equals_the_weighted_batch_gram():
 
 
 @pytest.mark.parametrize("make", [
-    lambda rows: SlidingWindow(TARGET, rows, 30, o=1),
+    lambda rows: CentredSlidingWindow(TARGET, rows, 30),
     lambda rows: CentredForgetting(TARGET, rows, 1.0),
 ])
 def test_offset_accumulators_give_the_centred_gram_and_the_mean(make):

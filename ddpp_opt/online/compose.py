@@ -25,7 +25,6 @@ safeguards):
 """
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,7 +33,16 @@ import numpy as np
 from ..errors import InvalidParameterError
 from ..target import Target
 from ..validate import as_float, as_int, as_matrix, check_choice
-from .data import CentredForgetting, Forgetting, Prefilter, RowMap, SlidingWindow, SquareWindow
+from .data import (
+    CentredForgetting,
+    CentredSlidingWindow,
+    CentredSquareWindow,
+    Forgetting,
+    Prefilter,
+    RowMap,
+    SlidingWindow,
+    SquareWindow,
+)
 from .safeguards import AutoOffset, HistoryModel, InnovationGate, StabilityCheck
 from .solve import LSSolver, Recovery, SquareSolver, TLSSolver
 
@@ -214,12 +222,18 @@ def options(target: Target, variant: str, *, window: Any = None, prefilter: Any 
         A_init is not None and B_init is not None, (w0, max(w0, int(memory))))
 
 
-_DATA: dict[str, Callable[[Target, RowMap, Options, int], Any]] = {
-    "square": lambda t, rows, opt, o: SquareWindow(t, rows, o),
-    "window": lambda t, rows, opt, o: SlidingWindow(t, rows, opt.window or 0, o),
-    "forgetting": lambda t, rows, opt, o: (CentredForgetting if o else Forgetting)(
-        t, rows, opt.forgetting or 1.0),
+_DATA: dict[str, tuple[type[Any], type[Any]]] = {  # (plain, centred for the offset)
+    "square": (SquareWindow, CentredSquareWindow),
+    "window": (SlidingWindow, CentredSlidingWindow),
+    "forgetting": (Forgetting, CentredForgetting),
 }
+
+
+def _data(kind: str, target: Target, rows: RowMap, opt: Options, o: int) -> Any:
+    cls = _DATA[kind][o]
+    if kind == "square":
+        return cls(target, rows)
+    return cls(target, rows, opt.window if kind == "window" else opt.forgetting)
 
 
 def build(target: Target, opt: Options) -> Pipeline:
@@ -231,7 +245,7 @@ def build(target: Target, opt: Options) -> Pipeline:
     rows = RowMap(target, min(opt.window or q + o, q + o))
     history = HistoryModel(n, m, o, opt.history) if opt.check == "history" else None
     return Pipeline(
-        data=_DATA[v.data](target, rows, opt, o),
+        data=_data(v.data, target, rows, opt, o),
         solver=v.solver(rows.p, opt.cond_max),
         recovery=Recovery(target.layout, target.Ad, target.Bd, opt.t_cond_max),
         prefilter=None if opt.prefilter is None else Prefilter(q, opt.prefilter),

@@ -8,16 +8,16 @@ window's rows Z (rows permuted), and the R factor of ``[X U]`` follows from the
 
 Each accumulator is one small stateful part with ``reset()``, ``add(z)`` and ``ready(use_c)``,
 and hands the solver its system: :class:`SquareWindow` the square ``[X U]`` of Algorithm 1
-(4.2), :class:`SlidingWindow` and :class:`Forgetting` (:class:`CentredForgetting` with the
-offset) the R factor of ``[X U]`` (3.7)-(3.8).
-With the offset (``o = 1``) they keep ``[1, z_j]`` instead: with ``[1, Z] = Q R_a``,
-``R_a[1:, 1:]`` is the factor of the (weighted) centred Z and ``R_a[0, 1:] / R_a[0, 0]`` the
-(weighted) mean :attr:`zbar` (Frisch-Waugh-Lovell, see :mod:`ddpp_opt.online`).
+(4.2), :class:`SlidingWindow` and :class:`Forgetting` the R factor of ``[X U]`` (3.7)-(3.8).
+Their ``Centred*`` counterparts serve the offset: they keep ``[1, z_j]`` instead: with ``[1, Z]
+= Q R_a``, ``R_a[1:, 1:]`` is the factor of the (weighted) centred Z and ``R_a[0, 1:] / R_a[0,
+0]`` the (weighted) mean :attr:`zbar` (Frisch-Waugh-Lovell, see :mod:`ddpp_opt.online`).
 :class:`Prefilter` is the moving average (3.11) in front of any of them.
 """
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from scipy.linalg import lapack
@@ -25,8 +25,8 @@ from scipy.linalg import lapack
 from ..identity import selection_matrices
 from ..target import Target
 
-__all__ = ["CentredForgetting", "Forgetting", "Prefilter", "RowMap", "SlidingWindow",
-           "SquareWindow"]
+__all__ = ["CentredForgetting", "CentredSlidingWindow", "CentredSquareWindow", "Forgetting",
+           "Prefilter", "RowMap", "SlidingWindow", "SquareWindow"]
 
 
 class RowMap:
@@ -87,13 +87,12 @@ class _Accumulator:
     """Common state: the row map, the transition count and the mean of the last solve."""
 
     square = False  # whether :meth:`system` returns the square [X U] (else its R factor)
+    o = 0  # 1: the rows carry a leading one (the offset; centred solves)
 
-    def __init__(self, target: Target, rows: RowMap, o: int) -> None:
-        self.n, self.m, self.o = target.n, target.m, o
+    def __init__(self, target: Target, rows: RowMap) -> None:
+        self.n, self.m = target.n, target.m
         self.q, self.p = 2 * target.n + target.m, rows.p
         self.map = rows
-        self._triu_a = np.triu(np.ones((self.q + 1, self.q + 1)))
-        self._Rab = np.zeros((self.q + 1, self.q + 1))  # R_a of the current solve
         self.count = 0
         self.zbar = np.zeros(self.q)
 
@@ -107,6 +106,17 @@ class _Accumulator:
         constant fitted)."""
         return self.count >= self.n + self.m + int(use_c)
 
+
+class _Centred(_Accumulator):
+    """Accumulators with the offset: they keep ``[1, z_j]`` and centre each solve."""
+
+    o = 1
+
+    def __init__(self, target: Target, rows: RowMap, *args: Any) -> None:
+        super().__init__(target, rows, *args)
+        self._triu_a = np.triu(np.ones((self.q + 1, self.q + 1)))
+        self._Rab = np.zeros((self.q + 1, self.q + 1))  # R_a of the current solve
+
     def _centre(self, Ra: np.ndarray, use_c: bool) -> np.ndarray:
         """From the factor ``R_a`` of ``[1, Z]``: set :attr:`zbar`, return the factor of the
         centred Z (``use_c``) or of Z (the whole ``R_a[:, 1:]``)."""
@@ -118,10 +128,10 @@ class _Accumulator:
 class _Ring(_Accumulator):
     """A ring buffer of the last N rows ``z_j`` (``[1, z_j]`` with the offset), any order."""
 
-    def __init__(self, target: Target, rows: RowMap, o: int, N: int) -> None:
-        super().__init__(target, rows, o)
+    def __init__(self, target: Target, rows: RowMap, N: int) -> None:
+        super().__init__(target, rows)
         self.N = N
-        self.ring = np.zeros((N, self.q + o))
+        self.ring = np.zeros((N, self.q + self.o))
         self._pos = 0
 
     def reset(self) -> None:
@@ -146,18 +156,26 @@ class _Ring(_Accumulator):
 
 
 class SquareWindow(_Ring):
-    """Algorithm 1's square window: the last ``N = n + m`` transitions (``n + m + 1`` with the
-    offset), so that X of (1.17) is square; :meth:`system` is ``[X U]`` (rows permuted)."""
+    """Algorithm 1's square window: the last ``N = n + m`` transitions, so that X of (1.17) is
+    square; :meth:`system` is ``[X U]`` (rows permuted)."""
 
     square = True
 
-    def __init__(self, target: Target, rows: RowMap, o: int = 0) -> None:
-        super().__init__(target, rows, o, target.n + target.m + o)
+    def __init__(self, target: Target, rows: RowMap) -> None:
+        super().__init__(target, rows, target.n + target.m + self.o)
 
     def system(self, use_c: bool) -> np.ndarray:
         """The square ``[X U]``, ``p x (p + 1)``."""
-        if not self.o:
-            return self.map.rows(self.ring)
+        return self.map.rows(self.ring)
+
+
+class CentredSquareWindow(_Centred, SquareWindow):
+    """Algorithm 1's square window with the offset: ``N = n + m + 1`` transitions, whose
+    centred rows (the last n + m rows of the factor of ``[1, Z]``) give the square system;
+    while ``offset="auto"`` has not fitted the constant, the newest n + m transitions."""
+
+    def system(self, use_c: bool) -> np.ndarray:
+        """The square ``[X U]``, ``p x (p + 1)``."""
         if use_c:  # the last n + m rows of the factor of [1, Z] span the centred rows
             return self.map.rows(self._centre(lapack.dgeqrf(self.ring)[0], True))
         N = self.N  # offset "auto", not fitted: Algorithm 1 on the newest n + m transitions
@@ -169,20 +187,28 @@ class SlidingWindow(_Ring):
     """A sliding window of the last N transitions; :meth:`system` is the R factor of
     ``[X U]``, through the factor of the window when it has more than ``2n + m`` rows."""
 
-    def __init__(self, target: Target, rows: RowMap, N: int, o: int = 0) -> None:
-        super().__init__(target, rows, o, N)
+    def __init__(self, target: Target, rows: RowMap, N: int) -> None:
+        super().__init__(target, rows, N)
         self._triu = np.triu(np.ones((self.q, self.q)))
         self._Rz = np.zeros((self.q, self.q))
 
     def system(self, use_c: bool) -> np.ndarray:
         """The R factor of ``[X U]`` (upper triangle of ``dgeqrf``)."""
         Z = self.ring[: min(self.count, self.N)]
-        if self.o:
-            return self.map.factor(self._centre(lapack.dgeqrf(Z)[0][: self.q + 1], use_c))
         if Z.shape[0] > self.q:  # compress the window to its R factor first
             r = self.q
             Z = np.multiply(lapack.dgeqrf(Z)[0][:r], self._triu[:r], out=self._Rz[:r])
         return self.map.factor(Z)  # same R as [X U]
+
+
+class CentredSlidingWindow(_Centred, SlidingWindow):
+    """A sliding window with the offset: :meth:`system` is the R factor of the centred
+    ``[X U]`` (of ``[X U]`` while ``offset="auto"`` has not fitted the constant)."""
+
+    def system(self, use_c: bool) -> np.ndarray:
+        """The R factor of ``[X U]`` (upper triangle of ``dgeqrf``)."""
+        Z = self.ring[: min(self.count, self.N)]
+        return self.map.factor(self._centre(lapack.dgeqrf(Z)[0][: self.q + 1], use_c))
 
 
 class Forgetting(_Accumulator):
@@ -190,7 +216,7 @@ class Forgetting(_Accumulator):
     by one QR of ``[sqrt(lambda) R; z^T L]`` per transition (weights ``lambda^(k-j)``)."""
 
     def __init__(self, target: Target, rows: RowMap, lam: float) -> None:
-        super().__init__(target, rows, 0)
+        super().__init__(target, rows)
         self.lam = lam
         p = self.p
         self._stack = np.zeros((p + 1 + self.n, p + 1))  # [sqrt(lambda) R; new rows]
@@ -220,13 +246,13 @@ class Forgetting(_Accumulator):
         return self._R
 
 
-class CentredForgetting(_Accumulator):
+class CentredForgetting(_Centred):
     """Exponential forgetting with the offset: the factor ``R_a`` of the weighted ``[1, Z]``
     updated by one QR of ``[sqrt(lambda) R_a; 1, z^T]`` per transition; :meth:`system` maps
     the factor of the weighted centred Z (exponentially weighted means) to that of ``[X U]``."""
 
     def __init__(self, target: Target, rows: RowMap, lam: float) -> None:
-        super().__init__(target, rows, 1)
+        super().__init__(target, rows)
         self.lam = lam
         q = self.q
         self._stack = np.zeros((q + 2, q + 1))  # [sqrt(lambda) R_a; 1, z]
