@@ -222,6 +222,7 @@ class Forgetting(_Accumulator):
         self._stack = np.zeros((p + 1 + self.n, p + 1))  # [sqrt(lambda) R; new rows]
         self._rows_z = self._stack[p + 1:].reshape(-1)  # a view
         self._mask = math.sqrt(lam) * np.triu(np.ones((p + 1, p + 1)))
+        self._L = rows.L
         self.reset()
 
     def reset(self) -> None:
@@ -236,7 +237,7 @@ class Forgetting(_Accumulator):
         S = self._stack
         if self._R is not None:
             np.multiply(self._R[: self.p + 1], self._mask, out=S[: self.p + 1])
-        np.dot(z, self.map.L, out=self._rows_z)  # the n new rows of [X U]
+        np.dot(z, self._L, out=self._rows_z)  # the n new rows of [X U]
         self._R = lapack.dgeqrf(S)[0]
         self.count += 1
 

@@ -314,7 +314,8 @@ class OnlineEstimator:
                                                           self._has_model()):
                 reason = "unstable"
             else:
-                self.F, self.A, self.B = (_frozen(a) for a in model)
+                F, A, B = model
+                self.F, self.A, self.B = _frozen(F), _frozen(A), _frozen(B)
                 if self._o:
                     zbar = P.data.zbar if self._use_c() else None
                     self.c, self.x_eq, self.u_eq = equilibrium(self.F, self.A, self.B, zbar)
@@ -330,7 +331,7 @@ class OnlineEstimator:
             z = zf
         data = P.data
         data.add(z)
-        use_c = self._use_c()
+        use_c = self._c_fixed if P.auto is None else P.auto.use_c
         if not data.ready(use_c):
             return "warmup", math.nan, None
         verdict, rcond, eta = P.solver.solve(data.system(use_c))
