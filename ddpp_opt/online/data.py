@@ -150,10 +150,6 @@ class _Ring(_Accumulator):
         self._pos = (self._pos + 1) % self.N
         self.count += 1
 
-    def filled(self) -> np.ndarray:
-        """The rows held (the whole ring once it is full)."""
-        return self.ring[: min(self.count, self.N)]
-
 
 class SquareWindow(_Ring):
     """Algorithm 1's square window: the last ``N = n + m`` transitions, so that X of (1.17) is

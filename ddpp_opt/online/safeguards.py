@@ -170,7 +170,7 @@ class StabilityCheck:
 
     def __init__(self, n: int, rho_max: float, history: HistoryModel | None = None) -> None:
         self.n, self.history = n, history
-        self._rho2_max = rho_max * rho_max
+        self._rho2_max = rho_max ** 2
 
     def reset(self) -> None:
         """Stateless (the history model is reset by its owner)."""

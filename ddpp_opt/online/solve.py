@@ -19,17 +19,12 @@ from scipy.linalg import lapack
 from ..target import Layout
 from .safeguards import ConditionGuard
 
-__all__ = ["LSSolver", "Recovery", "SquareSolver", "TLSSolver", "inverse_cond"]
+__all__ = ["LSSolver", "Recovery", "SquareSolver", "TLSSolver"]
 
 _EPS = np.finfo(float).eps
 _TLS_WARM_ITERATIONS = 3  # bound on the TLS inverse iterations per sample from a warm start
 
 Solution = tuple[str, float, "np.ndarray | None"]
-
-
-def inverse_cond(rcond: float) -> float:
-    """``1 / rcond`` (inf for 0)."""
-    return 1.0 / rcond if rcond > 0 else math.inf
 
 
 class _Solver:
