@@ -242,6 +242,7 @@ class OnlineEstimator:
         self.gate, self.offset = opt.gate, opt.offset
         # the data carry a leading column of ones; the constant is fitted throughout
         self._o, self._c_fixed = int(offset is not False), offset is True
+        self._model_given = opt.model_given
         self.pipeline: Pipeline = build(tgt, opt)
         self._z = np.zeros(2 * self.n + self.m)
         self.reset()
@@ -310,8 +311,8 @@ class OnlineEstimator:
             P.history.add(z)
         reason, cond, model = self._identify(z)
         if model is not None:
-            if P.check is not None and not P.check.stable(model[0], self.F, self.A, self.B,
-                                                          self._has_model()):
+            if P.check is not None and not P.check.stable(
+                    model[0], self.F, self.A, self.B, self.updates > 0 or self._model_given):
                 reason = "unstable"
             else:
                 F, A, B = model
@@ -350,7 +351,8 @@ class OnlineEstimator:
             x_fb = xk
         elif self._x_prev is None:
             x_fb = np.zeros(self.n)
-        elif self._has_model() and uk is not None and math.isfinite(float(uk @ uk)):
+        elif (self.updates or self._model_given) and uk is not None and math.isfinite(
+                float(uk @ uk)):  # a model (accepted, or A_init, B_init) predicts
             x_fb = self._predict(np.concatenate([self._x_prev, uk]))
         else:
             x_fb = self._x_prev.copy()
@@ -384,10 +386,6 @@ class OnlineEstimator:
     def _use_c(self) -> bool:
         """Whether the constant of the affine plant is fitted now."""
         return self._c_fixed if self.pipeline.auto is None else self.pipeline.auto.use_c
-
-    def _has_model(self) -> bool:
-        """A model to predict with or check against: accepted, or given as A_init, B_init."""
-        return bool(self.updates) or self.options.model_given
 
     def __repr__(self) -> str:
         return _describe(self)
