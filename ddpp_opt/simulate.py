@@ -4,6 +4,10 @@ Every plant exposes ``n``, ``m``, ``h`` and ``step(x, u) -> x_next`` (one sampli
 the input held, numpy in and out), so that callers such as the online update can drive a plant
 one sample at a time with a changing gain. :class:`NonlinearPlant` imports CasADi only when it
 is constructed; ``import ddpp_opt.simulate`` does not need CasADi.
+
+:func:`simulate` (a fixed gain) and :func:`run_online` (the gain of an online estimator,
+chapter 4) share one loop, :func:`closed_loop`, and one plant check; :func:`measurement_noise`
+draws the measurement errors (3.1) with dropouts and bursts for the online runs.
 """
 
 from __future__ import annotations
