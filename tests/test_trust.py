@@ -173,7 +173,8 @@ def test_robust_gain_reports_an_uncontrollable_mode():
     back to the canonical form."""
     from ddpp_opt.realization import robust_gain
 
-    A = np.diag([0.5, 0.9]); B = np.array([[1.0], [0.0]])  # the mode 0.9 is uncontrollable
+    A = np.diag([0.5, 0.9])
+    B = np.array([[1.0], [0.0]])  # the mode 0.9 is uncontrollable
     with np.errstate(all="ignore"):
         try:
             _, smin = robust_gain(A, B, [0.3, 0.9])
