@@ -2,8 +2,8 @@
 
 1. ``place(method="ls", solver_options={"factorization": "compressed"})`` at n = 20, m = 4,
    N = 2000 (poles, i.e. the refined realization, and a given Target): the wall time of
-   ``place()`` against its solve (``Timings.solve``), the kernel alone and the dense lstsq on the explicit Kronecker matrix
-   (:func:`ddpp_opt.bench.front_door`).
+   ``place()`` against its solve (``Timings.solve``), the kernel alone and the dense lstsq on
+   the explicit Kronecker matrix (:func:`ddpp_opt.bench.front_door`).
 2. ``place(method="eiv")`` against N for both backends, first and next call
    (:func:`ddpp_opt.bench.eiv_sweep`; ``bench_eiv.py`` section 0 does it in a fresh process per
    cell).
