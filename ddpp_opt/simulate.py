@@ -106,8 +106,25 @@ class Plant(Protocol):
         ...
 
 
+class PairSizes:
+    """``n`` and ``m`` of a class that holds a pair ``A`` (n x n), ``B`` (n x m)."""
+
+    A: np.ndarray
+    B: np.ndarray
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.A.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Number of inputs."""
+        return self.B.shape[1]
+
+
 @dataclass(frozen=True, eq=False)
-class LinearPlant:
+class LinearPlant(PairSizes):
     """Discrete-time linear plant ``x(k+1) = A x(k) + B u(k)``.
 
     Parameters
@@ -130,16 +147,6 @@ class LinearPlant:
         object.__setattr__(self, "A", A)
         object.__setattr__(self, "B", B)
         object.__setattr__(self, "h", h)
-
-    @property
-    def n(self) -> int:
-        """Number of states."""
-        return self.A.shape[0]
-
-    @property
-    def m(self) -> int:
-        """Number of inputs."""
-        return self.B.shape[1]
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Return ``A x + B u``."""

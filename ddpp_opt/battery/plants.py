@@ -12,6 +12,7 @@ import scipy.signal
 
 from ..errors import SpecError
 from ..metrics import matlab_sort
+from ..simulate import PairSizes
 
 __all__ = ["PLANTS", "Plant", "c2d", "lqr_gain", "make_plant"]
 
@@ -35,7 +36,7 @@ def lqr_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class Plant:
+class Plant(PairSizes):
     """A discrete-time test plant with its initial gain and target poles.
 
     Attributes
@@ -63,16 +64,6 @@ class Plant:
     poles: np.ndarray
     window: int = 240
     amplitude: float = 1.0
-
-    @property
-    def n(self) -> int:
-        """Number of states."""
-        return self.A.shape[0]
-
-    @property
-    def m(self) -> int:
-        """Number of inputs."""
-        return self.B.shape[1]
 
 
 _KNV_A = np.array([1.380, -0.2077, 6.715, -5.676, -0.5814, -4.290, 0, 0.6750, 1.067, 4.273,
