@@ -358,16 +358,18 @@ Models = tuple[ModelFit, "ModelFit | None", "ModelFit | None"]
 
 
 def evidence_models(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
-                    offset: bool) -> Models | None:
+                    offset: bool, ls: ModelFit | None = None) -> Models | None:
     """The independent models of the module docstring for a raw window: ``(ls, iv, bc)``, the
     last the bias-compensated LS model (:func:`fit_bc`) when :func:`noise_variance` finds
-    measurement noise (else None); None when the window is too short (see :data:`MIN_DOF`)."""
+    measurement noise (else None); None when the window is too short (see :data:`MIN_DOF`).
+    ``ls``: :func:`fit_ls` of this window if the caller has it already."""
     q = X0.shape[0] + U0.shape[0] + int(offset)
     if U0.shape[1] < q + max(q, MIN_DOF):
         return None
     with np.errstate(all="ignore"):
         try:
-            ls, iv = fit_ls(X0, U0, offset), fit_iv(X0, U0, V0, offset)
+            ls = fit_ls(X0, U0, offset) if ls is None else ls
+            iv = fit_iv(X0, U0, V0, offset)
             est = noise_variance(X0, U0, iv, offset)
             bc = None
             if (est is not None and (est[1] > NOISE_Z).any()

@@ -218,10 +218,8 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
     how = "given" if given else "canonical"
     if (not given and call.realization == "refined" and form_i.uses_realization
             and not form_i.fixed_target()):
-        from .backends.numpy_ import two_step_model
-
         with np.errstate(all="ignore"):
-            tgt, how = refined_target(*two_step_model(problem), canonical.poles, canonical)
+            tgt, how = refined_target(*_first_estimate(problem), canonical.poles, canonical)
         problem = replace(problem, target=tgt)
     setup = time.perf_counter() - t0
     with np.errstate(all="ignore"):
@@ -235,6 +233,35 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
         raise IllPosedError(f"placement failed with status '{result.status.value}': "
                             f"{result.message}")
     return result
+
+
+def _raw_ls(problem: IdentityProblem) -> evidence.ModelFit | None:
+    """The least-squares model of the raw (unfiltered) window, :func:`evidence.fit_ls`,
+    computed once per window: the verdict's LS model and the realization's first estimate."""
+    if problem.raw is None:
+        return None
+    raw = problem.raw
+
+    def fit() -> evidence.ModelFit | None:
+        try:
+            with np.errstate(all="ignore"):
+                return evidence.fit_ls(*raw, problem.offset)
+        except np.linalg.LinAlgError:
+            return None
+
+    return problem._shared("raw_ls", raw, fit)
+
+
+def _first_estimate(problem: IdentityProblem) -> tuple[np.ndarray, np.ndarray]:
+    """``(A0, B0)`` for the refined target: the raw window's LS model (the same regression as
+    the two-step model when there is no prefilter; with the offset, centring = fitting c), else
+    :func:`~ddpp_opt.backends.numpy_.two_step_model` of the (prefiltered) problem."""
+    fit = _raw_ls(problem) if problem.prefilter is None else None
+    if fit is not None and np.isfinite(fit.A).all() and np.isfinite(fit.B).all():
+        return fit.A, fit.B
+    from .backends.numpy_ import two_step_model
+
+    return two_step_model(problem)
 
 
 @dataclass
@@ -300,7 +327,8 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
     verdict = None
     if verify:
         X0, U0 = problem.raw  # type: ignore[misc]
-        models = evidence.evidence_models(X0, U0, problem.V0, problem.offset)
+        models = evidence.evidence_models(X0, U0, problem.V0, problem.offset,
+                                          ls=_raw_ls(problem))
         verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
         if verdict.suspect and ans.status.ok:
             ans.status, ans.message = Status.SUSPECT, verdict.reason

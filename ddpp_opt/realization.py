@@ -48,14 +48,17 @@ def _null_bases(A: np.ndarray, B: np.ndarray, lam: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each ``lam_i``: an orthonormal basis ``Q_i`` (n x m) of the state parts of
     ``null([A - lam_i I, B])``, the map ``G_i`` with ``[Q_i c; G_i c]`` in that null space,
-    and the smallest singular value of ``[A - lam_i I, B]`` (the PBH test). One batched SVD."""
+    and the smallest singular value of ``[A - lam_i I, B]`` (the PBH test). One batched complete
+    QR of the transposed pencils (the last m columns of Q span the null space) and the singular
+    values of their n x n R factors."""
     n, m = B.shape
     real = bool(np.all(lam.imag == 0))
     lam_ = lam.real if real else lam
     M = np.concatenate([A[None] - lam_[:, None, None] * np.eye(n)[None],
                         np.broadcast_to(B.astype(lam_.dtype), (lam.size, n, m))], axis=2)
-    _, sv, Vh = np.linalg.svd(M)
-    null = Vh[:, n:, :].conj().transpose(0, 2, 1)  # (k, n + m, m)
+    Qm, Rm = np.linalg.qr(M.conj().transpose(0, 2, 1), mode="complete")  # M^H = Q R
+    sv = np.linalg.svd(Rm[:, :n, :], compute_uv=False)  # = the singular values of M
+    null = Qm[:, :, n:]  # (k, n + m, m)
     Q, R = np.linalg.qr(null[:, :n, :])
     G = null[:, n:, :] @ np.linalg.inv(R)
     return Q.astype(complex), G.astype(complex), sv[:, -1]
@@ -111,7 +114,7 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
         for i in lead:
             y = Y[i].conj() if i >= nr else Y[i].real  # a real pole keeps a real vector
             c = Q[i].conj().T @ y
-            norm = float(np.linalg.norm(c))
+            norm = float(np.sqrt(np.vdot(c, c).real))
             if not norm > 0:
                 continue
             C[i] = c / norm

@@ -240,6 +240,10 @@ def test_summarize_counts() -> None:
     assert a["ratio_eiv"] == pytest.approx(2.5)
     assert s["auto"]["within_1.25_best"] == 1 and s["auto"]["worse_2x_eiv"] == 1
     assert "| p | c |" in bt.markdown(s)
+    # a noiseless cell: errors at the rounding level compare as equal, not as 2.5x worse
+    exact = [dict(r, condition="none", pole_error=r["pole_error"] * 1e-11) for r in rows]
+    a = bt.summarize(exact)["auto"]["cells"][0]
+    assert a["ratio_best"] == 1.0 and a["ratio_eiv"] == 1.0
 
 
 def test_noise_std_true_is_passed_to_eiv(monkeypatch: pytest.MonkeyPatch) -> None:

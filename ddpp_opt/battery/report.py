@@ -88,12 +88,23 @@ def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None) -> di
                        default=math.nan)
             e = med.get((pl, cd, elabel), math.nan) if elabel else math.nan
             per.append({"plant": pl, "condition": cd, "auto": a, "best": best, "eiv": e,
-                        "ratio_best": a / best if best > 0 else (1.0 if a == best else math.inf),
-                        "ratio_eiv": a / e if e > 0 else (1.0 if a == e else math.inf)})
+                        "ratio_best": _ratio(a, best), "ratio_eiv": _ratio(a, e)})
         auto = {"label": alabel, "cells": per,
                 "within_1.25_best": sum(c["ratio_best"] <= 1.25 for c in per),
                 "worse_2x_eiv": sum(c["ratio_eiv"] > 2 for c in per), "n_cells": len(per)}
     return {"cells": cells, "verdict": verdict, "auto": auto}
+
+
+EXACT = 1e-9
+"""Pole errors at or below this are exact (rounding level): two of them compare as equal."""
+
+
+def _ratio(a: float, b: float) -> float:
+    """``a / b`` of two median pole errors; 1 when both are exact (:data:`EXACT`: noiseless
+    cells, where 4.9e-14 against 1.9e-14 is rounding, not a worse method)."""
+    if a <= EXACT and b <= EXACT:
+        return 1.0
+    return a / b if b > 0 else (1.0 if a == b else math.inf)
 
 
 def _fmt(x: float) -> str:
