@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import cached_property, lru_cache
+from functools import cached_property
 from typing import Any, TypeVar
 
 import numpy as np
@@ -32,7 +32,7 @@ import scipy.optimize
 
 from .errors import DimensionError, RankDeficientError
 from .prefilter import apply_prefilter
-from .target import Target, _coupling_bases, _from_key, _target_key, coupling_bases
+from .target import Target, coupling_bases, family_dim
 from .validate import as_int, check_choice
 
 __all__ = [
@@ -132,34 +132,6 @@ def recover(eta: np.ndarray, target: Target) -> tuple[np.ndarray, np.ndarray, np
     F = Ft - LZS @ Ft  # W^-1 = I - L Z S^T because S^T L = 0
     AB = np.linalg.solve(T, np.hstack([target.Ad @ T - target.Bd @ Ft, target.Bd @ W]))
     return T, F, AB[:, :n], AB[:, n:], W
-
-
-def family_dim(target: Target) -> int:
-    """Dimension of the exact-solution family of the identity for plants equivalent to
-    ``target`` (with the input coupling of :func:`coupling_columns`).
-
-    The nullity of ``(S, G, Z) -> (S B_d - B_d L Z S_c^T, S A_d - A_d S + B_d G)``: zero for
-    m = 1 and for equal controllability indices, ``r (m - r)`` for the generic indices when
-    ``n = q m + r``. An SVD of size ``n (n + m)``; cached on the target's array bytes, so equal
-    targets built anew hit the cache.
-    """
-    return _family_dim(_target_key(target))
-
-
-@lru_cache(maxsize=64)
-def _family_dim(key: tuple[bytes, bytes, tuple[int, int]]) -> int:
-    Ad, Bd = _from_key(key)
-    n, m = Bd.shape
-    L, Sc = _coupling_bases(key) if n % m else (np.zeros((m, 0)), np.zeros((m, 0)))
-    eye = np.eye(n)
-    # vec (row-major) of S Bd, S Ad - Ad S, Bd G, Bd L Z Sc^T as linear maps of the unknowns
-    Zmap = -np.kron(Bd @ L, Sc)
-    L_ = np.block([
-        [np.kron(eye, Bd.T), np.zeros((n * m, m * n)), Zmap],
-        [np.kron(eye, Ad.T) - np.kron(Ad, eye), np.kron(Bd, eye), np.zeros((n * n, Zmap.shape[1]))],
-    ])
-    sv = np.linalg.svd(L_, compute_uv=False)
-    return int(L_.shape[1] - np.sum(sv > 1e-9 * sv[0]))
 
 
 def compress(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray

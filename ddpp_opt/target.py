@@ -13,7 +13,7 @@ import numpy as np
 from .errors import DimensionError, InvalidParameterError, UnstablePoleWarning
 from .validate import as_int, as_matrix, as_poles, check_controllable
 
-__all__ = ["Layout", "Target", "block_sizes", "coupling_bases"]
+__all__ = ["Layout", "Target", "block_sizes", "coupling_bases", "family_dim"]
 
 
 def block_sizes(n: int, m: int) -> list[int]:
@@ -360,3 +360,65 @@ def _coupling_bases(key: tuple[bytes, bytes, tuple[int, int]]) -> tuple[np.ndarr
     for a in (L, S):
         a.setflags(write=False)  # shared by every caller of the cache
     return L, S
+
+
+def family_dim(target: Target) -> int:
+    """Dimension of the exact-solution family of the identity for plants equivalent to
+    ``target`` (with the input coupling of :func:`coupling_columns`).
+
+    The nullity of ``(S, G, Z) -> (S B_d - B_d L Z S_c^T, S A_d - A_d S + B_d G)``: zero for
+    m = 1 and for equal controllability indices, ``r (m - r)`` for the generic indices when
+    ``n = q m + r``. An SVD of size ``n (n + m)``; cached on the target's array bytes, so equal
+    targets built anew hit the cache.
+    """
+    d = _generic_family_dim(target.Ad, target.Bd)
+    return d if d is not None else _family_dim(_target_key(target))
+
+
+GENERIC_RTOL = 1e-6
+"""A Krylov block counts as full rank for :func:`_generic_family_dim` when its smallest singular
+value (after projection) is above this times ``max(1, ||A_d||) ||B_d||``."""
+
+
+def _generic_family_dim(Ad: np.ndarray, Bd: np.ndarray) -> int | None:
+    """``r (m - r)`` when (Ad, Bd) clearly has the generic controllability indices (``q + 1``
+    for r inputs, ``q`` for ``m - r``, ``n = q m + r``), else None (undecided: the SVD of
+    :func:`_family_dim` decides).
+
+    Block Arnoldi on the Krylov space: each of the first q steps must add m directions, the
+    last one the remaining r (the complement of the first q m has dimension r, so no more can
+    come). O(q n^2 m) instead of the O((n (n + m))^3) SVD, which at n = 20, m = 4 took 30 ms
+    for every new target (the refined target of every window is new).
+    """
+    n, m = Bd.shape
+    q, r = divmod(n, m)
+    tol = GENERIC_RTOL * max(1.0, float(np.linalg.norm(Ad, 2))) * float(np.linalg.norm(Bd, 2))
+    basis = np.zeros((n, 0))
+    block = Bd
+    for j in range(q + (r > 0)):
+        block = block - basis @ (basis.T @ block)
+        U, sv, _ = np.linalg.svd(block, full_matrices=False)
+        want = m if j < q else r
+        if sv.size < want or not sv[want - 1] > tol:
+            return None
+        new = U[:, :want]
+        basis = np.hstack([basis, new])
+        block = Ad @ new
+    return r * (m - r)
+
+
+@lru_cache(maxsize=64)
+def _family_dim(
+key: tuple[bytes, bytes, tuple[int, int]]) -> int:
+    Ad, Bd = _from_key(key)
+    n, m = Bd.shape
+    L, Sc = _coupling_bases(key) if n % m else (np.zeros((m, 0)), np.zeros((m, 0)))
+    eye = np.eye(n)
+    # vec (row-major) of S Bd, S Ad - Ad S, Bd G, Bd L Z Sc^T as linear maps of the unknowns
+    Zmap = -np.kron(Bd @ L, Sc)
+    L_ = np.block([
+        [np.kron(eye, Bd.T), np.zeros((n * m, m * n)), Zmap],
+        [np.kron(eye, Ad.T) - np.kron(Ad, eye), np.kron(Bd, eye), np.zeros((n * n, Zmap.shape[1]))],
+    ])
+    sv = np.linalg.svd(L_, compute_uv=False)
+    return int(L_.shape[1] - np.sum(sv > 1e-9 * sv[0]))

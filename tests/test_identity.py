@@ -157,7 +157,7 @@ def test_copies_share_the_r_factor_and_rank_and_targets_hit_the_caches():
     a different target or data do not; equal targets built anew hit the family_dim cache."""
     from dataclasses import replace
 
-    from ddpp_opt.identity import _family_dim
+    from ddpp_opt.target import _family_dim
 
     _A, _B, _, traj = random_closed_loop(6, 2, seed=0, K=2000)  # "auto" compresses
     t = Target.from_poles(np.linspace(-0.5, 0.5, 6), 2)
@@ -171,6 +171,44 @@ def test_copies_share_the_r_factor_and_rank_and_targets_hit_the_caches():
         np.linalg.lstsq(c.R[:-1, :-1], c.R[:-1, -1], rcond=None)[0]) ** 2)
     d = replace(a, Y1=a.Y1.copy())
     assert d.R is not a.R and np.allclose(np.abs(d.R), np.abs(a.R))
-    hits = _family_dim.cache_info().hits
     assert family_dim(Target.from_poles(np.linspace(-0.5, 0.5, 6), 2)) == family_dim(t)
+    # a target without the generic indices takes the SVD, cached on its bytes
+    hits = _family_dim.cache_info().hits
+    brunovsky = [Target(np.eye(4, k=1) - np.diag([0, 0, 1.0], 1), np.eye(4)[:, 2:])
+                 for _ in range(2)]
+    assert family_dim(brunovsky[0]) == family_dim(brunovsky[1]) >= 1
     assert _family_dim.cache_info().hits >= hits + 1
+
+
+@pytest.mark.parametrize("n, m", [(4, 2), (3, 2), (5, 2), (7, 3), (6, 4), (20, 4), (8, 5), (4, 1)])
+def test_generic_family_dim_equals_the_svd_nullity(n, m):
+    """The O(n^2 m) shortcut of family_dim (generic controllability indices: r (m - r)) gives
+    the nullity the SVD of the stabilizer map computes, on random pairs and on the
+    block-companion targets."""
+    import warnings
+
+    from ddpp_opt.target import _family_dim, _generic_family_dim
+    from ddpp_opt.target import _target_key
+
+    rng = np.random.default_rng(n * 10 + m)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # random Ad: poles outside the unit circle
+        pairs = [Target(rng.standard_normal((n, n)), rng.standard_normal((n, m)))
+                 for _ in range(3)]
+    pairs.append(Target.from_poles(np.linspace(-0.5, 0.5, n), m))
+    q, r = divmod(n, m)
+    for t in pairs:
+        assert _generic_family_dim(t.Ad, t.Bd) == _family_dim(_target_key(t)) == r * (m - r)
+
+
+def test_non_generic_indices_fall_back_to_the_svd():
+    """Brunovsky indices (3, 1) for n = 4, m = 2 are not the generic (2, 2): the shortcut
+    declines and the SVD gives the stabilizer's dimension."""
+    from ddpp_opt.target import _generic_family_dim
+
+    Ad = np.eye(4, k=1)
+    Ad[2, 3] = 0.0  # chains x1 -> x2 -> x3 (input 1 at x3) and x4 (input 2)
+    Bd = np.zeros((4, 2))
+    Bd[2, 0] = Bd[3, 1] = 1.0
+    assert _generic_family_dim(Ad, Bd) is None
+    assert family_dim(Target(Ad, Bd)) >= 1

@@ -74,7 +74,8 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
 
     On :func:`random_data` (noiseless, open loop), two targets: the poles (the library's
     refined realization, :mod:`ddpp_opt.realization`) and a given :class:`~ddpp_opt.target.Target`
-    (``Target.from_poles``). Per row, medians over ``repeats`` calls after one untimed call:
+    (``Target.from_poles``). Per row, medians over ``repeats`` calls after one untimed call,
+    each on a new window (new data: the refined target is new, so no cache keyed on it hits):
     ``total`` the wall time of ``place()`` (every diagnostic, the offset test, normalization,
     realization and the independent verdict), ``setup`` / ``solve`` its
     :class:`~ddpp_opt.result.Timings`, ``kernel`` the LS solve alone on a ready problem with the
@@ -88,18 +89,19 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
     from ..regression import LS
     from ..target import Target
 
-    x, u = random_data(n, m, N)
-    traj = Trajectory(x, u)
+    data = [random_data(n, m, N, seed=s) for s in range(repeats + 1)]  # a new window each call
+    x, u = data[-1]
     poles = np.linspace(-0.8, 0.8, n)
     rows = []
     for kind, target in (("poles", poles), ("Target", Target.from_poles(poles, m))):
-        call = functools.partial(place, traj, target, method="ls",
+        call = functools.partial(place, target=target, method="ls",
                                  solver_options={"factorization": "compressed"})
-        call()
+        call(Trajectory(*data[0]))
         runs, walls = [], []
-        for _ in range(repeats):
+        for xs, us in data[1:]:
+            traj = Trajectory(xs, us)
             t0 = time.perf_counter()
-            runs.append(call())
+            runs.append(call(traj))
             walls.append(time.perf_counter() - t0)
         p = runs[-1]
         X0, U0 = p.scaling.data(x, u) if p.scaling is not None else (x, u)
