@@ -29,7 +29,7 @@ battery of ``formulations/real-plants.toml`` and checked on ``real-plants-holdou
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -70,6 +70,9 @@ class ModelFit:
     sigma: np.ndarray
     ginv: np.ndarray
     method: str
+    R: np.ndarray | None = field(default=None, repr=False, compare=False)
+    """The R factor of ``[Phi^T Y^T]`` of a least-squares fit (regressors x, u (, 1) first),
+    reused by :func:`fit_iv`."""
 
 
 def _regressors(X0: np.ndarray, U0: np.ndarray, offset: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -116,25 +119,31 @@ def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: bool = False) -> ModelFit:
     n, m = X0.shape[0], U0.shape[0]
     Phi, Y = _regressors(X0, U0, offset)
     q = Phi.shape[0]
-    theta, EE, Rinv = _triangular_fit(_r_only(np.vstack([Phi, Y]).T), q)
+    R = _r_only(np.vstack([Phi, Y]).T)
+    theta, EE, Rinv = _triangular_fit(R, q)
     dof = max(Phi.shape[1] - q, 1)
-    return ModelFit(*_split(theta, n, m), EE / dof, Rinv @ Rinv.T, "ls")
+    return ModelFit(*_split(theta, n, m), EE / dof, Rinv @ Rinv.T, "ls", R)
 
 
 def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
-           offset: bool = False) -> ModelFit | None:
+           offset: bool = False, ls: ModelFit | None = None) -> ModelFit | None:
     """Two-stage least-squares fit with ``z(k) = [v(k); x0(k-1); u(k-1) (; 1)]``, k >= 1.
 
     ``V0 = None`` reconstructs v as the residual of ``u = F0 x0 (+ u0) + v`` with F0 fitted by
-    least squares (as :func:`ddpp_opt.regression.iv.excitation`). None when the instruments do
-    not determine the model (too few samples, rank deficient).
+    least squares (as :func:`ddpp_opt.regression.iv.excitation`); without the offset F0 comes
+    from the R factor of ``ls`` (:func:`fit_ls` of the same window) when given. None when the
+    instruments do not determine the model (too few samples, rank deficient).
     """
     n, m = X0.shape[0], U0.shape[0]
     N = U0.shape[1]
     Phi, Y = _regressors(X0, U0, offset)
     if V0 is None:
         reg = Phi[:n] if not offset else np.vstack([Phi[:n], Phi[-1:]])
-        F0 = _triangular_fit(_r_only(np.vstack([reg, U0]).T), reg.shape[0])[0]
+        if ls is not None and ls.R is not None and not offset:
+            # [x u] leads the R factor of the LS fit: R_xx^-1 R_xu is u regressed on x
+            F0 = _triangular_fit(ls.R[: n + m, : n + m], n)[0]
+        else:
+            F0 = _triangular_fit(_r_only(np.vstack([reg, U0]).T), reg.shape[0])[0]
         V0 = U0 - F0 @ reg
     Z = np.vstack([V0[:, 1:], X0[:, :N - 1], U0[:, :N - 1]]
                   + ([np.ones((1, N - 1))] if offset else []))
@@ -369,7 +378,7 @@ def evidence_models(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     with np.errstate(all="ignore"):
         try:
             ls = fit_ls(X0, U0, offset) if ls is None else ls
-            iv = fit_iv(X0, U0, V0, offset)
+            iv = fit_iv(X0, U0, V0, offset, ls)
             est = noise_variance(X0, U0, iv, offset)
             bc = None
             if (est is not None and (est[1] > NOISE_Z).any()

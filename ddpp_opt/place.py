@@ -245,9 +245,10 @@ def _raw_ls(problem: IdentityProblem) -> evidence.ModelFit | None:
     def fit() -> evidence.ModelFit | None:
         try:
             with np.errstate(all="ignore"):
-                return evidence.fit_ls(*raw, problem.offset)
+                ls = evidence.fit_ls(*raw, problem.offset)
         except np.linalg.LinAlgError:
             return None
+        return ls
 
     return problem._shared("raw_ls", raw, fit)
 

@@ -187,8 +187,7 @@ def test_generic_family_dim_equals_the_svd_nullity(n, m):
     block-companion targets."""
     import warnings
 
-    from ddpp_opt.target import _family_dim, _generic_family_dim
-    from ddpp_opt.target import _target_key
+    from ddpp_opt.target import _family_dim, _generic_family_dim, _target_key
 
     rng = np.random.default_rng(n * 10 + m)
     with warnings.catch_warnings():

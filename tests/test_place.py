@@ -180,6 +180,17 @@ def test_rank_deficient_window_names_ranks():
         place(Trajectory(x, u), [0.1, 0.2, 0.3])
 
 
+def test_rank_reported_equals_the_svd_rank():
+    """The Placement's rank (4.1) (from the R factor of the scaled window, identity.data_rank)
+    equals the SVD rank of [X0 P2; U0] for every setting."""
+    from ddpp_opt.identity import data_rank
+
+    _A, _B, _F0, traj = random_closed_loop(3, 1, seed=1, K=60)
+    for kw in ({}, {"normalize": False}, {"offset": True}, {"prefilter": 2}, {"verify": False}):
+        p = place(traj, [0.1, 0.2, 0.3], **kw)
+        assert p.rank == 4 == data_rank(traj.x[:, :-1], traj.u)
+
+
 def test_nan_in_window_is_rejected_outside_is_fine():
     A, _B, _, traj = random_closed_loop(2, 1, seed=0, K=40)
     x = traj.x.copy()

@@ -351,3 +351,20 @@ def test_verdict_hit_rate_on_a_small_battery():
     assert len(bad) >= 20 and len(good) >= 20  # both kinds are present
     assert all(r["status"] != "optimal" for r in bad), [r for r in bad if r["status"] == "optimal"]
     assert sum(r["status"] != "optimal" for r in good) <= 0.1 * len(good)
+
+
+def test_evidence_fits_share_the_least_squares_r_factor():
+    """fit_ls's R factor (R only, no Q) gives the model numpy's lstsq gives, and fit_iv's
+    first stage read off it equals the one it fits itself."""
+    from ddpp_opt import evidence
+
+    A, B, _, traj = random_closed_loop(5, 2, seed=2, K=300)
+    x, u = traj.x, traj.u
+    ls = evidence.fit_ls(x, u)
+    W = np.vstack([x[:, :-1], u])
+    AB = np.linalg.lstsq(W.T, x[:, 1:].T, rcond=None)[0].T
+    assert np.allclose(np.hstack([ls.A, ls.B]), AB, rtol=0, atol=1e-10)
+    E = x[:, 1:] - AB @ W
+    assert np.allclose(ls.sigma, E @ E.T / (W.shape[1] - W.shape[0]), rtol=1e-8, atol=1e-20)
+    a, b = evidence.fit_iv(x, u, None, False, ls), evidence.fit_iv(x, u, None, False)
+    assert np.allclose(a.A, b.A, rtol=0, atol=1e-12) and np.allclose(a.sigma, b.sigma)
