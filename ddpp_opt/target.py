@@ -375,9 +375,12 @@ def family_dim(target: Target) -> int:
     return d if d is not None else _family_dim(_target_key(target))
 
 
-GENERIC_RTOL = 1e-6
+GENERIC_RTOL = 1e-3
 """A Krylov block counts as full rank for :func:`_generic_family_dim` when its smallest singular
-value (after projection) is above this times ``max(1, ||A_d||) ||B_d||``."""
+value (after projection) is above this times ``max(1, ||A_d||) ||B_d||``; nearer pairs go to
+the SVD. Measured: refined targets of the battery's scipy-car plant (integrator chains) have
+blocks at 2e-6 - 6e-5 and an SVD nullity of 2 (a near-family that ``best_member`` uses), so 1e-6
+changed their gains; random (20, 4) plants have blocks far above 1e-3."""
 
 
 def _generic_family_dim(Ad: np.ndarray, Bd: np.ndarray) -> int | None:

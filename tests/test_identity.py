@@ -211,3 +211,17 @@ def test_non_generic_indices_fall_back_to_the_svd():
     Bd[2, 0] = Bd[3, 1] = 1.0
     assert _generic_family_dim(Ad, Bd) is None
     assert family_dim(Target(Ad, Bd)) >= 1
+
+
+def test_near_non_generic_refined_targets_take_the_svd():
+    """The refined targets of the battery's scipy-car plant (integrator chains) are within 1e-5
+    of non-generic indices; the SVD finds a 2-dimensional near-family there, and family_dim
+    must report it (the shortcut declines), as before the shortcut existed."""
+    from ddpp_opt import battery as bt
+    from ddpp_opt import place
+    from ddpp_opt.target import _family_dim, _generic_family_dim, _target_key
+
+    case = bt.make_case(bt.make_plant("scipy-car"), bt.CONDITIONS["meas-1e-3"], 0)
+    t = place(case.traj, case.poles, method="tls").target
+    assert _generic_family_dim(t.Ad, t.Bd) is None
+    assert family_dim(t) == _family_dim(_target_key(t)) == 2
