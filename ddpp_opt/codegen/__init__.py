@@ -1,0 +1,194 @@
+"""Generated C code for the real-time update (issue 15): one step of the online estimator.
+
+:func:`generate` writes a self-contained C99 source and header for one step of
+:class:`~ddpp_opt.online.OnlineEstimator` with a fixed n, m, variant and window: ``init``,
+``reset`` and ``step(state, x_k, u_prev, F_out) -> status``, all memory in one state struct of a
+size fixed at build time, no library beyond ``math.h``. The numerics of the step are CasADi SX
+Functions (:mod:`ddpp_opt.codegen.symbolic`) turned into C by CasADi's ``CodeGenerator``; the
+state and hold bookkeeping is a small fixed C template (:mod:`ddpp_opt.codegen.template`).
+:mod:`ddpp_opt.codegen.harness` compiles it and runs it from Python (ctypes). This slice covers
+the variant ``"algorithm1"`` (any n, m with a unique identity, ``offset=False``); see
+docs/codegen.md.
+
+CasADi is imported only when code is generated (``import ddpp_opt`` does not import it).
+
+Examples
+--------
+>>> import tempfile
+>>> from ddpp_opt.online import OnlineEstimator
+>>> est = OnlineEstimator([0.5, 0.6], "algorithm1")
+>>> code = generate(est, tempfile.mkdtemp(), name="demo")  # doctest: +SKIP
+>>> code.n, code.m, code.window, code.source.name  # doctest: +SKIP
+(2, 1, 3, 'demo.c')
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InvalidParameterError
+from ..online import OnlineEstimator
+
+__all__ = ["SUPPORTED_VARIANTS", "GeneratedCode", "estimator_of", "generate"]
+
+SUPPORTED_VARIANTS = ("algorithm1",)
+"""Variants :func:`generate` can emit (this slice of issue 15)."""
+
+
+@dataclass(frozen=True)
+class GeneratedCode:
+    """What :func:`generate` wrote.
+
+    Attributes
+    ----------
+    source, header : Path
+        The C99 source (``NAME.c``) and header (``NAME.h``).
+    name : str
+        Prefix of every C symbol (``NAME_init``, ``NAME_reset``, ``NAME_step``, ``NAME_state``).
+    variant : str
+        The estimator variant.
+    n, m, window : int
+        States, inputs and window length N (fixed at build time).
+    state_bytes : int
+        ``sizeof(NAME_state)``: the whole memory of one estimator instance.
+    stack_doubles : int
+        Local variables of the generated step function (doubles on the stack per call).
+    instructions : int
+        Number of SX instructions of the generated solve (a size of the code).
+    """
+
+    source: Path
+    header: Path
+    name: str
+    variant: str
+    n: int
+    m: int
+    window: int
+    state_bytes: int
+    stack_doubles: int
+    instructions: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields (paths as strings)."""
+        return {"source": str(self.source), "header": str(self.header), "name": self.name,
+                "variant": self.variant, "n": self.n, "m": self.m, "window": self.window,
+                "state_bytes": self.state_bytes, "stack_doubles": self.stack_doubles,
+                "instructions": self.instructions}
+
+
+def _check_estimator(est: OnlineEstimator) -> None:
+    if est.variant not in SUPPORTED_VARIANTS:
+        raise InvalidParameterError(
+            f"estimator: variant {est.variant!r} cannot be generated yet (supported: "
+            f"{', '.join(SUPPORTED_VARIANTS)}; see docs/codegen.md)")
+    problems = [f"{key}={value!r}" for key, value, plain in (
+        ("offset", est.offset, False), ("check", est.check, "none"), ("gate", est.gate, None),
+        ("prefilter", est.prefilter, None)) if value != plain]
+    if problems:
+        raise InvalidParameterError(
+            f"estimator: options {', '.join(problems)} are not supported by the generated "
+            "code (algorithm1 with offset=False, check='none', gate=None, no prefilter)")
+
+
+def estimator_of(source: Any, run: str | None = None) -> OnlineEstimator:
+    """The estimator to generate: an :class:`OnlineEstimator` itself, or the run of an online
+    spec (a path or an :class:`~ddpp_opt.online.spec.OnlineSpec`) labelled ``run`` (default:
+    the first run of a supported variant).
+
+    Raises
+    ------
+    InvalidParameterError
+        Neither an estimator nor a spec, or no run with that label / of a supported variant.
+    SpecError
+        An unreadable or invalid spec.
+    """
+    from ..online.spec import OnlineSpec, load_spec
+
+    if isinstance(source, OnlineEstimator):
+        if run is not None:
+            raise InvalidParameterError("run: only for a spec, not for an estimator")
+        return source
+    if isinstance(source, (str, Path)):
+        source = load_spec(source)
+    if not isinstance(source, OnlineSpec):
+        raise InvalidParameterError(
+            "estimator_or_spec: expected an OnlineEstimator, an OnlineSpec or the path of an "
+            f"online spec, got {type(source).__name__}")
+    labels = [r.label for r in source.runs]
+    for r in source.runs:
+        if (r.label == run) if run is not None else r.variant in SUPPORTED_VARIANTS:
+            return r.estimator(list(source.experiment.poles))
+    raise InvalidParameterError(
+        f"run: no run {'labelled ' + repr(run) if run else 'of a supported variant'} in the "
+        f"spec (runs: {'; '.join(labels)})")
+
+
+def _definition(est: OnlineEstimator) -> Any:
+    from .symbolic import StepDefinition
+
+    t, opt = est.target, est.options
+    assert opt.window is not None  # algorithm1: N = n + m
+    return StepDefinition(
+        est.n, est.m, opt.window, est.pipeline.data.map.L.copy(), np.asarray(t.Ad, float),
+        np.asarray(t.Bd, float), est.cond_max, est.t_cond_max, opt.F_init, opt.A_init,
+        opt.B_init, opt.model_given)
+
+
+def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_step",
+             run: str | None = None) -> GeneratedCode:
+    """Write ``NAME.c`` and ``NAME.h`` for one step of the estimator into ``out_dir``.
+
+    Parameters
+    ----------
+    estimator_or_spec : OnlineEstimator, OnlineSpec or path
+        The estimator (variant ``"algorithm1"``, ``offset=False``, no check, gate or
+        prefilter), or an online spec (``ddpp online``'s TOML) whose run ``run`` is used.
+    out_dir : str or Path
+        Folder for the two files (created if missing).
+    name : str
+        Prefix of the file names and of every C symbol (a C identifier).
+    run : str, optional
+        Label of the spec's run (default: the first ``algorithm1`` run).
+
+    Returns
+    -------
+    GeneratedCode
+
+    Raises
+    ------
+    InvalidParameterError
+        ``name`` not a C identifier, or an estimator the generator does not support.
+    """
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,40}", name):
+        raise InvalidParameterError(f"name: expected a C identifier, got {name!r}")
+    est = estimator_of(estimator_or_spec, run)
+    _check_estimator(est)
+    import casadi as ca
+
+    from . import symbolic, template
+
+    d = _definition(est)
+    core = symbolic.core_function(d, f"{name}_core")
+    pred = symbolic.predict_function(d, f"{name}_predict")
+    cg = ca.CodeGenerator(name, {"with_header": False, "with_export": False})
+    cg.add(core)
+    cg.add(pred)
+    sz = {"arg": core.sz_arg(), "res": core.sz_res(), "iw": max(core.sz_iw(), pred.sz_iw()),
+          "w": max(core.sz_w(), pred.sz_w()), "parg": pred.sz_arg(), "pres": pred.sz_res(),
+          "piw": pred.sz_iw()}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    init = {"F": d.F_init, "A": d.A_init, "B": d.B_init, "model_given": d.model_given}
+    src, hdr = out / f"{name}.c", out / f"{name}.h"
+    hdr.write_text(template.header(name, d.n, d.m, d.N, sz["w"]))
+    code = cg.dump()
+    src.write_text(template.source(name, code, d.n, d.m, d.N, sz, init))
+    decl = re.findall(r"^\s*casadi_real (a\d+(?:, a\d+)*);", code, flags=re.M)
+    return GeneratedCode(src, hdr, name, est.variant, d.n, d.m, d.N,
+                         8 * template.state_doubles(d.n, d.m, d.N, sz["w"]),
+                         max((len(x.split(",")) for x in decl), default=0),
+                         int(core.n_instructions()))

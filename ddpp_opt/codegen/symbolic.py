@@ -1,0 +1,226 @@
+"""CasADi SX definitions of the numerics of one Algorithm-1 step (what :mod:`ddpp_opt.codegen`
+turns into C).
+
+Everything here is built from CasADi SX primitives (``+ - * /``, ``fabs``, ``fmax``, comparisons
+and ``if_else``), so that ``Function.generate`` emits plain C99 that needs only ``math.h``.
+CasADi has no pivoted LU and no condition estimate, so they are built here:
+
+- :func:`lu_pivoted`: Gaussian elimination with partial pivoting (the pivot is the first
+  largest ``|a_ik|``, as LAPACK's ``idamax``; the row swaps are one-hot selections by
+  ``if_else``, since SX has no data-dependent indexing);
+- :func:`inverse_norm1`: the exact 1-norm ``||X^-1||_1`` from that factorization
+  (``X^-1 = U^-1 L^-1 P`` and the column permutation P does not change the 1-norm).
+
+The Python estimator's statistic is LAPACK's ``dgecon`` 1-norm *estimate* (a lower bound of the
+exact one, equal to it on most windows); see docs/codegen.md for how far the two are apart on the
+chapter-4 runs.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["CORE_CODES", "StepDefinition", "core_function", "inverse_norm1", "lu_pivoted",
+           "predict_function"]
+
+_EPS = float(np.finfo(float).eps)
+CORE_CODES = ("updated", "singular", "ill_conditioned", "singular_T", "nonfinite")
+"""Codes of the core function's first output (0 ... 4; the C template adds ``warmup``)."""
+
+Rows = list[list[Any]]
+
+
+def _pick(flags: list[Any], values: list[Any]) -> Any:
+    """The value whose flag holds (exactly one does): a sum of ``if_else(flag, v, 0)``."""
+    out = ca.if_else(flags[0], values[0], 0)
+    for f, v in zip(flags[1:], values[1:]):
+        out = out + ca.if_else(f, v, 0)
+    return out
+
+
+def lu_pivoted(M: Rows, p: int) -> Rows:
+    """Gaussian elimination with partial pivoting of the first p columns of ``M`` (rows of SX).
+
+    Returns the rows of ``[L\\U | L^-1 P M[:, p:]]``: U on and above the diagonal of the first
+    p columns, the multipliers of the unit lower L below it (stored as LAPACK's ``dgetrf``),
+    the other columns transformed by the same row operations.
+    """
+    A = [list(r) for r in M]
+    width = len(A[0])
+    for k in range(p):
+        best, idx = ca.fabs(A[k][k]), ca.SX(k)
+        for i in range(k + 1, p):  # idamax: the first largest |a_ik|
+            v = ca.fabs(A[i][k])
+            take = v > best
+            best, idx = ca.if_else(take, v, best), ca.if_else(take, i, idx)
+        flags = [idx == i for i in range(k, p)]
+        rowk = A[k]
+        A[k] = [_pick(flags, [A[i][c] for i in range(k, p)]) for c in range(width)]
+        for i in range(k + 1, p):  # the row swapped with row k receives row k
+            f, nf = flags[i - k], ca.logic_not(flags[i - k])
+            A[i] = [ca.if_else(f, rowk[c], 0) + ca.if_else(nf, A[i][c], 0)
+                    for c in range(width)]
+        piv = A[k][k]
+        for i in range(k + 1, p):
+            li = A[i][k] / piv
+            A[i][k] = li
+            A[i][k + 1:] = [A[i][c] - li * A[k][c] for c in range(k + 1, width)]
+    return A
+
+
+def back_substitute(A: Rows, p: int, b: list[Any]) -> list[Any]:
+    """Solve ``U y = b`` with U the upper triangle of the first p columns of ``A``."""
+    y: list[Any] = [0] * p
+    for i in range(p - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, p):
+            s = s - A[i][j] * y[j]
+        y[i] = s / A[i][i]
+    return y
+
+
+def inverse_norm1(A: Rows, p: int) -> Any:
+    """``||(L U)^-1||_1 = ||X^-1||_1`` for the factors of :func:`lu_pivoted` (exact)."""
+    norm: Any = 0
+    for j in range(p):  # column j of L^-1 (unit lower): forward substitution of e_j
+        col: list[Any] = [0] * p
+        col[j] = 1
+        for i in range(j + 1, p):
+            s: Any = 0
+            for k in range(j, i):
+                s = s - A[i][k] * col[k]
+            col[i] = s
+        y = back_substitute(A, p, col)
+        norm = ca.fmax(norm, sum(ca.fabs(v) for v in y))
+    return norm
+
+
+def norm1(M: Rows) -> Any:
+    """``||M||_1``: the largest column sum of ``|m_ij|``."""
+    out: Any = 0
+    for c in range(len(M[0])):
+        out = ca.fmax(out, sum(ca.fabs(r[c]) for r in M))
+    return out
+
+
+def inverse(M: Rows) -> Rows:
+    """``M^-1`` (n x n) by :func:`lu_pivoted` of ``[M | I]`` and back substitution."""
+    n = len(M)
+    A = lu_pivoted([list(r) + [1 if i == j else 0 for j in range(n)]
+                    for i, r in enumerate(M)], n)
+    cols = [back_substitute(A, n, [A[i][n + j] for i in range(n)]) for j in range(n)]
+    return [[cols[j][i] for j in range(n)] for i in range(n)]
+
+
+@dataclass(frozen=True)
+class StepDefinition:
+    """The fixed data of one generated step: sizes, the row map, the target and thresholds.
+
+    Attributes
+    ----------
+    n, m, N : int
+        States, inputs, window length (Algorithm 1: ``N = n + m``).
+    L : ndarray, shape (2n+m, n (p+1))
+        The row map (1.17)-(1.18) of :class:`~ddpp_opt.online.data.RowMap`.
+    Ad, Bd : ndarray
+        The reference model of the target (1.19).
+    cond_max, t_cond_max : float
+        Hold thresholds of the estimator.
+    F_init, A_init, B_init : ndarray
+        Initial gain and model; ``model_given``: whether the initial model predicts dropped
+        samples before the first update.
+    """
+
+    n: int
+    m: int
+    N: int
+    L: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    cond_max: float
+    t_cond_max: float
+    F_init: np.ndarray
+    A_init: np.ndarray
+    B_init: np.ndarray
+    model_given: bool
+
+    @property
+    def p(self) -> int:
+        """Unknowns of (1.16): ``n (n + m)``."""
+        return self.n * (self.n + self.m)
+
+    @property
+    def q(self) -> int:
+        """Length of a transition ``z = [x(j); u(j); x(j+1)]``."""
+        return 2 * self.n + self.m
+
+
+def _system(d: StepDefinition, ring: Any) -> Rows:
+    """The square ``[X U]`` (1.17)-(1.18): row ``(j, i)`` is ``z_j^T L_i`` (rows of the ring in
+    storage order, as :class:`~ddpp_opt.online.data.SquareWindow`)."""
+    n, q, p = d.n, d.q, d.p
+    Z = ca.reshape(ring, q, d.N).T  # ring stored row-major: z_j = ring[j q : (j+1) q]
+    XU = ca.mtimes(Z, ca.DM(d.L))  # N x n (p+1), then rows (j, i)
+    return [[XU[j, i * (p + 1) + c] for c in range(p + 1)] for j in range(d.N)
+            for i in range(n)]
+
+
+def _recover(d: StepDefinition, eta: list[Any]) -> tuple[Any, Rows, Rows, Rows]:
+    """(1.19) with the condition of T: ``(cond_1(T), F, A, B)`` as rows of SX."""
+    n, m = d.n, d.m
+    T = [eta[i * n:(i + 1) * n] for i in range(n)]
+    F = [eta[n * n + i * n: n * n + (i + 1) * n] for i in range(m)]
+    Ti = inverse(T)
+    condT = norm1(T) * norm1(Ti)  # cond_1(T), as Recovery (dlange of T and of T^-1)
+    AdT = [[sum(d.Ad[i, k] * T[k][j] for k in range(n)) for j in range(n)] for i in range(n)]
+    B = [[sum(Ti[i][k] * d.Bd[k, j] for k in range(n)) for j in range(m)] for i in range(n)]
+    A = [[sum(Ti[i][k] * AdT[k][j] for k in range(n)) - sum(B[i][k] * F[k][j]
+                                                              for k in range(m))
+          for j in range(n)] for i in range(n)]
+    return condT, F, A, B
+
+
+def core_function(d: StepDefinition, name: str) -> ca.Function:
+    """The SX Function ``(ring) -> (code, rcond, F, A, B)`` of one solve of Algorithm 1.
+
+    ``ring`` is the window, row-major ``N x (2n+m)``; ``code`` one of :data:`CORE_CODES`:
+    ``singular`` for ``rcond <= p eps``, ``ill_conditioned`` for ``1/rcond > cond_max``,
+    ``nonfinite`` for a non-finite ``eta'eta``, ``singular_T`` for ``not cond_1(T) <=
+    t_cond_max`` (NaN reads as a hold everywhere, as in the Python estimator). ``rcond =
+    1 / (||X||_1 ||X^-1||_1)`` (exact 1-norm). F (m x n), A, B are row-major (meaningful only
+    for code 0).
+    """
+    p = d.p
+    ring = ca.SX.sym("ring", d.N * d.q)
+    XU = _system(d, ring)
+    LU = lu_pivoted(XU, p)
+    eta = back_substitute(LU, p, [r[p] for r in LU])  # (4.2) eta = X^-1 U
+    rcond = (1.0 / inverse_norm1(LU, p)) / norm1([r[:p] for r in XU])  # as dgecon
+    condT, F, A, B = _recover(d, eta)
+    ss = sum(v * v for v in eta)
+    code = ca.if_else(
+        rcond > p * _EPS,
+        ca.if_else(rcond * d.cond_max < 1.0, 2,
+                   ca.if_else(ca.fabs(ss) < ca.inf,
+                              ca.if_else(condT <= d.t_cond_max, 0, 3), 4)), 1)
+
+    def flat(M: Rows) -> Any:
+        return ca.vertcat(*[v for r in M for v in r])
+
+    return ca.Function(name, [ring], [code, rcond, flat(F), flat(A), flat(B)],
+                       ["ring"], ["code", "rcond", "F", "A", "B"])
+
+
+def predict_function(d: StepDefinition, name: str) -> ca.Function:
+    """The SX Function ``(A, B, x, u) -> A x + B u`` (row-major A, B): the one-step prediction
+    that replaces a dropped sample (``OnlineEstimator._predict`` without a history model)."""
+    n, m = d.n, d.m
+    A, B = ca.SX.sym("A", n * n), ca.SX.sym("B", n * m)
+    x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
+    y = [sum(A[i * n + j] * x[j] for j in range(n)) + sum(B[i * m + j] * u[j]
+                                                          for j in range(m))
+         for i in range(n)]
+    return ca.Function(name, [A, B, x, u], [ca.vertcat(*y)], ["A", "B", "x", "u"], ["x_hat"])
