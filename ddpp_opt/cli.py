@@ -345,6 +345,18 @@ def _cmd_online(args: argparse.Namespace) -> dict[str, Any]:
     return {"title": spec.title, "runs": summaries, "out": str(out), "files": files}
 
 
+def _cmd_codegen(args: argparse.Namespace) -> dict[str, Any]:
+    from .codegen import generate
+
+    code = generate(args.spec, args.out, name=args.name, run=args.run)
+    if not args.json:
+        print(f"{code.source}, {code.header}: variant {code.variant}, n = {code.n}, "
+              f"m = {code.m}, window N = {code.window}")
+        print(f"state: {code.state_bytes} bytes (static, sizeof({code.name}_state)); "
+              f"{code.instructions} generated instructions")
+    return code.to_dict()
+
+
 def _split(text: str | None) -> list[str] | None:
     return None if text is None else [s.strip() for s in text.split(",") if s.strip()]
 
@@ -397,6 +409,13 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
     p.add_argument("--out", default=None, help="output folder (default results/SPEC)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     commands["online"] = _cmd_online
+
+    p = sub.add_parser("codegen", help="generate C code for one online update step")
+    p.add_argument("spec", help="online specification, e.g. formulations/chapter-4-online.toml")
+    p.add_argument("--out", required=True, help="output folder for NAME.c and NAME.h")
+    p.add_argument("--run", default=None, help="label of the run (default: first algorithm1)")
+    p.add_argument("--name", default="ddpp_step", help="prefix of the files and C symbols")
+    commands["codegen"] = _cmd_codegen
 
     p = sub.add_parser("battery", help="real-plant battery: verdict hit rates, true pole errors")
     p.add_argument("spec", help="battery specification, e.g. formulations/real-plants.toml")

@@ -180,12 +180,14 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     sz = {"arg": core.sz_arg(), "res": core.sz_res(), "iw": max(core.sz_iw(), pred.sz_iw()),
           "w": max(core.sz_w(), pred.sz_w()), "parg": pred.sz_arg(), "pres": pred.sz_res(),
           "piw": pred.sz_iw()}
+    code = cg.dump()
+    if not re.search(r"\bw\[", code):  # SX code keeps its values in locals: no work vector
+        sz["w"] = 0
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     init = {"F": d.F_init, "A": d.A_init, "B": d.B_init, "model_given": d.model_given}
     src, hdr = out / f"{name}.c", out / f"{name}.h"
     hdr.write_text(template.header(name, d.n, d.m, d.N, sz["w"]))
-    code = cg.dump()
     src.write_text(template.source(name, code, d.n, d.m, d.N, sz, init))
     decl = re.findall(r"^\s*casadi_real (a\d+(?:, a\d+)*);", code, flags=re.M)
     return GeneratedCode(src, hdr, name, est.variant, d.n, d.m, d.N,

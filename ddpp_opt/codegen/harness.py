@@ -140,9 +140,11 @@ class CEstimator(OnlineEstimator):
 
     def __init__(self, estimator: OnlineEstimator, step: CStep) -> None:
         opt = estimator.options
-        model = {"A_init": opt.A_init, "B_init": opt.B_init} if opt.model_given else {}
+        given = opt.model_given
         super().__init__(estimator.target, estimator.variant, cond_max=estimator.cond_max,
-                         t_cond_max=estimator.t_cond_max, F_init=opt.F_init, **model)
+                         t_cond_max=estimator.t_cond_max, F_init=opt.F_init,
+                         A_init=opt.A_init if given else None,
+                         B_init=opt.B_init if given else None)
         if (step.n, step.m) != (self.n, self.m):
             raise InvalidParameterError(
                 f"step: built for n = {step.n}, m = {step.m}, the estimator has n = {self.n},"
