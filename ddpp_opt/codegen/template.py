@@ -156,33 +156,39 @@ static void {name}_feedback({name}_state* s, const double* x, int x_ok, const do
   s->x_prev_ok = x_ok;
   s->has_prev = 1;
 }}
+""" + _step(name, n, m, N)
 
+
+def _step(name: str, n: int, m: int, N: int) -> str:
+    """The step: the bookkeeping of :meth:`OnlineEstimator.update`."""
+    q, S = 2 * n + m, name.upper()
+    return f"""
 int {name}_step({name}_state* s, const double* x_k, const double* u_prev, double* F_out) {{
   int i, status, x_ok = {name}_finite(x_k, {n}), u_ok = 0;
   s->k += 1;
   s->cond = NAN;
   if (!s->has_prev) {{
-    status = {name.upper()}_WARMUP;
+    status = {S}_WARMUP;
   }} else {{
     u_ok = {name}_finite(u_prev, {m});
     if (!(x_ok && s->x_prev_ok && u_ok)) {{
-      status = {name.upper()}_NONFINITE;
+      status = {S}_NONFINITE;
     }} else {{
       double* z = s->ring + {q} * s->pos;  /* z = [x(k-1); u(k-1); x(k)] */
       for (i = 0; i < {n}; ++i) {{ z[i] = s->x_fb[i]; z[{n + m} + i] = x_k[i]; }}
       for (i = 0; i < {m}; ++i) z[{n} + i] = u_prev[i];
       s->pos = (s->pos + 1) % {N};
       s->count += 1;
-      status = s->count < {n + m} ? {name.upper()}_WARMUP : {name}_solve(s);
+      status = s->count < {n + m} ? {S}_WARMUP : {name}_solve(s);
     }}
   }}
-  if (status == {name.upper()}_UPDATED) {{
+  if (status == {S}_UPDATED) {{
     for (i = 0; i < {m * n}; ++i) s->F[i] = s->F_new[i];
     for (i = 0; i < {n * n}; ++i) s->A[i] = s->A_new[i];
     for (i = 0; i < {n * m}; ++i) s->B[i] = s->B_new[i];
   }}
   {name}_feedback(s, x_k, x_ok, u_prev, u_ok);
-  if (status == {name.upper()}_UPDATED) s->updates += 1;
+  if (status == {S}_UPDATED) s->updates += 1;
   for (i = 0; i < {m * n}; ++i) F_out[i] = s->F[i];
   return status;
 }}

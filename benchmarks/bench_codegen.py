@@ -1,0 +1,138 @@
+"""Per-step cost of the generated C step (issue 15) beside the Python ``OnlineEstimator.update``.
+
+Generates the C of Algorithm 1 for the chapter-4 robot (n = 4, m = 1, N = 5; the spec
+formulations/chapter-4-online.toml), compiles a small C main with ``gcc -O2 -std=c99`` that
+times each of ``--steps`` calls of ``ddpp_step_step`` on closed-loop data (the robot's
+linearization under the ideal gain with excitation and measurement noise, sigma = 0.4e-6, read
+from a binary file), and prints the median and quartiles beside those of the Python update on
+the same data, in one run. The load average is printed: wall times on a possibly shared machine.
+
+    python benchmarks/bench_codegen.py [--steps 10000] [--out DIR] [--cflags "-O2 -std=c99"]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ddpp_opt.codegen import estimator_of, generate
+from ddpp_opt.codegen.harness import find_compiler
+from ddpp_opt.online import load_spec
+from ddpp_opt.regression.two_step import ideal_gain
+from ddpp_opt.simulate import measurement_noise
+
+ROOT = Path(__file__).resolve().parent.parent
+SPEC = ROOT / "formulations" / "chapter-4-online.toml"
+
+MAIN = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "ddpp_step.h"
+static double now_ns(void) {
+  struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec * 1e9 + t.tv_nsec;
+}
+static int cmp(const void* a, const void* b) {
+  double x = *(const double*) a, y = *(const double*) b; return (x > y) - (x < y);
+}
+int main(int argc, char** argv) {
+  static ddpp_step_state s;
+  long K = atol(argv[2]), k, updates = 0;
+  int n = DDPP_STEP_N, m = DDPP_STEP_M;
+  double* data = malloc(sizeof(double) * K * (n + m));
+  double* t = malloc(sizeof(double) * K);
+  double F[DDPP_STEP_N * DDPP_STEP_M];
+  FILE* f = fopen(argv[1], "rb");
+  if (!f || fread(data, sizeof(double), K * (n + m), f) != (size_t) (K * (n + m))) return 2;
+  fclose(f);
+  ddpp_step_init(&s);
+  for (k = 0; k < K; ++k) {
+    double t0 = now_ns();
+    int st = ddpp_step_step(&s, data + k * (n + m), k ? data + (k - 1) * (n + m) + n : 0, F);
+    t[k] = now_ns() - t0;
+    updates += st == DDPP_STEP_UPDATED;
+  }
+  qsort(t, K, sizeof(double), cmp);
+  printf("%.1f %.1f %.1f %ld %d\n", t[K / 2], t[K / 4], t[3 * K / 4], updates,
+         (int) sizeof(ddpp_step_state));
+  return 0;
+}
+"""
+
+
+def closed_loop_data(steps: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Measured states (n, K) and inputs (m, K) of the robot's linearization under F0."""
+    spec = load_spec(SPEC)
+    _, A, B, _, _ = spec.plant.build()
+    rng = np.random.default_rng(seed)
+    F0 = ideal_gain(A, B, list(spec.experiment.poles))
+    v = rng.uniform(-0.05, 0.05, (1, steps))
+    eps = measurement_noise(4, steps - 1, [4e-7, 4e-7, 0, 0], rng=rng)
+    x = np.zeros((4, steps))
+    u = np.zeros((1, steps))
+    x[1, 0] = np.deg2rad(1.0)
+    for k in range(steps - 1):
+        u[:, k] = F0 @ (x[:, k] + eps[:, k]) + v[:, k]
+        x[:, k + 1] = A @ x[:, k] + B @ u[:, k]
+    return x + eps, u
+
+
+def time_python(xm: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, int]:
+    est = estimator_of(SPEC)
+    t = np.empty(xm.shape[1])
+    for k in range(xm.shape[1]):
+        t0 = time.perf_counter_ns()
+        est.update(xm[:, k], u[:, k - 1] if k else None)
+        t[k] = time.perf_counter_ns() - t0
+    return t, est.updates
+
+
+def time_c(out: Path, xm: np.ndarray, u: np.ndarray, cflags: list[str]) -> list[str]:
+    cc = find_compiler()
+    if cc is None:
+        raise SystemExit("no C compiler (gcc/cc or $CC): cannot run the C benchmark")
+    code = generate(estimator_of(SPEC), out)
+    (out / "bench_main.c").write_text(MAIN)
+    data = out / "data.bin"
+    np.ascontiguousarray(np.vstack([xm, u]).T).tofile(data)
+    exe = out / "bench_step"
+    t0 = time.perf_counter()
+    subprocess.run([cc, *cflags, "-D_POSIX_C_SOURCE=199309L", f"-I{out}", "-o", str(exe),
+                    str(out / "bench_main.c"), str(code.source), "-lm"], check=True)
+    print(f"compiled {code.source.name} ({code.instructions} SX instructions) with "
+          f"{' '.join(cflags)} in {time.perf_counter() - t0:.0f} s")
+    res = subprocess.run([str(exe), str(data), str(xm.shape[1])], capture_output=True,
+                         text=True, check=True)
+    return res.stdout.split()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=10_000)
+    ap.add_argument("--out", default=None, help="folder for the generated code (default: temp)")
+    ap.add_argument("--cflags", default="-O2 -std=c99", help="compiler flags of the C main")
+    args = ap.parse_args()
+    xm, u = closed_loop_data(args.steps)
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ddpp_codegen_"))
+    out.mkdir(parents=True, exist_ok=True)
+    med, q1, q3, c_updates, size = time_c(out, xm, u, args.cflags.split())
+    tp, p_updates = time_python(xm, u)
+    print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} steps of Algorithm 1, n = 4, "
+          f"m = 1, N = 5 (state {size} bytes)")
+    print(f"{'step':30s} {'median us':>10s} {'q1 us':>8s} {'q3 us':>8s} {'updates':>8s}")
+    print(f"{'C (generated, ' + args.cflags + ')':30s} {float(med) / 1e3:10.2f} "
+          f"{float(q1) / 1e3:8.2f} {float(q3) / 1e3:8.2f} {int(c_updates):8d}")
+    qp = np.percentile(tp, [50, 25, 75]) / 1e3
+    print(f"{'Python OnlineEstimator.update':30s} {qp[0]:10.2f} {qp[1]:8.2f} {qp[2]:8.2f} "
+          f"{p_updates:8d}")
+    print(f"target (issue 15): <= 2 us per step in C: {'met' if float(med) <= 2e3 else 'NOT met'}")
+
+
+if __name__ == "__main__":
+    main()
