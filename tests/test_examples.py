@@ -17,6 +17,7 @@ CASES = {
     "derive_robot.py": ([], "eig(A)"),
     "place_from_csv.py": (["{tmp}/log.csv"], "method: eiv (measurement noise found"),
     "compare_solvers.py": (["--seeds", "1"], "TLS casadi/IPOPT"),
+    "codegen_robot.py": (["--out", "{tmp}/c", "--quick"], "generated ddpp_step.c"),
 }
 
 
