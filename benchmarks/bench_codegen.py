@@ -8,6 +8,7 @@ from a binary file), and prints the median and quartiles beside those of the Pyt
 the same data, in one run. The load average is printed: wall times on a possibly shared machine.
 
     python benchmarks/bench_codegen.py [--steps 10000] [--out DIR] [--cflags "-O2 -std=c99"]
+        [--stack]
 """
 
 from __future__ import annotations
@@ -93,11 +94,12 @@ def time_python(xm: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, int]:
     return t, est.updates
 
 
-def time_c(out: Path, xm: np.ndarray, u: np.ndarray, cflags: list[str]) -> list[str]:
+def time_c(out: Path, xm: np.ndarray, u: np.ndarray, cflags: list[str],
+           static_work: bool = True) -> list[str]:
     cc = find_compiler()
     if cc is None:
         raise SystemExit("no C compiler (gcc/cc or $CC): cannot run the C benchmark")
-    code = generate(estimator_of(SPEC), out)
+    code = generate(estimator_of(SPEC), out, static_work=static_work)
     (out / "bench_main.c").write_text(MAIN)
     data = out / "data.bin"
     np.ascontiguousarray(np.vstack([xm, u]).T).tofile(data)
@@ -117,16 +119,19 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=10_000)
     ap.add_argument("--out", default=None, help="folder for the generated code (default: temp)")
     ap.add_argument("--cflags", default="-O2 -std=c99", help="compiler flags of the C main")
+    ap.add_argument("--stack", action="store_true",
+                    help="intermediates on the stack (generate(static_work=False))")
     args = ap.parse_args()
     xm, u = closed_loop_data(args.steps)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ddpp_codegen_"))
     out.mkdir(parents=True, exist_ok=True)
-    med, q1, q3, c_updates, size = time_c(out, xm, u, args.cflags.split())
+    med, q1, q3, c_updates, size = time_c(out, xm, u, args.cflags.split(), not args.stack)
     tp, p_updates = time_python(xm, u)
     print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} steps of Algorithm 1, n = 4, "
           f"m = 1, N = 5 (state {size} bytes)")
     print(f"{'step':30s} {'median us':>10s} {'q1 us':>8s} {'q3 us':>8s} {'updates':>8s}")
-    print(f"{'C (generated, ' + args.cflags + ')':30s} {float(med) / 1e3:10.2f} "
+    label = f"C ({args.cflags}{', stack' if args.stack else ''})"
+    print(f"{label:30s} {float(med) / 1e3:10.2f} "
           f"{float(q1) / 1e3:8.2f} {float(q3) / 1e3:8.2f} {int(c_updates):8d}")
     qp = np.percentile(tp, [50, 25, 75]) / 1e3
     print(f"{'Python OnlineEstimator.update':30s} {qp[0]:10.2f} {qp[1]:8.2f} {qp[2]:8.2f} "

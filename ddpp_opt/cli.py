@@ -348,12 +348,13 @@ def _cmd_online(args: argparse.Namespace) -> dict[str, Any]:
 def _cmd_codegen(args: argparse.Namespace) -> dict[str, Any]:
     from .codegen import generate
 
-    code = generate(args.spec, args.out, name=args.name, run=args.run)
+    code = generate(args.spec, args.out, name=args.name, run=args.run,
+                    static_work=not args.stack)
     if not args.json:
         print(f"{code.source}, {code.header}: variant {code.variant}, n = {code.n}, "
               f"m = {code.m}, window N = {code.window}")
-        print(f"state: {code.state_bytes} bytes (static, sizeof({code.name}_state)); "
-              f"{code.instructions} generated instructions")
+        print(f"state: {code.state_bytes} bytes (static, sizeof({code.name}_state)); stack: "
+              f"{8 * code.stack_doubles} bytes of locals; {code.instructions} SX instructions")
     return code.to_dict()
 
 
@@ -415,6 +416,8 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
     p.add_argument("--out", required=True, help="output folder for NAME.c and NAME.h")
     p.add_argument("--run", default=None, help="label of the run (default: first algorithm1)")
     p.add_argument("--name", default="ddpp_step", help="prefix of the files and C symbols")
+    p.add_argument("--stack", action="store_true",
+                   help="intermediates of the solve on the stack, not in the state struct")
     commands["codegen"] = _cmd_codegen
 
     p = sub.add_parser("battery", help="real-plant battery: verdict hit rates, true pole errors")

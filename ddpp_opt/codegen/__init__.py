@@ -56,7 +56,8 @@ class GeneratedCode:
     state_bytes : int
         ``sizeof(NAME_state)``: the whole memory of one estimator instance.
     stack_doubles : int
-        Local variables of the generated step function (doubles on the stack per call).
+        Local ``double`` variables of the generated solve (on the stack per call; 0 with
+        ``static_work``, when they are part of the state).
     instructions : int
         Number of SX instructions of the generated solve (a size of the code).
     """
@@ -139,7 +140,7 @@ def _definition(est: OnlineEstimator) -> Any:
 
 
 def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_step",
-             run: str | None = None) -> GeneratedCode:
+             run: str | None = None, static_work: bool = True) -> GeneratedCode:
     """Write ``NAME.c`` and ``NAME.h`` for one step of the estimator into ``out_dir``.
 
     Parameters
@@ -153,6 +154,10 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
         Prefix of the file names and of every C symbol (a C identifier).
     run : str, optional
         Label of the spec's run (default: the first ``algorithm1`` run).
+    static_work : bool
+        Keep the intermediates of the generated solve in the state struct (CasADi's
+        ``avoid_stack``; the default: all memory static). False: in local variables of the
+        solve (on the stack, ``GeneratedCode.stack_doubles`` of them).
 
     Returns
     -------
@@ -174,9 +179,11 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     d = _definition(est)
     core = symbolic.core_function(d, f"{name}_core")
     pred = symbolic.predict_function(d, f"{name}_predict")
-    cg = ca.CodeGenerator(name, {"with_header": False, "with_export": False})
+    cg = ca.CodeGenerator(name, {"with_header": False, "with_export": False,
+                                 "avoid_stack": bool(static_work)})
     cg.add(core)
     cg.add(pred)
+    temps = max(core.sz_w(), pred.sz_w())  # intermediates of the generated code
     sz = {"arg": core.sz_arg(), "res": core.sz_res(), "iw": max(core.sz_iw(), pred.sz_iw()),
           "w": max(core.sz_w(), pred.sz_w()), "parg": pred.sz_arg(), "pres": pred.sz_res(),
           "piw": pred.sz_iw()}
@@ -189,8 +196,7 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     src, hdr = out / f"{name}.c", out / f"{name}.h"
     hdr.write_text(template.header(name, d.n, d.m, d.N, sz["w"]))
     src.write_text(template.source(name, code, d.n, d.m, d.N, sz, init))
-    decl = re.findall(r"^\s*casadi_real (a\d+(?:, a\d+)*);", code, flags=re.M)
     return GeneratedCode(src, hdr, name, est.variant, d.n, d.m, d.N,
                          8 * template.state_doubles(d.n, d.m, d.N, sz["w"]),
-                         max((len(x.split(",")) for x in decl), default=0),
+                         0 if static_work else temps,
                          int(core.n_instructions()))
