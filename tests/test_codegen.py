@@ -178,7 +178,7 @@ _WILD = st.sampled_from([np.nan, np.inf, -np.inf, 1e300, -1e300, 1e-300, 0.0])
 _SAMPLE = st.one_of(st.floats(-10, 10), _WILD)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                    HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(st.lists(_SAMPLE, min_size=4, max_size=4), _SAMPLE), min_size=1,
                 max_size=40))

@@ -9,7 +9,9 @@ CasADi has no pivoted LU and no condition estimate, so they are built here:
   largest ``|a_ik|``, as LAPACK's ``idamax``; the row swaps are one-hot selections by
   ``if_else``, since SX has no data-dependent indexing);
 - :func:`inverse_norm1`: the exact 1-norm ``||X^-1||_1`` from that factorization
-  (``X^-1 = U^-1 L^-1 P`` and the column permutation P does not change the 1-norm).
+  (``X^-1 = U^-1 L^-1 P`` and the column permutation P does not change the 1-norm);
+- :func:`column_order`: a static column order chosen from the structural zeros of the row map,
+  so that the elimination skips them (about 40 % fewer instructions for the robot).
 
 The Python estimator's statistic is LAPACK's ``dgecon`` 1-norm *estimate* (a lower bound of the
 exact one, equal to it on most windows); see docs/codegen.md for how far the two are apart on the
@@ -23,8 +25,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-__all__ = ["CORE_CODES", "StepDefinition", "core_function", "inverse_norm1", "lu_pivoted",
-           "predict_function"]
+__all__ = ["CORE_CODES", "StepDefinition", "column_order", "core_function", "inverse_norm1",
+           "lu_pivoted", "predict_function"]
 
 _EPS = float(np.finfo(float).eps)
 CORE_CODES = ("updated", "singular", "ill_conditioned", "singular_T", "nonfinite")
@@ -41,34 +43,69 @@ def _pick(flags: list[Any], values: list[Any]) -> Any:
     return out
 
 
+def _zero(v: Any) -> bool:
+    """Whether ``v`` is a structural zero (the constant 0 of the row map or of fill-in-free
+    elimination): such an entry is never a pivot and needs no elimination."""
+    return isinstance(v, (int, float)) and v == 0 or (
+        isinstance(v, ca.SX) and v.is_zero())
+
+
 def lu_pivoted(M: Rows, p: int) -> Rows:
     """Gaussian elimination with partial pivoting of the first p columns of ``M`` (rows of SX).
 
     Returns the rows of ``[L\\U | L^-1 P M[:, p:]]``: U on and above the diagonal of the first
     p columns, the multipliers of the unit lower L below it (stored as LAPACK's ``dgetrf``),
-    the other columns transformed by the same row operations.
+    the other columns transformed by the same row operations. Rows whose entry in the pivot
+    column is a structural zero (the sparsity of the row map) are neither pivot candidates nor
+    eliminated at that step: the same result, fewer operations.
     """
     A = [list(r) for r in M]
     width = len(A[0])
     for k in range(p):
+        cand = [i for i in range(k + 1, p) if not _zero(A[i][k])]
         best, idx = ca.fabs(A[k][k]), ca.SX(k)
-        for i in range(k + 1, p):  # idamax: the first largest |a_ik|
+        for i in cand:  # idamax: the first largest |a_ik|
             v = ca.fabs(A[i][k])
             take = v > best
             best, idx = ca.if_else(take, v, best), ca.if_else(take, i, idx)
-        flags = [idx == i for i in range(k, p)]
-        rowk = A[k]
-        A[k] = [_pick(flags, [A[i][c] for i in range(k, p)]) for c in range(width)]
-        for i in range(k + 1, p):  # the row swapped with row k receives row k
-            f, nf = flags[i - k], ca.logic_not(flags[i - k])
-            A[i] = [ca.if_else(f, rowk[c], 0) + ca.if_else(nf, A[i][c], 0)
-                    for c in range(width)]
+        if cand:
+            flags = [idx == i for i in [k, *cand]]
+            rowk = A[k]
+            A[k] = [_pick(flags, [A[i][c] for i in [k, *cand]]) for c in range(width)]
+            for f, i in zip(flags[1:], cand):  # the row swapped with row k receives row k
+                nf = ca.logic_not(f)
+                A[i] = [ca.if_else(f, rowk[c], 0) + ca.if_else(nf, A[i][c], 0)
+                        for c in range(width)]
         piv = A[k][k]
         for i in range(k + 1, p):
+            if _zero(A[i][k]):
+                continue
             li = A[i][k] / piv
             A[i][k] = li
             A[i][k + 1:] = [A[i][c] - li * A[k][c] for c in range(k + 1, width)]
     return A
+
+
+def column_order(M: Rows, p: int) -> list[int]:
+    """A static order of the first p columns of ``M`` that keeps the elimination sparse.
+
+    Greedy on the structural pattern (chosen at generation time, from the row map's zeros):
+    at each step the remaining column with the fewest structural nonzeros in the active
+    rows; the rows it touches take the union of their patterns (the fill of the one-hot swap
+    and of the elimination). A column order changes the rounding, not the solution of (4.2)
+    or ``||X^-1||_1``.
+    """
+    pat = [[not _zero(r[c]) for c in range(p)] for r in M]
+    rest, order = list(range(p)), []
+    for k in range(p):
+        c = min(rest, key=lambda j: (sum(pat[r][j] for r in range(k, p)), j))
+        rest.remove(c)
+        order.append(c)
+        rows = sorted({k} | {r for r in range(k, p) if pat[r][c]})
+        union = [any(pat[r][j] for r in rows) for j in range(p)]
+        for r in rows:
+            pat[r] = list(union)
+    return order
 
 
 def back_substitute(A: Rows, p: int, b: list[Any]) -> list[Any]:
@@ -82,9 +119,19 @@ def back_substitute(A: Rows, p: int, b: list[Any]) -> list[Any]:
     return y
 
 
+def _max_finite(sums: list[Any]) -> Any:
+    """The largest of the column sums, or inf when any is NaN or inf (``fmax`` alone would
+    skip a NaN: a zero pivot must read as a singular matrix, as LAPACK's ``info > 0``)."""
+    out: Any = 0
+    for v in sums:
+        out = ca.fmax(out, v)
+    return ca.if_else(sum(sums) < ca.inf, out, ca.inf)
+
+
 def inverse_norm1(A: Rows, p: int) -> Any:
-    """``||(L U)^-1||_1 = ||X^-1||_1`` for the factors of :func:`lu_pivoted` (exact)."""
-    norm: Any = 0
+    """``||(L U)^-1||_1 = ||X^-1||_1`` for the factors of :func:`lu_pivoted` (exact; inf for
+    a singular factor)."""
+    sums = []
     for j in range(p):  # column j of L^-1 (unit lower): forward substitution of e_j
         col: list[Any] = [0] * p
         col[j] = 1
@@ -94,16 +141,13 @@ def inverse_norm1(A: Rows, p: int) -> Any:
                 s = s - A[i][k] * col[k]
             col[i] = s
         y = back_substitute(A, p, col)
-        norm = ca.fmax(norm, sum(ca.fabs(v) for v in y))
-    return norm
+        sums.append(sum(ca.fabs(v) for v in y))
+    return _max_finite(sums)
 
 
 def norm1(M: Rows) -> Any:
-    """``||M||_1``: the largest column sum of ``|m_ij|``."""
-    out: Any = 0
-    for c in range(len(M[0])):
-        out = ca.fmax(out, sum(ca.fabs(r[c]) for r in M))
-    return out
+    """``||M||_1``: the largest column sum of ``|m_ij|`` (inf when an entry is not finite)."""
+    return _max_finite([sum(ca.fabs(r[c]) for r in M) for c in range(len(M[0]))])
 
 
 def inverse(M: Rows) -> Rows:
@@ -196,9 +240,14 @@ def core_function(d: StepDefinition, name: str) -> ca.Function:
     p = d.p
     ring = ca.SX.sym("ring", d.N * d.q)
     XU = _system(d, ring)
-    LU = lu_pivoted(XU, p)
-    eta = back_substitute(LU, p, [r[p] for r in LU])  # (4.2) eta = X^-1 U
-    rcond = (1.0 / inverse_norm1(LU, p)) / norm1([r[:p] for r in XU])  # as dgecon
+    order = column_order(XU, p)  # X Q = P^T L U, eta = Q U^-1 L^-1 P U
+    LU = lu_pivoted([[r[c] for c in order] + [r[p]] for r in XU], p)
+    y = back_substitute(LU, p, [r[p] for r in LU])
+    eta: list[Any] = [0] * p
+    for i, c in enumerate(order):
+        eta[c] = y[i]  # (4.2) eta = X^-1 U
+    # as dgecon; ||X^-1||_1 = ||Q U^-1 L^-1 P||_1 = ||U^-1 L^-1||_1 (permutations)
+    rcond = (1.0 / inverse_norm1(LU, p)) / norm1([r[:p] for r in XU])
     condT, F, A, B = _recover(d, eta)
     ss = sum(v * v for v in eta)
     code = ca.if_else(
