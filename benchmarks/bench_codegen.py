@@ -8,7 +8,7 @@ from a binary file), and prints the median and quartiles beside those of the Pyt
 the same data, in one run. The load average is printed: wall times on a possibly shared machine.
 
     python benchmarks/bench_codegen.py [--steps 10000] [--out DIR] [--cflags "-O2 -std=c99"]
-        [--stack]
+        [--stack] [--order natural|sparse]
 """
 
 from __future__ import annotations
@@ -95,11 +95,11 @@ def time_python(xm: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 def time_c(out: Path, xm: np.ndarray, u: np.ndarray, cflags: list[str],
-           static_work: bool = True) -> list[str]:
+           static_work: bool = True, order: str = "natural") -> list[str]:
     cc = find_compiler()
     if cc is None:
         raise SystemExit("no C compiler (gcc/cc or $CC): cannot run the C benchmark")
-    code = generate(estimator_of(SPEC), out, static_work=static_work)
+    code = generate(estimator_of(SPEC), out, static_work=static_work, order=order)
     (out / "bench_main.c").write_text(MAIN)
     data = out / "data.bin"
     np.ascontiguousarray(np.vstack([xm, u]).T).tofile(data)
@@ -121,16 +121,19 @@ def main() -> None:
     ap.add_argument("--cflags", default="-O2 -std=c99", help="compiler flags of the C main")
     ap.add_argument("--stack", action="store_true",
                     help="intermediates on the stack (generate(static_work=False))")
+    ap.add_argument("--order", choices=("natural", "sparse"), default="natural",
+                    help="column order of the elimination (generate(order=...))")
     args = ap.parse_args()
     xm, u = closed_loop_data(args.steps)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ddpp_codegen_"))
     out.mkdir(parents=True, exist_ok=True)
-    med, q1, q3, c_updates, size = time_c(out, xm, u, args.cflags.split(), not args.stack)
+    med, q1, q3, c_updates, size = time_c(out, xm, u, args.cflags.split(), not args.stack,
+                                          args.order)
     tp, p_updates = time_python(xm, u)
     print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} steps of Algorithm 1, n = 4, "
           f"m = 1, N = 5 (state {size} bytes)")
     print(f"{'step':30s} {'median us':>10s} {'q1 us':>8s} {'q3 us':>8s} {'updates':>8s}")
-    label = f"C ({args.cflags}{', stack' if args.stack else ''})"
+    label = f"C ({args.cflags}, {args.order}{', stack' if args.stack else ''})"
     print(f"{label:30s} {float(med) / 1e3:10.2f} "
           f"{float(q1) / 1e3:8.2f} {float(q3) / 1e3:8.2f} {int(c_updates):8d}")
     qp = np.percentile(tp, [50, 25, 75]) / 1e3

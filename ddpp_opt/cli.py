@@ -349,7 +349,7 @@ def _cmd_codegen(args: argparse.Namespace) -> dict[str, Any]:
     from .codegen import generate
 
     code = generate(args.spec, args.out, name=args.name, run=args.run,
-                    static_work=not args.stack)
+                    static_work=not args.stack, order=args.order)
     if not args.json:
         print(f"{code.source}, {code.header}: variant {code.variant}, n = {code.n}, "
               f"m = {code.m}, window N = {code.window}")
@@ -418,6 +418,8 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
     p.add_argument("--name", default="ddpp_step", help="prefix of the files and C symbols")
     p.add_argument("--stack", action="store_true",
                    help="intermediates of the solve on the stack, not in the state struct")
+    p.add_argument("--order", choices=("natural", "sparse"), default="natural",
+                   help="column order of the elimination (sparse: fewer instructions)")
     commands["codegen"] = _cmd_codegen
 
     p = sub.add_parser("battery", help="real-plant battery: verdict hit rates, true pole errors")

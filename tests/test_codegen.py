@@ -32,12 +32,12 @@ def _compiler():
     return cc
 
 
-def _build(est, out, name="ddpp_step"):
+def _build(est, out, name="ddpp_step", **options):
     from ddpp_opt.codegen import generate
     from ddpp_opt.codegen.harness import CStep, compile_shared
 
     _compiler()
-    code = generate(est, out, name=name)
+    code = generate(est, out, name=name, **options)
     return code, CStep(code, compile_shared(code))
 
 
@@ -78,6 +78,8 @@ def test_generate_rejects_what_it_cannot_generate(tmp_path):
         generate(OnlineEstimator([0.5, 0.6], "algorithm1"), tmp_path, name="no-dash")
     with pytest.raises(InvalidParameterError, match="run: no run labelled"):
         generate(SPEC, tmp_path, run="nope")
+    with pytest.raises(InvalidParameterError, match="order"):
+        generate(SPEC, tmp_path, order="fast")
     with pytest.raises(InvalidParameterError, match="estimator_or_spec"):
         generate(42, tmp_path)
 
@@ -114,6 +116,18 @@ def test_c_step_equals_python_at_every_step(chapter4, chapter4_runs, run):
     assert r["hold_mismatches"] == []
     assert r["min_rel_distance_python"] > 1e-6 and r["min_rel_distance_c"] > 1e-6
     assert r["holds"] >= 10  # the runs do hold on ill-conditioned windows
+
+
+def test_sparse_column_order_equals_python_too(chapter4, chapter4_runs, tmp_path):
+    """``order="sparse"`` (fewer instructions, other rounding): still 1e-6 and the same holds."""
+    from ddpp_opt.codegen.replay import compare
+
+    est, code, _ = chapter4
+    sparse, step = _build(est, tmp_path, name="sparse", order="sparse")
+    assert sparse.instructions < 0.9 * code.instructions
+    for data in chapter4_runs:
+        r = compare(step, est, data)
+        assert r["max_rel_F"] <= 1e-6 and r["hold_mismatches"] == []
 
 
 def test_c_step_in_the_closed_loop_keeps_the_robot_upright(chapter4, chapter4_runs):

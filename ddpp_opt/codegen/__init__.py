@@ -32,6 +32,7 @@ import numpy as np
 
 from ..errors import InvalidParameterError
 from ..online import OnlineEstimator
+from ..validate import check_choice
 
 __all__ = ["SUPPORTED_VARIANTS", "GeneratedCode", "estimator_of", "generate"]
 
@@ -140,7 +141,8 @@ def _definition(est: OnlineEstimator) -> Any:
 
 
 def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_step",
-             run: str | None = None, static_work: bool = True) -> GeneratedCode:
+             run: str | None = None, static_work: bool = True,
+             order: str = "natural") -> GeneratedCode:
     """Write ``NAME.c`` and ``NAME.h`` for one step of the estimator into ``out_dir``.
 
     Parameters
@@ -158,6 +160,10 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
         Keep the intermediates of the generated solve in the state struct (CasADi's
         ``avoid_stack``; the default: all memory static). False: in local variables of the
         solve (on the stack, ``GeneratedCode.stack_doubles`` of them).
+    order : {"natural", "sparse"}
+        Column order of the elimination: ``"natural"`` follows LAPACK's pivots (the closest
+        agreement with the Python estimator), ``"sparse"`` a static order that keeps the
+        structural zeros of the row map (fewer instructions, other rounding).
 
     Returns
     -------
@@ -166,10 +172,12 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     Raises
     ------
     InvalidParameterError
-        ``name`` not a C identifier, or an estimator the generator does not support.
+        ``name`` not a C identifier, an unknown ``order``, or an estimator the generator does
+        not support.
     """
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,40}", name):
         raise InvalidParameterError(f"name: expected a C identifier, got {name!r}")
+    check_choice("order", order, ("natural", "sparse"))
     est = estimator_of(estimator_or_spec, run)
     _check_estimator(est)
     import casadi as ca
@@ -177,7 +185,7 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     from . import symbolic, template
 
     d = _definition(est)
-    core = symbolic.core_function(d, f"{name}_core")
+    core = symbolic.core_function(d, f"{name}_core", order)
     pred = symbolic.predict_function(d, f"{name}_predict")
     cg = ca.CodeGenerator(name, {"with_header": False, "with_export": False,
                                  "avoid_stack": bool(static_work)})

@@ -10,8 +10,9 @@ CasADi has no pivoted LU and no condition estimate, so they are built here:
   ``if_else``, since SX has no data-dependent indexing);
 - :func:`inverse_norm1`: the exact 1-norm ``||X^-1||_1`` from that factorization
   (``X^-1 = U^-1 L^-1 P`` and the column permutation P does not change the 1-norm);
-- :func:`column_order`: a static column order chosen from the structural zeros of the row map,
-  so that the elimination skips them (about 40 % fewer instructions for the robot).
+- :func:`column_order`: optionally, a static column order chosen from the structural zeros of
+  the row map, so that the elimination skips more of them (about 20 % fewer instructions for
+  the robot; rows with a structural zero in the pivot column are skipped in either order).
 
 The Python estimator's statistic is LAPACK's ``dgecon`` 1-norm *estimate* (a lower bound of the
 exact one, equal to it on most windows); see docs/codegen.md for how far the two are apart on the
@@ -227,11 +228,14 @@ def _recover(d: StepDefinition, eta: list[Any]) -> tuple[Any, Rows, Rows, Rows]:
     return condT, F, A, B
 
 
-def core_function(d: StepDefinition, name: str) -> ca.Function:
+def core_function(d: StepDefinition, name: str, order: str = "natural") -> ca.Function:
     """The SX Function ``(ring) -> (code, rcond, F, A, B)`` of one solve of Algorithm 1.
 
     ``ring`` is the window, row-major ``N x (2n+m)``; ``code`` one of :data:`CORE_CODES`:
-    ``singular`` for ``rcond <= p eps``, ``ill_conditioned`` for ``1/rcond > cond_max``,
+    ``order`` is the column order of the elimination: ``"natural"`` (LAPACK's, so that the
+    pivots and rounding follow the Python estimator's ``dgetrf``) or ``"sparse"``
+    (:func:`column_order`: fewer instructions, other rounding). ``singular`` for
+    ``rcond <= p eps``, ``ill_conditioned`` for ``1/rcond > cond_max``,
     ``nonfinite`` for a non-finite ``eta'eta``, ``singular_T`` for ``not cond_1(T) <=
     t_cond_max`` (NaN reads as a hold everywhere, as in the Python estimator). ``rcond =
     1 / (||X||_1 ||X^-1||_1)`` (exact 1-norm). F (m x n), A, B are row-major (meaningful only
@@ -240,11 +244,12 @@ def core_function(d: StepDefinition, name: str) -> ca.Function:
     p = d.p
     ring = ca.SX.sym("ring", d.N * d.q)
     XU = _system(d, ring)
-    order = column_order(XU, p)  # X Q = P^T L U, eta = Q U^-1 L^-1 P U
-    LU = lu_pivoted([[r[c] for c in order] + [r[p]] for r in XU], p)
+    # X Q = P^T L U, eta = Q U^-1 L^-1 P U; "natural": Q = I, LAPACK's pivot sequence
+    cols = column_order(XU, p) if order == "sparse" else list(range(p))
+    LU = lu_pivoted([[r[c] for c in cols] + [r[p]] for r in XU], p)
     y = back_substitute(LU, p, [r[p] for r in LU])
     eta: list[Any] = [0] * p
-    for i, c in enumerate(order):
+    for i, c in enumerate(cols):
         eta[c] = y[i]  # (4.2) eta = X^-1 U
     # as dgecon; ||X^-1||_1 = ||Q U^-1 L^-1 P||_1 = ||U^-1 L^-1||_1 (permutations)
     rcond = (1.0 / inverse_norm1(LU, p)) / norm1([r[:p] for r in XU])
