@@ -80,6 +80,8 @@ def test_generate_rejects_what_it_cannot_generate(tmp_path):
         generate(SPEC, tmp_path, run="nope")
     with pytest.raises(InvalidParameterError, match="order"):
         generate(SPEC, tmp_path, order="fast")
+    with pytest.raises(InvalidParameterError, match="statistic"):
+        generate(SPEC, tmp_path, statistic="svd")
     with pytest.raises(InvalidParameterError, match="estimator_or_spec"):
         generate(42, tmp_path)
 
@@ -107,23 +109,25 @@ def test_state_size_is_what_generate_reports(chapter4):
 @pytest.mark.parametrize("run", [0, 1], ids=["noise-free", "noisy"])
 def test_c_step_equals_python_at_every_step(chapter4, chapter4_runs, run):
     """The C step fed the measurements of the Python closed loop: the same gain to 1e-6
-    (relative, max-norm) and the same hold at every step; no statistic near a threshold."""
+    (relative, max-norm), the same condition statistic (LAPACK's estimate) to 1e-6 and the
+    same hold at every step; no statistic near a threshold."""
     from ddpp_opt.codegen.replay import compare
 
     est, _, step = chapter4
     r = compare(step, est, chapter4_runs[run])
-    assert r["steps"] >= 1000 and r["max_rel_F"] <= 1e-6
+    assert r["steps"] >= 1000 and r["max_rel_F"] <= 1e-6 and r["max_rel_cond"] <= 1e-6
     assert r["hold_mismatches"] == []
     assert r["min_rel_distance_python"] > 1e-6 and r["min_rel_distance_c"] > 1e-6
     assert r["holds"] >= 10  # the runs do hold on ill-conditioned windows
 
 
-def test_sparse_column_order_equals_python_too(chapter4, chapter4_runs, tmp_path):
-    """``order="sparse"`` (fewer instructions, other rounding): still 1e-6 and the same holds."""
+def test_sparse_order_and_exact_statistic_equal_python_too(chapter4, chapter4_runs, tmp_path):
+    """``order="sparse"`` (fewer instructions, other rounding) with the exact ``||X^-1||_1``
+    (never below the estimate): still 1e-6 and the same holds on these runs."""
     from ddpp_opt.codegen.replay import compare
 
     est, code, _ = chapter4
-    sparse, step = _build(est, tmp_path, name="sparse", order="sparse")
+    sparse, step = _build(est, tmp_path, name="sparse", order="sparse", statistic="exact")
     assert sparse.instructions < 0.9 * code.instructions
     for data in chapter4_runs:
         r = compare(step, est, data)

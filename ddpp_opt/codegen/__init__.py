@@ -142,7 +142,7 @@ def _definition(est: OnlineEstimator) -> Any:
 
 def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_step",
              run: str | None = None, static_work: bool = True,
-             order: str = "natural") -> GeneratedCode:
+             order: str = "natural", statistic: str = "dgecon") -> GeneratedCode:
     """Write ``NAME.c`` and ``NAME.h`` for one step of the estimator into ``out_dir``.
 
     Parameters
@@ -164,6 +164,10 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
         Column order of the elimination: ``"natural"`` follows LAPACK's pivots (the closest
         agreement with the Python estimator), ``"sparse"`` a static order that keeps the
         structural zeros of the row map (fewer instructions, other rounding).
+    statistic : {"dgecon", "exact"}
+        ``||X^-1||_1`` of the hold rule: LAPACK's estimate, as the Python estimator
+        (``dgecon``'s ``dlacn2`` iteration, :mod:`ddpp_opt.codegen.condest`), or the exact
+        value (never below the estimate: holds at least as often).
 
     Returns
     -------
@@ -178,6 +182,7 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,40}", name):
         raise InvalidParameterError(f"name: expected a C identifier, got {name!r}")
     check_choice("order", order, ("natural", "sparse"))
+    check_choice("statistic", statistic, ("dgecon", "exact"))
     est = estimator_of(estimator_or_spec, run)
     _check_estimator(est)
     import casadi as ca
@@ -185,7 +190,7 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     from . import symbolic, template
 
     d = _definition(est)
-    core = symbolic.core_function(d, f"{name}_core", order)
+    core = symbolic.core_function(d, f"{name}_core", order, statistic)
     pred = symbolic.predict_function(d, f"{name}_predict")
     cg = ca.CodeGenerator(name, {"with_header": False, "with_export": False,
                                  "avoid_stack": bool(static_work)})

@@ -26,6 +26,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from .condest import inverse_norm1_estimate
+
 __all__ = ["CORE_CODES", "StepDefinition", "column_order", "core_function", "inverse_norm1",
            "lu_pivoted", "predict_function"]
 
@@ -146,6 +148,12 @@ def inverse_norm1(A: Rows, p: int) -> Any:
     return _max_finite(sums)
 
 
+def _finite_or_inf(value: Any) -> Any:
+    """``value``, or inf when it is NaN or inf: a zero pivot makes every product of the
+    estimate non-finite, and must read as LAPACK's ``info > 0`` (rcond = 0)."""
+    return ca.if_else(ca.fabs(value) < ca.inf, value, ca.inf)
+
+
 def norm1(M: Rows) -> Any:
     """``||M||_1``: the largest column sum of ``|m_ij|`` (inf when an entry is not finite)."""
     return _max_finite([sum(ca.fabs(r[c]) for r in M) for c in range(len(M[0]))])
@@ -228,7 +236,8 @@ def _recover(d: StepDefinition, eta: list[Any]) -> tuple[Any, Rows, Rows, Rows]:
     return condT, F, A, B
 
 
-def core_function(d: StepDefinition, name: str, order: str = "natural") -> ca.Function:
+def core_function(d: StepDefinition, name: str, order: str = "natural",
+                  statistic: str = "dgecon") -> ca.Function:
     """The SX Function ``(ring) -> (code, rcond, F, A, B)`` of one solve of Algorithm 1.
 
     ``ring`` is the window, row-major ``N x (2n+m)``; ``code`` one of :data:`CORE_CODES`:
@@ -238,8 +247,10 @@ def core_function(d: StepDefinition, name: str, order: str = "natural") -> ca.Fu
     ``rcond <= p eps``, ``ill_conditioned`` for ``1/rcond > cond_max``,
     ``nonfinite`` for a non-finite ``eta'eta``, ``singular_T`` for ``not cond_1(T) <=
     t_cond_max`` (NaN reads as a hold everywhere, as in the Python estimator). ``rcond =
-    1 / (||X||_1 ||X^-1||_1)`` (exact 1-norm). F (m x n), A, B are row-major (meaningful only
-    for code 0).
+    1 / (||X||_1 ||X^-1||_1)`` with ``||X^-1||_1`` LAPACK's estimate (``statistic="dgecon"``,
+    :mod:`~ddpp_opt.codegen.condest`, as the Python estimator) or the exact value
+    (``"exact"``, :func:`inverse_norm1`). F (m x n), A, B are row-major (meaningful only for
+    code 0).
     """
     p = d.p
     ring = ca.SX.sym("ring", d.N * d.q)
@@ -252,7 +263,9 @@ def core_function(d: StepDefinition, name: str, order: str = "natural") -> ca.Fu
     for i, c in enumerate(cols):
         eta[c] = y[i]  # (4.2) eta = X^-1 U
     # as dgecon; ||X^-1||_1 = ||Q U^-1 L^-1 P||_1 = ||U^-1 L^-1||_1 (permutations)
-    rcond = (1.0 / inverse_norm1(LU, p)) / norm1([r[:p] for r in XU])
+    ninv = inverse_norm1(LU, p) if statistic == "exact" else _finite_or_inf(
+        inverse_norm1_estimate(LU, p))
+    rcond = (1.0 / ninv) / norm1([r[:p] for r in XU])
     condT, F, A, B = _recover(d, eta)
     ss = sum(v * v for v in eta)
     code = ca.if_else(

@@ -1,0 +1,108 @@
+"""LAPACK's 1-norm condition estimate (``dgecon`` with ``dlacn2``) as CasADi SX expressions.
+
+``dgecon`` estimates ``||B||_1`` for ``B = U^-1 L^-1`` (the inverse of the LU factors, which has
+the 1-norm of ``X^-1``) by Hager's method as refined by Higham (``dlacn2``, ITMAX = 5): products
+with B and ``B^T`` steered by sign vectors and the largest entry, then the alternating test vector
+``(-1)^i (1 + i / (p-1))``. Its branches become flags here: every product of the at most 11 is
+computed, and ``if_else`` keeps the ones ``dlacn2`` would have used. Given the factors of
+:func:`~ddpp_opt.codegen.symbolic.lu_pivoted` in LAPACK's column order (the same pivots as
+``dgetrf``) the estimate is LAPACK's up to rounding.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+
+__all__ = ["inverse_norm1_estimate"]
+
+Rows = list[list[Any]]
+_ITMAX = 5
+
+
+def _solve_B(A: Rows, p: int, x: list[Any]) -> list[Any]:
+    """``U^-1 L^-1 x`` (``dgecon``'s kase 1: L unit lower, then U)."""
+    y = list(x)
+    for i in range(p):
+        for k in range(i):
+            y[i] = y[i] - A[i][k] * y[k]
+    for i in range(p - 1, -1, -1):
+        for k in range(i + 1, p):
+            y[i] = y[i] - A[i][k] * y[k]
+        y[i] = y[i] / A[i][i]
+    return y
+
+
+def _solve_Bt(A: Rows, p: int, x: list[Any]) -> list[Any]:
+    """``L^-T U^-T x`` (``dgecon``'s kase 2: U transposed, then L transposed)."""
+    y = list(x)
+    for i in range(p):
+        for k in range(i):
+            y[i] = y[i] - A[k][i] * y[k]
+        y[i] = y[i] / A[i][i]
+    for i in range(p - 1, -1, -1):
+        for k in range(i + 1, p):
+            y[i] = y[i] - A[k][i] * y[k]
+    return y
+
+
+def _asum(x: list[Any]) -> Any:
+    out: Any = 0
+    for v in x:
+        out = out + ca.fabs(v)
+    return out
+
+
+def _idamax(x: list[Any]) -> list[Any]:
+    """One-hot flags of the first largest ``|x_i|`` (BLAS ``idamax``)."""
+    best, idx = ca.fabs(x[0]), ca.SX(0)
+    for i in range(1, len(x)):
+        take = ca.fabs(x[i]) > best
+        best, idx = ca.if_else(take, ca.fabs(x[i]), best), ca.if_else(take, i, idx)
+    return [idx == i for i in range(len(x))]
+
+
+def _signs(x: list[Any]) -> list[Any]:
+    return [ca.if_else(v >= 0, 1.0, -1.0) for v in x]
+
+
+def _pick(flags: list[Any], x: list[Any]) -> Any:
+    out: Any = 0
+    for f, v in zip(flags, x):
+        out = out + ca.if_else(f, v, 0)
+    return out
+
+
+def inverse_norm1_estimate(A: Rows, p: int) -> Any:
+    """``dlacn2``'s estimate of ``||U^-1 L^-1||_1`` for the factors ``A`` (``dgetrf`` layout).
+
+    Follows the reference ``dlacn2`` (LAPACK 3.x: signs by ``x_i >= 0``); ``est`` keeps the
+    last value when the iteration stops on a repeated sign vector or on no increase, as
+    LAPACK does.
+    """
+    if p == 1:
+        return ca.fabs(1.0 / A[0][0])
+    x = _solve_B(A, p, [1.0 / p] * p)  # iteration 1
+    est = _asum(x)
+    isgn = _signs(x)
+    j = _idamax(_solve_Bt(A, p, isgn))
+    active: Any = ca.SX(1)
+    for it in range(2, _ITMAX + 1):  # label 50: x = e_j, kase 1
+        y = _solve_B(A, p, [ca.if_else(f, 1.0, 0.0) for f in j])
+        est_new = _asum(y)
+        s = _signs(y)
+        same: Any = ca.SX(1)
+        for a, b in zip(s, isgn):
+            same = ca.logic_and(same, a == b)
+        stop = ca.logic_or(same, est_new <= est)  # converged, or cycling (label 90)
+        est = ca.if_else(active, est_new, est)
+        active = ca.logic_and(active, ca.logic_not(stop))
+        isgn = [ca.if_else(active, a, b) for a, b in zip(s, isgn)]
+        z = _solve_Bt(A, p, s)  # kase 2
+        j_new = _idamax(z)
+        cont = (_pick(j, z) != ca.fabs(_pick(j_new, z))) if it < _ITMAX else ca.SX(0)
+        j = [ca.if_else(active, a, b) for a, b in zip(j_new, j)]
+        active = ca.logic_and(active, cont)
+    alt = [(1.0 if i % 2 == 0 else -1.0) * (1.0 + i / (p - 1)) for i in range(p)]  # label 120
+    temp = 2.0 * (_asum(_solve_B(A, p, alt)) / (3 * p))
+    return ca.if_else(temp > est, temp, est)
