@@ -224,7 +224,13 @@ def test_cli_codegen_json(tmp_path):
     d = json.loads(out.stdout)
     assert (d["n"], d["m"], d["window"], d["variant"]) == (4, 1, 5, "algorithm1")
     assert Path(d["source"]).is_file() and Path(d["header"]).name == "robot.h"
-    assert d["state_bytes"] > 0
+    assert d["state_bytes"] > 0 and d["stack_doubles"] == 0
+    small = subprocess.run([sys.executable, "-m", "ddpp_opt.cli", "codegen", str(SPEC), "--out",
+                            str(tmp_path), "--stack", "--order", "sparse", "--statistic",
+                            "exact", "--json"], capture_output=True, text=True, cwd=ROOT)
+    s = json.loads(small.stdout)
+    assert s["state_bytes"] == 848 and s["stack_doubles"] > 0
+    assert s["instructions"] < d["instructions"]
     bad = subprocess.run([sys.executable, "-m", "ddpp_opt.cli", "codegen", str(SPEC), "--out",
                           str(tmp_path), "--run", "sliding-window TLS (recommended), noisy",
                           "--json"], capture_output=True, text=True, cwd=ROOT)
