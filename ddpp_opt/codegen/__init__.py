@@ -17,8 +17,8 @@ Examples
 >>> import tempfile
 >>> from ddpp_opt.online import OnlineEstimator
 >>> est = OnlineEstimator([0.5, 0.6], "algorithm1")
->>> code = generate(est, tempfile.mkdtemp(), name="demo")  # doctest: +SKIP
->>> code.n, code.m, code.window, code.source.name  # doctest: +SKIP
+>>> code = generate(est, tempfile.mkdtemp(), name="demo")
+>>> code.n, code.m, code.window, code.source.name
 (2, 1, 3, 'demo.c')
 """
 from __future__ import annotations
