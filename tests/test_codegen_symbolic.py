@@ -63,3 +63,40 @@ def test_singular_matrix_reads_as_singular():
     assert not np.isfinite(exact) and float(g(np.ones((2, 2)))) == np.inf
     # inv = [[1/2, -1/8], [0, 1/4]]
     assert float(g(np.array([[2.0, 1.0], [0.0, 4.0]]))) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("warm", [False, True])
+def test_tls_inverse_iteration_is_the_python_solvers_and_lapacks(warm):
+    """window-tls building block: the SX inverse iteration equals ``TLSSolver.refine`` and
+    the smallest right singular vector of LAPACK's SVD (cold: 50 steps; warm: 3)."""
+    from ddpp_opt.codegen.condest import triangular_rcond
+    from ddpp_opt.codegen.tls import tls_refine
+    from ddpp_opt.online.solve import TLSSolver
+
+    p = 6
+    Rs, ws = ca.SX.sym("R", p + 1, p + 1), ca.SX.sym("w", p + 1)
+    R = [[Rs[i, j] if j >= i else 0 for j in range(p + 1)] for i in range(p + 1)]
+    eta, w, exact, nonexistent = tls_refine(R, [ws[i] for i in range(p + 1)], 3 if warm else 50)
+    f = ca.Function("f", [Rs, ws], [ca.vertcat(*eta), exact, nonexistent,
+                                    triangular_rcond(R, p)])
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        Z = rng.standard_normal((40, p))
+        XU = np.column_stack([Z, Z @ rng.standard_normal(p) + 1e-3 * rng.standard_normal(40)])
+        Rn = np.triu(lapack.dgeqrf(XU)[0][: p + 1])
+        solver = TLSSolver(p, 1e10)
+        eta_ls = lapack.dtrtrs(Rn[:p, :p], Rn[:p, p])[0]
+        w0 = np.append(eta_ls, -1.0)
+        if warm:  # a warm start: the previous sample's vector, slightly off
+            solver.refine(Rn, eta_ls)
+            w0 = solver.w + 1e-6 * rng.standard_normal(p + 1)
+            solver.w = w0.copy()
+        ref = solver.refine(Rn, eta_ls)
+        out = f(Rn, w0)
+        got = np.array(out[0]).ravel()
+        assert float(out[1]) == 0 and float(out[2]) == 0
+        assert np.allclose(got, ref, rtol=1e-10, atol=1e-12)
+        v = np.linalg.svd(XU)[2][-1]
+        assert np.allclose(got, v[:p] / -v[p], rtol=1e-7, atol=1e-9)
+        rc = lapack.dtrcon(Rn[:p, :p], norm="1")[0]  # of R_11, as LSSolver
+        assert float(out[3]) == pytest.approx(rc, rel=1e-9)

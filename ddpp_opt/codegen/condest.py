@@ -10,11 +10,12 @@ computed, and ``if_else`` keeps the ones ``dlacn2`` would have used. Given the f
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
 
-__all__ = ["inverse_norm1_estimate"]
+__all__ = ["dlacn2", "inverse_norm1_estimate", "triangular_rcond"]
 
 Rows = list[list[Any]]
 _ITMAX = 5
@@ -73,22 +74,24 @@ def _pick(flags: list[Any], x: list[Any]) -> Any:
     return out
 
 
-def inverse_norm1_estimate(A: Rows, p: int) -> Any:
-    """``dlacn2``'s estimate of ``||U^-1 L^-1||_1`` for the factors ``A`` (``dgetrf`` layout).
+def dlacn2(apply: Callable[[list[Any]], list[Any]], apply_t: Callable[[list[Any]], list[Any]],
+           p: int) -> Any:
+    """``dlacn2``'s estimate of ``||B||_1`` for an operator given by ``apply`` (``B x``) and
+    ``apply_t`` (``B^T x``) on lists of p SX entries.
 
     Follows the reference ``dlacn2`` (LAPACK 3.x: signs by ``x_i >= 0``); ``est`` keeps the
     last value when the iteration stops on a repeated sign vector or on no increase, as
     LAPACK does.
     """
+    x = apply([1.0 / p] * p)  # iteration 1
     if p == 1:
-        return ca.fabs(1.0 / A[0][0])
-    x = _solve_B(A, p, [1.0 / p] * p)  # iteration 1
+        return ca.fabs(x[0])
     est = _asum(x)
     isgn = _signs(x)
-    j = _idamax(_solve_Bt(A, p, isgn))
+    j = _idamax(apply_t(isgn))
     active: Any = ca.SX(1)
     for it in range(2, _ITMAX + 1):  # label 50: x = e_j, kase 1
-        y = _solve_B(A, p, [ca.if_else(f, 1.0, 0.0) for f in j])
+        y = apply([ca.if_else(f, 1.0, 0.0) for f in j])
         est_new = _asum(y)
         s = _signs(y)
         same: Any = ca.SX(1)
@@ -98,11 +101,41 @@ def inverse_norm1_estimate(A: Rows, p: int) -> Any:
         est = ca.if_else(active, est_new, est)
         active = ca.logic_and(active, ca.logic_not(stop))
         isgn = [ca.if_else(active, a, b) for a, b in zip(s, isgn)]
-        z = _solve_Bt(A, p, s)  # kase 2
+        z = apply_t(s)  # kase 2
         j_new = _idamax(z)
         cont = (_pick(j, z) != ca.fabs(_pick(j_new, z))) if it < _ITMAX else ca.SX(0)
         j = [ca.if_else(active, a, b) for a, b in zip(j_new, j)]
         active = ca.logic_and(active, cont)
     alt = [(1.0 if i % 2 == 0 else -1.0) * (1.0 + i / (p - 1)) for i in range(p)]  # label 120
-    temp = 2.0 * (_asum(_solve_B(A, p, alt)) / (3 * p))
+    temp = 2.0 * (_asum(apply(alt)) / (3 * p))
     return ca.if_else(temp > est, temp, est)
+
+
+def inverse_norm1_estimate(A: Rows, p: int) -> Any:
+    """``dgecon``'s estimate of ``||U^-1 L^-1||_1`` for the factors ``A`` (``dgetrf``
+    layout, as :func:`~ddpp_opt.codegen.symbolic.lu_pivoted` returns them)."""
+    return dlacn2(lambda x: _solve_B(A, p, x), lambda x: _solve_Bt(A, p, x), p)
+
+
+def _solve_R(R: Rows, p: int, x: list[Any], trans: bool) -> list[Any]:
+    """``R^-1 x`` or ``R^-T x`` for the upper triangle of R."""
+    y = list(x)
+    rows = range(p) if trans else range(p - 1, -1, -1)
+    for i in rows:
+        for k in (range(i) if trans else range(i + 1, p)):
+            y[i] = y[i] - (R[k][i] if trans else R[i][k]) * y[k]
+        y[i] = y[i] / R[i][i]
+    return y
+
+
+def triangular_rcond(R: Rows, p: int) -> Any:
+    """``dtrcon('1', 'U', 'N')``: ``1 / (||R||_1 est(||R^-1||_1))`` for the upper triangle of
+    R (0 when the estimate is not finite: a zero diagonal)."""
+    est = dlacn2(lambda x: _solve_R(R, p, x, False), lambda x: _solve_R(R, p, x, True), p)
+    norm: Any = 0
+    for c in range(p):
+        col: Any = 0
+        for r in range(c + 1):
+            col = col + ca.fabs(R[r][c])
+        norm = ca.fmax(norm, col)
+    return ca.if_else(ca.fabs(est) < ca.inf, (1.0 / est) / norm, 0.0)
