@@ -345,6 +345,19 @@ def _cmd_online(args: argparse.Namespace) -> dict[str, Any]:
     return {"title": spec.title, "runs": summaries, "out": str(out), "files": files}
 
 
+def _cmd_codegen(args: argparse.Namespace) -> dict[str, Any]:
+    from .codegen import generate
+
+    code = generate(args.spec, args.out, name=args.name, run=args.run,
+                    static_work=not args.stack, order=args.order, statistic=args.statistic)
+    if not args.json:
+        print(f"{code.source}, {code.header}: variant {code.variant}, n = {code.n}, "
+              f"m = {code.m}, window N = {code.window}")
+        print(f"state: {code.state_bytes} bytes (static, sizeof({code.name}_state)); stack: "
+              f"{8 * code.stack_doubles} bytes of locals; {code.instructions} SX instructions")
+    return code.to_dict()
+
+
 def _split(text: str | None) -> list[str] | None:
     return None if text is None else [s.strip() for s in text.split(",") if s.strip()]
 
@@ -397,6 +410,19 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
     p.add_argument("--out", default=None, help="output folder (default results/SPEC)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     commands["online"] = _cmd_online
+
+    p = sub.add_parser("codegen", help="generate C code for one online update step")
+    p.add_argument("spec", help="online specification, e.g. formulations/chapter-4-online.toml")
+    p.add_argument("--out", required=True, help="output folder for NAME.c and NAME.h")
+    p.add_argument("--run", default=None, help="label of the run (default: first algorithm1)")
+    p.add_argument("--name", default="ddpp_step", help="prefix of the files and C symbols")
+    p.add_argument("--stack", action="store_true",
+                   help="intermediates of the solve on the stack, not in the state struct")
+    p.add_argument("--order", choices=("natural", "sparse"), default="natural",
+                   help="column order of the elimination (sparse: fewer instructions)")
+    p.add_argument("--statistic", choices=("dgecon", "exact"), default="dgecon",
+                   help="||X^-1||_1 of the hold rule: LAPACK's estimate or the exact value")
+    commands["codegen"] = _cmd_codegen
 
     p = sub.add_parser("battery", help="real-plant battery: verdict hit rates, true pole errors")
     p.add_argument("spec", help="battery specification, e.g. formulations/real-plants.toml")
