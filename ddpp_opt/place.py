@@ -245,10 +245,9 @@ def _raw_ls(problem: IdentityProblem) -> evidence.ModelFit | None:
     def fit() -> evidence.ModelFit | None:
         try:
             with np.errstate(all="ignore"):
-                ls = evidence.fit_ls(*raw, problem.offset)
+                return evidence.fit_ls(*raw, problem.offset)
         except np.linalg.LinAlgError:
             return None
-        return ls
 
     return problem._shared("raw_ls", raw, fit)
 
