@@ -114,38 +114,24 @@ def test_d02_csv_utf8_bom_keeps_every_column_and_h(tmp_path):
     assert t.n == 2 and abs(t.h - 0.1) < 1e-12
 
 
-def test_d02_csv_duplicate_column(tmp_path):
-    path = tmp_path / "dup.csv"
-    path.write_text("x:a,x:a,u:f\n1,2,3\n4,5,6\n7,8,\n")
-    with pytest.raises(InvalidParameterError, match=r"duplicate column\(s\) \['x:a'\]"):
-        load_csv(path)
-
-
-def test_csv_unevenly_spaced_time(tmp_path):
-    path = tmp_path / "t.csv"
-    path.write_text("t,x:a,u:f\n0,1,1\n0.1,2,2\n0.5,3,\n")
-    with pytest.raises(InvalidParameterError, match="evenly spaced"):
-        load_csv(path)
-
-
-def test_d05_csv_not_utf8(tmp_path):
-    path = tmp_path / "latin1.csv"
-    path.write_bytes("t,x:\xe4,u:f\n0,1,1\n1,2,\n0,0,0\n".encode("latin-1"))
-    with pytest.raises(InvalidParameterError, match="is not UTF-8 text"):
-        load_csv(path)
-
-
-def test_d21_csv_ragged_rows(tmp_path):
-    path = tmp_path / "ragged.csv"
-    path.write_text("x:a,x:b,u:f\n1,2,3\n4,5\n7,8,\n")
-    with pytest.raises(InvalidParameterError, match="rows of unequal length: line 3 has 2"):
-        load_csv(path)
-
-
-def test_csv_non_numeric_cell_names_line_and_column(tmp_path):
+@pytest.mark.parametrize("content, match", [
+    pytest.param("x:a,x:a,u:f\n1,2,3\n4,5,6\n7,8,\n", r"duplicate column\(s\) \['x:a'\]",
+                 id="d02-duplicate-column"),
+    pytest.param("t,x:a,u:f\n0,1,1\n0.1,2,2\n0.5,3,\n", "evenly spaced", id="uneven-time"),
+    pytest.param("t,x:\xe4,u:f\n0,1,1\n1,2,\n0,0,0\n".encode("latin-1"), "is not UTF-8 text",
+                 id="d05-not-utf8"),
+    pytest.param("x:a,x:b,u:f\n1,2,3\n4,5\n7,8,\n", "rows of unequal length: line 3 has 2",
+                 id="d21-ragged-rows"),
+    pytest.param("x:a,u:f\n1,2\nabc,3\n4,\n", "'abc' at line 3, column 'x:a'",
+                 id="non-numeric-cell-names-line-and-column"),
+])
+def test_bad_csv_is_a_clean_error(tmp_path, content, match):
     path = tmp_path / "bad.csv"
-    path.write_text("x:a,u:f\n1,2\nabc,3\n4,\n")
-    with pytest.raises(InvalidParameterError, match="'abc' at line 3, column 'x:a'"):
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+    with pytest.raises(InvalidParameterError, match=match):
         load_csv(path)
 
 
