@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .window_qr import WindowQR
+
 __all__ = ["ModelFit", "Verdict", "assess", "bottleneck", "fit_bc", "fit_iv", "fit_ls",
            "noise_variance", "offset_test"]
 
@@ -85,16 +87,6 @@ def _split(theta: np.ndarray, n: int, m: int) -> tuple[np.ndarray, np.ndarray, n
     return theta[:, :n], theta[:, n:n + m], c
 
 
-def _r_only(M: np.ndarray) -> np.ndarray:
-    """The (square, zero-padded) R factor of ``M = Q R`` by LAPACK ``dgeqrf`` (Q is never
-    formed; :func:`ddpp_opt.identity._r_factor`)."""
-    from .identity import _r_factor
-
-    R = _r_factor(np.asfortranarray(M))
-    k = M.shape[1]
-    return R if R.shape[0] == k else np.vstack([R, np.zeros((k - R.shape[0], k))])
-
-
 def _triangular_fit(R: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """From the R factor of ``[Phi^T Y^T]`` (``q`` regressors first): ``theta`` with
     ``Y ~ theta Phi``, the residual Gram ``E E^T`` and ``R11^-1``."""
@@ -110,51 +102,60 @@ def _triangular_fit(R: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray, np.n
     return theta, Re.T @ Re, Ri
 
 
-def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: bool = False) -> ModelFit:
+def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: bool = False,
+           wqr: WindowQR | None = None) -> ModelFit:
     """Least-squares fit of ``[A B (c)]`` to the raw window (n x (N+1), m x N).
 
-    One QR of ``[Phi^T Y^T]`` (R only): ``theta = R11^-1 R12``, the residual Gram
-    ``E E^T = R22^T R22`` and ``cov = sigma (R11^T R11)^-1``.
+    From the R factor of ``[Phi^T Y^T]`` (:meth:`WindowQR.r`; ``wqr``: the window's factor if
+    the caller has it): ``theta = R11^-1 R12``, the residual Gram ``E E^T = R22^T R22`` and
+    ``cov = sigma (R11^T R11)^-1``.
     """
     n, m = X0.shape[0], U0.shape[0]
-    Phi, Y = _regressors(X0, U0, offset)
-    q = Phi.shape[0]
-    R = _r_only(np.vstack([Phi, Y]).T)
+    wqr = WindowQR(X0, U0) if wqr is None else wqr
+    q = n + m + int(offset)
+    R = wqr.r(*_phi(offset), "y")
     theta, EE, Rinv = _triangular_fit(R, q)
-    dof = max(Phi.shape[1] - q, 1)
+    dof = max(U0.shape[1] - q, 1)
     return ModelFit(*_split(theta, n, m), EE / dof, Rinv @ Rinv.T, "ls", R)
 
 
+def _phi(offset: bool) -> tuple[str, ...]:
+    return ("x", "u", "1") if offset else ("x", "u")
+
+
 def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
-           offset: bool = False, ls: ModelFit | None = None) -> ModelFit | None:
+           offset: bool = False, ls: ModelFit | None = None,
+           wqr: WindowQR | None = None) -> ModelFit | None:
     """Two-stage least-squares fit with ``z(k) = [v(k); x0(k-1); u(k-1) (; 1)]``, k >= 1.
 
     ``V0 = None`` reconstructs v as the residual of ``u = F0 x0 (+ u0) + v`` with F0 fitted by
     least squares (as :func:`ddpp_opt.regression.iv.excitation`); without the offset F0 comes
-    from the R factor of ``ls`` (:func:`fit_ls` of the same window) when given. None when the
-    instruments do not determine the model (too few samples, rank deficient).
+    from the R factor of ``ls`` (:func:`fit_ls` of the same window) when given. ``wqr``: the
+    window's :class:`WindowQR` (with the excitation's columns when V0 is given). None when
+    the instruments do not determine the model (too few samples, rank deficient).
     """
     n, m = X0.shape[0], U0.shape[0]
     N = U0.shape[1]
-    Phi, Y = _regressors(X0, U0, offset)
+    if wqr is None or (V0 is not None and not wqr.has_v):
+        wqr = WindowQR(X0, U0, V0)
+    one = ("1",) if offset else ()
     if V0 is None:
-        reg = Phi[:n] if not offset else np.vstack([Phi[:n], Phi[-1:]])
         if ls is not None and ls.R is not None and not offset:
             # [x u] leads the R factor of the LS fit: R_xx^-1 R_xu is u regressed on x
             F0 = _triangular_fit(ls.R[: n + m, : n + m], n)[0]
         else:
-            F0 = _triangular_fit(_r_only(np.vstack([reg, U0]).T), reg.shape[0])[0]
-        V0 = U0 - F0 @ reg
-    Z = np.vstack([V0[:, 1:], X0[:, :N - 1], U0[:, :N - 1]]
-                  + ([np.ones((1, N - 1))] if offset else []))
-    Phi, Y = Phi[:, 1:], Y[:, 1:]
-    r, q = Z.shape[0], Phi.shape[0]
-    if Z.shape[1] <= r + 1:
+            F0 = _triangular_fit(wqr.r("x", *one, "u"), n + len(one))[0]
+        Cv = wqr.select("u") - wqr.select("x", *one) @ F0.T  # v = u - F0 [x (; 1)]
+    else:
+        Cv = wqr.select("v")
+    Cz = np.hstack([Cv, wqr.select("xl", "ul", *one)])
+    r, q = Cz.shape[1], n + m + len(one)
+    if N - 1 <= r + 1:
         return None
-    # one QR of [Z^T Phi^T Y^T] = Q_a R_a: with Z^T = Q_z R_z, Q_z^T Phi^T = R_a[:r, r:r+q] and
-    # Q_z^T Y^T = R_a[:r, r+q:], so the projected regressors Phi Q_z Q_z^T have the R factor
-    # of R_a[:r, r:r+q] (two-stage least squares without forming Q)
-    Ra = _r_only(np.vstack([Z, Phi, Y]).T)
+    # the QR of [Z^T Phi^T Y^T] = Q_a R_a (rows k >= 1): with Z^T = Q_z R_z,
+    # Q_z^T Phi^T = R_a[:r, r:r+q] and Q_z^T Y^T = R_a[:r, r+q:], so the projected regressors
+    # Phi Q_z Q_z^T have the R factor of R_a[:r, r:r+q] (two-stage least squares without Q)
+    Ra = wqr.r_of(np.hstack([Cz, wqr.select(*_phi(offset), "y")]))
     Qp, R = np.linalg.qr(Ra[:r, r: r + q])
     d = np.abs(np.diag(R))
     if d.min() <= 1e-10 * d.max():
@@ -163,7 +164,7 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     # E^T = Y^T - Phi^T theta^T = Q_a R_a[:, r:] [-theta^T; I]
     K = Ra[:, r:] @ np.vstack([-theta.T, np.eye(n)])
     E2 = K.T @ K
-    dof = max(Phi.shape[1] - Phi.shape[0], 1)
+    dof = max(N - 1 - q, 1)
     Rinv = np.linalg.inv(R)
     return ModelFit(*_split(theta, n, m), E2 / dof, Rinv @ Rinv.T, "iv")
 
@@ -245,7 +246,8 @@ def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
     return ModelFit(*_split(theta, n, m), E @ E.T / dof, Gi @ G @ Gi.T, "bc")
 
 
-def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3) -> tuple[bool, float]:
+def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3,
+                wqr: WindowQR | None = None) -> tuple[bool, float]:
     """Is the constant c of ``x(k+1) = A x + B u + c`` significant in this window?
 
     The Wald statistic ``c^T Sigma^-1 c / ginv_cc`` of the least-squares fit with a constant is
@@ -260,7 +262,7 @@ def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3) -> tuple[bo
         return False, float("nan")  # too few samples to tell a constant from the model
     with np.errstate(all="ignore"):
         try:
-            fit = fit_ls(X0, U0, offset=True)
+            fit = fit_ls(X0, U0, offset=True, wqr=wqr)
             scale = float(np.max(np.abs(X0))) or 1.0
             floor = (1e3 * np.finfo(float).eps * scale) ** 2
             S = fit.sigma + floor * np.eye(n)
@@ -367,18 +369,22 @@ Models = tuple[ModelFit, "ModelFit | None", "ModelFit | None"]
 
 
 def evidence_models(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
-                    offset: bool, ls: ModelFit | None = None) -> Models | None:
+                    offset: bool, ls: ModelFit | None = None,
+                    wqr: WindowQR | None = None) -> Models | None:
     """The independent models of the module docstring for a raw window: ``(ls, iv, bc)``, the
     last the bias-compensated LS model (:func:`fit_bc`) when :func:`noise_variance` finds
     measurement noise (else None); None when the window is too short (see :data:`MIN_DOF`).
-    ``ls``: :func:`fit_ls` of this window if the caller has it already."""
+    ``ls``: :func:`fit_ls` of this window if the caller has it already, ``wqr`` its
+    :class:`WindowQR`."""
     q = X0.shape[0] + U0.shape[0] + int(offset)
     if U0.shape[1] < q + max(q, MIN_DOF):
         return None
     with np.errstate(all="ignore"):
         try:
-            ls = fit_ls(X0, U0, offset) if ls is None else ls
-            iv = fit_iv(X0, U0, V0, offset, ls)
+            if wqr is None or (V0 is not None and not wqr.has_v):
+                wqr = WindowQR(X0, U0, V0)
+            ls = fit_ls(X0, U0, offset, wqr) if ls is None else ls
+            iv = fit_iv(X0, U0, V0, offset, ls, wqr)
             est = noise_variance(X0, U0, iv, offset)
             bc = None
             if (est is not None and (est[1] > NOISE_Z).any()

@@ -46,7 +46,6 @@ __all__ = [
     "selection_matrices",
     "recover",
     "compress",
-    "structured_gram",
     "STRUCTURES",
 ]
 
@@ -64,8 +63,8 @@ def selection_matrices(Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.ndarray, np.n
     """``S1 = [I_n 0]`` and ``S2 = [-A_d B_d]`` of (1.13), each n x (n + m).
 
     The identity (1.8) reads ``(S1 kron Y1^T + S2 kron Y0^T) eta = U`` (1.17); the one
-    construction of S1 and S2 that :func:`kron_system`, :func:`structured_gram` and the online
-    estimator's row maps share.
+    construction of S1 and S2 that :func:`kron_system`, the operators of
+    :mod:`ddpp_opt.operator` and the online estimator's row maps share.
     """
     n, m = Bd.shape
     return np.hstack([np.eye(n), np.zeros((n, m))]), np.hstack([-Ad, Bd])
@@ -198,53 +197,16 @@ def _r_factor(M: np.ndarray) -> np.ndarray:
     return np.triu(qr[: min(rows, cols)])
 
 
-def structured_gram(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Target
-                    ) -> np.ndarray:
-    """``[X C U]^T [X C U]`` from the n x n data Gram blocks, without forming X (1.17).
-
-    With ``S1 = [I 0]``, ``S2 = [-A_d B_d]`` (1.13) and ``G_ab = Y_a Y_b^T``:
-    ``X^T X = S1^T S1 kron G11 + S1^T S2 kron G10 + S2^T S1 kron G01 + S2^T S2 kron G00``,
-    ``X^T U = vec_r(S1^T B_d (Y1 U0^T)^T + S2^T B_d (Y0 U0^T)^T)``,
-    ``U^T U = trace(B_d U0 U0^T B_d^T)``, and likewise for the input-coupling columns C.
-    Cost O(N (2n + m)^2) + O(p^2); the normal-equations path squares the condition number.
-    """
-    from scipy.linalg import blas
-
-    n, m = target.n, target.m
-    Bd = target.Bd
-    W = np.vstack([Y1, Y0, U0])
-    Z = blas.dsyrk(1.0, W)  # upper triangle of W W^T (SciPy's BLAS: see _r_factor)
-    Z = np.triu(Z) + np.triu(Z, 1).T
-    Y, H, Guu = Z[: 2 * n, : 2 * n], Z[: 2 * n, 2 * n:], Z[2 * n:, 2 * n:]
-    G = Y.reshape(2, n, 2, n).transpose(0, 2, 1, 3)  # G[s, t] = Y_s Y_t^T (1 = Y1, 0 = Y0)
-    S = np.stack(selection_matrices(target.Ad, Bd))
-    L, Sc = coupling_bases(target)
-    p0, d = (n + m) * n, L.shape[1] * Sc.shape[1]
-    out = np.empty((p0 + d + 1, p0 + d + 1))
-    # X^T X = sum_st (S_s^T S_t) kron G_st, written into the (j, a, k, b) view of the block
-    np.einsum("sij,tik,stab->jakb", S, S, G, optimize=True,
-              out=out[:p0, :p0].reshape(n + m, n, n + m, n))
-    SB = np.einsum("sij,ik->sjk", S, Bd)  # S_s^T B_d
-    out[:p0, -1] = np.einsum("sjk,sak->ja", SB, H.reshape(2, n, m)).ravel()
-    out[-1, -1] = np.trace(Bd @ Guu @ Bd.T)
-    if d:
-        BL = Bd @ L
-        SBL = np.einsum("sij,ik->sjk", S, BL)
-        HS = H.reshape(2, n, m) @ Sc
-        out[:p0, p0:-1] = -np.einsum("sjc,sae->jace", SBL, HS).reshape(p0, d)
-        out[p0:-1, p0:-1] = np.kron(BL.T @ BL, Sc.T @ Guu @ Sc)
-        out[p0:-1, -1] = -(BL.T @ Bd @ Guu @ Sc).ravel()
-        out[p0:-1, :p0] = out[:p0, p0:-1].T
-    out[-1, :-1] = out[:-1, -1]
-    return out
-
-
-def _r_by(mode: str, Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Target,
+def _r_by(mode: str, blocks: tuple[np.ndarray, np.ndarray, np.ndarray], target: Target,
           p: int) -> np.ndarray:
     """The ``(p+1) x (p+1)`` R factor of ``[X U]`` by ``mode`` ("dense", "compressed",
-    "normal"; see :attr:`IdentityProblem.structure`)."""
+    "normal"; see :attr:`IdentityProblem.structure`) from ``(Y1, Y0, U0)`` (for "compressed"
+    already compressed)."""
+    Y1, Y0, U0 = blocks
     if mode == "normal":
         from scipy.linalg import lapack
+
+        from .operator import structured_gram
 
         G = structured_gram(Y1, Y0, U0, target)
         # Cholesky of X^T X only: [X U] itself is singular for noiseless data
@@ -260,7 +222,7 @@ def _r_by(mode: str, Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Tar
             R[p, p] = np.sqrt(max(G[p, p] - r12 @ r12, 0.0))
             return R
         mode = "compressed"  # not numerically positive definite, or too ill-conditioned
-    blocks = compress(Y1, Y0, U0) if mode == "compressed" else (Y1, Y0, U0)
+        blocks = compress(Y1, Y0, U0)
     R = _r_factor(_system_matrix(*blocks, target))
     if R.shape[0] < p + 1:
         R = np.vstack([R, np.zeros((p + 1 - R.shape[0], p + 1))])
@@ -306,8 +268,67 @@ def data_rank(Y0: np.ndarray, U0: np.ndarray, rtol: float = 1e-10) -> int:
     return int(np.sum(sv > rtol * max(sv[0], np.finfo(float).tiny)))
 
 
+def _prepared(X0: np.ndarray, U0: np.ndarray, target: Target, prefilter: int | None,
+              offset: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    """``(Y1, Y0, U0, memo)`` of :meth:`IdentityProblem.from_window`: the shapes checked, the
+    prefilter applied, centred for the offset, and the rank test (4.1) passed (its result in
+    the memo)."""
+    n, m = target.n, target.m
+    if X0.shape[0] != n or U0.shape[0] != m:
+        raise DimensionError(
+            f"target: data have n = {X0.shape[0]}, m = {U0.shape[0]} but the reference "
+            f"model has n = {n}, m = {m}")
+    N = U0.shape[1]
+    if X0.shape[1] != N + 1:
+        raise DimensionError(f"X0: expected {N + 1} columns for {N} inputs, got {X0.shape}")
+    if N < n + m:
+        raise RankDeficientError(
+            f"length: the window needs at least n + m = {n + m} samples for the rank test "
+            f"(4.1), got N = {N}")
+    Y1, Y0, Uf = X0[:, 1:], X0[:, :-1], U0
+    if prefilter is not None:
+        M = as_int("prefilter", prefilter, lo=1, hi=N - n - m + 1 - bool(offset))
+        Y1, Y0, Uf = (apply_prefilter(a, M) for a in (Y1, Y0, Uf))
+    if offset:
+        Y1, Y0, Uf = (a - a.mean(axis=1, keepdims=True) for a in (Y1, Y0, Uf))
+    rank = data_rank(Y0, Uf)
+    memo: dict[str, Any] = {"rank": ((Y0, Uf), rank)}
+    if rank < n + m:
+        centred = " (centred for the offset)" if offset else ""
+        raise RankDeficientError(
+            f"window: rank [X0 P2; U0]{centred} = {rank}, the rank test (4.1) needs "
+            f"n + m = {n + m}; the data are not exciting enough (add excitation v or use a "
+            f"longer window)")
+    return Y1, Y0, Uf, memo
+
+
+class _Memo:
+    """Results shared between a problem and its copies (``dataclasses.replace`` passes the
+    ``memo`` dict on), each stored with the objects it was computed from."""
+
+    memo: dict[str, Any]
+
+    def _shared(self, name: str, deps: tuple[Any, ...], compute: Callable[[], _V]) -> _V:
+        hit = self.memo.get(name)
+        if hit is not None and len(hit[0]) == len(deps) and all(
+                a is b for a, b in zip(hit[0], deps)):
+            return hit[1]  # type: ignore[no-any-return]
+        value = compute()
+        self.memo[name] = (deps, value)
+        return value
+
+    def _peek(self, prefix: str, deps: tuple[Any, ...]) -> Any:
+        """The first result whose name starts with ``prefix``, computed from these very
+        ``deps`` (compared by identity), or None: nothing is computed."""
+        for name, (have, value) in self.memo.items():
+            if name.startswith(prefix) and len(have) == len(deps) and all(
+                    a is b for a, b in zip(have, deps)):
+                return value
+        return None
+
+
 @dataclass(frozen=True, eq=False)
-class IdentityProblem:
+class IdentityProblem(_Memo):
     """The identity (1.8) for one data window, ready for a regression formulation.
 
     Build it with :meth:`from_window`; ``X`` and ``U`` (1.17)-(1.18) are formed on first use.
@@ -323,17 +344,17 @@ class IdentityProblem:
     prefilter : int or None
         FIR order M of (3.11).
     structure : {"auto", "dense", "compressed", "normal"}
-        How :attr:`R` is computed: ``"dense"`` QR of the explicit ``[X U]``; ``"compressed"``
-        QR after :func:`compress` (exact, O(N (2n+m)^2)); ``"normal"`` Cholesky of
-        :func:`structured_gram` (fastest, squares the condition number; falls back to
-        ``"compressed"`` if the Gram matrix is not numerically positive definite); ``"auto"``
-        compresses when the explicit ``[X U]`` would hold more than ``AUTO_COMPRESS_ENTRIES``
-        (10^5) entries and ``N > 2 (2n + m)``, and uses the dense path otherwise. Measured
-        (docs/benchmarks.md): the compressed QR is faster from about 10^4 entries and 3-30x
-        faster from 10^5 (n = 8, m = 2, N = 1000: 0.33 against 8.9 ms), but on ill-conditioned
-        noiseless data it loses up to one digit against the dense QR (pole error 1.1e-8
-        against 1.2e-9 on a random n = 8, m = 2 plant), so below 10^5 entries, where the dense
-        QR costs at most about 1.5 ms, the dense one is kept.
+        How :attr:`R` is computed: ``"dense"`` QR of the explicit ``[X U]``; ``"compressed"`` QR
+        after :func:`compress` (exact, O(N (2n+m)^2)); ``"normal"`` Cholesky of
+        :func:`~ddpp_opt.operator.structured_gram` (fastest, squares the condition number; falls
+        back to ``"compressed"`` if the Gram matrix is not numerically positive definite);
+        ``"auto"`` compresses when the explicit ``[X U]`` would hold more than
+        ``AUTO_COMPRESS_ENTRIES`` (10^5) entries and ``N > 2 (2n + m)``, and uses the dense path
+        otherwise. Measured (docs/benchmarks.md): the compressed QR is faster from about 10^4
+        entries and 3-30x faster from 10^5 (n = 8, m = 2, N = 1000: 0.33 against 8.9 ms), but on
+        ill-conditioned noiseless data it loses up to one digit against the dense QR (pole error
+        1.1e-8 against 1.2e-9 on a random n = 8, m = 2 plant), so below 10^5 entries, where the
+        dense QR costs at most about 1.5 ms, the dense one is kept.
     raw : tuple of ndarray
         The unfiltered ``(X0, U0)`` window (for formulations with their own noise model).
     offset : bool
@@ -358,15 +379,6 @@ class IdentityProblem:
     on): the R factor per resolved structure and the rank, each stored with the arrays (and
     target) it was computed from and reused only when those are the same objects."""
 
-    def _shared(self, name: str, deps: tuple[Any, ...], compute: Callable[[], _V]) -> _V:
-        hit = self.memo.get(name)
-        if hit is not None and len(hit[0]) == len(deps) and all(
-                a is b for a, b in zip(hit[0], deps)):
-            return hit[1]  # type: ignore[no-any-return]
-        value = compute()
-        self.memo[name] = (deps, value)
-        return value
-
     @classmethod
     def from_window(cls, X0: np.ndarray, U0: np.ndarray, target: Target,
                     prefilter: int | None = None, V0: np.ndarray | None = None,
@@ -389,32 +401,7 @@ class IdentityProblem:
         RankDeficientError
             Fewer than ``n + m`` samples, or ``rank [X0 P2; U0] < n + m`` (4.1).
         """
-        n, m = target.n, target.m
-        if X0.shape[0] != n or U0.shape[0] != m:
-            raise DimensionError(
-                f"target: data have n = {X0.shape[0]}, m = {U0.shape[0]} but the reference "
-                f"model has n = {n}, m = {m}")
-        N = U0.shape[1]
-        if X0.shape[1] != N + 1:
-            raise DimensionError(f"X0: expected {N + 1} columns for {N} inputs, got {X0.shape}")
-        if N < n + m:
-            raise RankDeficientError(
-                f"length: the window needs at least n + m = {n + m} samples for the rank test "
-                f"(4.1), got N = {N}")
-        Y1, Y0, Uf = X0[:, 1:], X0[:, :-1], U0
-        if prefilter is not None:
-            M = as_int("prefilter", prefilter, lo=1, hi=N - n - m + 1 - bool(offset))
-            Y1, Y0, Uf = (apply_prefilter(a, M) for a in (Y1, Y0, Uf))
-        if offset:
-            Y1, Y0, Uf = (a - a.mean(axis=1, keepdims=True) for a in (Y1, Y0, Uf))
-        rank = data_rank(Y0, Uf)
-        memo: dict[str, Any] = {"rank": ((Y0, Uf), rank)}
-        if rank < n + m:
-            centred = " (centred for the offset)" if offset else ""
-            raise RankDeficientError(
-                f"window: rank [X0 P2; U0]{centred} = {rank}, the rank test (4.1) needs "
-                f"n + m = {n + m}; the data are not exciting enough (add excitation v or use a "
-                f"longer window)")
+        Y1, Y0, Uf, memo = _prepared(X0, U0, target, prefilter, offset)
         if V0 is not None and V0.shape != U0.shape:
             raise DimensionError(f"V0: expected shape {U0.shape} like U0, got {V0.shape}")
         check_choice("structure", structure, STRUCTURES)
@@ -479,7 +466,30 @@ class IdentityProblem:
         # another structure resolving to the same mode (e.g. "compressed" of an "auto"
         # problem) shares the factor: no second QR
         return self._shared(f"R/{mode}", (self.Y1, self.Y0, self.U0, self.target),
-                            lambda: _r_by(mode, self.Y1, self.Y0, self.U0, self.target, self.p))
+                            lambda: _r_by(mode, self.compressed() if mode == "compressed" else
+                                          (self.Y1, self.Y0, self.U0), self.target, self.p))
+
+    def compressed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`compress` of ``(Y1, Y0, U0)``, computed once (shared with the copies); from
+        the raw window's :class:`~ddpp_opt.window_qr.WindowQR` when a caller has shared one
+        (``memo["window_qr"]``) and there is no prefilter (no new QR)."""
+
+        def compute() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            wqr = self.window_qr()
+            if self.prefilter is None and wqr is not None:
+                return wqr.compressed(self.offset)  # type: ignore[no-any-return]
+            return compress(self.Y1, self.Y0, self.U0)
+
+        return self._shared("compressed", (self.Y1, self.Y0, self.U0), compute)
+
+    def window_qr(self) -> Any:
+        """The :class:`~ddpp_opt.window_qr.WindowQR` of :attr:`raw` (and V0) that a caller
+        shared as ``memo["window_qr"] = ((X0, U0, V0), wqr)``, else None."""
+        return None if self.raw is None else self._peek("window_qr", (*self.raw, self.V0))
+
+    def _known(self, prefix: str) -> Any:
+        """A result (name starting with ``prefix``) already shared for these data and target."""
+        return self._peek(prefix, (self.Y1, self.Y0, self.U0, self.target))
 
     @cached_property
     def singular_values(self) -> np.ndarray:
@@ -501,7 +511,9 @@ class IdentityProblem:
         """
         if self.family_dim > 0:
             return self.cond_X_exact
-        rcond = self.r11_rcond[1]
+        gram = self._known("gram") if self._known("R/") is None else None
+        # the Cholesky factor of the refined normal equations is R up to row signs: no QR
+        rcond = gram.rcond if gram is not None else self.r11_rcond[1]
         return float(1.0 / rcond) if rcond > 0 else np.inf
 
     @property
@@ -544,6 +556,13 @@ class IdentityProblem:
         return self._shared("rank", (self.Y0, self.U0), lambda: data_rank(self.Y0, self.U0))
 
     def residual(self, eta: np.ndarray) -> float:
-        """``||X eta - U||_2`` (computed from R)."""
-        R, p = self.R, self.p
-        return float(np.hypot(np.linalg.norm(R[:p, :p] @ eta - R[:p, p]), R[p, p]))
+        """``||X eta - U||_2``: from an R factor a solver computed, else from the (compressed,
+        if they are at hand) data by :func:`ddpp_opt.operator.residual_matrix`."""
+        R, p = self._known("R/"), self.p
+        if R is not None:
+            return float(np.hypot(np.linalg.norm(R[:p, :p] @ eta - R[:p, p]), R[p, p]))
+        from .operator import residual_matrix
+
+        blocks = self._known("compressed")
+        blocks = (self.Y1, self.Y0, self.U0) if blocks is None else blocks
+        return float(np.linalg.norm(residual_matrix(eta, blocks, self.target)))

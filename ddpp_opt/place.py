@@ -21,6 +21,7 @@ from .scaling import Scaling
 from .target import Target, as_target
 from .threads import blas_limit
 from .validate import as_float, check_choice
+from .window_qr import WindowQR
 
 __all__ = ["place"]
 
@@ -195,8 +196,10 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
     call = call.check()
     X0, U0, V0 = _window(traj, call)
     info: dict[str, Any] = {}
+    # one QR of the raw window for the offset test, the verdict's models and the compressed data
+    wqr = WindowQR(X0, U0, V0) if call.verify or isinstance(call.offset, str) else None
     if isinstance(call.offset, str):
-        use_offset, stat = evidence.offset_test(X0, U0)
+        use_offset, stat = evidence.offset_test(X0, U0, wqr=wqr)
         info["offset"] = (f"auto: Wald statistic {stat:.3g} for c = 0 (chi2, n = {traj.n}, "
                           f"level 1e-3): {'fitted' if use_offset else 'not fitted'}")
     else:
@@ -213,8 +216,11 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
             scaling, form_i = sc, mapped
             X0, U0 = sc.data(X0, U0)
             V0 = None if V0 is None else V0 / sc.u_scale[:, None]
+            wqr = None if wqr is None else wqr.scaled(sc.x_scale, sc.u_scale)
     problem = IdentityProblem.from_window(X0, U0, canonical, call.prefilter, V0,
                                           offset=use_offset)
+    if wqr is not None:
+        problem.memo["window_qr"] = ((X0, U0, V0), wqr)
     how = "given" if given else "canonical"
     if (not given and call.realization == "refined" and form_i.uses_realization
             and not form_i.fixed_target()):
@@ -245,7 +251,7 @@ def _raw_ls(problem: IdentityProblem) -> evidence.ModelFit | None:
     def fit() -> evidence.ModelFit | None:
         try:
             with np.errstate(all="ignore"):
-                return evidence.fit_ls(*raw, problem.offset)
+                return evidence.fit_ls(*raw, problem.offset, problem.window_qr())
         except np.linalg.LinAlgError:
             return None
 
@@ -328,7 +334,7 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
     if verify:
         X0, U0 = problem.raw  # type: ignore[misc]
         models = evidence.evidence_models(X0, U0, problem.V0, problem.offset,
-                                          ls=_raw_ls(problem))
+                                          ls=_raw_ls(problem), wqr=problem.window_qr())
         verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
         if verdict.suspect and ans.status.ok:
             ans.status, ans.message = Status.SUSPECT, verdict.reason

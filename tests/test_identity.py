@@ -123,7 +123,7 @@ def test_structured_paths_give_the_same_R(n, m):
     for structure in ("dense", "compressed", "normal"):
         R = replace(problem, structure=structure).R
         assert np.allclose(R.T @ R, G, rtol=0, atol=1e-12 * np.abs(G).max()), structure
-    from ddpp_opt.identity import structured_gram
+    from ddpp_opt.operator import structured_gram
 
     assert np.allclose(structured_gram(problem.Y1, problem.Y0, problem.U0, t), G,
                        rtol=0, atol=1e-12 * np.abs(G).max())

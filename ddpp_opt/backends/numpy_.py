@@ -255,7 +255,15 @@ def ls_fast(problem: IdentityProblem, factorization: str = "compressed"
             ) -> tuple[np.ndarray | None, str]:
     """Least squares through a triangular solve on the R factor of ``factorization`` (O(p^2)
     after R), for the fast paths; falls back to :func:`ls_split` (SVD) when the solution
-    family is not trivial or ``R[:p, :p]`` is ill-conditioned. Returns ``(eta, message)``."""
+    family is not trivial or ``R[:p, :p]`` is ill-conditioned. ``"compressed"`` first tries
+    the refined normal equations (:func:`~ddpp_opt.backends.refined.ls_refined`: no QR, the
+    same solution) and takes the QR when they do not apply. Returns ``(eta, message)``."""
+    if factorization == "compressed":
+        from .refined import ls_refined
+
+        refined = ls_refined(problem)
+        if refined is not None:
+            return refined[0], f"solved (normal equations, {refined[1]} refinement steps)"
     R = problem.r_factor(factorization)
     if problem.family_dim == 0:
         eta = solve_triangular_ls(R, problem.p, r11_rcond=problem.r11_rcond_of(R))

@@ -1,0 +1,96 @@
+"""Least squares of the identity by the normal equations with iterative refinement (issue 13).
+
+The compressed QR (:func:`ddpp_opt.identity.compress`, then ``dgeqrf`` of the ``n r x (p + 1)``
+system, r = 2n + m) costs O(n r p^2); at n = 20, m = 4 that is the 880 x 481 QR that dominates
+``place()``. The Gram matrix of ``[X U]`` needs no QR: :func:`~ddpp_opt.operator.structured_gram`
+builds it from the n x n data Gram blocks, and its Cholesky factor costs p^3 / 3, a sixth of the
+QR. The normal equations alone square the condition number, so the solution is refined
+(fixed-precision iterative refinement): ``eta <- eta + (X^T X)^-1 X^T (U - X eta)`` with the
+residual and the gradient computed from the compressed data by the Kronecker structure of
+(1.17) (:func:`ddpp_opt.operator.residual_matrix`, :func:`~ddpp_opt.operator.gradient`;
+O(n^2 r) each, X is never formed). Each step multiplies the error by about
+``cond(X)^2 eps``; the limit is set by the rounding of the residual, as for the QR (Higham,
+*Accuracy and Stability of Numerical Algorithms*, 2nd ed., ch. 20). Measured: the same eta as
+the compressed QR and the dense lstsq, to 4e-12 relative at cond(X) = 2e6, in two steps
+(tests/test_refined.py). The path is taken only when the Cholesky factor's condition estimate
+is below :data:`REFINE_COND_MAX` (there ``cond^2 eps`` is at
+most 0.02) and the refinement has converged; otherwise the caller uses the QR.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..identity import IdentityProblem
+from ..operator import gradient, residual_matrix, structured_gram
+
+__all__ = ["REFINE_COND_MAX", "GramFactor", "gram_factor", "ls_refined"]
+
+REFINE_COND_MAX = 1e7
+"""Largest 1-norm condition estimate of the Cholesky factor (= that of X) for which the refined
+normal equations are used (``cond^2 eps = 0.02``: each refinement step gains at least 1.7
+digits; the Cholesky factorization itself fails near ``cond = eps^-1/2 = 7e7``)."""
+
+REFINE_STEPS = 10
+"""At most this many refinement steps (two at cond 1e4, four at 1e6: docs/benchmarks.md)."""
+
+REFINE_TOL = 1e-10
+"""Converged when the last correction is at most this relative to eta (in the 2-norm): the error
+left after it is about ``cond^2 eps`` times the correction, below 2e-14 relative, unless the
+rounding floor of the residual (that of the QR) is higher."""
+
+
+@dataclass(frozen=True)
+class GramFactor:
+    """The Cholesky factor ``C`` (upper, ``C^T C = X^T X``) of the identity's Gram matrix, the
+    Gram matrix ``G`` of ``[X U]`` it came from, and the LAPACK ``dtrcon`` reciprocal 1-norm
+    condition estimate of C (that of X's R factor: C equals R up to the signs of its rows)."""
+
+    C: np.ndarray
+    G: np.ndarray
+    rcond: float
+
+
+def gram_factor(problem: IdentityProblem) -> GramFactor | None:
+    """:class:`GramFactor` of the problem's compressed data (shared with its copies), or None
+    when the Gram matrix is not numerically positive definite."""
+    from scipy.linalg import lapack
+
+    def compute() -> GramFactor | None:
+        p = problem.p
+        G = structured_gram(*problem.compressed(), problem.target)
+        C, info = lapack.dpotrf(G[:p, :p], lower=0, clean=1)
+        if info != 0:
+            return None
+        rcond = float(lapack.dtrcon(C, norm="1", uplo="U", diag="N")[0])
+        return GramFactor(C, G, rcond)
+
+    return problem._shared("gram", (problem.Y1, problem.Y0, problem.U0, problem.target),
+                           compute)
+
+
+def ls_refined(problem: IdentityProblem) -> tuple[np.ndarray, int] | None:
+    """The least-squares eta of the problem by the refined normal equations (module docstring)
+    and the number of refinement steps taken, or None when they do not apply: a solution
+    family (d > 0), a Gram matrix that is not numerically positive definite, a condition
+    estimate above :data:`REFINE_COND_MAX`, or no convergence in :data:`REFINE_STEPS` steps."""
+    from scipy.linalg import lapack
+
+    if problem.family_dim > 0:
+        return None
+    fac = gram_factor(problem)
+    if fac is None or not fac.rcond * REFINE_COND_MAX >= 1.0:
+        return None
+    blocks, p = problem.compressed(), problem.p
+    eta = lapack.dpotrs(fac.C, fac.G[:p, p], lower=0)[0]
+    for step in range(REFINE_STEPS):
+        d = lapack.dpotrs(fac.C, gradient(residual_matrix(eta, blocks, problem.target), blocks,
+                                          problem.target), lower=0)[0]
+        eta = eta + d
+        if not np.isfinite(eta).all():
+            return None
+        if np.linalg.norm(d) <= REFINE_TOL * np.linalg.norm(eta):
+            return eta, step + 1
+    return None

@@ -1,0 +1,115 @@
+"""One QR of a raw window for every least-squares fit made from it (issue 13).
+
+``place()`` fits several regressions to the same window: the offset test (LS with a constant),
+the verdict's LS and instrumental-variable models (:mod:`ddpp_opt.evidence`), the realization's
+first estimate and the compressed data of the structured solvers
+(:func:`ddpp_opt.identity.compress`). Each is a regression on columns of one matrix: with
+``D = [x(k) u(k) 1 x(k+1) x(k-1) u(k-1) (v(k))]`` (rows k = 1 ... N-1) and ``D = Q R``, any
+matrix ``D M`` (a column subset, a combination such as the reconstructed excitation
+``u - F0 x``, a rescaling) has the R factor of the small ``R M``. :class:`WindowQR` computes R
+once (LAPACK ``dgeqrf`` over chunks of rows, columns scaled to unit norm for the QR, as
+:func:`~ddpp_opt.identity.compress`) and hands out those small factors; the first sample
+(k = 0, which has no lagged regressors) is added to the regressions that use it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["WindowQR"]
+
+CHUNK = 4096
+"""Rows per QR chunk (each chunk stacked under the previous R): cache-sized working memory."""
+
+
+def r_factor(M: np.ndarray) -> np.ndarray:
+    """The square (zero-padded) R factor of ``M = Q R`` (LAPACK ``dgeqrf``, Q never formed)."""
+    from .identity import _r_factor
+
+    R = _r_factor(np.asfortranarray(M))
+    k = M.shape[1]
+    return R if R.shape[0] == k else np.vstack([R, np.zeros((k - R.shape[0], k))])
+
+
+class WindowQR:
+    """The R factor of a window's regression columns (module docstring).
+
+    Parameters
+    ----------
+    X0 : ndarray, shape (n, N + 1)
+    U0 : ndarray, shape (m, N)
+    V0 : ndarray or None, shape (m, N)
+        The recorded excitation, if any (instrument columns).
+
+    Columns are named ``"x"``, ``"u"``, ``"1"``, ``"y"`` (x(k+1)), ``"xl"``, ``"ul"`` (x(k-1),
+    u(k-1)) and ``"v"``; :meth:`cols` gives their indices.
+    """
+
+    def __init__(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None = None) -> None:
+        n, m = X0.shape[0], U0.shape[0]
+        N = U0.shape[1]
+        self.n, self.m, self.N = n, m, N
+        sizes = {"x": n, "u": m, "1": 1, "y": n, "xl": n, "ul": m, "v": 0 if V0 is None else m}
+        self._at: dict[str, slice] = {}
+        k = 0
+        for name, size in sizes.items():
+            self._at[name] = slice(k, k + size)
+            k += size
+        ones = np.ones((1, N))
+        parts = [X0[:, :-1], U0, ones, X0[:, 1:]]
+        self.row0 = np.concatenate([a[:, 0] for a in parts])
+        D = np.vstack([a[:, 1:] for a in parts] + [X0[:, :N - 1], U0[:, :N - 1]]
+                      + ([] if V0 is None else [V0[:, 1:]])).T
+        d = np.linalg.norm(D, axis=0)
+        d = np.where(d > 0, d, 1.0)
+        R = np.zeros((0, k))
+        for i in range(0, D.shape[0], CHUNK):
+            R = r_factor(np.vstack([R, D[i: i + CHUNK] / d]))
+        self.R = R * d
+
+    @property
+    def has_v(self) -> bool:
+        """The factor has the recorded excitation's columns."""
+        return self._at["v"].stop > self._at["v"].start
+
+    def cols(self, *names: str) -> np.ndarray:
+        """The column indices of the named blocks, in the order given."""
+        return np.concatenate([np.arange(self._at[s].start, self._at[s].stop) for s in names])
+
+    def r(self, *names: str) -> np.ndarray:
+        """R factor of the named first-sample blocks (``"x"``, ``"u"``, ``"1"``, ``"y"``) over
+        all N samples (k = 0 ... N-1)."""
+        j = self.cols(*names)
+        return r_factor(np.vstack([self.R[:, j], self.row0[j]]))
+
+    def select(self, *names: str) -> np.ndarray:
+        """The 0/1 matrix M with ``D M`` = the named columns, in the order given."""
+        j = self.cols(*names)
+        M = np.zeros((self.R.shape[1], j.size))
+        M[j, np.arange(j.size)] = 1.0
+        return M
+
+    def r_of(self, M: np.ndarray) -> np.ndarray:
+        """R factor of ``D M`` over the samples k = 1 ... N-1 (M: columns x combinations)."""
+        return r_factor(self.R @ M)
+
+    def scaled(self, x_scale: np.ndarray, u_scale: np.ndarray) -> WindowQR:
+        """The factor of the window with the states divided by ``x_scale`` and the inputs (and
+        the excitation) by ``u_scale``: the columns of R scaled, no new QR."""
+        s = np.ones(self.R.shape[1])
+        for name in ("x", "y", "xl"):
+            s[self._at[name]] = x_scale
+        for name in ("u", "ul") + (("v",) if self.has_v else ()):
+            s[self._at[name]] = u_scale
+        new = object.__new__(WindowQR)
+        new.n, new.m, new.N, new._at = self.n, self.m, self.N, self._at
+        new.R, new.row0 = self.R / s, self.row0 / s[: self.row0.size]
+        return new
+
+    def compressed(self, centre: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`~ddpp_opt.identity.compress` of ``(x(k+1), x(k), u(k))`` (centred: the
+        constant projected out, the trailing block of the factor with the constant first)."""
+        n = self.n
+        R = self.r("1", "y", "x", "u")[1:, 1:] if centre else self.r("y", "x", "u")
+        Wc = R.T
+        return Wc[:n], Wc[n: 2 * n], Wc[2 * n:]

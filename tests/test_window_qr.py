@@ -1,0 +1,94 @@
+"""One QR of the raw window for every fit made from it (ddpp_opt.window_qr, issue 13): each
+factor it hands out gives the regression a direct lstsq / QR of the explicit columns gives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ddpp_opt import evidence
+from ddpp_opt.identity import compress
+from ddpp_opt.window_qr import WindowQR
+from problems import random_closed_loop
+
+
+def _window(n=4, m=2, seed=3, K=250, noise=1e-3, offset=0.0):
+    _, _, _, traj = random_closed_loop(n, m, seed=seed, K=K, noise=noise)
+    return traj.x + offset, traj.u
+
+
+@pytest.mark.parametrize("offset", [False, True])
+def test_least_squares_fit_equals_lstsq(offset):
+    x, u = _window(offset=0.3)
+    fit = evidence.fit_ls(x, u, offset)
+    Phi = np.vstack([x[:, :-1], u] + ([np.ones((1, u.shape[1]))] if offset else []))
+    theta = np.linalg.lstsq(Phi.T, x[:, 1:].T, rcond=None)[0].T
+    n, m = x.shape[0], u.shape[0]
+    assert np.allclose(np.hstack([fit.A, fit.B]), theta[:, : n + m], rtol=0, atol=1e-10)
+    if offset:
+        assert np.allclose(fit.c, theta[:, -1], rtol=0, atol=1e-10)
+    E = x[:, 1:] - theta @ Phi
+    assert np.allclose(fit.sigma, E @ E.T / (Phi.shape[1] - Phi.shape[0]), rtol=1e-8)
+
+
+@pytest.mark.parametrize("recorded", [False, True])
+def test_iv_fit_equals_explicit_two_stage_least_squares(recorded):
+    """fit_iv from the window factor (the instruments as combinations of its columns) is the
+    textbook 2SLS on k = 1 ... N-1: project the regressors on the instruments, then lstsq."""
+    x, u = _window(noise=1e-2)
+    n, m = x.shape[0], u.shape[0]
+    N = u.shape[1]
+    if recorded:
+        V = np.random.default_rng(5).uniform(-1, 1, u.shape)  # any recorded instrument
+    else:
+        F0 = np.linalg.lstsq(x[:, :-1].T, u.T, rcond=None)[0].T
+        V = u - F0 @ x[:, :-1]
+    fit = evidence.fit_iv(x, u, V if recorded else None)
+    Z = np.vstack([V[:, 1:], x[:, : N - 1], u[:, : N - 1]])
+    Phi = np.vstack([x[:, 1:N], u[:, 1:]])
+    Y = x[:, 2:]
+    P = Z.T @ np.linalg.lstsq(Z.T, Phi.T, rcond=None)[0]  # projected regressors (N-1) x q
+    theta = np.linalg.lstsq(P, Y.T, rcond=None)[0].T
+    assert np.allclose(np.hstack([fit.A, fit.B]), theta, rtol=0, atol=1e-9)
+    E = Y - theta @ Phi
+    assert np.allclose(fit.sigma, E @ E.T / (N - 1 - (n + m)), rtol=1e-7)
+
+
+@pytest.mark.parametrize("centre", [False, True])
+def test_compressed_blocks_have_the_gram_of_the_data(centre):
+    """WindowQR.compressed gives pseudo-samples with the Gram matrix of (x(k+1), x(k), u(k))
+    (centred: of the centred data), as identity.compress does."""
+    x, u = _window(offset=0.5)
+    W = np.vstack([x[:, 1:], x[:, :-1], u])
+    if centre:
+        W = W - W.mean(axis=1, keepdims=True)
+    Wc = np.vstack(WindowQR(x, u).compressed(centre))
+    G = W @ W.T
+    assert np.allclose(Wc @ Wc.T, G, rtol=0, atol=1e-11 * np.abs(G).max())
+    if not centre:
+        Wq = np.vstack(compress(x[:, 1:], x[:, :-1], u))
+        assert np.allclose(Wq @ Wq.T, Wc @ Wc.T, rtol=0, atol=1e-11 * np.abs(G).max())
+
+
+def test_scaled_factor_is_the_factor_of_the_scaled_window():
+    x, u = _window()
+    V = np.random.default_rng(1).uniform(-1, 1, u.shape)
+    sx, su = np.array([1e-3, 1.0, 10.0, 2.0]), np.array([5.0, 1e2])
+    a = WindowQR(x, u, V).scaled(sx, su)
+    b = WindowQR(x / sx[:, None], u / su[:, None], V / su[:, None])
+    # R factors are unique up to the signs of their rows: compare R^T R
+    assert np.allclose(a.R.T @ a.R, b.R.T @ b.R, rtol=1e-10, atol=1e-12)
+    assert np.allclose(a.row0, b.row0)
+
+
+def test_long_windows_are_factored_in_chunks():
+    """More rows than window_qr.CHUNK: the chunked factor equals the one-shot QR's Gram."""
+    from ddpp_opt import window_qr
+
+    x, u = _window(n=3, m=1, K=window_qr.CHUNK + 500)
+    w = WindowQR(x, u)
+    N = u.shape[1]
+    D = np.vstack([x[:, 1:N], u[:, 1:], np.ones((1, N - 1)), x[:, 2:], x[:, : N - 1],
+                   u[:, : N - 1]]).T
+    G = D.T @ D
+    assert np.allclose(w.R.T @ w.R, G, rtol=0, atol=1e-10 * np.abs(G).max())
