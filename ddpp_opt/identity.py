@@ -257,22 +257,30 @@ def best_member(eta0: np.ndarray, basis: np.ndarray, n: int) -> np.ndarray:
     return eta0 + basis @ best.x
 
 
-def data_rank(Y0: np.ndarray, U0: np.ndarray, rtol: float = 1e-10) -> int:
-    """Numerical rank of ``[X0 P2; U0]`` for the rank test (4.1) (rows scaled to unit norm)."""
-    W = np.vstack([Y0, U0])
-    norms = np.linalg.norm(W, axis=1)
-    W = W / np.where(norms > 0, norms, 1.0)[:, None]
-    if W.shape[1] > W.shape[0]:  # the singular values of its R factor: 3x faster for N >> n
-        W = _r_factor(np.asfortranarray(W.T))
-    sv = np.linalg.svd(W, compute_uv=False)
+def data_rank(Y0: np.ndarray, U0: np.ndarray, rtol: float = 1e-10,
+              R: np.ndarray | None = None) -> int:
+    """Numerical rank of ``[X0 P2; U0]`` for the rank test (4.1) (rows scaled to unit norm).
+
+    ``R``: the R factor of ``[X0 P2; U0]^T`` if the caller has it (its singular values are
+    those of the matrix)."""
+    if R is None:
+        W = np.vstack([Y0, U0])
+        w = np.linalg.norm(W, axis=1)
+        W = W / np.where(w > 0, w, 1.0)[:, None]
+        if W.shape[1] > W.shape[0]:  # the singular values of its R factor: 3x faster, N >> n
+            W = _r_factor(np.asfortranarray(W.T)).T
+        R = W.T
+    norms = np.linalg.norm(R, axis=0)  # the row norms of [X0 P2; U0] (1 when scaled above)
+    sv = np.linalg.svd(R / np.where(norms > 0, norms, 1.0), compute_uv=False)
     return int(np.sum(sv > rtol * max(sv[0], np.finfo(float).tiny)))
 
 
 def _prepared(X0: np.ndarray, U0: np.ndarray, target: Target, prefilter: int | None,
-              offset: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+              offset: bool, wqr: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                               dict[str, Any]]:
     """``(Y1, Y0, U0, memo)`` of :meth:`IdentityProblem.from_window`: the shapes checked, the
     prefilter applied, centred for the offset, and the rank test (4.1) passed (its result in
-    the memo)."""
+    the memo; from the window's factor ``wqr`` when given and there is no prefilter)."""
     n, m = target.n, target.m
     if X0.shape[0] != n or U0.shape[0] != m:
         raise DimensionError(
@@ -291,7 +299,10 @@ def _prepared(X0: np.ndarray, U0: np.ndarray, target: Target, prefilter: int | N
         Y1, Y0, Uf = (apply_prefilter(a, M) for a in (Y1, Y0, Uf))
     if offset:
         Y1, Y0, Uf = (a - a.mean(axis=1, keepdims=True) for a in (Y1, Y0, Uf))
-    rank = data_rank(Y0, Uf)
+    R = None
+    if wqr is not None and prefilter is None:
+        R = wqr.r("1", "x", "u")[1:, 1:] if offset else wqr.r("x", "u")
+    rank = data_rank(Y0, Uf, R=R)
     memo: dict[str, Any] = {"rank": ((Y0, Uf), rank)}
     if rank < n + m:
         centred = " (centred for the offset)" if offset else ""
@@ -382,7 +393,8 @@ class IdentityProblem(_Memo):
     @classmethod
     def from_window(cls, X0: np.ndarray, U0: np.ndarray, target: Target,
                     prefilter: int | None = None, V0: np.ndarray | None = None,
-                    structure: str = "auto", offset: bool = False) -> IdentityProblem:
+                    structure: str = "auto", offset: bool = False,
+                    window_qr: Any = None) -> IdentityProblem:
         """Set up the identity from ``X0`` (n x (N+1)) and ``U0`` (m x N), (1.9)-(1.13).
 
         With ``offset=True`` the plant is affine, ``x(k+1) = A x(k) + B u(k) + c``: the
@@ -390,6 +402,8 @@ class IdentityProblem(_Memo):
         which are eliminated exactly by centering every row of ``Y1``, ``Y0`` and ``U0`` (after
         the prefilter, which maps a constant to a constant): the Frisch-Waugh projection onto
         the complement of the constant, the same for LS, TLS, ridge and the model fits.
+        ``window_qr``: the :class:`~ddpp_opt.window_qr.WindowQR` of ``(X0, U0, V0)``, if the
+        caller has one; it is shared with the problem (rank test, compressed data, the fits).
 
         Raises
         ------
@@ -401,7 +415,9 @@ class IdentityProblem(_Memo):
         RankDeficientError
             Fewer than ``n + m`` samples, or ``rank [X0 P2; U0] < n + m`` (4.1).
         """
-        Y1, Y0, Uf, memo = _prepared(X0, U0, target, prefilter, offset)
+        Y1, Y0, Uf, memo = _prepared(X0, U0, target, prefilter, offset, window_qr)
+        if window_qr is not None:
+            memo["window_qr"] = ((X0, U0, V0), window_qr)
         if V0 is not None and V0.shape != U0.shape:
             raise DimensionError(f"V0: expected shape {U0.shape} like U0, got {V0.shape}")
         check_choice("structure", structure, STRUCTURES)

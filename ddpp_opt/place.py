@@ -218,9 +218,7 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
             V0 = None if V0 is None else V0 / sc.u_scale[:, None]
             wqr = None if wqr is None else wqr.scaled(sc.x_scale, sc.u_scale)
     problem = IdentityProblem.from_window(X0, U0, canonical, call.prefilter, V0,
-                                          offset=use_offset)
-    if wqr is not None:
-        problem.memo["window_qr"] = ((X0, U0, V0), wqr)
+                                          offset=use_offset, window_qr=wqr)
     how = "given" if given else "canonical"
     if (not given and call.realization == "refined" and form_i.uses_realization
             and not form_i.fixed_target()):

@@ -68,7 +68,7 @@ def overhead_markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
-               dense: bool = True) -> list[dict[str, Any]]:
+               dense: bool = True, dense_repeats: int = 3) -> list[dict[str, Any]]:
     """``place(method="ls")`` with the compressed factorization against its kernel and the
     dense lstsq.
 
@@ -78,10 +78,12 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
     each on a new window (new data: the refined target is new, so no cache keyed on it hits):
     ``total`` the wall time of ``place()`` (every diagnostic, the offset test, normalization,
     realization and the independent verdict), ``setup`` / ``solve`` its
-    :class:`~ddpp_opt.result.Timings`, ``kernel`` the LS solve alone on a ready problem with the
-    same target (the thread settings in force, i.e. outside :mod:`ddpp_opt.threads`),
-    ``dense`` numpy's ``lstsq`` on the explicit Kronecker system of the same (normalized)
-    problem and ``dF`` the relative difference of its gain to ``place()``'s.
+    :class:`~ddpp_opt.result.Timings`, ``kernel`` the LS solve alone on a new problem of the
+    same window and target (the thread settings in force, i.e. outside
+    :mod:`ddpp_opt.threads`), ``dense`` the fastest of ``dense_repeats`` runs of numpy's
+    ``lstsq`` on the explicit Kronecker system of the last window's (normalized) problem and
+    ``dF`` the relative difference of its gain to ``place()``'s. ``refined`` counts the calls
+    whose solve took the refined normal equations (:mod:`ddpp_opt.backends.refined`).
     """
     from ..data import Trajectory
     from ..identity import IdentityProblem, kron_system, recover
@@ -90,40 +92,42 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
     from ..target import Target
 
     data = [random_data(n, m, N, seed=s) for s in range(repeats + 1)]  # a new window each call
-    x, u = data[-1]
     poles = np.linspace(-0.8, 0.8, n)
     rows = []
     for kind, target in (("poles", poles), ("Target", Target.from_poles(poles, m))):
         call = functools.partial(place, target=target, method="ls",
                                  solver_options={"factorization": "compressed"})
         call(Trajectory(*data[0]))
-        runs, walls = [], []
+        runs, walls, kernels = [], [], []
         for xs, us in data[1:]:
             traj = Trajectory(xs, us)
             t0 = time.perf_counter()
             runs.append(call(traj))
             walls.append(time.perf_counter() - t0)
+            p = runs[-1]
+            X0, U0 = p.scaling.data(xs, us) if p.scaling is not None else (xs, us)
+            kernels.append(_seconds(functools.partial(
+                lambda a, b, c, t: LS().solve(IdentityProblem(a, b, c, t), "numpy",
+                                              {"factorization": "compressed"}),
+                X0[:, 1:], X0[:, :-1], U0, p.target)))
         p = runs[-1]
-        X0, U0 = p.scaling.data(x, u) if p.scaling is not None else (x, u)
-        Y1, Y0 = X0[:, 1:], X0[:, :-1]
-
-        def kernel(Y1: np.ndarray = Y1, Y0: np.ndarray = Y0, U0: np.ndarray = U0,
-                   tgt: Any = p.target) -> Any:
-            return LS().solve(IdentityProblem(Y1, Y0, U0, tgt), "numpy",
-                              {"factorization": "compressed"})
-
-        kernel()
-        ker = float(np.median([_seconds(kernel) for _ in range(repeats)]))
         row = {"target": kind, "n": n, "m": m, "N": N, "status": p.status.value,
                "total_ms": 1e3 * float(np.median(walls)),
                "setup_ms": 1e3 * float(np.median([r.timings.setup for r in runs])),
                "solve_ms": 1e3 * float(np.median([r.timings.solve for r in runs])),
-               "kernel_ms": 1e3 * ker, "dense_ms": float("nan"), "dF": float("nan")}
+               "kernel_ms": 1e3 * float(np.median(kernels)),
+               "refined": sum("refinement" in r.message for r in runs), "calls": len(runs),
+               "dense_ms": float("nan"), "dF": float("nan")}
         if dense:
-            X, U = kron_system(Y1, Y0, U0, p.target.Ad, p.target.Bd)
-            t0 = time.perf_counter()
-            eta = np.linalg.lstsq(X, U, rcond=None)[0]
-            row["dense_ms"] = 1e3 * (time.perf_counter() - t0)
+            xs, us = data[-1]
+            X0, U0 = p.scaling.data(xs, us) if p.scaling is not None else (xs, us)
+            X, U = kron_system(X0[:, 1:], X0[:, :-1], U0, p.target.Ad, p.target.Bd)
+            times = []
+            for _ in range(dense_repeats):
+                t0 = time.perf_counter()
+                eta = np.linalg.lstsq(X, U, rcond=None)[0]
+                times.append(time.perf_counter() - t0)
+            row["dense_ms"] = 1e3 * min(times)
             del X
             F = recover(eta, p.target)[1]
             F = p.scaling.gain(F) if p.scaling is not None else F
@@ -135,14 +139,14 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
 def front_door_markdown(rows: list[dict[str, Any]]) -> str:
     """:func:`front_door` as a Markdown table."""
     lines = ["| target | n | m | N | place() total ms | setup ms | solve ms | total / solve | "
-             "kernel ms | dense lstsq ms | dense / total | dF | status |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "kernel ms | refined | dense lstsq ms | dense / total | dF | status |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
             f"| {r['target']} | {r['n']} | {r['m']} | {r['N']} | {r['total_ms']:.3g} | "
             f"{r['setup_ms']:.3g} | {r['solve_ms']:.3g} | {r['total_ms'] / r['solve_ms']:.2f} | "
-            f"{r['kernel_ms']:.3g} | {r['dense_ms']:.4g} | {r['dense_ms'] / r['total_ms']:.1f}x | "
-            f"{r['dF']:.1e} | {r['status']} |")
+            f"{r['kernel_ms']:.3g} | {r['refined']}/{r['calls']} | {r['dense_ms']:.4g} | "
+            f"{r['dense_ms'] / r['total_ms']:.1f}x | {r['dF']:.1e} | {r['status']} |")
     return "\n".join(lines) + "\n"
 
 
