@@ -282,7 +282,14 @@ def bottleneck(a: np.ndarray, b: np.ndarray) -> float:
     from scipy.optimize import linear_sum_assignment
 
     D = np.abs(np.asarray(a, complex)[:, None] - np.asarray(b, complex)[None, :])
-    thr = np.unique(D)
+    # the bottleneck lies between the largest row / column minimum (every point is matched)
+    # and the largest distance of the min-sum matching; often the two agree
+    low = max(float(D.min(axis=1).max()), float(D.min(axis=0).max()))
+    r, c = linear_sum_assignment(D)
+    high = float(D[r, c].max())
+    if high <= low:
+        return high
+    thr = np.unique(D[(D >= low) & (D <= high)])
     lo, hi = 0, thr.size - 1
     while lo < hi:  # smallest threshold that admits a perfect matching
         mid = (lo + hi) // 2

@@ -474,16 +474,22 @@ class IdentityProblem(_Memo):
         InvalidParameterError
             ``structure`` is not one of :data:`STRUCTURES`.
         """
-        mode = self.structure if structure is None else check_choice(
-            "structure", structure, STRUCTURES)
-        if mode == "auto":
-            big = self.n * self.N * (self.p + 1) > AUTO_COMPRESS_ENTRIES
-            mode = "compressed" if big and self.N > 2 * (2 * self.n + self.m) else "dense"
+        mode = self.resolved(structure)
         # another structure resolving to the same mode (e.g. "compressed" of an "auto"
         # problem) shares the factor: no second QR
         return self._shared(f"R/{mode}", (self.Y1, self.Y0, self.U0, self.target),
                             lambda: _r_by(mode, self.compressed() if mode == "compressed" else
                                           (self.Y1, self.Y0, self.U0), self.target, self.p))
+
+    def resolved(self, structure: str | None = None) -> str:
+        """``structure`` (default: this problem's) with ``"auto"`` resolved to ``"dense"`` or
+        ``"compressed"`` by the size of the problem (see :attr:`structure`)."""
+        mode = self.structure if structure is None else check_choice(
+            "structure", structure, STRUCTURES)
+        if mode == "auto":
+            big = self.n * self.N * (self.p + 1) > AUTO_COMPRESS_ENTRIES
+            mode = "compressed" if big and self.N > 2 * (2 * self.n + self.m) else "dense"
+        return mode
 
     def compressed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:func:`compress` of ``(Y1, Y0, U0)``, computed once (shared with the copies); from

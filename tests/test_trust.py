@@ -368,3 +368,20 @@ def test_evidence_fits_share_the_least_squares_r_factor():
     assert np.allclose(ls.sigma, E @ E.T / (W.shape[1] - W.shape[0]), rtol=1e-8, atol=1e-20)
     a, b = evidence.fit_iv(x, u, None, False, ls), evidence.fit_iv(x, u, None, False)
     assert np.allclose(a.A, b.A, rtol=0, atol=1e-12) and np.allclose(a.sigma, b.sigma)
+
+
+def test_bottleneck_is_the_best_matchings_largest_distance():
+    """evidence.bottleneck equals the brute-force minimum over all pairings of the largest
+    distance (real and complex sets, ties included)."""
+    import itertools
+
+    from ddpp_opt.evidence import bottleneck
+
+    rng = np.random.default_rng(0)
+    for trial in range(200):
+        n = int(rng.integers(1, 6))
+        a = rng.standard_normal(n) + 1j * rng.standard_normal(n) * (trial % 2)
+        b = np.round(rng.standard_normal(n), 1 if trial % 3 == 0 else 8)
+        brute = min(max(abs(a[i] - b[p[i]]) for i in range(n))
+                    for p in itertools.permutations(range(n)))
+        assert bottleneck(a, b) == pytest.approx(brute, rel=0, abs=1e-15)

@@ -328,9 +328,12 @@ FACTORIZATION = {"factorization": check_factorization}
 
 @register_solver(Kind.LEAST_SQUARES, "numpy", options=FACTORIZATION)
 def solve_least_squares(posed: LeastSquares, options: Mapping[str, Any]) -> Solution:
-    """The identity's least squares: SVD of R (``factorization`` "auto", "dense") or a
-    triangular solve on R ("compressed", "normal"; :func:`ls_fast`)."""
+    """The identity's least squares: SVD of R (``factorization`` "dense", and "auto" for
+    problems whose structure resolves to dense) or :func:`ls_fast` ("compressed", "normal",
+    and "auto" for large windows, whose structure resolves to compressed)."""
     problem, factorization = posed.problem, options.get("factorization", "auto")
+    if factorization == "auto" and problem.resolved() == "compressed":
+        factorization = "compressed"  # a large window: the fast path, the same solution
     if factorization in ("compressed", "normal"):
         eta, message = ls_fast(problem, factorization)
         return Solution(eta, Status.OPTIMAL if eta is not None else Status.DEGENERATE, message)
@@ -358,6 +361,8 @@ def solve_tls_subspace(posed: TLSSubspace, options: Mapping[str, Any]) -> Soluti
     right singular vectors with ``[X U]``) or the fast subspace of :func:`tls_subspace_fast`
     ("compressed", "normal")."""
     problem, factorization = posed.problem, options.get("factorization", "auto")
+    if factorization == "auto" and problem.resolved() == "compressed":
+        factorization = "compressed"  # a large window: the fast path, the same solution
     if factorization in ("compressed", "normal"):
         W = tls_subspace_fast(problem, problem.r_factor(factorization))
     else:
