@@ -36,8 +36,10 @@ from ..validate import check_choice
 
 __all__ = ["SUPPORTED_VARIANTS", "GeneratedCode", "estimator_of", "generate"]
 
-SUPPORTED_VARIANTS = ("algorithm1",)
+SUPPORTED_VARIANTS = ("algorithm1", "window-tls", "window-ls")
 """Variants :func:`generate` can emit (this slice of issue 15)."""
+WINDOW_VARIANTS = ("window-tls", "window-ls")
+"""The sliding-window variants (:mod:`ddpp_opt.codegen.window_template`)."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,8 @@ class GeneratedCode:
 
 
 def _check_estimator(est: OnlineEstimator) -> None:
+    if est.variant in WINDOW_VARIANTS:
+        return  # checked by window_template.generate_window
     if est.variant not in SUPPORTED_VARIANTS:
         raise InvalidParameterError(
             f"estimator: variant {est.variant!r} cannot be generated yet (supported: "
@@ -142,7 +146,8 @@ def _definition(est: OnlineEstimator) -> Any:
 
 def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_step",
              run: str | None = None, static_work: bool = True,
-             order: str = "natural", statistic: str = "dgecon") -> GeneratedCode:
+             order: str = "natural", statistic: str = "dgecon",
+             block: int | None = None) -> GeneratedCode:
     """Write ``NAME.c`` and ``NAME.h`` for one step of the estimator into ``out_dir``.
 
     Parameters
@@ -168,6 +173,10 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
         ``||X^-1||_1`` of the hold rule: LAPACK's estimate, as the Python estimator
         (``dgecon``'s ``dlacn2`` iteration, :mod:`ddpp_opt.codegen.condest`), or the exact
         value (never below the estimate: holds at least as often).
+    block : int, optional
+        ``window-tls`` / ``window-ls`` only: the block length B of the window's factor (a
+        divisor of the window with at least 2 blocks; default
+        :func:`~ddpp_opt.codegen.window_template.default_block`).
 
     Returns
     -------
@@ -185,6 +194,16 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     check_choice("statistic", statistic, ("dgecon", "exact"))
     est = estimator_of(estimator_or_spec, run)
     _check_estimator(est)
+    if est.variant in WINDOW_VARIANTS:
+        if (order, statistic) != ("natural", "dgecon"):
+            raise InvalidParameterError(
+                f"order, statistic: options of algorithm1 only, got order={order!r}, "
+                f"statistic={statistic!r} for {est.variant}")
+        from .window_template import generate_window
+
+        return generate_window(est, out_dir, name, static_work, block)  # type: ignore[no-any-return]
+    if block is not None:
+        raise InvalidParameterError(f"block: an option of the window variants, got {block!r}")
     import casadi as ca
 
     from . import symbolic, template

@@ -1,0 +1,284 @@
+"""CasADi SX definitions of the numerics of one ``window-tls`` step (what
+:mod:`ddpp_opt.codegen.window_template` turns into C).
+
+The Python estimator (:class:`~ddpp_opt.online.data.SlidingWindow`, ``TLSSolver``, the
+safeguards) recomputes the QR factor of the whole window per sample with LAPACK. The generated
+step reaches the same factor with a fixed, small amount of work per sample and no downdating
+(so no loss of accuracy over a long run):
+
+- :func:`rowadd_function`: one row folded into a ``q x q`` triangular factor by Givens
+  rotations (``qr([s R; z^T])``; s = 1 for the window, ``sqrt(lambda)`` for the history model);
+- :func:`merge_function`: two factors of disjoint sets of rows merged into the factor of their
+  union (the window is merged from the factor of the current block, of the complete blocks and
+  of the suffix of the oldest block: see :mod:`~ddpp_opt.codegen.window_template`);
+- :func:`ls_function`: from the window's factor ``R_z`` to the R factor of ``[X U] = [R_z L_1;
+  ...; R_z L_n]`` (Givens, skipping the structural zeros of the row map), LAPACK's ``dtrcon``
+  estimate of ``R_11`` (:func:`~ddpp_opt.codegen.condest.triangular_rcond`) and the
+  least-squares solution;
+- :func:`tls_function`: the TLS refinement (:func:`~ddpp_opt.codegen.tls.tls_refine`), cold
+  (50 inverse-iteration steps from the LS solution) or warm (3 from the stored vector);
+- :func:`recover_function`: (1.19) with ``cond_1(T)`` and the finiteness of ``eta' eta``;
+- :func:`history_fit_function`, :func:`gate_function`, :func:`inside_function`,
+  :func:`radius_function`: the safeguards (least-squares fit of the history model, innovation
+  gate, stability check without an eigenvalue solver: the characteristic polynomial by
+  Faddeev-LeVerrier and the Schur-Cohn test of its roots against a radius; the spectral radius
+  by bisection on that test).
+
+Triangular factors are passed packed: the upper triangle row by row, ``q (q + 1) / 2`` entries.
+The diagonal of every factor is >= 0 (LAPACK's may have either sign: the factors differ by the
+signs of their rows, which changes neither ``R^T R`` nor the solutions).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..online.safeguards import _GATE_LAMBDA, _GATE_MIN, _GATE_PATIENCE
+from .condest import _solve_R, triangular_rcond
+from .symbolic import StepDefinition, _recover
+from .tls import tls_refine
+
+__all__ = ["gate_function", "history_fit_function", "inside_function", "ls_function",
+           "merge_function", "packed", "radius_function", "recover_function",
+           "rowadd_function", "tls_function", "unpack"]
+
+_EPS = float(np.finfo(float).eps)
+_TINY = float(np.finfo(float).tiny)
+Rows = list[list[Any]]
+
+
+def packed(q: int) -> int:
+    """Entries of a packed upper triangle of order q."""
+    return q * (q + 1) // 2
+
+
+def unpack(v: Any, q: int) -> Rows:
+    """Rows of the upper-triangular matrix packed (row by row) in the SX vector ``v``."""
+    rows, o = [], 0
+    for i in range(q):
+        rows.append([ca.SX(0)] * i + [v[o + j] for j in range(q - i)])
+        o += q - i
+    return rows
+
+
+def _pack(R: Rows) -> Any:
+    return ca.vertcat(*[R[i][j] for i in range(len(R)) for j in range(i, len(R))])
+
+
+def _zero(v: Any) -> bool:
+    return (isinstance(v, (int, float)) and v == 0) or (isinstance(v, ca.SX) and v.is_zero())
+
+
+def _fold(R: Rows, v: list[Any], start: int = 0) -> None:
+    """Fold the row ``v`` into the upper-triangular ``R`` (in place) by Givens rotations
+    (skipping structural zeros of ``v``); the diagonal stays >= 0."""
+    width = len(R)
+    v = list(v)
+    for k in range(start, width):
+        if _zero(v[k]):
+            continue
+        a, b = R[k][k], v[k]
+        r = ca.sqrt(a * a + b * b)
+        ok = r > 0
+        c, s = ca.if_else(ok, a / r, 1.0), ca.if_else(ok, b / r, 0.0)
+        Rk = R[k]
+        new = list(Rk)
+        new[k] = r
+        for j in range(k + 1, width):
+            if _zero(Rk[j]) and _zero(v[j]):
+                continue
+            new[j] = c * Rk[j] + s * v[j]
+            v[j] = c * v[j] - s * Rk[j]
+        R[k] = new
+
+
+def rowadd_function(q: int, name: str) -> ca.Function:
+    """``(R, z, s) -> qr([s R; z^T])``: one row folded into a packed ``q x q`` factor."""
+    Rv, z, s = ca.SX.sym("R", packed(q)), ca.SX.sym("z", q), ca.SX.sym("s")
+    R = [[s * v if not _zero(v) else v for v in row] for row in unpack(Rv, q)]
+    _fold(R, [z[i] for i in range(q)])
+    return ca.Function(name, [Rv, z, s], [_pack(R)], ["R", "z", "s"], ["R_new"])
+
+
+def merge_function(q: int, name: str) -> ca.Function:
+    """``(R1, R2) -> qr([R1; R2])``: the factor of the union of two sets of rows."""
+    R1v, R2v = ca.SX.sym("R1", packed(q)), ca.SX.sym("R2", packed(q))
+    R = unpack(R1v, q)
+    for i, row in enumerate(unpack(R2v, q)):
+        _fold(R, row, i)
+    return ca.Function(name, [R1v, R2v], [_pack(R)], ["R1", "R2"], ["R"])
+
+
+def _stack(d: StepDefinition, Rz: Rows) -> Rows:
+    """The rows ``R_z L_i`` of ``[X U]`` (i = 1 ... n) with the structural zeros of the row map
+    and of ``R_z`` kept (as SX zeros)."""
+    p, q = d.p, d.q
+    rows = []
+    for i in range(d.n):
+        Li = d.L[:, i * (p + 1):(i + 1) * (p + 1)]
+        for r in range(q):
+            row = []
+            for c in range(p + 1):
+                s: Any = ca.SX(0)
+                for a in range(q):
+                    if Li[a, c] != 0 and not _zero(Rz[r][a]):
+                        s = s + Rz[r][a] * float(Li[a, c])
+                row.append(s)
+            if any(not _zero(v) for v in row):
+                rows.append(row)
+    return rows
+
+
+def ls_function(d: StepDefinition, name: str) -> ca.Function:
+    """``Rz -> (rcond, eta_ls, R)``: the R factor (packed, order p + 1) of ``[X U]`` from the
+    window's factor, ``dtrcon`` of ``R_11`` (0 for a singular or non-finite one) and the
+    least-squares solution ``R_11^-1 r_12``."""
+    p, q = d.p, d.q
+    Rzv = ca.SX.sym("Rz", packed(q))
+    R: Rows = [[ca.SX(0)] * (p + 1) for _ in range(p + 1)]
+    for row in _stack(d, unpack(Rzv, q)):
+        _fold(R, row)
+    R11 = [r[:p] for r in R[:p]]
+    rcond = triangular_rcond(R11, p)
+    eta = _solve_R(R11, p, [R[i][p] for i in range(p)], False)
+    return ca.Function(name, [Rzv], [rcond, ca.vertcat(*eta), _pack(R)],
+                       ["Rz"], ["rcond", "eta_ls", "R"])
+
+
+def tls_function(d: StepDefinition, name: str, warm: bool) -> ca.Function:
+    """``(R, start) -> (eta, w, exact, nonexistent)``: ``TLSSolver.refine`` with a fixed
+    number of inverse-iteration steps: 3 from the stored vector ``start = w`` (``warm``), 50
+    from ``start = [eta_ls; -1]`` (cold, ``start`` the LS solution of p entries)."""
+    p = d.p
+    Rv = ca.SX.sym("R", packed(p + 1))
+    start = ca.SX.sym("w" if warm else "eta_ls", p + 1 if warm else p)
+    w0 = [start[i] for i in range(p + 1)] if warm else [start[i] for i in range(p)] + [-1.0]
+    eta, w, exact, nonexistent = tls_refine(unpack(Rv, p + 1), w0, 3 if warm else 50)
+    return ca.Function(name, [Rv, start], [ca.vertcat(*eta), ca.vertcat(*w), exact,
+                                           nonexistent],
+                       ["R", "start"], ["eta", "w", "exact", "nonexistent"])
+
+
+def recover_function(d: StepDefinition, name: str) -> ca.Function:
+    """``eta -> (code, F, A, B)``: code 0 (a model), 1 (``singular_T``: not ``cond_1(T) <=
+    t_cond_max``) or 2 (``nonfinite``: ``eta' eta`` not finite), as the Python estimator."""
+    p = d.p
+    e = ca.SX.sym("eta", p)
+    eta = [e[i] for i in range(p)]
+    condT, F, A, B = _recover(d, eta)
+    ss = sum(v * v for v in eta)
+    code = ca.if_else(ca.fabs(ss) < ca.inf, ca.if_else(condT <= d.t_cond_max, 0, 1), 2)
+
+    def flat(M: Rows) -> Any:
+        return ca.vertcat(*[v for r in M for v in r])
+
+    return ca.Function(name, [e], [code, flat(F), flat(A), flat(B)], ["eta"],
+                       ["code", "F", "A", "B"])
+
+
+def history_fit_function(n: int, m: int, name: str) -> ca.Function:
+    """``Rh -> (ok, theta)``: ``HistoryModel._fit`` from the packed factor of the weighted
+    ``[x(j); u(j); x(j+1)]`` rows: ``theta = R_11^-1 R_12`` ((n + m) x n, row-major), ok
+    when ``dtrcon(R_11) > (n + m) eps``."""
+    q, r = 2 * n + m, n + m
+    Rv = ca.SX.sym("Rh", packed(q))
+    R = unpack(Rv, q)
+    R11 = [row[:r] for row in R[:r]]
+    ok = triangular_rcond(R11, r) > r * _EPS
+    cols = [_solve_R(R11, r, [R[i][r + j] for i in range(r)], False) for j in range(n)]
+    theta = [cols[j][i] for i in range(r) for j in range(n)]
+    return ca.Function(name, [Rv], [ok, ca.vertcat(*theta)], ["Rh"], ["ok", "theta"])
+
+
+def hpredict_function(n: int, m: int, name: str) -> ca.Function:
+    """``(theta, z) -> z[:n+m]^T theta``: the history model's one-step prediction."""
+    theta, z = ca.SX.sym("theta", (n + m) * n), ca.SX.sym("z", n + m)
+    y = [sum(z[i] * theta[i * n + j] for i in range(n + m)) for j in range(n)]
+    return ca.Function(name, [theta, z], [ca.vertcat(*y)], ["theta", "z"], ["x_hat"])
+
+
+def gate_function(n: int, gate: float, name: str, lam: float = _GATE_LAMBDA,
+                  min_count: int = _GATE_MIN, patience: int = _GATE_PATIENCE) -> ca.Function:
+    """``(s2, count, run, x, x_hat) -> (outlier, s2, count, run)``:
+    :meth:`~ddpp_opt.online.safeguards.InnovationGate.outlier` (its defaults: memory 0.99,
+    25 samples before it acts, restart after 100 outliers in a row). ``min`` is Python's
+    (the first argument unless the second is smaller), so that NaN propagates as there."""
+    s2, x, xh = ca.SX.sym("s2", n), ca.SX.sym("x", n), ca.SX.sym("x_hat", n)
+    count, run = ca.SX.sym("count"), ca.SX.sym("run")
+    g2 = gate * gate
+    e2 = [(x[i] - xh[i]) * (x[i] - xh[i]) for i in range(n)]
+    restart = ca.logic_or(count == 0, run >= patience)
+    beyond: Any = ca.SX(0)
+    for i in range(n):
+        beyond = ca.logic_or(beyond, e2[i] > g2 * s2[i] + 1e-16 * x[i] * x[i])
+    out = ca.logic_and(ca.logic_and(ca.logic_not(restart), count >= min_count), beyond)
+    new = [ca.if_else(restart, e2[i] + _TINY,
+                      lam * s2[i] + (1.0 - lam) * ca.if_else(g2 * s2[i] < e2[i], g2 * s2[i],
+                                                             e2[i]) + _TINY)
+           for i in range(n)]
+    s2_new = ca.vertcat(*[ca.if_else(out, s2[i], new[i]) for i in range(n)])
+    count_new = ca.if_else(out, count, ca.if_else(restart, 0, count) + 1)
+    run_new = ca.if_else(out, run + 1, 0)
+    return ca.Function(name, [s2, count, run, x, xh], [out, s2_new, count_new, run_new],
+                       ["s2", "count", "run", "x", "x_hat"],
+                       ["outlier", "s2_new", "count_new", "run_new"])
+
+
+def _charpoly(M: Rows) -> list[Any]:
+    """Coefficients ``[1, c_1, ..., c_n]`` of ``det(z I - M)`` (Faddeev-LeVerrier)."""
+    n = len(M)
+    coef: list[Any] = [1.0]
+    Mk: Rows = [[0.0] * n for _ in range(n)]  # M_0 = 0
+    for k in range(1, n + 1):
+        # M_k = M M_{k-1} + c_{k-1} I, c_k = -tr(M M_k) / k
+        Mk = [[sum(M[i][a] * Mk[a][j] for a in range(n) if not _zero(Mk[a][j]))
+               + (coef[-1] if i == j else 0.0) for j in range(n)] for i in range(n)]
+        tr = sum(M[i][a] * Mk[a][i] for i in range(n) for a in range(n))
+        coef.append(-tr / k)
+    return coef
+
+
+def _schur_cohn(coef: list[Any], r: Any) -> Any:
+    """SX flag: all roots of ``sum_i coef_i z^(d-i)`` strictly inside ``|z| < r`` (the
+    Schur-Cohn recursion on the polynomial scaled to the unit circle; false for NaN)."""
+    d = len(coef) - 1
+    b = [coef[i] / r ** i for i in range(d + 1)]
+    inside: Any = ca.SX(1)
+    for deg in range(d, 0, -1):
+        k = b[deg] / b[0]
+        inside = ca.logic_and(inside, ca.fabs(k) < 1.0)
+        b = [b[i] - k * b[deg - i] for i in range(deg)]
+    return inside
+
+
+def _closed_loop(n: int, m: int, theta: Any, F: Any) -> Rows:
+    """Rows of ``(A_ref + B_ref F)^T = A_ref^T + F^T B_ref^T`` from ``theta = [A_ref^T;
+    B_ref^T]`` ((n + m) x n, row-major) and F (m x n, row-major): the same eigenvalues."""
+    return [[theta[i * n + j] + sum(F[a * n + i] * theta[(n + a) * n + j] for a in range(m))
+             for j in range(n)] for i in range(n)]
+
+
+def inside_function(n: int, m: int, name: str) -> ca.Function:
+    """``(theta, F, r) -> rho(A_ref + B_ref F) < r`` (1 or 0): the stability check's test."""
+    theta, F, r = ca.SX.sym("theta", (n + m) * n), ca.SX.sym("F", m * n), ca.SX.sym("r")
+    inside = _schur_cohn(_charpoly(_closed_loop(n, m, theta, F)), r)
+    return ca.Function(name, [theta, F, r], [inside], ["theta", "F", "r"], ["inside"])
+
+
+def radius_function(n: int, m: int, name: str, steps: int = 64) -> ca.Function:
+    """``(theta, F) -> rho``: the spectral radius of ``A_ref + B_ref F`` from above, by
+    ``steps`` bisections of the Schur-Cohn test on ``[0, 1 + max |c_i|]`` (Cauchy's bound)."""
+    theta, F = ca.SX.sym("theta", (n + m) * n), ca.SX.sym("F", m * n)
+    coef = _charpoly(_closed_loop(n, m, theta, F))
+    hi: Any = 1.0
+    for c in coef[1:]:
+        hi = ca.fmax(hi, 1.0 + ca.fabs(c))
+    hi = ca.if_else(sum(ca.fabs(c) for c in coef) < ca.inf, hi, ca.inf)
+    lo: Any = ca.SX(0)
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        ins = _schur_cohn(coef, mid)
+        hi, lo = ca.if_else(ins, mid, hi), ca.if_else(ins, lo, mid)
+    return ca.Function(name, [theta, F], [hi], ["theta", "F"], ["rho"])
