@@ -8,7 +8,10 @@ from a binary file), and prints the median and quartiles beside those of the Pyt
 the same data, in one run. The load average is printed: wall times on a possibly shared machine.
 
     python benchmarks/bench_codegen.py [--steps 10000] [--out DIR] [--cflags "-O2 -std=c99"]
-        [--stack] [--order natural|sparse]
+        [--stack] [--order natural|sparse] [--variant algorithm1|window-tls]
+
+``--variant window-tls`` times the recommended variant instead (the spec's run "sliding-window
+TLS (recommended), noisy": N = 200, check "history", gate 6).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from ddpp_opt.simulate import measurement_noise
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEC = ROOT / "formulations" / "chapter-4-online.toml"
+RUNS = {"algorithm1": None, "window-tls": "sliding-window TLS (recommended), noisy"}
 
 MAIN = r"""
 #include <stdio.h>
@@ -84,8 +88,9 @@ def closed_loop_data(steps: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]
     return x + eps, u
 
 
-def time_python(xm: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, int]:
-    est = estimator_of(SPEC)
+def time_python(xm: np.ndarray, u: np.ndarray, variant: str = "algorithm1"
+                ) -> tuple[np.ndarray, int]:
+    est = estimator_of(SPEC, RUNS[variant])
     t = np.empty(xm.shape[1])
     for k in range(xm.shape[1]):
         t0 = time.perf_counter_ns()
@@ -95,11 +100,14 @@ def time_python(xm: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 def time_c(out: Path, xm: np.ndarray, u: np.ndarray, cflags: list[str],
-           static_work: bool = True, order: str = "natural") -> list[str]:
+           static_work: bool = True, order: str = "natural", variant: str = "algorithm1"
+           ) -> list[str]:
     cc = find_compiler()
     if cc is None:
         raise SystemExit("no C compiler (gcc/cc or $CC): cannot run the C benchmark")
-    code = generate(estimator_of(SPEC), out, static_work=static_work, order=order)
+    est = estimator_of(SPEC, RUNS[variant])
+    code = generate(est, out, static_work=static_work, **(
+        {"order": order} if variant == "algorithm1" else {}))
     (out / "bench_main.c").write_text(MAIN)
     data = out / "data.bin"
     np.ascontiguousarray(np.vstack([xm, u]).T).tofile(data)
@@ -123,23 +131,30 @@ def main() -> None:
                     help="intermediates on the stack (generate(static_work=False))")
     ap.add_argument("--order", choices=("natural", "sparse"), default="natural",
                     help="column order of the elimination (generate(order=...))")
+    ap.add_argument("--variant", choices=tuple(RUNS), default="algorithm1",
+                    help="estimator variant (window-tls: the spec's recommended run)")
     args = ap.parse_args()
     xm, u = closed_loop_data(args.steps)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ddpp_codegen_"))
     out.mkdir(parents=True, exist_ok=True)
     med, q1, q3, c_updates, size = time_c(out, xm, u, args.cflags.split(), not args.stack,
-                                          args.order)
-    tp, p_updates = time_python(xm, u)
-    print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} steps of Algorithm 1, n = 4, "
-          f"m = 1, N = 5 (state {size} bytes)")
+                                          args.order, args.variant)
+    tp, p_updates = time_python(xm, u, args.variant)
+    what = "Algorithm 1, n = 4, m = 1, N = 5" if args.variant == "algorithm1" else \
+        "window-tls, n = 4, m = 1, N = 200"
+    print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} steps of {what} "
+          f"(state {size} bytes)")
     print(f"{'step':30s} {'median us':>10s} {'q1 us':>8s} {'q3 us':>8s} {'updates':>8s}")
-    label = f"C ({args.cflags}, {args.order}{', stack' if args.stack else ''})"
+    label = f"C ({args.cflags}, {args.order if args.variant == 'algorithm1' else 'window'}" \
+        f"{', stack' if args.stack else ''})"
     print(f"{label:30s} {float(med) / 1e3:10.2f} "
           f"{float(q1) / 1e3:8.2f} {float(q3) / 1e3:8.2f} {int(c_updates):8d}")
     qp = np.percentile(tp, [50, 25, 75]) / 1e3
     print(f"{'Python OnlineEstimator.update':30s} {qp[0]:10.2f} {qp[1]:8.2f} {qp[2]:8.2f} "
           f"{p_updates:8d}")
-    print(f"target (issue 15): <= 2 us per step in C: {'met' if float(med) <= 2e3 else 'NOT met'}")
+    target = 2.0 if args.variant == "algorithm1" else 10.0
+    print(f"target (issue 15): <= {target:g} us per step in C: "
+          f"{'met' if float(med) <= target * 1e3 else 'NOT met'}")
 
 
 if __name__ == "__main__":

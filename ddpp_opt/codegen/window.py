@@ -15,8 +15,10 @@ step reaches the same factor with a fixed, small amount of work per sample and n
   ...; R_z L_n]`` (Givens, skipping the structural zeros of the row map), LAPACK's ``dtrcon``
   estimate of ``R_11`` (:func:`~ddpp_opt.codegen.condest.triangular_rcond`) and the
   least-squares solution;
-- :func:`tls_function`: the TLS refinement (:func:`~ddpp_opt.codegen.tls.tls_refine`), cold
-  (50 inverse-iteration steps from the LS solution) or warm (3 from the stored vector);
+- :func:`tls_functions`: the TLS refinement (``TLSSolver.refine``, as
+  :func:`~ddpp_opt.codegen.tls.tls_refine`) as one inverse-iteration step whose loop the
+  template runs: cold (at most 50 steps from the LS solution) or warm (3 from the stored
+  vector), stopping at convergence;
 - :func:`recover_function`: (1.19) with ``cond_1(T)`` and the finiteness of ``eta' eta``;
 - :func:`history_fit_function`, :func:`gate_function`, :func:`inside_function`,
   :func:`radius_function`: the safeguards (least-squares fit of the history model, innovation
@@ -38,11 +40,10 @@ import numpy as np
 from ..online.safeguards import _GATE_LAMBDA, _GATE_MIN, _GATE_PATIENCE
 from .condest import _solve_R, triangular_rcond
 from .symbolic import StepDefinition, _recover
-from .tls import tls_refine
 
 __all__ = ["gate_function", "history_fit_function", "inside_function", "ls_function",
            "merge_function", "packed", "radius_function", "recover_function",
-           "rowadd_function", "tls_function", "unpack"]
+           "rowadd_function", "tls_functions", "unpack"]
 
 _EPS = float(np.finfo(float).eps)
 _TINY = float(np.finfo(float).tiny)
@@ -79,6 +80,10 @@ def _fold(R: Rows, v: list[Any], start: int = 0) -> None:
     for k in range(start, width):
         if _zero(v[k]):
             continue
+        if all(_zero(e) for e in R[k]):  # an empty row of R: v becomes it (sign: diag >= 0)
+            sign = ca.if_else(v[k] < 0, -1.0, 1.0)
+            R[k] = [ca.SX(0)] * k + [e if _zero(e) else sign * e for e in v[k:]]
+            return
         a, b = R[k][k], v[k]
         r = ca.sqrt(a * a + b * b)
         ok = r > 0
@@ -147,18 +152,36 @@ def ls_function(d: StepDefinition, name: str) -> ca.Function:
                        ["Rz"], ["rcond", "eta_ls", "R"])
 
 
-def tls_function(d: StepDefinition, name: str, warm: bool) -> ca.Function:
-    """``(R, start) -> (eta, w, exact, nonexistent)``: ``TLSSolver.refine`` with a fixed
-    number of inverse-iteration steps: 3 from the stored vector ``start = w`` (``warm``), 50
-    from ``start = [eta_ls; -1]`` (cold, ``start`` the LS solution of p entries)."""
-    p = d.p
-    Rv = ca.SX.sym("R", packed(p + 1))
-    start = ca.SX.sym("w" if warm else "eta_ls", p + 1 if warm else p)
-    w0 = [start[i] for i in range(p + 1)] if warm else [start[i] for i in range(p)] + [-1.0]
-    eta, w, exact, nonexistent = tls_refine(unpack(Rv, p + 1), w0, 3 if warm else 50)
-    return ca.Function(name, [Rv, start], [ca.vertcat(*eta), ca.vertcat(*w), exact,
-                                           nonexistent],
-                       ["R", "start"], ["eta", "w", "exact", "nonexistent"])
+def tls_functions(d: StepDefinition, name: str) -> list[ca.Function]:
+    """The pieces of ``TLSSolver.refine`` whose loop the template runs (at most 50 iterations
+    from a cold start, 3 from a warm one, stopping at convergence as the Python loop):
+
+    - ``NAME_tls_start(v) -> v / ||v||`` (v = ``[eta_ls; -1]`` cold, the stored w warm);
+    - ``NAME_tls_iter(R, w) -> (y, bad, converged)``: one step ``y = (R^T R)^-1 w``
+      normalized with the sign of ``w_p``; ``bad`` when ``||y||`` is 0 or not finite (exact
+      data: R singular, the LS solution stands), ``converged`` when ``w' y > 1 - 1e-15``;
+    - ``NAME_tls_end(w) -> (eta, nonexistent)``: ``eta = w[:p] / -w[p]``, nonexistent when
+      ``|w_p| < 1e3 eps`` (no TLS solution).
+    """
+    p, q = d.p, d.p + 1
+    v = ca.SX.sym("v", q)
+    nrm0 = ca.sqrt(sum(v[i] * v[i] for i in range(q)))
+    start = ca.Function(f"{name}_tls_start", [v], [v / nrm0], ["v"], ["w"])
+    Rv, wv = ca.SX.sym("R", packed(q)), ca.SX.sym("w", q)
+    R = unpack(Rv, q)
+    w = [wv[i] for i in range(q)]
+    y = _solve_R(R, q, _solve_R(R, q, w, True), False)  # (R^T R)^-1 w
+    nrm = ca.sqrt(sum(t * t for t in y))
+    bad = ca.logic_not(ca.logic_and(nrm > 0, nrm < ca.inf))
+    scale = ca.if_else(y[p] * w[p] >= 0, nrm, -nrm)
+    y = [t / scale for t in y]
+    converged = sum(a * b for a, b in zip(w, y)) > 1.0 - 1e-15
+    step = ca.Function(f"{name}_tls_iter", [Rv, wv], [ca.vertcat(*y), bad, converged],
+                       ["R", "w"], ["y", "bad", "converged"])
+    eta = ca.vertcat(*[wv[i] / -wv[p] for i in range(p)])
+    end = ca.Function(f"{name}_tls_end", [wv], [eta, ca.fabs(wv[p]) < 1e3 * _EPS], ["w"],
+                      ["eta", "nonexistent"])
+    return [start, step, end]
 
 
 def recover_function(d: StepDefinition, name: str) -> ca.Function:

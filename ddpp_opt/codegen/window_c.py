@@ -71,7 +71,7 @@ def _calls(cfg: dict[str, Any]) -> str:
     name, sz = cfg["name"], cfg["sz"]
     fns = ["rowadd", "merge", "ls", "recover", "predict"]
     if cfg["tls"]:
-        fns += ["tls_warm", "tls_cold"]
+        fns += ["tls_start", "tls_iter", "tls_end"]
     if cfg["check"] == "history":
         fns += ["hfit", "hpredict"]
     if cfg["check"] != "none":
@@ -165,14 +165,26 @@ def _solve(cfg: dict[str, Any]) -> str:
     if cfg["tls"]:
         tls = f"""
   if ({n} * (s->count < {min(q, cfg["N"])} ? s->count : {min(q, cfg["N"])}) > {p}) {{
-    /* TLS refinement (the factor has p + 1 rows): warm from the stored vector, else cold */
-    double exact = 0.0, none = 0.0, w[{p + 1}];
+    /* TLS refinement (the factor has p + 1 rows): TLSSolver.refine, warm from the stored
+       vector (3 steps at most), else cold from [eta_ls; -1] (50 at most) */
+    double v[{p + 1}], y[{p + 1}], bad = 0.0, conv = 0.0, none = 0.0;
     const double* arg[2];
-    double* res[4];
-    arg[0] = s->R; arg[1] = s->has_w ? s->w : s->eta_ls;
-    res[0] = s->eta; res[1] = w; res[2] = &exact; res[3] = &none;
-    if (s->has_w) {name}_call_tls_warm(s, arg, res); else {name}_call_tls_cold(s, arg, res);
-    if (exact != 0.0) {{  /* exact data: R singular, the LS solution stands */
+    double* res[3];
+    int it, iters = s->has_w ? 3 : 50;
+    if (s->has_w) {name}_copy(v, s->w, {p + 1});
+    else {{ {name}_copy(v, s->eta_ls, {p}); v[{p}] = -1.0; }}
+    arg[0] = v; res[0] = s->w;
+    {name}_call_tls_start(s, arg, res);
+    for (it = 0; it < iters; ++it) {{
+      arg[0] = s->R; arg[1] = s->w; res[0] = y; res[1] = &bad; res[2] = &conv;
+      {name}_call_tls_iter(s, arg, res);
+      if (bad != 0.0) break;
+      {name}_copy(s->w, y, {p + 1});
+      if (conv != 0.0) break;
+    }}
+    arg[0] = s->w; res[0] = s->eta; res[1] = &none;
+    {name}_call_tls_end(s, arg, res);
+    if (bad != 0.0) {{  /* exact data: R singular, the LS solution stands */
       s->has_w = 0;
       {name}_copy(s->eta, s->eta_ls, {p});
     }} else if (none != 0.0) {{  /* no TLS solution */
@@ -180,7 +192,6 @@ def _solve(cfg: dict[str, Any]) -> str:
       for (i = 0; i < {p}; ++i) s->eta[i] = NAN;
     }} else {{
       s->has_w = 1;
-      {name}_copy(s->w, w, {p + 1});
     }}
   }}"""
     return f"""

@@ -137,12 +137,16 @@ class CWindowEstimator(OnlineEstimator):
                           reason, s.cond, k, s.x_fb.copy())
 
 
-def record_margins(est: OnlineEstimator) -> list[float]:
+def record_margins(est: OnlineEstimator) -> dict[str, float]:
     """Instrument the Python estimator's gate and stability check (in place): every test
-    appends the relative distance of its statistic from the threshold to the returned list
-    (the gate: ``e^2 / (g^2 s^2 + floor)`` per channel; the check: ``rho^2 / rho_max^2`` and
-    ``rho_new^2 / rho_now^2``)."""
-    margins: list[float] = []
+    lowers the returned smallest relative distance of its statistic from the threshold, by
+    kind: ``gate`` (``e^2 / (g^2 s^2 + floor)`` per channel), ``rho_max`` (``rho^2 /
+    rho_max^2``) and ``rho_now`` (``rho_new^2 / rho_now^2``)."""
+    margins = {"gate": math.inf, "rho_max": math.inf, "rho_now": math.inf}
+
+    def note(kind: str, value: float) -> None:
+        margins[kind] = min(margins[kind], value)
+
     P = est.pipeline
     if P.gate is not None:
         gate = P.gate
@@ -155,7 +159,7 @@ def record_margins(est: OnlineEstimator) -> list[float]:
                 for a, s, x in zip(((xk - x_hat) ** 2).tolist(), gate._s2, xk.tolist()):
                     t = gate._g2 * s + 1e-16 * x * x
                     if t > 0 and math.isfinite(a / t):
-                        margins.append(abs(a / t - 1.0))
+                        note("gate", abs(a / t - 1.0))
             return outlier(xk, x_hat)
 
         gate.outlier = gated  # type: ignore[method-assign]
@@ -171,9 +175,9 @@ def record_margins(est: OnlineEstimator) -> list[float]:
                 n = check.n
                 r_new = spectral_radius2(theta[:n] + F.T @ theta[n:])
                 r_now = spectral_radius2(theta[:n] + F_now.T @ theta[n:])
-                margins.append(abs(r_new / check._rho2_max - 1.0))
+                note("rho_max", abs(r_new / check._rho2_max - 1.0))
                 if r_now > 0:
-                    margins.append(abs(r_new / r_now - 1.0))
+                    note("rho_now", abs(r_new / r_now - 1.0))
             return stable(F, F_now, A, B, has_model)
 
         check.stable = checked  # type: ignore[method-assign]
@@ -198,8 +202,9 @@ def compare(step: CWindowStep, estimator: OnlineEstimator, data: dict[str, Any]
         ``steps``; ``max_rel_F``: the largest ``max|F_C - F_py| / max|F_py|``;
         ``hold_mismatches``: ``(k, C reason, Python reason)``; ``holds`` (Python, after the
         warm-up) by reason; ``max_rel_cond``: the largest ``|cond_C / cond_py - 1|``;
-        ``min_rel_distance``: the smallest relative distance of a Python statistic from its
-        threshold (condition: ``cond_max`` and ``1 / (p eps)``; gate; stability check).
+        ``min_rel_distance_cond``: the smallest relative distance of the Python condition
+        statistic from ``cond_max`` and ``1 / (p eps)``; ``min_rel_distance_tests``: those of
+        the gate and the stability check (:func:`record_margins`).
     """
     run = data["run"]
     p = estimator.n * (estimator.n + estimator.m)
@@ -230,4 +235,4 @@ def compare(step: CWindowStep, estimator: OnlineEstimator, data: dict[str, Any]
     return {"label": data["label"], "steps": run.steps, "max_rel_F": worst,
             "hold_mismatches": mismatches, "holds": holds, "max_rel_cond": worst_cond,
             "min_rel_distance_cond": d_cond,
-            "min_rel_distance_tests": min(margins) if margins else math.inf}
+            "min_rel_distance_tests": margins}

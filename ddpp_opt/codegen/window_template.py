@@ -113,8 +113,7 @@ def _functions(est: OnlineEstimator, d: StepDefinition, name: str) -> list[Any]:
           W.ls_function(d, f"{name}_ls"), W.recover_function(d, f"{name}_recover"),
           predict_function(d, f"{name}_predict")]
     if est.variant == "window-tls":
-        fs += [W.tls_function(d, f"{name}_tls_warm", True),
-               W.tls_function(d, f"{name}_tls_cold", False)]
+        fs += W.tls_functions(d, name)
     if est.check == "history":
         fs += [W.history_fit_function(n, m, f"{name}_hfit"),
                W.hpredict_function(n, m, f"{name}_hpredict")]
