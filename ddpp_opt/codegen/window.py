@@ -38,7 +38,7 @@ import casadi as ca
 import numpy as np
 
 from ..online.safeguards import _GATE_LAMBDA, _GATE_MIN, _GATE_PATIENCE
-from .condest import _solve_R, triangular_rcond
+from .condest import dlacn2
 from .symbolic import StepDefinition, _recover
 
 __all__ = ["gate_function", "history_fit_function", "inside_function", "ls_function",
@@ -87,7 +87,8 @@ def _fold(R: Rows, v: list[Any], start: int = 0) -> None:
         a, b = R[k][k], v[k]
         r = ca.sqrt(a * a + b * b)
         ok = r > 0
-        c, s = ca.if_else(ok, a / r, 1.0), ca.if_else(ok, b / r, 0.0)
+        rinv = 1.0 / r
+        c, s = ca.if_else(ok, a * rinv, 1.0), ca.if_else(ok, b * rinv, 0.0)
         Rk = R[k]
         new = list(Rk)
         new[k] = r
@@ -97,6 +98,33 @@ def _fold(R: Rows, v: list[Any], start: int = 0) -> None:
             new[j] = c * Rk[j] + s * v[j]
             v[j] = c * v[j] - s * Rk[j]
         R[k] = new
+
+
+def _solve_tri(R: Rows, inv: list[Any], x: list[Any], trans: bool) -> list[Any]:
+    """``R^-1 x`` (``R^-T x`` for ``trans``) for the upper triangle of R, with the reciprocals
+    ``inv`` of its diagonal (a product on the critical path instead of a division)."""
+    p = len(inv)
+    y = list(x)
+    for i in (range(p) if trans else range(p - 1, -1, -1)):
+        for k in (range(i) if trans else range(i + 1, p)):
+            e = R[k][i] if trans else R[i][k]
+            if not _zero(e):
+                y[i] = y[i] - e * y[k]
+        y[i] = y[i] * inv[i]
+    return y
+
+
+def _rcond(R: Rows, inv: list[Any]) -> Any:
+    """``dtrcon('1', 'U', 'N')`` of the upper triangle of R (as
+    :func:`~ddpp_opt.codegen.condest.triangular_rcond`; 0 when the estimate is not
+    finite)."""
+    p = len(inv)
+    est = dlacn2(lambda x: _solve_tri(R, inv, x, False), lambda x: _solve_tri(R, inv, x, True),
+                 p)
+    norm: Any = 0
+    for c in range(p):
+        norm = ca.fmax(norm, sum(ca.fabs(R[r][c]) for r in range(c + 1)))
+    return ca.if_else(ca.fabs(est) < ca.inf, (1.0 / est) / norm, 0.0)
 
 
 def rowadd_function(q: int, name: str) -> ca.Function:
@@ -145,9 +173,9 @@ def ls_function(d: StepDefinition, name: str) -> ca.Function:
     R: Rows = [[ca.SX(0)] * (p + 1) for _ in range(p + 1)]
     for row in _stack(d, unpack(Rzv, q)):
         _fold(R, row)
-    R11 = [r[:p] for r in R[:p]]
-    rcond = triangular_rcond(R11, p)
-    eta = _solve_R(R11, p, [R[i][p] for i in range(p)], False)
+    inv = [1.0 / R[i][i] for i in range(p)]
+    rcond = _rcond(R, inv)
+    eta = _solve_tri(R, inv, [R[i][p] for i in range(p)], False)
     return ca.Function(name, [Rzv], [rcond, ca.vertcat(*eta), _pack(R)],
                        ["Rz"], ["rcond", "eta_ls", "R"])
 
@@ -170,7 +198,8 @@ def tls_functions(d: StepDefinition, name: str) -> list[ca.Function]:
     Rv, wv = ca.SX.sym("R", packed(q)), ca.SX.sym("w", q)
     R = unpack(Rv, q)
     w = [wv[i] for i in range(q)]
-    y = _solve_R(R, q, _solve_R(R, q, w, True), False)  # (R^T R)^-1 w
+    inv = [1.0 / R[i][i] for i in range(q)]
+    y = _solve_tri(R, inv, _solve_tri(R, inv, w, True), False)  # (R^T R)^-1 w
     nrm = ca.sqrt(sum(t * t for t in y))
     bad = ca.logic_not(ca.logic_and(nrm > 0, nrm < ca.inf))
     scale = ca.if_else(y[p] * w[p] >= 0, nrm, -nrm)
@@ -208,9 +237,9 @@ def history_fit_function(n: int, m: int, name: str) -> ca.Function:
     q, r = 2 * n + m, n + m
     Rv = ca.SX.sym("Rh", packed(q))
     R = unpack(Rv, q)
-    R11 = [row[:r] for row in R[:r]]
-    ok = triangular_rcond(R11, r) > r * _EPS
-    cols = [_solve_R(R11, r, [R[i][r + j] for i in range(r)], False) for j in range(n)]
+    inv = [1.0 / R[i][i] for i in range(r)]
+    ok = _rcond(R, inv) > r * _EPS
+    cols = [_solve_tri(R, inv, [R[i][r + j] for i in range(r)], False) for j in range(n)]
     theta = [cols[j][i] for i in range(r) for j in range(n)]
     return ca.Function(name, [Rv], [ok, ca.vertcat(*theta)], ["Rh"], ["ok", "theta"])
 
