@@ -11,7 +11,8 @@ step reaches the same factor with a fixed, small amount of work per sample and n
 - :func:`merge_function`: two factors of disjoint sets of rows merged into the factor of their
   union (the window is merged from the factor of the current block, of the complete blocks and
   of the suffix of the oldest block: see :mod:`~ddpp_opt.codegen.window_template`);
-- :func:`ls_function`: from the window's factor ``R_z`` to the R factor of ``[X U] = [R_z L_1;
+- :func:`ls_function`: from the window's factor ``R_z`` (of the transitions in the order
+  :func:`window_order`) to the R factor of ``[X U] = [R_z L_1;
   ...; R_z L_n]`` (Givens, skipping the structural zeros of the row map), LAPACK's ``dtrcon``
   estimate of ``R_11`` (:func:`~ddpp_opt.codegen.condest.triangular_rcond`) and the
   least-squares solution;
@@ -43,11 +44,18 @@ from .symbolic import StepDefinition, _recover
 
 __all__ = ["gate_function", "history_fit_function", "inside_function", "ls_function",
            "merge_function", "packed", "radius_function", "recover_function",
-           "rowadd_function", "tls_functions", "unpack"]
+           "rowadd_function", "tls_functions", "unpack", "window_order"]
 
 _EPS = float(np.finfo(float).eps)
 _TINY = float(np.finfo(float).tiny)
 Rows = list[list[Any]]
+
+
+def window_order(n: int, m: int) -> list[int]:
+    """The order of the entries of ``z = [x(j); u(j); x(j+1)]`` in the window's factors:
+    ``[x(j+1); x(j); u(j)]`` (the R factor of ``[X U]`` then takes about 20 % fewer
+    operations: fewer rows of the stack have nonzeros in the first columns)."""
+    return [*range(n + m, 2 * n + m), *range(n), *range(n, n + m)]
 
 
 def packed(q: int) -> int:
@@ -100,6 +108,44 @@ def _fold(R: Rows, v: list[Any], start: int = 0) -> None:
         R[k] = new
 
 
+def _householder(rows: Rows, width: int) -> Rows:
+    """The R factor (diagonal >= 0) of the rows by Householder reflections that touch only
+    the rows with a (structural) nonzero in the pivot column: one square root and one
+    division per column (Givens needs one per eliminated entry, on the critical path)."""
+    A = [list(r) for r in rows]
+    R: Rows = []
+    for k in range(width):
+        act = [i for i in range(len(A)) if not _zero(A[i][k])]
+        if not act:
+            R.append([ca.SX(0)] * width)
+            continue
+        x = [A[i][k] for i in act]
+        if len(act) == 1:  # nothing to eliminate: the row itself (sign: diag >= 0)
+            row = A.pop(act[0])
+            sign = ca.if_else(x[0] < 0, -1.0, 1.0)
+            R.append([ca.SX(0)] * k + [e if _zero(e) else sign * e for e in row[k:]])
+            continue
+        nrm = ca.sqrt(sum(t * t for t in x))
+        sgn = ca.if_else(x[0] >= 0, 1.0, -1.0)
+        v = [x[0] + sgn * nrm, *x[1:]]
+        vtv = sum(t * t for t in v)
+        beta = ca.if_else(vtv > 0, 2.0 / vtv, 0.0)
+        for j in range(k + 1, width):
+            col = [A[i][j] for i in act]
+            if all(_zero(c) for c in col):
+                continue
+            t = beta * sum(a * c for a, c in zip(v, col) if not _zero(c))
+            for a, i, c in zip(v, act, col):
+                A[i][j] = c - t * a
+        # the reflected pivot row has r_kk = -sgn nrm: flip it so that the diagonal is >= 0
+        top = A[act[0]]
+        R.append([ca.SX(0)] * k + [nrm] + [-sgn * top[j] for j in range(k + 1, width)])
+        for i in act[1:]:
+            A[i][k] = ca.SX(0)
+        A.pop(act[0])
+    return R
+
+
 def _solve_tri(R: Rows, inv: list[Any], x: list[Any], trans: bool) -> list[Any]:
     """``R^-1 x`` (``R^-T x`` for ``trans``) for the upper triangle of R, with the reciprocals
     ``inv`` of its diagonal (a product on the critical path instead of a division)."""
@@ -144,13 +190,13 @@ def merge_function(q: int, name: str) -> ca.Function:
     return ca.Function(name, [R1v, R2v], [_pack(R)], ["R1", "R2"], ["R"])
 
 
-def _stack(d: StepDefinition, Rz: Rows) -> Rows:
-    """The rows ``R_z L_i`` of ``[X U]`` (i = 1 ... n) with the structural zeros of the row map
-    and of ``R_z`` kept (as SX zeros)."""
-    p, q = d.p, d.q
+def _stack(L: np.ndarray, n: int, p: int, Rz: Rows) -> Rows:
+    """The rows ``R_z L_i`` of ``[X U]`` (i = 1 ... n; L the row map, its rows in the order of
+    the factor's columns) with the structural zeros of L and of ``R_z`` kept (as SX zeros)."""
+    q = L.shape[0]
     rows = []
-    for i in range(d.n):
-        Li = d.L[:, i * (p + 1):(i + 1) * (p + 1)]
+    for i in range(n):
+        Li = L[:, i * (p + 1):(i + 1) * (p + 1)]
         for r in range(q):
             row = []
             for c in range(p + 1):
@@ -170,9 +216,7 @@ def ls_function(d: StepDefinition, name: str) -> ca.Function:
     least-squares solution ``R_11^-1 r_12``."""
     p, q = d.p, d.q
     Rzv = ca.SX.sym("Rz", packed(q))
-    R: Rows = [[ca.SX(0)] * (p + 1) for _ in range(p + 1)]
-    for row in _stack(d, unpack(Rzv, q)):
-        _fold(R, row)
+    R = _householder(_stack(d.L[window_order(d.n, d.m)], d.n, p, unpack(Rzv, q)), p + 1)
     inv = [1.0 / R[i][i] for i in range(p)]
     rcond = _rcond(R, inv)
     eta = _solve_tri(R, inv, [R[i][p] for i in range(p)], False)

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..online.safeguards import _HIST_BATCH, _HIST_EARLY
+from .window import window_order
 
 __all__ = ["header", "source"]
 
@@ -119,11 +120,14 @@ static void {name}_merge2({name}_state* s, double* dst, const double* a, const d
   {name}_copy(dst, out, {P});
 }}
 
-/* store transition number c = s->count (0-based) and update the block factors */
-static void {name}_window_add({name}_state* s, const double* z) {{
+/* store transition number c = s->count (0-based), in the order of window_order, and update
+   the block factors */
+static void {name}_window_add({name}_state* s, const double* z_in) {{
+  static const int order[{q}] = {{{", ".join(str(i) for i in window_order(n, m))}}};
   long long c = s->count, j = c / {B}, r0 = c % {B}, jb, i;
   double* build;
-  {name}_copy(s->ring + {q} * (c % {N}), z, {q});
+  double* z = s->ring + {q} * (c % {N});
+  for (i = 0; i < {q}; ++i) z[i] = z_in[order[i]];
   if (r0 == 0) {{  /* block j starts: block j - 1 is complete */
     for (i = 0; i < {P}; ++i) s->front[i] = 0.0;
     if (j >= 1) {{

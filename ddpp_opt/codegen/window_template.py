@@ -56,7 +56,7 @@ def fields(n: int, m: int, N: int, B: int, sz_w: int) -> list[tuple[str, int, st
         ("cond", 1, "condition statistic 1 / dtrcon of the last solve (NaN: none)"),
         ("F_new", m * n, "outputs of the last solve"), ("A_new", n * n, ""),
         ("B_new", n * m, ""),
-        ("ring", N * q, "the last N transitions z = [x(j); u(j); x(j+1)], row-major"),
+        ("ring", N * q, "the last N transitions [x(j+1); x(j); u(j)], row-major"),
         ("front", P, "packed factor of the current block"),
         ("blk", K * P, "factors of the last K complete blocks"),
         ("M", P, "merged factor of the complete blocks inside the window"),
