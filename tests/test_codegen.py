@@ -232,6 +232,6 @@ def test_cli_codegen_json(tmp_path):
     assert s["state_bytes"] == 848 and s["stack_doubles"] > 0
     assert s["instructions"] < d["instructions"]
     bad = subprocess.run([sys.executable, "-m", "ddpp_opt.cli", "codegen", str(SPEC), "--out",
-                          str(tmp_path), "--run", "sliding-window TLS (recommended), noisy",
+                          str(tmp_path), "--run", "exponential forgetting TLS, noisy",
                           "--json"], capture_output=True, text=True, cwd=ROOT)
-    assert bad.returncode == 2 and "window-tls" in json.loads(bad.stdout)["error"]
+    assert bad.returncode == 2 and "forgetting-tls" in json.loads(bad.stdout)["error"]

@@ -215,6 +215,23 @@ def test_generate_rejects_what_it_cannot_generate(tmp_path):
         generate(OnlineEstimator(t, "forgetting-tls"), tmp_path)
 
 
+def test_cli_codegen_window_json(tmp_path):
+    import json
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "ddpp_opt.cli", "codegen", str(SPEC), "--out",
+                          str(tmp_path), "--run", RECOMMENDED, "--block", "40", "--json"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    assert (d["variant"], d["window"], d["n"]) == ("window-tls", 200, 4)
+    assert Path(d["source"]).is_file() and "blocks of 40" in Path(d["header"]).read_text()
+    bad = subprocess.run([sys.executable, "-m", "ddpp_opt.cli", "codegen", str(SPEC), "--out",
+                          str(tmp_path), "--run", RECOMMENDED, "--block", "7", "--json"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode == 2 and "block" in json.loads(bad.stdout)["error"]
+
+
 def test_default_block():
     from ddpp_opt.codegen.window_template import default_block
 
@@ -299,7 +316,7 @@ def test_c_step_in_the_closed_loop_keeps_the_robot_upright(recommended):
     tilt = np.rad2deg(np.abs(run.x[1]).max())
     assert tilt == pytest.approx(np.rad2deg(np.abs(py.x[1]).max()), rel=1e-6) and tilt < 10
     assert cest.first_update_k == py.first_update_k == 5
-    assert cest.hold_counts == est.hold_counts
+    assert cest.hold_counts == d["estimator"].hold_counts
     assert np.abs(run.x[:, -1] - py.x[:, -1]).max() < 1e-8
 
 
@@ -343,18 +360,22 @@ _SAMPLE = st.one_of(st.floats(-10, 10), _WILD)
 @settings(max_examples=150, deadline=None, suppress_health_check=[
     HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(st.lists(_SAMPLE, min_size=4, max_size=4), _SAMPLE), min_size=1,
-                max_size=40))
-def test_fuzzed_inputs_never_give_a_nonfinite_gain(recommended, samples):
-    """NaN, inf, 1e300 anywhere in x or u: the gain of the C step stays finite (as the Python
-    estimator's), and it holds for the same reasons."""
+                max_size=40), st.booleans())
+def test_fuzzed_inputs_never_give_a_nonfinite_gain(recommended, samples, filled):
+    """NaN, inf, 1e300 anywhere in x or u (from the start, or after 260 samples of the
+    recommended run: a full window, blocks and history): the gain of the C step stays finite
+    (as the Python estimator's), and it holds for the same reasons."""
     from ddpp_opt.codegen.window_template import WINDOW_STATUS_NAMES
 
-    est0, _, step, _ = recommended
+    est0, _, step, runs = recommended
     est = OnlineEstimator(list(est0.target.poles), "window-tls")
     step.reset()
-    for x, u in samples:
-        status, F = step.step(np.array(x), np.array([u]))
+    run = runs[RECOMMENDED]["run"]
+    prefix = [(run.x_meas[:, k], run.u[:, k - 1] if k else np.zeros(1))
+              for k in range(260 if filled else 0)]
+    for x, u in prefix + [(np.array(x), np.array([u])) for x, u in samples]:
+        status, F = step.step(x, u)
         with np.errstate(all="ignore"):
-            s = est.update(np.array(x), np.array([u]))
+            s = est.update(x, u)
         assert np.isfinite(F).all() and np.isfinite(s.F).all()
         assert WINDOW_STATUS_NAMES[status] == s.reason
