@@ -73,13 +73,42 @@ def test_row_additions_and_merges_give_lapacks_factor():
                        atol=1e-12 * np.abs(Z.T @ Z).max())
 
 
+def _dtrcon(fs, R, inv, norm):
+    """The template's dlacn2 loop (window_c._solve) over the SX pieces, in Python."""
+    rsolve, rtsolve, signs, pick, end = fs
+    p = inv.size
+
+    def ev(f, *a):
+        return [np.array(v).ravel() for v in f(*a)] if f.n_out() > 1 else \
+            np.array(f(*a)).ravel()
+
+    y = ev(rsolve, R, inv, np.full(p, 1.0 / p))
+    est, isgn, _ = ev(signs, y, np.zeros(p), 0.0)
+    j, _ = ev(pick, ev(rtsolve, R, inv, isgn), 0.0)
+    products = 2
+    for it in range(2, 6):
+        y = ev(rsolve, R, inv, np.eye(p)[int(j[0])])
+        est, sg, stop = ev(signs, y, isgn, est)
+        products += 1
+        if stop[0]:
+            break
+        isgn = sg
+        z = ev(rtsolve, R, inv, isgn)
+        products += 1
+        j, more = ev(pick, z, z[int(j[0])])
+        if not more[0] or it == 5:
+            break
+    alt = np.array([(-1.0) ** i * (1 + i / (p - 1)) for i in range(p)])
+    return float(ev(end, ev(rsolve, R, inv, alt), est, norm)[0]), products + 1
+
+
 def test_factor_of_x_u_its_dtrcon_and_the_ls_solution_are_lapacks():
     from ddpp_opt.codegen import window as W
     from ddpp_opt.codegen.window_template import definition
 
     est = _recommended()
     d = definition(est)
-    ls = W.ls_function(d, "ls")
+    ls, fs = W.ls_function(d, "ls"), W.dtrcon_functions(d.p, "t")
     perm = W.window_order(d.n, d.m)
     rng = np.random.default_rng(1)
     for t in range(10):
@@ -87,14 +116,17 @@ def test_factor_of_x_u_its_dtrcon_and_the_ls_solution_are_lapacks():
         if t % 2:  # nearly dependent columns: conditions up to ~1e8
             Z[:, d.n + d.m:] = Z[:, :d.n] @ rng.standard_normal((d.n, d.n)) + 1e-7 * Z[:, 5:]
         Rz = _positive(lapack.dgeqrf(Z[:, perm])[0][:d.q])
-        rcond, eta, R = (np.array(v).ravel() for v in ls(_pk(Rz)))
+        norm, inv, eta, R = (np.array(v).ravel() for v in ls(_pk(Rz)))
         XU = (Z @ d.L).reshape(-1, d.p + 1)
         ref = _positive(lapack.dgeqrf(XU)[0][: d.p + 1])
-        R = _up(R, d.p + 1)
+        Ru = _up(R, d.p + 1)
         scale = np.abs(ref).max()
-        assert np.abs(R.T @ R - ref.T @ ref).max() <= 1e-13 * scale ** 2
-        assert np.abs(R - ref).max() <= (1e-12 if t % 2 == 0 else 1e-8) * scale
-        assert rcond[0] == pytest.approx(lapack.dtrcon(ref[:-1, :-1], norm="1")[0], rel=1e-8)
+        assert np.abs(Ru.T @ Ru - ref.T @ ref).max() <= 1e-13 * scale ** 2
+        assert np.abs(Ru - ref).max() <= (1e-12 if t % 2 == 0 else 1e-8) * scale
+        assert norm[0] == pytest.approx(np.abs(ref[:-1, :-1]).sum(axis=0).max(), rel=1e-12)
+        rcond, products = _dtrcon(fs, R, inv, norm[0])
+        assert rcond == pytest.approx(lapack.dtrcon(ref[:-1, :-1], norm="1")[0], rel=1e-8)
+        assert 4 <= products <= 11
         sol = np.linalg.lstsq(XU[:, :-1], XU[:, -1], rcond=None)[0]
         assert np.allclose(eta, sol, rtol=0, atol=1e-6 * np.abs(sol).max())
 
@@ -270,7 +302,10 @@ def test_generated_code_is_c99_with_math_h_only(recommended):
     src = code.source.read_text()
     includes = {line.split()[1] for line in src.splitlines() if line.startswith("#include")}
     assert includes == {f'"{code.name}.h"', "<math.h>"}
-    assert "malloc" not in src and "static double" not in src.replace("static const double", "")
+    assert "malloc" not in src
+    mutable = [line for line in src.splitlines() if line.strip().startswith("static ")
+               and "(" not in line and " const " not in f" {line} "]
+    assert mutable == []  # no static mutable data: one state struct per instance
     res = subprocess.run([find_compiler(), "-std=c99", "-pedantic", "-Werror", "-fsyntax-only",
                           str(code.source)], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr[:2000]

@@ -12,10 +12,10 @@ step reaches the same factor with a fixed, small amount of work per sample and n
   union (the window is merged from the factor of the current block, of the complete blocks and
   of the suffix of the oldest block: see :mod:`~ddpp_opt.codegen.window_template`);
 - :func:`ls_function`: from the window's factor ``R_z`` (of the transitions in the order
-  :func:`window_order`) to the R factor of ``[X U] = [R_z L_1;
-  ...; R_z L_n]`` (Givens, skipping the structural zeros of the row map), LAPACK's ``dtrcon``
-  estimate of ``R_11`` (:func:`~ddpp_opt.codegen.condest.triangular_rcond`) and the
-  least-squares solution;
+  :func:`window_order`) to the R factor of ``[X U] = [R_z L_1; ...; R_z L_n]`` (Householder
+  over the structural nonzeros of the row map) and the least-squares solution;
+  :func:`dtrcon_functions`: LAPACK's ``dtrcon`` estimate of ``R_11`` (``dlacn2``) as pieces
+  whose loop the template runs;
 - :func:`tls_functions`: the TLS refinement (``TLSSolver.refine``, as
   :func:`~ddpp_opt.codegen.tls.tls_refine`) as one inverse-iteration step whose loop the
   template runs: cold (at most 50 steps from the LS solution) or warm (3 from the stored
@@ -42,8 +42,8 @@ from ..online.safeguards import _GATE_LAMBDA, _GATE_MIN, _GATE_PATIENCE
 from .condest import dlacn2
 from .symbolic import StepDefinition, _recover
 
-__all__ = ["gate_function", "history_fit_function", "inside_function", "ls_function",
-           "merge_function", "packed", "radius_function", "recover_function",
+__all__ = ["dtrcon_functions", "gate_function", "history_fit_function", "inside_function",
+           "ls_function", "merge_function", "packed", "radius_function", "recover_function",
            "rowadd_function", "tls_functions", "unpack", "window_order"]
 
 _EPS = float(np.finfo(float).eps)
@@ -211,17 +211,68 @@ def _stack(L: np.ndarray, n: int, p: int, Rz: Rows) -> Rows:
 
 
 def ls_function(d: StepDefinition, name: str) -> ca.Function:
-    """``Rz -> (rcond, eta_ls, R)``: the R factor (packed, order p + 1) of ``[X U]`` from the
-    window's factor, ``dtrcon`` of ``R_11`` (0 for a singular or non-finite one) and the
-    least-squares solution ``R_11^-1 r_12``."""
+    """``Rz -> (norm, inv, eta_ls, R)``: the R factor (packed, order p + 1) of ``[X U]`` from
+    the window's factor, ``||R_11||_1`` (inf when not finite), the reciprocals of the
+    diagonal of ``R_11`` and the least-squares solution ``R_11^-1 r_12``. ``dtrcon``'s
+    estimate of ``||R_11^-1||_1`` follows by :func:`dtrcon_functions`."""
     p, q = d.p, d.q
     Rzv = ca.SX.sym("Rz", packed(q))
     R = _householder(_stack(d.L[window_order(d.n, d.m)], d.n, p, unpack(Rzv, q)), p + 1)
     inv = [1.0 / R[i][i] for i in range(p)]
-    rcond = _rcond(R, inv)
+    sums = [sum(ca.fabs(R[r][c]) for r in range(c + 1)) for c in range(p)]
+    norm: Any = 0
+    for v in sums:
+        norm = ca.fmax(norm, v)
+    norm = ca.if_else(sum(sums) < ca.inf, norm, ca.inf)
     eta = _solve_tri(R, inv, [R[i][p] for i in range(p)], False)
-    return ca.Function(name, [Rzv], [rcond, ca.vertcat(*eta), _pack(R)],
-                       ["Rz"], ["rcond", "eta_ls", "R"])
+    return ca.Function(name, [Rzv], [norm, ca.vertcat(*inv), ca.vertcat(*eta), _pack(R)],
+                       ["Rz"], ["norm", "inv", "eta_ls", "R"])
+
+
+def dtrcon_functions(p: int, name: str) -> list[ca.Function]:
+    """The pieces of ``dlacn2`` (LAPACK's 1-norm estimate of ``||R_11^-1||_1`` in ``dtrcon``,
+    as :func:`~ddpp_opt.codegen.condest.dlacn2`) whose reverse-communication loop the template
+    runs, so that only the products LAPACK makes are computed (typically 4 of at most 11):
+
+    - ``NAME_rsolve(R, inv, x) -> R_11^-1 x`` and ``NAME_rtsolve(R, inv, x) -> R_11^-T x``
+      (R packed of order p + 1, ``inv`` the reciprocals of the diagonal);
+    - ``NAME_lacn_signs(x, isgn, est) -> (est_new, signs, stop)``: ``est_new = ||x||_1``, the
+      signs of x (+1 for x_i >= 0), ``stop`` when they repeat ``isgn`` or ``est_new <= est``;
+    - ``NAME_lacn_pick(z, z_last) -> (j, more)``: the first largest ``|z_j|`` (``idamax``,
+      0-based), ``more`` when ``z_last != |z_j|``;
+    - ``NAME_lacn_end(y, est, norm) -> rcond``: the alternating test vector's estimate
+      ``2 ||y||_1 / (3 p)`` if larger, ``rcond = 1 / (norm est)`` (0 when not finite).
+    """
+    Rv, iv, x = ca.SX.sym("R", packed(p + 1)), ca.SX.sym("inv", p), ca.SX.sym("x", p)
+    R = unpack(Rv, p + 1)
+    inv, xs = [iv[i] for i in range(p)], [x[i] for i in range(p)]
+    fs = [ca.Function(f"{name}_rsolve", [Rv, iv, x], [ca.vertcat(*_solve_tri(R, inv, xs, False))],
+                      ["R", "inv", "x"], ["y"]),
+          ca.Function(f"{name}_rtsolve", [Rv, iv, x], [ca.vertcat(*_solve_tri(R, inv, xs, True))],
+                      ["R", "inv", "x"], ["y"])]
+    isgn, est = ca.SX.sym("isgn", p), ca.SX.sym("est")
+    est_new = sum(ca.fabs(v) for v in xs)
+    signs = [ca.if_else(v >= 0, 1.0, -1.0) for v in xs]
+    same: Any = ca.SX(1)
+    for a, i in zip(signs, range(p)):
+        same = ca.logic_and(same, a == isgn[i])
+    fs.append(ca.Function(f"{name}_lacn_signs", [x, isgn, est],
+                          [est_new, ca.vertcat(*signs), ca.logic_or(same, est_new <= est)],
+                          ["x", "isgn", "est"], ["est_new", "signs", "stop"]))
+    z_last = ca.SX.sym("z_last")
+    best, idx = ca.fabs(xs[0]), ca.SX(0)
+    for i in range(1, p):
+        take = ca.fabs(xs[i]) > best
+        best, idx = ca.if_else(take, ca.fabs(xs[i]), best), ca.if_else(take, i, idx)
+    fs.append(ca.Function(f"{name}_lacn_pick", [x, z_last], [idx, z_last != best],
+                          ["z", "z_last"], ["j", "more"]))
+    norm = ca.SX.sym("norm")
+    temp = 2.0 * (sum(ca.fabs(v) for v in xs) / (3 * p))
+    e = ca.if_else(temp > est, temp, est)
+    fs.append(ca.Function(f"{name}_lacn_end", [x, est, norm],
+                          [ca.if_else(ca.fabs(e) < ca.inf, (1.0 / e) / norm, 0.0)],
+                          ["y", "est", "norm"], ["rcond"]))
+    return fs
 
 
 def tls_functions(d: StepDefinition, name: str) -> list[ca.Function]:

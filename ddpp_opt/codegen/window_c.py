@@ -70,7 +70,8 @@ int {name}_state_size(void);
 def _calls(cfg: dict[str, Any]) -> str:
     """Small wrappers around the CasADi functions (argument and result pointers)."""
     name, sz = cfg["name"], cfg["sz"]
-    fns = ["rowadd", "merge", "ls", "recover", "predict"]
+    fns = ["rowadd", "merge", "ls", "rsolve", "rtsolve", "lacn_signs", "lacn_pick", "lacn_end",
+           "recover", "predict"]
     if cfg["tls"]:
         fns += ["tls_start", "tls_iter", "tls_end"]
     if cfg["check"] == "history":
@@ -199,6 +200,53 @@ def _solve(cfg: dict[str, Any]) -> str:
     }}
   }}"""
     return f"""
+/* dtrcon of R_11: the reverse-communication loop of LAPACK's dlacn2 (ITMAX = 5), each
+   product with R_11^-1 or R_11^-T only when LAPACK makes it */
+static double {name}_dtrcon({name}_state* s) {{
+  double x[{p}], y[{p}], y0[{p}], isgn[{p}], est = 0.0, est0 = 0.0, stop = 0.0, j = 0.0;
+  double more = 0.0, rcond = 0.0, z_last;
+  const double* arg[3];
+  double* res[3];
+  int i, it;
+  for (i = 0; i < {p}; ++i) x[i] = 1.0 / {p};
+  arg[0] = s->R; arg[1] = s->Rinv; arg[2] = x; res[0] = y;
+  {name}_call_rsolve(s, arg, res);                      /* kase 1 */
+  for (i = 0; i < {p}; ++i) y0[i] = 0.0;
+  arg[0] = y; arg[1] = y0; arg[2] = &est0; res[0] = &est; res[1] = isgn; res[2] = &stop;
+  {name}_call_lacn_signs(s, arg, res);
+  arg[0] = s->R; arg[1] = s->Rinv; arg[2] = isgn; res[0] = x;
+  {name}_call_rtsolve(s, arg, res);                     /* kase 2 */
+  z_last = 0.0;
+  arg[0] = x; arg[1] = &z_last; res[0] = &j; res[1] = &more;
+  {name}_call_lacn_pick(s, arg, res);
+  for (it = 2; it <= 5; ++it) {{                        /* label 50: x = e_j */
+    double sg[{p}];
+    int jj = (int) j;
+    for (i = 0; i < {p}; ++i) x[i] = 0.0;
+    x[jj] = 1.0;
+    arg[0] = s->R; arg[1] = s->Rinv; arg[2] = x; res[0] = y;
+    {name}_call_rsolve(s, arg, res);
+    est0 = est;  /* (inputs and outputs of a generated function must not alias) */
+    arg[0] = y; arg[1] = isgn; arg[2] = &est0; res[0] = &est; res[1] = sg; res[2] = &stop;
+    {name}_call_lacn_signs(s, arg, res);               /* est: the new estimate */
+    if (stop != 0.0) break;                             /* repeated signs, or no increase */
+    {name}_copy(isgn, sg, {p});
+    arg[0] = s->R; arg[1] = s->Rinv; arg[2] = isgn; res[0] = x;
+    {name}_call_rtsolve(s, arg, res);
+    z_last = x[jj];
+    arg[0] = x; arg[1] = &z_last; res[0] = &j; res[1] = &more;
+    {name}_call_lacn_pick(s, arg, res);
+    if (more == 0.0 || it == 5) break;
+  }}
+  for (i = 0; i < {p}; ++i)                             /* label 120: alternating vector */
+    x[i] = (i % 2 ? -1.0 : 1.0) * (1.0 + (double) i / {p - 1});
+  arg[0] = s->R; arg[1] = s->Rinv; arg[2] = x; res[0] = y;
+  {name}_call_rsolve(s, arg, res);
+  arg[0] = y; arg[1] = &est; arg[2] = s->rnorm; res[0] = &rcond;
+  {name}_call_lacn_end(s, arg, res);
+  return rcond;
+}}
+
 /* the solve of the window: a status, the model in F_new, A_new, B_new when 0 */
 static int {name}_solve({name}_state* s) {{
   double rcond = 0.0, code = 0.0;
@@ -206,8 +254,9 @@ static int {name}_solve({name}_state* s) {{
   double* res[4];
   int i;
   {name}_window_factor(s);
-  arg[0] = s->Rz; res[0] = &rcond; res[1] = s->eta_ls; res[2] = s->R;
+  arg[0] = s->Rz; res[0] = s->rnorm; res[1] = s->Rinv; res[2] = s->eta_ls; res[3] = s->R;
   {name}_call_ls(s, arg, res);
+  rcond = {name}_dtrcon(s);
   s->cond[0] = rcond > 0.0 ? 1.0 / rcond : INFINITY;
   if (!(rcond > {p} * {_EPS!r})) return {S}_SINGULAR;
   if (rcond * {float(cfg["cond_max"])!r} < 1.0) return {S}_ILL_CONDITIONED;

@@ -63,7 +63,8 @@ def fields(n: int, m: int, N: int, B: int, sz_w: int) -> list[tuple[str, int, st
         ("chain", 2 * (B - 1) * P if B > 1 else 1,
          "suffix factors of the oldest block (in use) and of the next (being built)"),
         ("Rz", P, "factor of the window"),
-        ("R", P1, "packed R factor of [X U]"), ("eta_ls", p, ""), ("eta", p, ""),
+        ("R", P1, "packed R factor of [X U]"), ("Rinv", p, "reciprocal diagonal of R_11"),
+        ("rnorm", 1, "||R_11||_1"), ("eta_ls", p, ""), ("eta", p, ""),
         ("w", p + 1, "TLS warm-start vector"),
         ("Rh", P, "history model: factor of the weighted transitions"),
         ("theta", (n + m) * n, "history model [A_ref B_ref]^T"),
@@ -110,7 +111,8 @@ def _functions(est: OnlineEstimator, d: StepDefinition, name: str) -> list[Any]:
 
     n, m, q = d.n, d.m, d.q
     fs = [W.rowadd_function(q, f"{name}_rowadd"), W.merge_function(q, f"{name}_merge"),
-          W.ls_function(d, f"{name}_ls"), W.recover_function(d, f"{name}_recover"),
+          W.ls_function(d, f"{name}_ls"), *W.dtrcon_functions(d.p, name),
+          W.recover_function(d, f"{name}_recover"),
           predict_function(d, f"{name}_predict")]
     if est.variant == "window-tls":
         fs += W.tls_functions(d, name)
