@@ -355,24 +355,33 @@ def test_c_step_in_the_closed_loop_keeps_the_robot_upright(recommended):
     assert np.abs(run.x[:, -1] - py.x[:, -1]).max() < 1e-8
 
 
-@pytest.mark.parametrize("variant,check,gate,block", [
-    ("window-tls", "previous", None, 3), ("window-tls", "history", 6.0, 6),
-    ("window-ls", "none", None, 4), ("window-tls", "none", 3.0, 1)])
-def test_small_windows_and_other_options_equal_python(tmp_path, variant, check, gate, block):
-    """Random linear plants, window 12, other block lengths, checks and gates, window-ls:
-    the same gains (1e-7) and statuses over 400 samples (several windows and blocks), and
-    the same predicted state for dropped samples."""
+_PLANTS = {
+    1: (np.array([[1.02, 0.1, 0.0], [0.0, 0.95, 0.1], [0.05, 0.0, 0.9]]),
+        np.array([[0.0], [0.0], [1.0]]), [0.5, 0.6, 0.7]),
+    2: (np.array([[1.05, 0.1], [0.0, 0.9]]), np.array([[1.0, 0.0], [0.2, 1.0]]), [0.5, 0.6]),
+}
+
+
+@pytest.mark.parametrize("variant,check,gate,block,m", [
+    ("window-tls", "previous", None, 3, 1), ("window-tls", "history", 6.0, 6, 1),
+    ("window-ls", "none", None, 4, 1), ("window-tls", "none", 3.0, 1, 1),
+    ("window-tls", "history", 6.0, 4, 2)])
+def test_small_windows_and_other_options_equal_python(tmp_path, variant, check, gate, block,
+                                                       m):
+    """Linear plants (n = 3, m = 1 and n = 2, m = 2), window 12, other block lengths, checks
+    and gates, window-ls: the same gains (1e-7) and statuses over 400 samples (many windows
+    and blocks), and the same predicted state for dropped samples."""
     from ddpp_opt.codegen.window_template import WINDOW_STATUS_NAMES
 
     rng = np.random.default_rng(block)
-    A = np.array([[1.02, 0.1, 0.0], [0.0, 0.95, 0.1], [0.05, 0.0, 0.9]])
-    B = np.array([[0.0], [0.0], [1.0]])
-    kw = {"window": 12, "check": check, "gate": gate}
-    est = OnlineEstimator([0.5, 0.6, 0.7], variant, **kw)
-    _, step = _build(OnlineEstimator([0.5, 0.6, 0.7], variant, **kw), tmp_path, block=block)
-    x, u, statuses = np.zeros(3), None, set()
+    A, B, poles = _PLANTS[m]
+    n = A.shape[0]
+    kw = {"window": 12, "check": check, "gate": gate, "m": m}
+    est = OnlineEstimator(poles, variant, **kw)
+    _, step = _build(OnlineEstimator(poles, variant, **kw), tmp_path, block=block)
+    x, u, statuses = np.zeros(n), None, set()
     for k in range(400):
-        meas = x + 1e-4 * rng.standard_normal(3)
+        meas = x + 1e-4 * rng.standard_normal(n)
         if k % 37 == 20:
             meas[0] = np.nan
         s = est.update(meas, u)
@@ -381,11 +390,40 @@ def test_small_windows_and_other_options_equal_python(tmp_path, variant, check, 
         assert WINDOW_STATUS_NAMES[status] == s.reason, k
         assert np.abs(F - s.F).max() <= 1e-7 * max(np.abs(s.F).max(), 1e-300)
         assert np.allclose(step.x_fb, s.x, rtol=1e-7, atol=1e-12)
-        u = s.F @ s.x + rng.uniform(-1, 1, 1)
+        u = s.F @ s.x + rng.uniform(-1, 1, m)
         x = A @ x + B @ u
     assert est.updates > 30 and "nonfinite" in statuses
     if gate == 3.0:  # a tight gate: many outliers
         assert est.hold_counts["outlier"] > 30
+
+
+def test_long_run_does_not_drift(recommended):
+    """10,000 samples of the robot's linearization under its ideal gain (noise 0.4e-6): the
+    C gains stay within 1e-6 of the Python ones to the end (the window's factor is rebuilt
+    from its own rows, no downdating)."""
+    from ddpp_opt.online import load_spec
+    from ddpp_opt.regression.two_step import ideal_gain
+    from ddpp_opt.simulate import measurement_noise
+
+    est0, _, step, _ = recommended
+    spec = load_spec(SPEC)
+    _, A, B, _, _ = spec.plant.build()
+    rng = np.random.default_rng(7)
+    F0 = ideal_gain(A, B, list(spec.experiment.poles))
+    K = 10_000
+    eps = measurement_noise(4, K, [4e-7, 4e-7, 0, 0], rng=rng)
+    est = OnlineEstimator(list(est0.target.poles), "window-tls")
+    step.reset()
+    x, u, worst = np.array([0.0, np.deg2rad(1.0), 0.0, 0.0]), None, np.zeros(K)
+    for k in range(K):
+        meas = x + eps[:, k]
+        s = est.update(meas, u)
+        _, F = step.step(meas, u)
+        worst[k] = np.abs(F - s.F).max() / max(np.abs(s.F).max(), 1e-300)
+        u = F0 @ meas + rng.uniform(-0.05, 0.05, 1)
+        x = A @ x + B @ u
+    assert est.updates > 9000
+    assert worst.max() <= 1e-6 and worst[-2000:].max() <= 10 * max(worst[:2000].max(), 1e-12)
 
 
 _WILD = st.sampled_from([np.nan, np.inf, -np.inf, 1e300, -1e300, 1e-300, 0.0])
