@@ -64,8 +64,8 @@ int main(int argc, char** argv) {
     updates += st == DDPP_STEP_UPDATED;
   }
   qsort(t, K, sizeof(double), cmp);
-  printf("%.1f %.1f %.1f %ld %d\n", t[K / 2], t[K / 4], t[3 * K / 4], updates,
-         (int) sizeof(ddpp_step_state));
+  printf("%.1f %.1f %.1f %ld %d %.1f %.1f\n", t[K / 2], t[K / 4], t[3 * K / 4], updates,
+         (int) sizeof(ddpp_step_state), t[K - 1 - K / 100], t[K - 1]);
   return 0;
 }
 """
@@ -137,21 +137,23 @@ def main() -> None:
     xm, u = closed_loop_data(args.steps)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ddpp_codegen_"))
     out.mkdir(parents=True, exist_ok=True)
-    med, q1, q3, c_updates, size = time_c(out, xm, u, args.cflags.split(), not args.stack,
-                                          args.order, args.variant)
+    med, q1, q3, c_updates, size, p99, top = time_c(
+        out, xm, u, args.cflags.split(), not args.stack, args.order, args.variant)
     tp, p_updates = time_python(xm, u, args.variant)
     what = "Algorithm 1, n = 4, m = 1, N = 5" if args.variant == "algorithm1" else \
         "window-tls, n = 4, m = 1, N = 200"
     print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} steps of {what} "
           f"(state {size} bytes)")
-    print(f"{'step':30s} {'median us':>10s} {'q1 us':>8s} {'q3 us':>8s} {'updates':>8s}")
+    print(f"{'step':30s} {'median us':>10s} {'q1 us':>8s} {'q3 us':>8s} {'updates':>8s} "
+          f"{'p99 us':>8s} {'max us':>8s}")
     label = f"C ({args.cflags}, {args.order if args.variant == 'algorithm1' else 'window'}" \
         f"{', stack' if args.stack else ''})"
     print(f"{label:30s} {float(med) / 1e3:10.2f} "
-          f"{float(q1) / 1e3:8.2f} {float(q3) / 1e3:8.2f} {int(c_updates):8d}")
+          f"{float(q1) / 1e3:8.2f} {float(q3) / 1e3:8.2f} {int(c_updates):8d} "
+          f"{float(p99) / 1e3:8.2f} {float(top) / 1e3:8.2f}")
     qp = np.percentile(tp, [50, 25, 75]) / 1e3
     print(f"{'Python OnlineEstimator.update':30s} {qp[0]:10.2f} {qp[1]:8.2f} {qp[2]:8.2f} "
-          f"{p_updates:8d}")
+          f"{p_updates:8d} {np.percentile(tp, 99) / 1e3:8.2f} {tp.max() / 1e3:8.2f}")
     target = 2.0 if args.variant == "algorithm1" else 10.0
     print(f"target (issue 15): <= {target:g} us per step in C: "
           f"{'met' if float(med) <= target * 1e3 else 'NOT met'}")
