@@ -161,11 +161,10 @@ static void {name}_window_factor({name}_state* s) {{
 """
 
 
-def _solve(cfg: dict[str, Any]) -> str:
-    """The solve and recovery: the codes of ``OnlineEstimator._identify``."""
+def _tls(cfg: dict[str, Any]) -> str:
+    """The TLS refinement of the solve (empty for ``window-ls``)."""
     name, n, m = cfg["name"], cfg["n"], cfg["m"]
     q, p = 2 * n + m, n * (n + m)
-    S = name.upper()
     tls = ""
     if cfg["tls"]:
         tls = f"""
@@ -199,6 +198,13 @@ def _solve(cfg: dict[str, Any]) -> str:
       s->has_w = 1;
     }}
   }}"""
+    return tls
+
+
+def _dtrcon(cfg: dict[str, Any]) -> str:
+    """``dtrcon`` of ``R_11``: the loop of ``dlacn2`` over the generated pieces."""
+    name, n, m = cfg["name"], cfg["n"], cfg["m"]
+    p = n * (n + m)
     return f"""
 /* dtrcon of R_11: the reverse-communication loop of LAPACK's dlacn2 (ITMAX = 5), each
    product with R_11^-1 or R_11^-T only when LAPACK makes it */
@@ -246,7 +252,15 @@ static double {name}_dtrcon({name}_state* s) {{
   {name}_call_lacn_end(s, arg, res);
   return rcond;
 }}
+"""
 
+
+def _solve(cfg: dict[str, Any]) -> str:
+    """The solve and recovery: the codes of ``OnlineEstimator._identify``."""
+    name, n, m = cfg["name"], cfg["n"], cfg["m"]
+    p = n * (n + m)
+    S = name.upper()
+    return f"""
 /* the solve of the window: a status, the model in F_new, A_new, B_new when 0 */
 static int {name}_solve({name}_state* s) {{
   double rcond = 0.0, code = 0.0;
@@ -260,7 +274,7 @@ static int {name}_solve({name}_state* s) {{
   s->cond[0] = rcond > 0.0 ? 1.0 / rcond : INFINITY;
   if (!(rcond > {p} * {_EPS!r})) return {S}_SINGULAR;
   if (rcond * {float(cfg["cond_max"])!r} < 1.0) return {S}_ILL_CONDITIONED;
-  {name}_copy(s->eta, s->eta_ls, {p});{tls}
+  {name}_copy(s->eta, s->eta_ls, {p});{_tls(cfg)}
   arg[0] = s->eta; res[0] = &code; res[1] = s->F_new; res[2] = s->A_new; res[3] = s->B_new;
   {name}_call_recover(s, arg, res);
   (void) i;
@@ -415,7 +429,7 @@ void {name}_reset({name}_state* s) {{
 
 void {name}_init({name}_state* s) {{ {name}_reset(s); }}
 {_calls(cfg)}
-{_window(cfg)}{_solve(cfg)}{_safeguards(cfg)}{_process(cfg)}
+{_window(cfg)}{_dtrcon(cfg)}{_solve(cfg)}{_safeguards(cfg)}{_process(cfg)}
 /* the state to feed back, as OnlineEstimator._finish */
 static void {name}_feedback({name}_state* s, const double* x, int x_ok, const double* u,
                             int u_ok) {{
