@@ -339,18 +339,34 @@ def test_c_step_equals_python_at_every_step(recommended, label):
 
 
 def test_c_step_in_the_closed_loop_keeps_the_robot_upright(recommended):
+    """The recommended noisy run with the compiled step in the loop of the nonlinear robot:
+    the figures of ``ddpp online`` (its ``summarize``) equal the Python run's."""
     from ddpp_opt.codegen.window_harness import CWindowEstimator
+    from ddpp_opt.metrics import tracking_errors
+    from ddpp_opt.online import load_spec
+    from ddpp_opt.online.spec import summarize
+    from ddpp_opt.regression.two_step import ideal_gain
     from ddpp_opt.simulate import run_online
 
     est, _, step, runs = recommended
     d = runs[RECOMMENDED]
+    spec = load_spec(SPEC)
+    _, A, B, h, states = spec.plant.build()
+    poles = list(spec.experiment.poles)
+    F0 = ideal_gain(A, B, poles)
     cest = CWindowEstimator(est, step)
     run = run_online(d["plant"], cest, d["v"], d["x0"], noise=d["noise"], x_max=1e6)
     py = d["run"]
-    assert run.diverged_k is None and run.steps == py.steps == 2000
-    tilt = np.rad2deg(np.abs(run.x[1]).max())
-    assert tilt == pytest.approx(np.rad2deg(np.abs(py.x[1]).max()), rel=1e-6) and tilt < 10
-    assert cest.first_update_k == py.first_update_k == 5
+    ideal = run_online(d["plant"], None, d["v"], d["x0"], noise=d["noise"], F=F0, x_max=1e6)
+    got, ref = (summarize(r, ideal, tracking_errors(r, A, B, F0, poles), F0, states, h)
+                for r in (run, py))
+    assert run.diverged_k is None and got["steps"] == 2000 and got["nonfinite"] == 0
+    assert got["held"] == ref["held"] and got["updates"] == ref["updates"]
+    assert got["first_update_k"] == ref["first_update_k"] == 5
+    for key in ("max_tilt_deg", "state_rms_last", "rho_true_max_settled",
+                "final_F_rel_error"):
+        assert got[key] == pytest.approx(ref[key], rel=1e-6), key
+    assert got["max_tilt_deg"] < 10  # upright (the initial tilt is 6 deg)
     assert cest.hold_counts == d["estimator"].hold_counts
     assert np.abs(run.x[:, -1] - py.x[:, -1]).max() < 1e-8
 
