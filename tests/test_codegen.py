@@ -70,8 +70,8 @@ def test_import_of_codegen_does_not_import_casadi():
 def test_generate_rejects_what_it_cannot_generate(tmp_path):
     from ddpp_opt.codegen import generate
 
-    with pytest.raises(InvalidParameterError, match="variant 'window-tls'"):
-        generate(OnlineEstimator([0.5, 0.6], "window-tls"), tmp_path)
+    with pytest.raises(InvalidParameterError, match="variant 'forgetting-tls'"):
+        generate(OnlineEstimator([0.5, 0.6], "forgetting-tls"), tmp_path)
     with pytest.raises(InvalidParameterError, match="offset=True"):
         generate(OnlineEstimator([0.5, 0.6], "algorithm1", offset=True), tmp_path)
     with pytest.raises(InvalidParameterError, match="name"):

@@ -338,6 +338,18 @@ def test_c_step_equals_python_at_every_step(recommended, label):
         assert r["holds"]["nonfinite"] > 10
 
 
+def test_stack_variant_equals_python_too(recommended, tmp_path):
+    """``static_work=False``: the intermediates on the stack, a smaller state, the same
+    replay of the recommended run."""
+    from ddpp_opt.codegen.window_harness import compare
+
+    est, code, _, runs = recommended
+    small, step = _build(est, tmp_path, static_work=False)
+    assert small.state_bytes < code.state_bytes and small.stack_doubles > 0
+    r = compare(step, est, runs[RECOMMENDED])
+    assert r["max_rel_F"] <= 1e-6 and r["hold_mismatches"] == []
+
+
 def test_c_step_in_the_closed_loop_keeps_the_robot_upright(recommended):
     """The recommended noisy run with the compiled step in the loop of the nonlinear robot:
     the figures of ``ddpp online`` (its ``summarize``) equal the Python run's."""

@@ -24,6 +24,16 @@ __all__ = ["CWindowEstimator", "CWindowStep", "compare", "record_margins"]
 _EPS = float(np.finfo(float).eps)
 
 
+def _options(est: OnlineEstimator) -> dict[str, Any]:
+    """The options of a window estimator, to build its twin."""
+    opt = est.options
+    given = opt.model_given
+    return {"window": opt.window, "cond_max": opt.cond_max, "t_cond_max": opt.t_cond_max,
+            "check": opt.check, "history": opt.history, "rho_max": opt.rho_max,
+            "gate": opt.gate, "F_init": opt.F_init, "A_init": opt.A_init if given else None,
+            "B_init": opt.B_init if given else None}
+
+
 class CWindowStep:
     """One instance of the compiled window step (its own state buffer).
 
@@ -98,13 +108,7 @@ class CWindowEstimator(OnlineEstimator):
     """
 
     def __init__(self, estimator: OnlineEstimator, step: CWindowStep) -> None:
-        opt = estimator.options
-        given = opt.model_given
-        super().__init__(estimator.target, estimator.variant, window=opt.window,
-                         cond_max=opt.cond_max, t_cond_max=opt.t_cond_max, check=opt.check,
-                         history=opt.history, rho_max=opt.rho_max, gate=opt.gate,
-                         F_init=opt.F_init, A_init=opt.A_init if given else None,
-                         B_init=opt.B_init if given else None)
+        super().__init__(estimator.target, estimator.variant, **_options(estimator))
         if (step.n, step.m) != (self.n, self.m):
             raise InvalidParameterError(
                 f"step: built for n = {step.n}, m = {step.m}, the estimator has n = {self.n},"
@@ -209,10 +213,7 @@ def compare(step: CWindowStep, estimator: OnlineEstimator, data: dict[str, Any]
     run = data["run"]
     p = estimator.n * (estimator.n + estimator.m)
     thr = (estimator.cond_max, 1.0 / (p * _EPS))
-    est = OnlineEstimator(estimator.target, estimator.variant, window=estimator.window,
-                          cond_max=estimator.cond_max, t_cond_max=estimator.t_cond_max,
-                          check=estimator.check, history=estimator.history,
-                          rho_max=estimator.rho_max, gate=estimator.gate)
+    est = OnlineEstimator(estimator.target, estimator.variant, **_options(estimator))
     margins = record_margins(est)
     step.reset()
     worst, worst_cond, d_cond = 0.0, 0.0, math.inf

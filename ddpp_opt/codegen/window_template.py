@@ -24,6 +24,7 @@ import numpy as np
 
 from ..errors import InvalidParameterError
 from ..online import OnlineEstimator
+from ..validate import as_int
 from .symbolic import StepDefinition, predict_function
 from .template import _array
 
@@ -100,13 +101,15 @@ def _check(est: OnlineEstimator, block: int | None) -> int:
     N = int(est.window or 0)
     if block is None:
         return default_block(N)
-    if not isinstance(block, int) or block < 1 or N % block or N // block < 2:
+    B = as_int("block", block, lo=1)
+    if N % B or N // B < 2:
         raise InvalidParameterError(
-            f"block: expected a divisor B of the window N = {N} with N / B >= 2, got {block!r}")
-    return block
+            f"block: expected a divisor B of the window N = {N} with N / B >= 2, got {B}")
+    return B
 
 
 def _functions(est: OnlineEstimator, d: StepDefinition, name: str) -> list[Any]:
+    """The SX Functions of the step (those the estimator's options need)."""
     from . import window as W
 
     n, m, q = d.n, d.m, d.q
@@ -130,8 +133,31 @@ def _functions(est: OnlineEstimator, d: StepDefinition, name: str) -> list[Any]:
 def generate_window(est: OnlineEstimator, out_dir: str | Path, name: str,
                     static_work: bool = True, block: int | None = None) -> Any:
     """Write ``NAME.c`` and ``NAME.h`` for one step of a ``window-tls`` / ``window-ls``
-    estimator (see :func:`ddpp_opt.codegen.generate`); ``block`` is the block length B of
-    the window's factor (default :func:`default_block`)."""
+    estimator (called by :func:`ddpp_opt.codegen.generate`).
+
+    Parameters
+    ----------
+    est : OnlineEstimator
+        A ``window-tls`` or ``window-ls`` estimator (``offset=False``, no prefilter).
+    out_dir : str or Path
+        Folder for the two files (created if missing).
+    name : str
+        Prefix of the file names and C symbols (checked by ``generate``).
+    static_work : bool
+        Keep the intermediates of the generated functions in the state struct.
+    block : int, optional
+        Block length B of the window's factor: a divisor of N with ``N / B >= 2`` (default
+        :func:`default_block`).
+
+    Returns
+    -------
+    GeneratedCode
+
+    Raises
+    ------
+    InvalidParameterError
+        An offset, a prefilter, or a ``block`` that does not divide the window.
+    """
     import re
 
     import casadi as ca
