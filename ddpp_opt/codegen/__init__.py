@@ -6,8 +6,10 @@
 size fixed at build time, no library beyond ``math.h``. The numerics of the step are CasADi SX
 Functions (:mod:`ddpp_opt.codegen.symbolic`) turned into C by CasADi's ``CodeGenerator``; the
 state and hold bookkeeping is a small fixed C template (:mod:`ddpp_opt.codegen.template`).
-:mod:`ddpp_opt.codegen.harness` compiles it and runs it from Python (ctypes). This slice covers
-the variant ``"algorithm1"`` (any n, m with a unique identity, ``offset=False``); see
+:mod:`ddpp_opt.codegen.harness` compiles it and runs it from Python (ctypes). Variants:
+``"algorithm1"`` (any n, m with a unique identity, ``offset=False``) and the sliding windows
+``"window-tls"`` / ``"window-ls"`` with their safeguards (:mod:`ddpp_opt.codegen.window`,
+:mod:`~ddpp_opt.codegen.window_template`, :mod:`~ddpp_opt.codegen.window_harness`); see
 docs/codegen.md.
 
 CasADi is imported only when code is generated (``import ddpp_opt`` does not import it).
@@ -153,8 +155,9 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     Parameters
     ----------
     estimator_or_spec : OnlineEstimator, OnlineSpec or path
-        The estimator (variant ``"algorithm1"``, ``offset=False``, no check, gate or
-        prefilter), or an online spec (``ddpp online``'s TOML) whose run ``run`` is used.
+        The estimator (variant ``"algorithm1"``: ``offset=False``, no check, gate or
+        prefilter; ``"window-tls"`` / ``"window-ls"``: ``offset=False``, no prefilter), or an
+        online spec (``ddpp online``'s TOML) whose run ``run`` is used.
     out_dir : str or Path
         Folder for the two files (created if missing).
     name : str
