@@ -180,7 +180,7 @@ def test_history_fit_and_gate_are_the_python_parts():
     rng = np.random.default_rng(2)
     Rh = np.zeros(W.packed(q))
     s2, count, run = np.zeros(n), 0.0, 0.0
-    outliers = 0
+    outliers = longest = 0
     for k in range(160):
         z = rng.standard_normal(q)
         hist.add(z)
@@ -194,11 +194,14 @@ def test_history_fit_and_gate_are_the_python_parts():
         x, x_hat = rng.standard_normal(n), rng.standard_normal(n) * 0.1
         if k % 9 == 0:
             x[k % n] += 100.0  # an outlier
+        if 40 <= k < 150:  # a sensor fault: 110 outliers in a row, then the gate restarts
+            x += 1e4
         out, s2, count, run = (np.array(v).ravel() for v in gate(s2, count, run, x, x_hat))
         assert bool(out[0]) == g.outlier(x, x_hat)
         assert np.allclose(s2, g._s2, rtol=1e-14) and count[0] == g._count and run[0] == g._run
         outliers += int(out[0])
-    assert outliers >= 5
+        longest = max(longest, int(run[0]))
+    assert outliers >= 50 and longest == 100  # (100 in a row: the gate restarted)
 
 
 def test_stability_test_and_radius_agree_with_dgeev():
