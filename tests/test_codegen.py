@@ -70,8 +70,8 @@ def test_import_of_codegen_does_not_import_casadi():
 def test_generate_rejects_what_it_cannot_generate(tmp_path):
     from ddpp_opt.codegen import generate
 
-    with pytest.raises(InvalidParameterError, match="variant 'window-tls'"):
-        generate(OnlineEstimator([0.5, 0.6], "window-tls"), tmp_path)
+    with pytest.raises(InvalidParameterError, match="variant 'forgetting-tls'"):
+        generate(OnlineEstimator([0.5, 0.6], "forgetting-tls"), tmp_path)
     with pytest.raises(InvalidParameterError, match="offset=True"):
         generate(OnlineEstimator([0.5, 0.6], "algorithm1", offset=True), tmp_path)
     with pytest.raises(InvalidParameterError, match="name"):
@@ -232,6 +232,6 @@ def test_cli_codegen_json(tmp_path):
     assert s["state_bytes"] == 848 and s["stack_doubles"] > 0
     assert s["instructions"] < d["instructions"]
     bad = subprocess.run([sys.executable, "-m", "ddpp_opt.cli", "codegen", str(SPEC), "--out",
-                          str(tmp_path), "--run", "sliding-window TLS (recommended), noisy",
+                          str(tmp_path), "--run", "exponential forgetting TLS, noisy",
                           "--json"], capture_output=True, text=True, cwd=ROOT)
-    assert bad.returncode == 2 and "window-tls" in json.loads(bad.stdout)["error"]
+    assert bad.returncode == 2 and "forgetting-tls" in json.loads(bad.stdout)["error"]
