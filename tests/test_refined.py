@@ -8,13 +8,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from problems import random_closed_loop
 
 from ddpp_opt import Trajectory, place
 from ddpp_opt.backends import numpy_, refined
 from ddpp_opt.identity import IdentityProblem, kron_system
 from ddpp_opt.operator import gradient, residual_matrix
 from ddpp_opt.target import Target
-from problems import random_closed_loop
 
 
 @pytest.mark.parametrize("n,m", [(3, 1), (3, 2), (4, 2), (5, 3)])

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from problems import random_closed_loop
 
 from ddpp_opt import evidence
 from ddpp_opt.identity import compress
 from ddpp_opt.window_qr import WindowQR
-from problems import random_closed_loop
 
 
 def _window(n=4, m=2, seed=3, K=250, noise=1e-3, offset=0.0):
