@@ -60,7 +60,8 @@ class GeneratedCode:
         Local ``double`` variables of the generated solve (on the stack per call; 0 with
         ``static_work``, when they are part of the state).
     instructions : int
-        Number of SX instructions of the generated solve (a size of the code).
+        Number of SX instructions of the generated solve (a size of the code); for the
+        structured method those of its usual path (the dense fallback not counted).
     """
 
     source: Path
@@ -142,7 +143,8 @@ def _definition(est: OnlineEstimator) -> Any:
 
 def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_step",
              run: str | None = None, static_work: bool = True,
-             order: str = "natural", statistic: str = "dgecon") -> GeneratedCode:
+             order: str = "natural", statistic: str = "dgecon",
+             method: str = "auto") -> GeneratedCode:
     """Write ``NAME.c`` and ``NAME.h`` for one step of the estimator into ``out_dir``.
 
     Parameters
@@ -167,7 +169,13 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     statistic : {"dgecon", "exact"}
         ``||X^-1||_1`` of the hold rule: LAPACK's estimate, as the Python estimator
         (``dgecon``'s ``dlacn2`` iteration, :mod:`ddpp_opt.codegen.condest`), or the exact
-        value (never below the estimate: holds at least as often).
+        value (never below the estimate: holds at least as often). Both apply to the dense
+        solve.
+    method : {"auto", "structured", "dense"}
+        ``"structured"``: the solve through the window's regressor and the controllability
+        matrix (:mod:`ddpp_opt.codegen.structured`; canonical target with m = 1 only), with
+        the dense solve as fallback when its backward error test fails; ``"dense"``: the
+        pivoted LU of the square X only. ``"auto"``: structured where it applies.
 
     Returns
     -------
@@ -177,20 +185,28 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     ------
     InvalidParameterError
         ``name`` not a C identifier, an unknown ``order``, or an estimator the generator does
-        not support.
+        not support, or ``method="structured"`` for another target.
     """
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,40}", name):
         raise InvalidParameterError(f"name: expected a C identifier, got {name!r}")
     check_choice("order", order, ("natural", "sparse"))
     check_choice("statistic", statistic, ("dgecon", "exact"))
+    check_choice("method", method, ("auto", "structured", "dense"))
     est = estimator_of(estimator_or_spec, run)
     _check_estimator(est)
     import casadi as ca
 
     from . import symbolic, template
+    from .structured import structured_target
 
     d = _definition(est)
-    core = symbolic.core_function(d, f"{name}_core", order, statistic)
+    fits = structured_target(d.Ad, d.Bd)
+    if method == "structured" and not fits:
+        raise InvalidParameterError(
+            "method: 'structured' needs the controllable canonical target with m = 1 "
+            "(Target.from_poles); use 'dense' or 'auto'")
+    method = "structured" if method != "dense" and fits else "dense"
+    core = symbolic.core_function(d, f"{name}_core", order, statistic, method)
     pred = symbolic.predict_function(d, f"{name}_predict")
     cg = ca.CodeGenerator(name, {"with_header": False, "with_export": False,
                                  "avoid_stack": bool(static_work)})
@@ -212,4 +228,4 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     return GeneratedCode(src, hdr, name, est.variant, d.n, d.m, d.N,
                          8 * template.state_doubles(d.n, d.m, d.N, sz["w"]),
                          0 if static_work else temps,
-                         int(core.n_instructions()))
+                         symbolic.instruction_count(core))

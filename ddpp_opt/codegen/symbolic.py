@@ -26,10 +26,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .condest import inverse_norm1_estimate
+from .condest import dlacn2, inverse_norm1_estimate
 
-__all__ = ["CORE_CODES", "StepDefinition", "column_order", "core_function", "inverse_norm1",
-           "lu_pivoted", "predict_function"]
+__all__ = ["CORE_CODES", "METHODS", "StepDefinition", "column_order", "core_function",
+           "instruction_count", "inverse_norm1", "lu_pivoted", "predict_function"]
 
 _EPS = float(np.finfo(float).eps)
 CORE_CODES = ("updated", "singular", "ill_conditioned", "singular_T", "nonfinite")
@@ -236,24 +236,24 @@ def _recover(d: StepDefinition, eta: list[Any]) -> tuple[Any, Rows, Rows, Rows]:
     return condT, F, A, B
 
 
-def core_function(d: StepDefinition, name: str, order: str = "natural",
-                  statistic: str = "dgecon") -> ca.Function:
-    """The SX Function ``(ring) -> (code, rcond, F, A, B)`` of one solve of Algorithm 1.
-
-    ``ring`` is the window, row-major ``N x (2n+m)``; ``code`` one of :data:`CORE_CODES`:
-    ``order`` is the column order of the elimination: ``"natural"`` (LAPACK's, so that the
-    pivots and rounding follow the Python estimator's ``dgetrf``) or ``"sparse"``
-    (:func:`column_order`: fewer instructions, other rounding). ``singular`` for
-    ``rcond <= p eps``, ``ill_conditioned`` for ``1/rcond > cond_max``,
-    ``nonfinite`` for a non-finite ``eta'eta``, ``singular_T`` for ``not cond_1(T) <=
-    t_cond_max`` (NaN reads as a hold everywhere, as in the Python estimator). ``rcond =
-    1 / (||X||_1 ||X^-1||_1)`` with ``||X^-1||_1`` LAPACK's estimate (``statistic="dgecon"``,
-    :mod:`~ddpp_opt.codegen.condest`, as the Python estimator) or the exact value
-    (``"exact"``, :func:`inverse_norm1`). F (m x n), A, B are row-major (meaningful only for
-    code 0).
-    """
+def _verdict(d: StepDefinition, eta: list[Any], rcond: Any) -> list[Any]:
+    """``[code, rcond, F, A, B]`` (flat SX) of one solve: the recovery (1.19) and the hold rules
+    of the Python estimator (NaN reads as a hold everywhere)."""
     p = d.p
-    ring = ca.SX.sym("ring", d.N * d.q)
+    condT, F, A, B = _recover(d, eta)
+    ss = sum(v * v for v in eta)
+    code = ca.if_else(
+        rcond > p * _EPS,
+        ca.if_else(rcond * d.cond_max < 1.0, 2,
+                   ca.if_else(ca.fabs(ss) < ca.inf,
+                              ca.if_else(condT <= d.t_cond_max, 0, 3), 4)), 1)
+    return [code, rcond, *[v for M in (F, A, B) for r in M for v in r]]
+
+
+def _dense(d: StepDefinition, ring: Any, order: str, statistic: str) -> list[Any]:
+    """The outputs of :func:`_verdict` by the pivoted LU of the 20 x 20 X (LAPACK's pivots for
+    ``order="natural"``)."""
+    p = d.p
     XU = _system(d, ring)
     # X Q = P^T L U, eta = Q U^-1 L^-1 P U; "natural": Q = I, LAPACK's pivot sequence
     cols = column_order(XU, p) if order == "sparse" else list(range(p))
@@ -265,20 +265,79 @@ def core_function(d: StepDefinition, name: str, order: str = "natural",
     # as dgecon; ||X^-1||_1 = ||Q U^-1 L^-1 P||_1 = ||U^-1 L^-1||_1 (permutations)
     ninv = inverse_norm1(LU, p) if statistic == "exact" else _finite_or_inf(
         inverse_norm1_estimate(LU, p))
-    rcond = (1.0 / ninv) / norm1([r[:p] for r in XU])
-    condT, F, A, B = _recover(d, eta)
-    ss = sum(v * v for v in eta)
-    code = ca.if_else(
-        rcond > p * _EPS,
-        ca.if_else(rcond * d.cond_max < 1.0, 2,
-                   ca.if_else(ca.fabs(ss) < ca.inf,
-                              ca.if_else(condT <= d.t_cond_max, 0, 3), 4)), 1)
+    return _verdict(d, eta, (1.0 / ninv) / norm1([r[:p] for r in XU]))
 
-    def flat(M: Rows) -> Any:
-        return ca.vertcat(*[v for r in M for v in r])
 
-    return ca.Function(name, [ring], [code, rcond, flat(F), flat(A), flat(B)],
-                       ["ring"], ["code", "rcond", "F", "A", "B"])
+def _structured(d: StepDefinition, ring: Any) -> tuple[Any, list[Any]]:
+    """``(ok, outputs of _verdict)`` by :mod:`~ddpp_opt.codegen.structured`; ``ok`` false
+    (also for NaN) when the backward error of the solution exceeds ``BERR_MAX eps``."""
+    from .structured import inverse_operator, transpose_operator
+
+    p = d.p
+    XU = _system(d, ring)
+    apply = inverse_operator(ring, d.n, d.Ad[d.n - 1])
+    U = [r[p] for r in XU]
+    eta = apply(U)
+    ok: Any = ca.SX(1)
+    for r in XU:  # |U - X eta|_i <= tol (|X| |eta| + |U|)_i for every row i
+        res = r[p] - sum(r[c] * eta[c] for c in range(p) if not _zero(r[c]))
+        bound = ca.fabs(r[p]) + sum(ca.fabs(r[c]) * ca.fabs(eta[c]) for c in range(p)
+                                    if not _zero(r[c]))
+        ok = ca.logic_and(ok, ca.fabs(res) <= p * _EPS * bound)
+    ninv = _finite_or_inf(dlacn2(apply, transpose_operator(apply, p), p))
+    return ok, _verdict(d, eta, (1.0 / ninv) / norm1([r[:p] for r in XU]))
+
+
+METHODS = ("structured", "dense")
+
+
+def core_function(d: StepDefinition, name: str, order: str = "natural",
+                  statistic: str = "dgecon", method: str = "structured") -> ca.Function:
+    """The Function ``(ring) -> (code, rcond, F, A, B)`` of one solve of Algorithm 1.
+
+    ``ring`` is the window, row-major ``N x (2n+m)``; ``code`` one of :data:`CORE_CODES`:
+    ``singular`` for ``rcond <= p eps``, ``ill_conditioned`` for ``1/rcond > cond_max``,
+    ``nonfinite`` for a non-finite ``eta'eta``, ``singular_T`` for ``not cond_1(T) <=
+    t_cond_max``. F (m x n), A, B are row-major (meaningful only for code 0).
+
+    ``method="dense"``: an SX Function, (4.2) by the pivoted LU of X and ``rcond = 1 /
+    (||X||_1 ||X^-1||_1)`` with LAPACK's estimate (``statistic="dgecon"``,
+    :mod:`~ddpp_opt.codegen.condest`) or the exact value (``"exact"``,
+    :func:`inverse_norm1`); ``order`` is the column order of the elimination: ``"natural"``
+    (LAPACK's pivots and rounding) or ``"sparse"`` (:func:`column_order`).
+    ``method="structured"`` (canonical target, m = 1 only): an MX Function that solves by
+    :mod:`~ddpp_opt.codegen.structured` (``dlacn2`` on its ``X^-1`` products) and calls the
+    dense Function only when the structured solution fails its backward-error test
+    (a conditional in the generated code).
+    """
+    ring = ca.SX.sym("ring", d.N * d.q)
+    names = (["ring"], ["code", "rcond", "F", "A", "B"])
+    sizes = [1, 1, d.m * d.n, d.n * d.n, d.n * d.m]
+
+    def split(out: Any) -> list[Any]:
+        offs = np.cumsum([0, *sizes])
+        return [out[int(a):int(b)] for a, b in zip(offs[:-1], offs[1:])]
+
+    if method == "dense":
+        return ca.Function(name, [ring], split(ca.vertcat(*_dense(d, ring, order, statistic))),
+                           *names)
+    ok, out_s = _structured(d, ring)
+    f_s = ca.Function(f"{name}_structured", [ring], [ok, ca.vertcat(*out_s)])
+    f_d = ca.Function(f"{name}_dense", [ring], [ca.vertcat(*_dense(d, ring, order, statistic))])
+    r, s = ca.MX.sym("ring", d.N * d.q), ca.MX.sym("s", len(out_s))
+    keep = ca.Function(f"{name}_keep", [r, s], [s])
+    dense = ca.Function(f"{name}_fallback", [r, s], [f_d(r)])
+    pick = ca.Function.conditional(f"{name}_pick", [dense], keep)  # 0: dense, else keep
+    good, o = f_s(r)
+    return ca.Function(name, [r], split(pick(good, r, o)), *names)
+
+
+def instruction_count(core: ca.Function) -> int:
+    """SX instructions of :func:`core_function`'s usual path: the structured SX Function for
+    ``method="structured"`` (without the dense fallback), else the whole Function."""
+    if core.is_a("SXFunction"):
+        return int(core.n_instructions())
+    return int(core.find_function(f"{core.name()}_structured").n_instructions())
 
 
 def predict_function(d: StepDefinition, name: str) -> ca.Function:

@@ -1,0 +1,119 @@
+"""The structured solve of Algorithm 1 (N = n + m, canonical target, m = 1) as CasADi SX
+expressions: ``X^-1 v`` from factors of size n + m and n instead of the 20 x 20 LU.
+
+With the window's square regressor ``D = [X0; U0]`` and its model ``[A^ B^] = X1 D^-1``, row
+``(j, i)`` of ``X eta`` is entry ``(i, j)`` of ``E D`` with ``E = T [A^ B^] - (A_d T - B_d F)
+[I 0]`` (the identity (1.15) of the window). So ``X eta = v`` reads ``E = V D^-1`` for the
+``n x N`` arrangement V of v, and for the controllable canonical ``(A_d, B_d = e_n)`` of
+:meth:`~ddpp_opt.target.Target.from_poles` the map ``eta -> E`` is inverted by a recursion on
+the rows of T (``t_(i+1) = t_i A^ - r_i``), one ``n x n`` solve with the controllability matrix
+``C = [B^, A^ B^, ..., A^(n-1) B^]`` for the first row, and ``F = r_n + a^T T - t_n A^`` (a: the
+last row of A_d). For the right-hand side of (4.2) this is Ackermann's formula on the window's
+model. :func:`inverse_operator` returns ``v -> X^-1 v`` (the products of the solve, of its
+refinement test and of ``dgecon``'s estimate); the transposed products are its reverse-mode
+derivative (CasADi's ``jtimes``), not a second hand-written recursion.
+
+It factors X through D: when D is (nearly) singular while X is not, the structured solution is
+inaccurate or not finite. :mod:`ddpp_opt.codegen.symbolic` therefore tests the componentwise
+backward error of every structured solution and falls back to the dense pivoted LU (see
+docs/codegen.md).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["inverse_operator", "lu_solver", "structured_target", "transpose_operator"]
+
+Rows = list[list[Any]]
+Operator = Callable[[list[Any]], list[Any]]
+
+
+def structured_target(Ad: np.ndarray, Bd: np.ndarray) -> bool:
+    """Whether ``(A_d, B_d)`` is the controllable canonical form with one input (ones on the
+    superdiagonal of the first n - 1 rows, any last row, ``B_d = e_n``): the case the
+    recursion covers."""
+    n, m = Bd.shape
+    if m != 1 or n < 2:
+        return False
+    top = np.eye(n, k=1)[: n - 1]
+    return bool(np.array_equal(Ad[: n - 1], top) and np.array_equal(Bd[:, 0], np.eye(n)[-1]))
+
+
+def _matvec(M: Rows, x: list[Any]) -> list[Any]:
+    return [sum(r[j] * x[j] for j in range(len(x))) for r in M]
+
+
+def _row_times(x: list[Any], M: Rows) -> list[Any]:
+    """The row vector ``x M``."""
+    return [sum(x[i] * M[i][c] for i in range(len(x))) for c in range(len(M[0]))]
+
+
+def lu_solver(M: Rows) -> Operator:
+    """``v -> M^-1 v`` by the pivoted LU of :func:`~ddpp_opt.codegen.symbolic.lu_pivoted`
+    (k x k): ``L^-1 P`` is formed once (the elimination applied to ``[M | I]``), each solve is
+    a product with it and a back substitution with U (backward stable, unlike a product with
+    an explicit inverse)."""
+    from .symbolic import back_substitute, lu_pivoted
+
+    k = len(M)
+    A = lu_pivoted([list(r) + [1.0 if i == j else 0.0 for j in range(k)]
+                    for i, r in enumerate(M)], k)
+    Y = [r[k:] for r in A]  # L^-1 P
+
+    def solve(v: list[Any]) -> list[Any]:
+        return back_substitute(A, k, _matvec(Y, v))
+
+    return solve
+
+
+def inverse_operator(ring: Any, n: int, a: np.ndarray) -> Operator:
+    """``v -> X^-1 v`` for the square X of the window ``ring`` (rows ``(j, i)`` as
+    :func:`~ddpp_opt.codegen.symbolic.core_function`'s ``[X U]``), for the canonical target
+    with last row ``a`` of A_d and m = 1.
+
+    The pivoted LUs of ``D^T`` (5 x 5 for the robot) and ``C^T`` (4 x 4) are formed once; each
+    product then costs a few hundred operations.
+    """
+    N, q = n + 1, 2 * n + 1
+    z = [[ring[j * q + c] for c in range(q)] for j in range(N)]
+    solve_D = lu_solver([zj[: n + 1] for zj in z])  # D^-T; row j of D^T = [x_j; u_j]
+    Mt = [solve_D([z[j][n + 1 + b] for j in range(N)]) for b in range(n)]  # M = [A^ B^]
+    Ah = [[Mt[b][c] for c in range(n)] for b in range(n)]
+    cols = [[Mt[b][n] for b in range(n)]]  # c_0 = B^, c_(k+1) = A^ c_k
+    for _ in range(n - 1):
+        cols.append(_matvec(Ah, cols[-1]))
+    solve_C = lu_solver([list(c) for c in cols])  # C^-T: row k of C^T is c_k
+    av = [float(v) for v in a]
+
+    def apply(v: list[Any]) -> list[Any]:
+        W = [solve_D([v[j * n + i] for j in range(N)]) for i in range(n)]  # V D^-1 = [R S]
+        R, S = [w[:n] for w in W], [w[n] for w in W]
+        rhs = [S[k] + sum(sum(R[l][b] * cols[k - 1 - l][b] for b in range(n))
+                          for l in range(k)) for k in range(n)]
+        T = [solve_C(rhs)]  # t_1 C = rhs
+        for i in range(1, n):
+            T.append([x - y for x, y in zip(_row_times(T[-1], Ah), R[i - 1])])
+        last = _row_times(T[-1], Ah)
+        F = [R[n - 1][c] + sum(av[i] * T[i][c] for i in range(n) if av[i] != 0) - last[c]
+             for c in range(n)]
+        return [t for row in T for t in row] + F
+
+    return apply
+
+
+def transpose_operator(apply: Operator, p: int) -> Operator:
+    """``v -> B^T v`` for a linear ``apply`` (``v -> B v`` on p entries): its reverse-mode
+    derivative, generated by CasADi."""
+    w, s = ca.SX.sym("w", p), ca.SX.sym("s", p)
+    bt = ca.jtimes(ca.vertcat(*apply([w[i] for i in range(p)])), w, s, True)
+    bt = ca.substitute(bt, w, ca.SX.zeros(p))  # linear: no dependence on w
+
+    def apply_t(v: list[Any]) -> list[Any]:
+        out = ca.substitute(bt, s, ca.vertcat(*v))
+        return [out[i] for i in range(p)]
+
+    return apply_t
