@@ -15,10 +15,13 @@ from typing import Any
 
 import casadi as ca
 
-__all__ = ["dlacn2", "inverse_norm1_estimate", "triangular_rcond"]
+__all__ = ["ITMAX", "dlacn2", "dlacn2_finish", "dlacn2_iteration", "dlacn2_start",
+           "inverse_norm1_estimate", "triangular_rcond"]
 
 Rows = list[list[Any]]
-_ITMAX = 5
+ITMAX = 5
+"""``dlacn2``'s bound on the iterations."""
+Operator = Callable[[list[Any]], list[Any]]
 
 
 def _solve_B(A: Rows, p: int, x: list[Any]) -> list[Any]:
@@ -74,41 +77,61 @@ def _pick(flags: list[Any], x: list[Any]) -> Any:
     return out
 
 
-def dlacn2(apply: Callable[[list[Any]], list[Any]], apply_t: Callable[[list[Any]], list[Any]],
-           p: int) -> Any:
+def dlacn2_start(apply: Operator, apply_t: Operator, p: int) -> list[Any]:
+    """Iteration 1 of ``dlacn2`` (p >= 2): the state ``[est, active, isgn (p), j (p)]`` (the
+    estimate, whether the iteration goes on, the sign vector and the one-hot index j)."""
+    x = apply([1.0 / p] * p)
+    isgn = _signs(x)
+    return [_asum(x), ca.SX(1), *isgn, *_idamax(apply_t(isgn))]
+
+
+def dlacn2_iteration(apply: Operator, apply_t: Operator, p: int, state: list[Any],
+                     last: bool) -> list[Any]:
+    """One of ``dlacn2``'s iterations 2 ... ITMAX (label 50: ``x = e_j``, kase 1, then kase 2)
+    on the state of :func:`dlacn2_start` (entries after it pass through); ``last``: the
+    iteration ITMAX. An inactive state passes unchanged."""
+    est, active, isgn, j = state[0], state[1], state[2: 2 + p], state[2 + p: 2 + 2 * p]
+    y = apply([ca.if_else(f, 1.0, 0.0) for f in j])
+    est_new = _asum(y)
+    s = _signs(y)
+    same: Any = ca.SX(1)
+    for a, b in zip(s, isgn):
+        same = ca.logic_and(same, a == b)
+    stop = ca.logic_or(same, est_new <= est)  # converged, or cycling (label 90)
+    est = ca.if_else(active, est_new, est)
+    active = ca.logic_and(active, ca.logic_not(stop))
+    isgn = [ca.if_else(active, a, b) for a, b in zip(s, isgn)]
+    z = apply_t(s)  # kase 2
+    j_new = _idamax(z)
+    cont = ca.SX(0) if last else (_pick(j, z) != ca.fabs(_pick(j_new, z)))
+    j = [ca.if_else(active, a, b) for a, b in zip(j_new, j)]
+    return [est, ca.logic_and(active, cont), *isgn, *j, *state[2 + 2 * p:]]
+
+
+def dlacn2_finish(apply: Operator, p: int, est: Any) -> Any:
+    """Label 120: the alternating test vector ``(-1)^i (1 + i / (p-1))``; the final
+    estimate."""
+    alt = [(1.0 if i % 2 == 0 else -1.0) * (1.0 + i / (p - 1)) for i in range(p)]
+    temp = 2.0 * (_asum(apply(alt)) / (3 * p))
+    return ca.if_else(temp > est, temp, est)
+
+
+def dlacn2(apply: Operator, apply_t: Operator, p: int) -> Any:
     """``dlacn2``'s estimate of ``||B||_1`` for an operator given by ``apply`` (``B x``) and
     ``apply_t`` (``B^T x``) on lists of p SX entries.
 
     Follows the reference ``dlacn2`` (LAPACK 3.x: signs by ``x_i >= 0``); ``est`` keeps the
     last value when the iteration stops on a repeated sign vector or on no increase, as
-    LAPACK does.
+    LAPACK does. All ITMAX iterations are computed (an inactive one changes nothing);
+    :mod:`~ddpp_opt.codegen.symbolic` can instead call :func:`dlacn2_iteration` under a
+    generated conditional.
     """
-    x = apply([1.0 / p] * p)  # iteration 1
     if p == 1:
-        return ca.fabs(x[0])
-    est = _asum(x)
-    isgn = _signs(x)
-    j = _idamax(apply_t(isgn))
-    active: Any = ca.SX(1)
-    for it in range(2, _ITMAX + 1):  # label 50: x = e_j, kase 1
-        y = apply([ca.if_else(f, 1.0, 0.0) for f in j])
-        est_new = _asum(y)
-        s = _signs(y)
-        same: Any = ca.SX(1)
-        for a, b in zip(s, isgn):
-            same = ca.logic_and(same, a == b)
-        stop = ca.logic_or(same, est_new <= est)  # converged, or cycling (label 90)
-        est = ca.if_else(active, est_new, est)
-        active = ca.logic_and(active, ca.logic_not(stop))
-        isgn = [ca.if_else(active, a, b) for a, b in zip(s, isgn)]
-        z = apply_t(s)  # kase 2
-        j_new = _idamax(z)
-        cont = (_pick(j, z) != ca.fabs(_pick(j_new, z))) if it < _ITMAX else ca.SX(0)
-        j = [ca.if_else(active, a, b) for a, b in zip(j_new, j)]
-        active = ca.logic_and(active, cont)
-    alt = [(1.0 if i % 2 == 0 else -1.0) * (1.0 + i / (p - 1)) for i in range(p)]  # label 120
-    temp = 2.0 * (_asum(apply(alt)) / (3 * p))
-    return ca.if_else(temp > est, temp, est)
+        return ca.fabs(apply([1.0])[0])
+    state = dlacn2_start(apply, apply_t, p)
+    for it in range(2, ITMAX + 1):
+        state = dlacn2_iteration(apply, apply_t, p, state, it == ITMAX)
+    return dlacn2_finish(apply, p, state[0])
 
 
 def inverse_norm1_estimate(A: Rows, p: int) -> Any:

@@ -26,7 +26,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-__all__ = ["inverse_operator", "lu_solver", "structured_target", "transpose_operator"]
+__all__ = ["factor_count", "factors", "inverse_operator", "lu_apply", "lu_factor", "operator",
+           "structured_target", "transpose_operator"]
 
 Rows = list[list[Any]]
 Operator = Callable[[list[Any]], list[Any]]
@@ -52,46 +53,81 @@ def _row_times(x: list[Any], M: Rows) -> list[Any]:
     return [sum(x[i] * M[i][c] for i in range(len(x))) for c in range(len(M[0]))]
 
 
-def lu_solver(M: Rows) -> Operator:
-    """``v -> M^-1 v`` by the pivoted LU of :func:`~ddpp_opt.codegen.symbolic.lu_pivoted`
-    (k x k): ``L^-1 P`` is formed once (the elimination applied to ``[M | I]``), each solve is
-    a product with it and a back substitution with U (backward stable, unlike a product with
-    an explicit inverse)."""
-    from .symbolic import back_substitute, lu_pivoted
+def lu_factor(M: Rows) -> list[Any]:
+    """The pivoted LU of the k x k ``M`` for :func:`lu_apply`: ``[L\\U, L^-1 P]`` flat
+    (row-major), from :func:`~ddpp_opt.codegen.symbolic.lu_pivoted` of ``[M | I]``."""
+    from .symbolic import lu_pivoted
 
     k = len(M)
     A = lu_pivoted([list(r) + [1.0 if i == j else 0.0 for j in range(k)]
                     for i, r in enumerate(M)], k)
-    Y = [r[k:] for r in A]  # L^-1 P
-
-    def solve(v: list[Any]) -> list[Any]:
-        return back_substitute(A, k, _matvec(Y, v))
-
-    return solve
+    return [v for r in A for v in r[:k]] + [v for r in A for v in r[k:]]
 
 
-def inverse_operator(ring: Any, n: int, a: np.ndarray) -> Operator:
-    """``v -> X^-1 v`` for the square X of the window ``ring`` (rows ``(j, i)`` as
-    :func:`~ddpp_opt.codegen.symbolic.core_function`'s ``[X U]``), for the canonical target
-    with last row ``a`` of A_d and m = 1.
+def lu_apply(f: list[Any], k: int, v: list[Any]) -> list[Any]:
+    """``M^-1 v`` from :func:`lu_factor`'s ``f``: the product with ``L^-1 P``, then the back
+    substitution with U (backward stable, unlike a product with an explicit inverse)."""
+    from .symbolic import back_substitute
 
-    The pivoted LUs of ``D^T`` (5 x 5 for the robot) and ``C^T`` (4 x 4) are formed once; each
-    product then costs a few hundred operations.
-    """
+    A = [f[i * k:(i + 1) * k] for i in range(k)]
+    Y = [f[k * k + i * k: k * k + (i + 1) * k] for i in range(k)]
+    return back_substitute(A, k, _matvec(Y, v))
+
+
+def factor_count(n: int) -> int:
+    """Length of :func:`factors`' list for n states (m = 1)."""
+    return 3 * (n + 1) ** 2 + 5 * n * n
+
+
+def _inverse(f: list[Any], k: int) -> list[Any]:
+    """The explicit inverse (row-major) from :func:`lu_factor`'s ``f``."""
+    cols = [lu_apply(f, k, [1.0 if i == j else 0.0 for i in range(k)]) for j in range(k)]
+    return [cols[j][i] for i in range(k) for j in range(k)]
+
+
+def factors(ring: Any, n: int) -> list[Any]:
+    """What :func:`operator` needs of the window ``ring`` (flat): the LU of ``D^T`` (row j of
+    D^T is ``[x_j; u_j]``), ``A^`` and ``C = [B^, A^ B^, ...]`` (row-major, rows ``c_k``) of
+    the model ``[A^ B^] = X1 D^-1``, the LU of ``C^T``, and the explicit ``D^-T`` and
+    ``C^-T`` (for the products of the condition estimate)."""
     N, q = n + 1, 2 * n + 1
     z = [[ring[j * q + c] for c in range(q)] for j in range(N)]
-    solve_D = lu_solver([zj[: n + 1] for zj in z])  # D^-T; row j of D^T = [x_j; u_j]
-    Mt = [solve_D([z[j][n + 1 + b] for j in range(N)]) for b in range(n)]  # M = [A^ B^]
+    fD = lu_factor([zj[: n + 1] for zj in z])
+    Mt = [lu_apply(fD, N, [z[j][n + 1 + b] for j in range(N)]) for b in range(n)]
     Ah = [[Mt[b][c] for c in range(n)] for b in range(n)]
     cols = [[Mt[b][n] for b in range(n)]]  # c_0 = B^, c_(k+1) = A^ c_k
     for _ in range(n - 1):
         cols.append(_matvec(Ah, cols[-1]))
-    solve_C = lu_solver([list(c) for c in cols])  # C^-T: row k of C^T is c_k
+    fC = lu_factor(cols)
+    return (fD + [v for r in Ah for v in r] + [v for c in cols for v in c] + fC
+            + _inverse(fD, N) + _inverse(fC, n))
+
+
+def operator(f: list[Any], n: int, a: np.ndarray, explicit: bool = False) -> Operator:
+    """``v -> X^-1 v`` for the square X of a window (rows ``(j, i)`` as
+    :func:`~ddpp_opt.codegen.symbolic.core_function`'s ``[X U]``) from its :func:`factors`
+    ``f``, for the canonical target with last row ``a`` of A_d and m = 1 (a few hundred
+    operations per product). ``explicit``: by the explicit inverses of D^T and C^T (fewer
+    operations; not backward stable, so only for the condition estimate)."""
+    N = n + 1
+    o = 2 * N * N
+    Ah = [f[o + i * n: o + (i + 1) * n] for i in range(n)]
+    cols = [f[o + n * n + k * n: o + n * n + (k + 1) * n] for k in range(n)]
+    fD, fC = f[:o], f[o + 2 * n * n: o + 4 * n * n]
+    o += 4 * n * n
+    Di = [f[o + i * N: o + (i + 1) * N] for i in range(N)]
+    Ci = [f[o + N * N + i * n: o + N * N + (i + 1) * n] for i in range(n)]
     av = [float(v) for v in a]
 
+    def solve_D(x: list[Any]) -> list[Any]:
+        return _matvec(Di, x) if explicit else lu_apply(fD, N, x)
+
+    def solve_C(x: list[Any]) -> list[Any]:
+        return _matvec(Ci, x) if explicit else lu_apply(fC, n, x)
+
     def apply(v: list[Any]) -> list[Any]:
-        W = [solve_D([v[j * n + i] for j in range(N)]) for i in range(n)]  # V D^-1 = [R S]
-        R, S = [w[:n] for w in W], [w[n] for w in W]
+        W = [solve_D([v[j * n + i] for j in range(N)]) for i in range(n)]
+        R, S = [w[:n] for w in W], [w[n] for w in W]  # V D^-1 = [R S]
         rhs = [S[k] + sum(sum(R[l][b] * cols[k - 1 - l][b] for b in range(n))
                           for l in range(k)) for k in range(n)]
         T = [solve_C(rhs)]  # t_1 C = rhs
@@ -103,6 +139,11 @@ def inverse_operator(ring: Any, n: int, a: np.ndarray) -> Operator:
         return [t for row in T for t in row] + F
 
     return apply
+
+
+def inverse_operator(ring: Any, n: int, a: np.ndarray) -> Operator:
+    """:func:`operator` of the window ``ring`` itself."""
+    return operator(factors(ring, n), n, a)
 
 
 def transpose_operator(apply: Operator, p: int) -> Operator:

@@ -36,6 +36,7 @@ CORE_CODES = ("updated", "singular", "ill_conditioned", "singular_T", "nonfinite
 """Codes of the core function's first output (0 ... 4; the C template adds ``warmup``)."""
 
 Rows = list[list[Any]]
+_CSE = {"cse": True}  # common subexpressions (e.g. |x_ij| of the norm and of the error test)
 
 
 def _pick(flags: list[Any], values: list[Any]) -> Any:
@@ -268,24 +269,77 @@ def _dense(d: StepDefinition, ring: Any, order: str, statistic: str) -> list[Any
     return _verdict(d, eta, (1.0 / ninv) / norm1([r[:p] for r in XU]))
 
 
-def _structured(d: StepDefinition, ring: Any) -> tuple[Any, list[Any]]:
-    """``(ok, outputs of _verdict)`` by :mod:`~ddpp_opt.codegen.structured`; ``ok`` false
-    (also for NaN) when the backward error of the solution exceeds ``BERR_MAX eps``."""
-    from .structured import inverse_operator, transpose_operator
+def _backward_ok(XU: Rows, eta: list[Any], p: int) -> tuple[Any, Any]:
+    """``(ok, ||X||_1)``: ok whether the normwise backward error of eta is at most ``p eps``,
+    ``||U - X eta||_inf <= p eps (||X||_inf ||eta||_inf + ||U||_inf)`` (false for NaN; the
+    criterion of LAPACK's ``dgerfs`` with norms instead of components)."""
+    absX = [[ca.fabs(r[c]) for c in range(p)] for r in XU]
+    res = [r[p] - sum(r[c] * eta[c] for c in range(p) if not _zero(r[c])) for r in XU]
+    norm_x = _max_finite([sum(a[c] for a in absX) for c in range(p)])
+    norm_inf = _max_finite([sum(a) for a in absX])
+    bound = norm_inf * _max_finite([ca.fabs(v) for v in eta]) + _max_finite(
+        [ca.fabs(r[p]) for r in XU])
+    return _max_finite([ca.fabs(v) for v in res]) <= p * _EPS * bound, norm_x
 
-    p = d.p
+
+def _structured_parts(d: StepDefinition, name: str) -> tuple[ca.Function, ...]:
+    """The SX Functions of the structured solve (:mod:`~ddpp_opt.codegen.structured`):
+    ``solve: ring -> (factors, ok, eta, state)`` (the factors, the backward-error test, (4.2)
+    and ``dlacn2`` up to its iteration 2), ``iteration`` and ``last`` (``(factors, state) ->
+    state``: iterations 3 ... ITMAX - 1 and ITMAX) and ``finish: (factors, eta, state)
+    -> outputs of _verdict``."""
+    from .condest import ITMAX, dlacn2_finish, dlacn2_iteration, dlacn2_start
+    from .structured import factor_count, factors, operator, transpose_operator
+
+    p, n, a = d.p, d.n, d.Ad[d.n - 1]
+    ring = ca.SX.sym("ring", d.N * d.q)
+    fac = factors(ring, n)
     XU = _system(d, ring)
-    apply = inverse_operator(ring, d.n, d.Ad[d.n - 1])
-    U = [r[p] for r in XU]
-    eta = apply(U)
-    ok: Any = ca.SX(1)
-    for r in XU:  # |U - X eta|_i <= tol (|X| |eta| + |U|)_i for every row i
-        res = r[p] - sum(r[c] * eta[c] for c in range(p) if not _zero(r[c]))
-        bound = ca.fabs(r[p]) + sum(ca.fabs(r[c]) * ca.fabs(eta[c]) for c in range(p)
-                                    if not _zero(r[c]))
-        ok = ca.logic_and(ok, ca.fabs(res) <= p * _EPS * bound)
-    ninv = _finite_or_inf(dlacn2(apply, transpose_operator(apply, p), p))
-    return ok, _verdict(d, eta, (1.0 / ninv) / norm1([r[:p] for r in XU]))
+    eta = operator(fac, n, a)([r[p] for r in XU])
+    apply = operator(fac, n, a, explicit=True)
+    apply_t = transpose_operator(apply, p)
+    state = dlacn2_iteration(apply, apply_t, p, dlacn2_start(apply, apply_t, p), ITMAX == 2)
+    vec = ca.vertcat
+    ok, norm_x = _backward_ok(XU, eta, p)
+    solve = ca.Function(f"{name}_solve", [ring], [vec(*fac), ok, vec(*eta),
+                                                   vec(*state, norm_x)], _CSE)
+    f, st = ca.SX.sym("f", factor_count(n)), ca.SX.sym("state", len(state) + 1)
+    fl, sl = [f[i] for i in range(f.numel())], [st[i] for i in range(st.numel())]
+    op = operator(fl, n, a, explicit=True)
+    its = [ca.Function(f"{name}_{label}", [f, st], [vec(*dlacn2_iteration(
+        op, transpose_operator(op, p), p, sl, last))], _CSE) for label, last in (
+        ("iteration", False), ("last", True))]
+    e = ca.SX.sym("eta", p)
+    ninv = _finite_or_inf(dlacn2_finish(op, p, sl[0]))
+    out = _verdict(d, [e[i] for i in range(p)], (1.0 / ninv) / sl[-1])
+    finish = ca.Function(f"{name}_finish", [f, e, st], [vec(*out)], _CSE)
+    return solve, its[0], its[1], finish
+
+
+def _structured_function(d: StepDefinition, name: str, order: str,
+                         statistic: str) -> tuple[Any, Any]:
+    """``(ring, outputs of _verdict)`` (MX) of the structured solve: ``dlacn2``'s
+    iterations 3 ... ITMAX run only while it is active, the dense solve only when the
+    backward-error test fails (conditionals in the generated code)."""
+    from .condest import ITMAX
+
+    solve, iteration, last, finish = _structured_parts(d, name)
+    ring = ca.SX.sym("ring", d.N * d.q)
+    dense_sx = ca.Function(f"{name}_dense", [ring], [ca.vertcat(*_dense(d, ring, order,
+                                                                        statistic))])
+    r = ca.MX.sym("ring", d.N * d.q)
+    fac, ok, eta, state = solve(r)
+    for it in range(3, ITMAX + 1):
+        f, s = ca.MX.sym("f", fac.numel()), ca.MX.sym("s", state.numel())
+        keep = ca.Function(f"{name}_keep{it}", [f, s], [s])
+        step = ca.Function.conditional(f"{name}_it{it}", [keep],
+                                       last if it == ITMAX else iteration)
+        state = step(state[1], fac, state)  # 0: inactive, keep the state
+    out = finish(fac, eta, state)
+    s = ca.MX.sym("s", out.numel())
+    keep = ca.Function(f"{name}_keep", [r, s], [s])
+    dense = ca.Function(f"{name}_fallback", [r, s], [dense_sx(r)])
+    return r, ca.Function.conditional(f"{name}_pick", [dense], keep)(ok, r, out)
 
 
 METHODS = ("structured", "dense")
@@ -321,15 +375,8 @@ def core_function(d: StepDefinition, name: str, order: str = "natural",
     if method == "dense":
         return ca.Function(name, [ring], split(ca.vertcat(*_dense(d, ring, order, statistic))),
                            *names)
-    ok, out_s = _structured(d, ring)
-    f_s = ca.Function(f"{name}_structured", [ring], [ok, ca.vertcat(*out_s)])
-    f_d = ca.Function(f"{name}_dense", [ring], [ca.vertcat(*_dense(d, ring, order, statistic))])
-    r, s = ca.MX.sym("ring", d.N * d.q), ca.MX.sym("s", len(out_s))
-    keep = ca.Function(f"{name}_keep", [r, s], [s])
-    dense = ca.Function(f"{name}_fallback", [r, s], [f_d(r)])
-    pick = ca.Function.conditional(f"{name}_pick", [dense], keep)  # 0: dense, else keep
-    good, o = f_s(r)
-    return ca.Function(name, [r], split(pick(good, r, o)), *names)
+    r, out = _structured_function(d, name, order, statistic)
+    return ca.Function(name, [r], split(out), *names)
 
 
 def instruction_count(core: ca.Function) -> int:
@@ -337,7 +384,8 @@ def instruction_count(core: ca.Function) -> int:
     ``method="structured"`` (without the dense fallback), else the whole Function."""
     if core.is_a("SXFunction"):
         return int(core.n_instructions())
-    return int(core.find_function(f"{core.name()}_structured").n_instructions())
+    return sum(int(core.find_function(f"{core.name()}_{part}").n_instructions())
+               for part in ("solve", "finish"))
 
 
 def predict_function(d: StepDefinition, name: str) -> ca.Function:
