@@ -217,7 +217,7 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
           "w": max(core.sz_w(), pred.sz_w()), "parg": pred.sz_arg(), "pres": pred.sz_res(),
           "piw": pred.sz_iw()}
     code = cg.dump()
-    if not re.search(r"\bw\[", code):  # SX code keeps its values in locals: no work vector
+    if not re.search(r"\bw(\[|\+)", code):  # SX code keeps its values in locals: no w
         sz["w"] = 0
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

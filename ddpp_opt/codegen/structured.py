@@ -26,8 +26,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-__all__ = ["factor_count", "factors", "inverse_operator", "lu_apply", "lu_factor", "operator",
-           "structured_target", "transpose_operator"]
+__all__ = ["explicit_part", "factor_count", "factors", "inverse_operator", "lu_apply",
+           "lu_factor", "operator", "structured_target", "transpose_operator"]
 
 Rows = list[list[Any]]
 Operator = Callable[[list[Any]], list[Any]]
@@ -74,9 +74,17 @@ def lu_apply(f: list[Any], k: int, v: list[Any]) -> list[Any]:
     return back_substitute(A, k, _matvec(Y, v))
 
 
-def factor_count(n: int) -> int:
-    """Length of :func:`factors`' list for n states (m = 1)."""
-    return 3 * (n + 1) ** 2 + 5 * n * n
+def factor_count(n: int, explicit: bool = False) -> int:
+    """Length of :func:`factors`' list for n states (m = 1); ``explicit``: of the part that
+    ``operator(..., explicit=True)`` reads (:func:`explicit_part`)."""
+    return (n + 1) ** 2 + 3 * n * n if explicit else 3 * (n + 1) ** 2 + 5 * n * n
+
+
+def explicit_part(f: list[Any], n: int) -> list[Any]:
+    """What ``operator(..., explicit=True)`` reads of :func:`factors`' ``f`` (A^, C, the
+    explicit inverses): the argument of the Functions that only estimate."""
+    o = 2 * (n + 1) ** 2
+    return f[o: o + 2 * n * n] + f[o + 4 * n * n:]
 
 
 def _inverse(f: list[Any], k: int) -> list[Any]:
@@ -110,6 +118,8 @@ def operator(f: list[Any], n: int, a: np.ndarray, explicit: bool = False) -> Ope
     operations per product). ``explicit``: by the explicit inverses of D^T and C^T (fewer
     operations; not backward stable, so only for the condition estimate)."""
     N = n + 1
+    if len(f) == factor_count(n, True):  # explicit_part(f): pad the LU parts
+        f = [0] * (2 * N * N) + f[: 2 * n * n] + [0] * (2 * n * n) + f[2 * n * n:]
     o = 2 * N * N
     Ah = [f[o + i * n: o + (i + 1) * n] for i in range(n)]
     cols = [f[o + n * n + k * n: o + n * n + (k + 1) * n] for k in range(n)]

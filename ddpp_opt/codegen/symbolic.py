@@ -26,7 +26,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .condest import dlacn2, inverse_norm1_estimate
+from .condest import inverse_norm1_estimate
 
 __all__ = ["CORE_CODES", "METHODS", "StepDefinition", "column_order", "core_function",
            "instruction_count", "inverse_norm1", "lu_pivoted", "predict_function"]
@@ -271,15 +271,12 @@ def _dense(d: StepDefinition, ring: Any, order: str, statistic: str) -> list[Any
 
 def _backward_ok(XU: Rows, eta: list[Any], p: int) -> tuple[Any, Any]:
     """``(ok, ||X||_1)``: ok whether the normwise backward error of eta is at most ``p eps``,
-    ``||U - X eta||_inf <= p eps (||X||_inf ||eta||_inf + ||U||_inf)`` (false for NaN; the
-    criterion of LAPACK's ``dgerfs`` with norms instead of components)."""
-    absX = [[ca.fabs(r[c]) for c in range(p)] for r in XU]
+    ``||U - X eta||_1 <= p eps (||X||_1 ||eta||_1 + ||U||_1)`` (false for NaN; the criterion
+    of LAPACK's ``dgerfs`` with norms instead of components)."""
     res = [r[p] - sum(r[c] * eta[c] for c in range(p) if not _zero(r[c])) for r in XU]
-    norm_x = _max_finite([sum(a[c] for a in absX) for c in range(p)])
-    norm_inf = _max_finite([sum(a) for a in absX])
-    bound = norm_inf * _max_finite([ca.fabs(v) for v in eta]) + _max_finite(
-        [ca.fabs(r[p]) for r in XU])
-    return _max_finite([ca.fabs(v) for v in res]) <= p * _EPS * bound, norm_x
+    norm_x = norm1([r[:p] for r in XU])
+    bound = norm_x * sum(ca.fabs(v) for v in eta) + sum(ca.fabs(r[p]) for r in XU)
+    return sum(ca.fabs(v) for v in res) <= p * _EPS * bound, norm_x
 
 
 def _structured_parts(d: StepDefinition, name: str) -> tuple[ca.Function, ...]:
@@ -289,7 +286,7 @@ def _structured_parts(d: StepDefinition, name: str) -> tuple[ca.Function, ...]:
     state``: iterations 3 ... ITMAX - 1 and ITMAX) and ``finish: (factors, eta, state)
     -> outputs of _verdict``."""
     from .condest import ITMAX, dlacn2_finish, dlacn2_iteration, dlacn2_start
-    from .structured import factor_count, factors, operator, transpose_operator
+    from .structured import explicit_part, factor_count, factors, operator, transpose_operator
 
     p, n, a = d.p, d.n, d.Ad[d.n - 1]
     ring = ca.SX.sym("ring", d.N * d.q)
@@ -301,9 +298,9 @@ def _structured_parts(d: StepDefinition, name: str) -> tuple[ca.Function, ...]:
     state = dlacn2_iteration(apply, apply_t, p, dlacn2_start(apply, apply_t, p), ITMAX == 2)
     vec = ca.vertcat
     ok, norm_x = _backward_ok(XU, eta, p)
-    solve = ca.Function(f"{name}_solve", [ring], [vec(*fac), ok, vec(*eta),
+    solve = ca.Function(f"{name}_solve", [ring], [vec(*explicit_part(fac, n)), ok, vec(*eta),
                                                    vec(*state, norm_x)], _CSE)
-    f, st = ca.SX.sym("f", factor_count(n)), ca.SX.sym("state", len(state) + 1)
+    f, st = ca.SX.sym("f", factor_count(n, True)), ca.SX.sym("state", len(state) + 1)
     fl, sl = [f[i] for i in range(f.numel())], [st[i] for i in range(st.numel())]
     op = operator(fl, n, a, explicit=True)
     its = [ca.Function(f"{name}_{label}", [f, st], [vec(*dlacn2_iteration(
