@@ -53,14 +53,14 @@ def _row_times(x: list[Any], M: Rows) -> list[Any]:
     return [sum(x[i] * M[i][c] for i in range(len(x))) for c in range(len(M[0]))]
 
 
-def lu_factor(M: Rows) -> list[Any]:
+def lu_factor(M: Rows, pivot: bool = True) -> list[Any]:
     """The pivoted LU of the k x k ``M`` for :func:`lu_apply`: ``[L\\U, L^-1 P]`` flat
     (row-major), from :func:`~ddpp_opt.codegen.symbolic.lu_pivoted` of ``[M | I]``."""
     from .symbolic import lu_pivoted
 
     k = len(M)
     A = lu_pivoted([list(r) + [1.0 if i == j else 0.0 for j in range(k)]
-                    for i, r in enumerate(M)], k)
+                    for i, r in enumerate(M)], k, pivot)
     return [v for r in A for v in r[:k]] + [v for r in A for v in r[k:]]
 
 
@@ -97,16 +97,18 @@ def factors(ring: Any, n: int) -> list[Any]:
     """What :func:`operator` needs of the window ``ring`` (flat): the LU of ``D^T`` (row j of
     D^T is ``[x_j; u_j]``), ``A^`` and ``C = [B^, A^ B^, ...]`` (row-major, rows ``c_k``) of
     the model ``[A^ B^] = X1 D^-1``, the LU of ``C^T``, and the explicit ``D^-T`` and
-    ``C^-T`` (for the products of the condition estimate)."""
+    ``C^-T`` (for the products of the condition estimate). Both LUs are unpivoted (no row
+    exchanges: about 700 operations fewer); a small pivot shows as a large backward error of
+    the solution, and then the dense solve is used."""
     N, q = n + 1, 2 * n + 1
     z = [[ring[j * q + c] for c in range(q)] for j in range(N)]
-    fD = lu_factor([zj[: n + 1] for zj in z])
+    fD = lu_factor([zj[: n + 1] for zj in z], pivot=False)
     Mt = [lu_apply(fD, N, [z[j][n + 1 + b] for j in range(N)]) for b in range(n)]
     Ah = [[Mt[b][c] for c in range(n)] for b in range(n)]
     cols = [[Mt[b][n] for b in range(n)]]  # c_0 = B^, c_(k+1) = A^ c_k
     for _ in range(n - 1):
         cols.append(_matvec(Ah, cols[-1]))
-    fC = lu_factor(cols)
+    fC = lu_factor(cols, pivot=False)
     return (fD + [v for r in Ah for v in r] + [v for c in cols for v in c] + fC
             + _inverse(fD, N) + _inverse(fC, n))
 

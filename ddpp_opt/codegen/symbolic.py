@@ -54,19 +54,20 @@ def _zero(v: Any) -> bool:
         isinstance(v, ca.SX) and v.is_zero())
 
 
-def lu_pivoted(M: Rows, p: int) -> Rows:
+def lu_pivoted(M: Rows, p: int, pivot: bool = True) -> Rows:
     """Gaussian elimination with partial pivoting of the first p columns of ``M`` (rows of SX).
 
     Returns the rows of ``[L\\U | L^-1 P M[:, p:]]``: U on and above the diagonal of the first
     p columns, the multipliers of the unit lower L below it (stored as LAPACK's ``dgetrf``),
     the other columns transformed by the same row operations. Rows whose entry in the pivot
     column is a structural zero (the sparsity of the row map) are neither pivot candidates nor
-    eliminated at that step: the same result, fewer operations.
+    eliminated at that step: the same result, fewer operations. ``pivot=False``: no row
+    exchanges (elimination in the given order, for callers that verify the result).
     """
     A = [list(r) for r in M]
     width = len(A[0])
     for k in range(p):
-        cand = [i for i in range(k + 1, p) if not _zero(A[i][k])]
+        cand = [i for i in range(k + 1, p) if pivot and not _zero(A[i][k])]
         best, idx = ca.fabs(A[k][k]), ca.SX(k)
         for i in cand:  # idamax: the first largest |a_ik|
             v = ca.fabs(A[i][k])
