@@ -9,7 +9,7 @@ With the window's square regressor ``D = [X0; U0]`` and its model ``[A^ B^] = X1
 the rows of T (``t_(i+1) = t_i A^ - r_i``), one ``n x n`` solve with the controllability matrix
 ``C = [B^, A^ B^, ..., A^(n-1) B^]`` for the first row, and ``F = r_n + a^T T - t_n A^`` (a: the
 last row of A_d). For the right-hand side of (4.2) this is Ackermann's formula on the window's
-model. :func:`inverse_operator` returns ``v -> X^-1 v`` (the products of the solve, of its
+model. :func:`operator` returns ``v -> X^-1 v`` (the products of the solve, of its
 refinement test and of ``dgecon``'s estimate); the transposed products are its reverse-mode
 derivative (CasADi's ``jtimes``), not a second hand-written recursion.
 
@@ -21,13 +21,14 @@ docs/codegen.md).
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["explicit_part", "factor_count", "factors", "inverse_operator", "lu_apply",
-           "lu_factor", "operator", "structured_target", "transpose_operator"]
+__all__ = ["Factors", "factors", "lu_apply", "lu_factor", "operator", "structured_target",
+           "transpose_operator"]
 
 Rows = list[list[Any]]
 Operator = Callable[[list[Any]], list[Any]]
@@ -74,68 +75,80 @@ def lu_apply(f: list[Any], k: int, v: list[Any]) -> list[Any]:
     return back_substitute(A, k, _matvec(Y, v))
 
 
-def factor_count(n: int, explicit: bool = False) -> int:
-    """Length of :func:`factors`' list for n states (m = 1); ``explicit``: of the part that
-    ``operator(..., explicit=True)`` reads (:func:`explicit_part`)."""
-    return (n + 1) ** 2 + 3 * n * n if explicit else 3 * (n + 1) ** 2 + 5 * n * n
+@dataclass(frozen=True)
+class Factors:
+    """What :func:`operator` needs of a window (SX entries): ``A^`` and the rows ``c_k`` of
+    ``C^T`` (``C = [B^, A^ B^, ...]``) of the model ``[A^ B^] = X1 D^-1``; the LUs of ``D^T``
+    and ``C^T`` (:func:`lu_factor`; None when only the estimate's products are needed) and the
+    explicit ``D^-T``, ``C^-T``."""
+
+    Ah: Rows
+    cols: Rows
+    Di: Rows
+    Ci: Rows
+    lu_D: list[Any] | None = None
+    lu_C: list[Any] | None = None
+
+    def estimate_part(self) -> list[Any]:
+        """``A^``, C, ``D^-T``, ``C^-T`` flat: the argument of the estimating Functions."""
+        return [v for M in (self.Ah, self.cols, self.Di, self.Ci) for r in M for v in r]
+
+    @classmethod
+    def from_estimate_part(cls, v: list[Any], n: int) -> Factors:
+        """The inverse of :meth:`estimate_part` (no LUs)."""
+        N = n + 1
+
+        def rows(o: int, k: int) -> Rows:
+            return [v[o + i * k: o + (i + 1) * k] for i in range(k)]
+
+        return cls(rows(0, n), rows(n * n, n), rows(2 * n * n, N), rows(2 * n * n + N * N, n))
+
+    @staticmethod
+    def estimate_size(n: int) -> int:
+        """Length of :meth:`estimate_part` for n states."""
+        return 3 * n * n + (n + 1) ** 2
 
 
-def explicit_part(f: list[Any], n: int) -> list[Any]:
-    """What ``operator(..., explicit=True)`` reads of :func:`factors`' ``f`` (A^, C, the
-    explicit inverses): the argument of the Functions that only estimate."""
-    o = 2 * (n + 1) ** 2
-    return f[o: o + 2 * n * n] + f[o + 4 * n * n:]
-
-
-def _inverse(f: list[Any], k: int) -> list[Any]:
-    """The explicit inverse (row-major) from :func:`lu_factor`'s ``f``."""
+def _inverse(f: list[Any], k: int) -> Rows:
+    """The explicit inverse from :func:`lu_factor`'s ``f``."""
     cols = [lu_apply(f, k, [1.0 if i == j else 0.0 for i in range(k)]) for j in range(k)]
-    return [cols[j][i] for i in range(k) for j in range(k)]
+    return [[cols[j][i] for j in range(k)] for i in range(k)]
 
 
-def factors(ring: Any, n: int) -> list[Any]:
-    """What :func:`operator` needs of the window ``ring`` (flat): the LU of ``D^T`` (row j of
-    D^T is ``[x_j; u_j]``), ``A^`` and ``C = [B^, A^ B^, ...]`` (row-major, rows ``c_k``) of
-    the model ``[A^ B^] = X1 D^-1``, the LU of ``C^T``, and the explicit ``D^-T`` and
-    ``C^-T`` (for the products of the condition estimate). Both LUs are unpivoted (no row
-    exchanges: about 700 operations fewer); a small pivot shows as a large backward error of
-    the solution, and then the dense solve is used."""
+def factors(ring: Any, n: int) -> Factors:
+    """The :class:`Factors` of the window ``ring`` (row j of ``D^T`` is ``[x_j; u_j]``).
+
+    Both LUs are unpivoted (no row exchanges: about 700 operations fewer than with partial
+    pivoting); a small pivot shows as a large backward error of the solution, and then
+    :mod:`~ddpp_opt.codegen.symbolic` uses the dense solve.
+    """
     N, q = n + 1, 2 * n + 1
     z = [[ring[j * q + c] for c in range(q)] for j in range(N)]
-    fD = lu_factor([zj[: n + 1] for zj in z], pivot=False)
-    Mt = [lu_apply(fD, N, [z[j][n + 1 + b] for j in range(N)]) for b in range(n)]
+    lu_D = lu_factor([zj[: n + 1] for zj in z], pivot=False)
+    Mt = [lu_apply(lu_D, N, [z[j][n + 1 + b] for j in range(N)]) for b in range(n)]
     Ah = [[Mt[b][c] for c in range(n)] for b in range(n)]
     cols = [[Mt[b][n] for b in range(n)]]  # c_0 = B^, c_(k+1) = A^ c_k
     for _ in range(n - 1):
         cols.append(_matvec(Ah, cols[-1]))
-    fC = lu_factor(cols, pivot=False)
-    return (fD + [v for r in Ah for v in r] + [v for c in cols for v in c] + fC
-            + _inverse(fD, N) + _inverse(fC, n))
+    lu_C = lu_factor(cols, pivot=False)
+    return Factors(Ah, cols, _inverse(lu_D, N), _inverse(lu_C, n), lu_D, lu_C)
 
 
-def operator(f: list[Any], n: int, a: np.ndarray, explicit: bool = False) -> Operator:
+def operator(f: Factors, a: np.ndarray, explicit: bool = False) -> Operator:
     """``v -> X^-1 v`` for the square X of a window (rows ``(j, i)`` as
-    :func:`~ddpp_opt.codegen.symbolic.core_function`'s ``[X U]``) from its :func:`factors`
-    ``f``, for the canonical target with last row ``a`` of A_d and m = 1 (a few hundred
-    operations per product). ``explicit``: by the explicit inverses of D^T and C^T (fewer
-    operations; not backward stable, so only for the condition estimate)."""
-    N = n + 1
-    if len(f) == factor_count(n, True):  # explicit_part(f): pad the LU parts
-        f = [0] * (2 * N * N) + f[: 2 * n * n] + [0] * (2 * n * n) + f[2 * n * n:]
-    o = 2 * N * N
-    Ah = [f[o + i * n: o + (i + 1) * n] for i in range(n)]
-    cols = [f[o + n * n + k * n: o + n * n + (k + 1) * n] for k in range(n)]
-    fD, fC = f[:o], f[o + 2 * n * n: o + 4 * n * n]
-    o += 4 * n * n
-    Di = [f[o + i * N: o + (i + 1) * N] for i in range(N)]
-    Ci = [f[o + N * N + i * n: o + N * N + (i + 1) * n] for i in range(n)]
+    :func:`~ddpp_opt.codegen.symbolic.core_function`'s ``[X U]``) from its :func:`factors`,
+    for the canonical target with last row ``a`` of A_d and m = 1 (a few hundred operations
+    per product). By the LUs, or with ``explicit`` by the explicit inverses of D^T and C^T
+    (fewer operations; not backward stable, so only for the condition estimate)."""
+    n = len(f.Ah)
+    N, Ah, cols = n + 1, f.Ah, f.cols
     av = [float(v) for v in a]
 
     def solve_D(x: list[Any]) -> list[Any]:
-        return _matvec(Di, x) if explicit else lu_apply(fD, N, x)
+        return _matvec(f.Di, x) if explicit or f.lu_D is None else lu_apply(f.lu_D, N, x)
 
     def solve_C(x: list[Any]) -> list[Any]:
-        return _matvec(Ci, x) if explicit else lu_apply(fC, n, x)
+        return _matvec(f.Ci, x) if explicit or f.lu_C is None else lu_apply(f.lu_C, n, x)
 
     def apply(v: list[Any]) -> list[Any]:
         W = [solve_D([v[j * n + i] for j in range(N)]) for i in range(n)]
@@ -151,11 +164,6 @@ def operator(f: list[Any], n: int, a: np.ndarray, explicit: bool = False) -> Ope
         return [t for row in T for t in row] + F
 
     return apply
-
-
-def inverse_operator(ring: Any, n: int, a: np.ndarray) -> Operator:
-    """:func:`operator` of the window ``ring`` itself."""
-    return operator(factors(ring, n), n, a)
 
 
 def transpose_operator(apply: Operator, p: int) -> Operator:

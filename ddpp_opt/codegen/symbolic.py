@@ -282,28 +282,28 @@ def _backward_ok(XU: Rows, eta: list[Any], p: int) -> tuple[Any, Any]:
 
 def _structured_parts(d: StepDefinition, name: str) -> tuple[ca.Function, ...]:
     """The SX Functions of the structured solve (:mod:`~ddpp_opt.codegen.structured`):
-    ``solve: ring -> (factors, ok, eta, state)`` (the factors, the backward-error test, (4.2)
-    and ``dlacn2`` up to its iteration 2), ``iteration`` and ``last`` (``(factors, state) ->
-    state``: iterations 3 ... ITMAX - 1 and ITMAX) and ``finish: (factors, eta, state)
-    -> outputs of _verdict``."""
+    ``solve: ring -> (f, ok, eta, state)`` (the factors f for the estimate, the backward-error
+    test, (4.2), ``dlacn2`` up to its iteration 2 and ``||X||_1`` last in the state),
+    ``iteration`` and ``last`` (``(f, state) -> state``: iterations 3 ... ITMAX - 1 and ITMAX)
+    and ``finish: (f, eta, state) -> outputs of _verdict``."""
     from .condest import ITMAX, dlacn2_finish, dlacn2_iteration, dlacn2_start
-    from .structured import explicit_part, factor_count, factors, operator, transpose_operator
+    from .structured import Factors, factors, operator, transpose_operator
 
     p, n, a = d.p, d.n, d.Ad[d.n - 1]
     ring = ca.SX.sym("ring", d.N * d.q)
     fac = factors(ring, n)
     XU = _system(d, ring)
-    eta = operator(fac, n, a)([r[p] for r in XU])
-    apply = operator(fac, n, a, explicit=True)
+    eta = operator(fac, a)([r[p] for r in XU])
+    apply = operator(fac, a, explicit=True)
     apply_t = transpose_operator(apply, p)
     state = dlacn2_iteration(apply, apply_t, p, dlacn2_start(apply, apply_t, p), ITMAX == 2)
-    vec = ca.vertcat
     ok, norm_x = _backward_ok(XU, eta, p)
-    solve = ca.Function(f"{name}_solve", [ring], [vec(*explicit_part(fac, n)), ok, vec(*eta),
+    vec = ca.vertcat
+    solve = ca.Function(f"{name}_solve", [ring], [vec(*fac.estimate_part()), ok, vec(*eta),
                                                    vec(*state, norm_x)], _CSE)
-    f, st = ca.SX.sym("f", factor_count(n, True)), ca.SX.sym("state", len(state) + 1)
-    fl, sl = [f[i] for i in range(f.numel())], [st[i] for i in range(st.numel())]
-    op = operator(fl, n, a, explicit=True)
+    f, st = ca.SX.sym("f", Factors.estimate_size(n)), ca.SX.sym("state", len(state) + 1)
+    sl = [st[i] for i in range(st.numel())]
+    op = operator(Factors.from_estimate_part([f[i] for i in range(f.numel())], n), a)
     its = [ca.Function(f"{name}_{label}", [f, st], [vec(*dlacn2_iteration(
         op, transpose_operator(op, p), p, sl, last))], _CSE) for label, last in (
         ("iteration", False), ("last", True))]
