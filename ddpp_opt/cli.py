@@ -349,7 +349,8 @@ def _cmd_codegen(args: argparse.Namespace) -> dict[str, Any]:
     from .codegen import generate
 
     code = generate(args.spec, args.out, name=args.name, run=args.run,
-                    static_work=not args.stack, order=args.order, statistic=args.statistic)
+                    static_work=not args.stack, order=args.order, statistic=args.statistic,
+                    method=args.method)
     if not args.json:
         print(f"{code.source}, {code.header}: variant {code.variant}, n = {code.n}, "
               f"m = {code.m}, window N = {code.window}")
@@ -422,6 +423,9 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
                    help="column order of the elimination (sparse: fewer instructions)")
     p.add_argument("--statistic", choices=("dgecon", "exact"), default="dgecon",
                    help="||X^-1||_1 of the hold rule: LAPACK's estimate or the exact value")
+    p.add_argument("--method", choices=("auto", "structured", "dense"), default="auto",
+                   help="the solve: structured (canonical target, m = 1; dense fallback) or "
+                        "the dense LU of X only")
     commands["codegen"] = _cmd_codegen
 
     p = sub.add_parser("battery", help="real-plant battery: verdict hit rates, true pole errors")

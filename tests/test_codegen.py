@@ -82,6 +82,11 @@ def test_generate_rejects_what_it_cannot_generate(tmp_path):
         generate(SPEC, tmp_path, order="fast")
     with pytest.raises(InvalidParameterError, match="statistic"):
         generate(SPEC, tmp_path, statistic="svd")
+    with pytest.raises(InvalidParameterError, match="method"):
+        generate(SPEC, tmp_path, method="fast")
+    with pytest.raises(InvalidParameterError, match="method: 'structured' needs"):
+        generate(OnlineEstimator([0.5, 0.6], "algorithm1", m=2), tmp_path,
+                 method="structured")
     with pytest.raises(InvalidParameterError, match="estimator_or_spec"):
         generate(42, tmp_path)
 
@@ -108,27 +113,46 @@ def test_state_size_is_what_generate_reports(chapter4):
 
 @pytest.mark.parametrize("run", [0, 1], ids=["noise-free", "noisy"])
 def test_c_step_equals_python_at_every_step(chapter4, chapter4_runs, run):
-    """The C step fed the measurements of the Python closed loop: the same gain to 1e-6
-    (relative, max-norm), the same condition statistic (LAPACK's estimate) to 1e-6 and the
-    same hold at every step; no statistic near a threshold."""
+    """The C step (the structured solve) fed the measurements of the Python closed loop: the
+    same gain to 1e-6 (relative, max-norm) and the same hold at every step; no statistic near
+    a threshold. The statistic equals LAPACK's estimate to 1e-6 except on a few windows where
+    the alternating test vector (in other coordinates) decides, all far from a threshold."""
     from ddpp_opt.codegen.replay import compare
 
-    est, _, step = chapter4
+    est, code, step = chapter4
+    assert code.instructions < 7000  # the structured solve (the dense one: 31,048)
     r = compare(step, est, chapter4_runs[run])
-    assert r["steps"] >= 1000 and r["max_rel_F"] <= 1e-6 and r["max_rel_cond"] <= 1e-6
+    assert r["steps"] >= 1000 and r["max_rel_F"] <= 1e-6
+    assert len(r["cond_differs"]) <= 5
+    assert all(min(dp, dc) > 0.5 for _, _, dp, dc in r["cond_differs"])
     assert r["hold_mismatches"] == []
     assert r["min_rel_distance_python"] > 1e-6 and r["min_rel_distance_c"] > 1e-6
     assert r["holds"] >= 10  # the runs do hold on ill-conditioned windows
 
 
-def test_sparse_order_and_exact_statistic_equal_python_too(chapter4, chapter4_runs, tmp_path):
-    """``order="sparse"`` (fewer instructions, other rounding) with the exact ``||X^-1||_1``
-    (never below the estimate): still 1e-6 and the same holds on these runs."""
+def test_dense_solve_equals_python_with_lapacks_statistic(chapter4, chapter4_runs, tmp_path):
+    """``method="dense"`` (the pivoted LU of X, LAPACK's pivots; the structured solve's
+    fallback): the same gain to 1e-6, the statistic to 1e-6 and the same hold at every step."""
     from ddpp_opt.codegen.replay import compare
 
-    est, code, _ = chapter4
-    sparse, step = _build(est, tmp_path, name="sparse", order="sparse", statistic="exact")
-    assert sparse.instructions < 0.9 * code.instructions
+    est, _, _ = chapter4
+    code, step = _build(est, tmp_path, name="dense", method="dense")
+    assert code.instructions == 31048
+    for data in chapter4_runs:
+        r = compare(step, est, data)
+        assert r["max_rel_F"] <= 1e-6 and r["max_rel_cond"] <= 1e-6
+        assert r["hold_mismatches"] == [] and r["cond_differs"] == []
+
+
+def test_sparse_order_and_exact_statistic_equal_python_too(chapter4, chapter4_runs, tmp_path):
+    """Dense, ``order="sparse"`` (fewer instructions, other rounding) with the exact
+    ``||X^-1||_1`` (never below the estimate): still 1e-6 and the same holds on these runs."""
+    from ddpp_opt.codegen.replay import compare
+
+    est, _, _ = chapter4
+    sparse, step = _build(est, tmp_path, name="sparse", method="dense", order="sparse",
+                          statistic="exact")
+    assert sparse.instructions < 26000
     for data in chapter4_runs:
         r = compare(step, est, data)
         assert r["max_rel_F"] <= 1e-6 and r["hold_mismatches"] == []
@@ -226,11 +250,12 @@ def test_cli_codegen_json(tmp_path):
     assert Path(d["source"]).is_file() and Path(d["header"]).name == "robot.h"
     assert d["state_bytes"] > 0 and d["stack_doubles"] == 0
     small = subprocess.run([sys.executable, "-m", "ddpp_opt.cli", "codegen", str(SPEC), "--out",
-                            str(tmp_path), "--stack", "--order", "sparse", "--statistic",
-                            "exact", "--json"], capture_output=True, text=True, cwd=ROOT)
+                            str(tmp_path), "--stack", "--method", "dense", "--order", "sparse",
+                            "--statistic", "exact", "--json"], capture_output=True, text=True,
+                           cwd=ROOT)
     s = json.loads(small.stdout)
     assert s["state_bytes"] == 848 and s["stack_doubles"] > 0
-    assert s["instructions"] < d["instructions"]
+    assert d["instructions"] < 7000 < s["instructions"]  # structured (default) / dense
     bad = subprocess.run([sys.executable, "-m", "ddpp_opt.cli", "codegen", str(SPEC), "--out",
                           str(tmp_path), "--run", "sliding-window TLS (recommended), noisy",
                           "--json"], capture_output=True, text=True, cwd=ROOT)

@@ -212,7 +212,8 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
                                  "avoid_stack": bool(static_work)})
     cg.add(core)
     cg.add(pred)
-    temps = max(core.sz_w(), pred.sz_w())  # intermediates of the generated code
+    # locals of the generated SX code without avoid_stack (the largest of its functions)
+    temps = max([int(f.sz_w()) for f in symbolic.sx_parts(core)] + [int(pred.sz_w())])
     sz = {"arg": core.sz_arg(), "res": core.sz_res(), "iw": max(core.sz_iw(), pred.sz_iw()),
           "w": max(core.sz_w(), pred.sz_w()), "parg": pred.sz_arg(), "pres": pred.sz_res(),
           "piw": pred.sz_iw()}

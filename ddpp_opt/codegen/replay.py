@@ -72,7 +72,9 @@ def compare(step: Any, estimator: OnlineEstimator, data: dict[str, Any]) -> dict
         the Python holds after the warm-up; ``min_rel_distance_python`` / ``_c``: the smallest
         relative distance of the condition statistic (Python: ``1 / dgecon``; C: the exact
         1-norm condition) from ``cond_max`` and ``1 / (p eps)``; ``max_rel_cond``: the
-        largest ``|cond_C / cond_py - 1|``.
+        largest ``|cond_C / cond_py - 1|``; ``cond_differs``: ``(k, cond_C / cond_py - 1,
+        distance of cond_py, distance of cond_C)`` where that exceeds 1e-6 (the structured
+        solve's estimate uses LAPACK's alternating test vector in other coordinates).
     """
     run = data["run"]
     p = estimator.n * (estimator.n + estimator.m)
@@ -81,6 +83,7 @@ def compare(step: Any, estimator: OnlineEstimator, data: dict[str, Any]) -> dict
     worst, worst_cond = 0.0, 0.0
     d_py, d_c = math.inf, math.inf
     mismatches: list[tuple[int, str, str]] = []
+    differs: list[tuple[int, float, float, float]] = []
     for k in range(run.steps):
         status, F = step.step(run.x_meas[:, k], run.u[:, k - 1] if k else None)
         reason = STATUS_NAMES[status]
@@ -92,7 +95,9 @@ def compare(step: Any, estimator: OnlineEstimator, data: dict[str, Any]) -> dict
         d_py, d_c = min(d_py, _distance(c_py, thr)), min(d_c, _distance(c_c, thr))
         if math.isfinite(c_py) and math.isfinite(c_c):
             worst_cond = max(worst_cond, abs(c_c / c_py - 1.0))
+            if abs(c_c / c_py - 1.0) > 1e-6:
+                differs.append((k, c_c / c_py - 1.0, _distance(c_py, thr), _distance(c_c, thr)))
     holds = sum(r not in ("updated", "warmup") for r in run.reasons)
     return {"label": data["label"], "steps": run.steps, "max_rel_F": worst,
             "hold_mismatches": mismatches, "holds": holds, "min_rel_distance_python": d_py,
-            "min_rel_distance_c": d_c, "max_rel_cond": worst_cond}
+            "min_rel_distance_c": d_c, "max_rel_cond": worst_cond, "cond_differs": differs}

@@ -29,7 +29,8 @@ import numpy as np
 from .condest import inverse_norm1_estimate
 
 __all__ = ["CORE_CODES", "METHODS", "StepDefinition", "column_order", "core_function",
-           "instruction_count", "inverse_norm1", "lu_pivoted", "predict_function"]
+           "instruction_count", "inverse_norm1", "lu_pivoted", "predict_function",
+           "sx_parts"]
 
 _EPS = float(np.finfo(float).eps)
 CORE_CODES = ("updated", "singular", "ill_conditioned", "singular_T", "nonfinite")
@@ -377,13 +378,22 @@ def core_function(d: StepDefinition, name: str, order: str = "natural",
     return ca.Function(name, [r], split(out), *names)
 
 
-def instruction_count(core: ca.Function) -> int:
-    """SX instructions of :func:`core_function`'s usual path: the structured SX Function for
-    ``method="structured"`` (without the dense fallback), else the whole Function."""
+def sx_parts(core: ca.Function) -> list[ca.Function]:
+    """The SX Functions of :func:`core_function`'s result: itself (``method="dense"``), or the
+    parts of the structured solve, its usual path first (``solve``, ``finish``), then
+    ``iteration``, ``last`` and the dense fallback."""
     if core.is_a("SXFunction"):
-        return int(core.n_instructions())
-    return sum(int(core.find_function(f"{core.name()}_{part}").n_instructions())
-               for part in ("solve", "finish"))
+        return [core]
+    return [core.find_function(f"{core.name()}_{part}")
+            for part in ("solve", "finish", "iteration", "last", "dense")]
+
+
+def instruction_count(core: ca.Function) -> int:
+    """SX instructions of :func:`core_function`'s usual path: the whole SX Function for
+    ``method="dense"``; the ``solve`` and ``finish`` parts of the structured solve (without
+    the ``dlacn2`` iterations 3 ... 5 and the dense fallback, which its conditionals skip on
+    most windows)."""
+    return sum(int(f.n_instructions()) for f in sx_parts(core)[:2])
 
 
 def predict_function(d: StepDefinition, name: str) -> ca.Function:
