@@ -62,12 +62,19 @@ def _idamax(x: list[Any]) -> list[Any]:
     best, idx = ca.fabs(x[0]), ca.SX(0)
     for i in range(1, len(x)):
         take = ca.fabs(x[i]) > best
-        best, idx = ca.if_else(take, ca.fabs(x[i]), best), ca.if_else(take, i, idx)
+        best, idx = ca.if_else(take, ca.fabs(x[i]), best), _select(take, i, idx)
     return [idx == i for i in range(len(x))]
 
 
+def _select(flag: Any, a: Any, b: Any) -> Any:
+    """``a`` if flag else ``b`` for small integers a, b and a 0/1 flag: ``b + flag (a - b)``
+    (exact; 3 operations instead of if_else's 4)."""
+    return b + flag * (a - b)
+
+
 def _signs(x: list[Any]) -> list[Any]:
-    return [ca.if_else(v >= 0, 1.0, -1.0) for v in x]
+    """1 for ``x_i >= 0``, else -1 (NaN: -1, as ``if_else``)."""
+    return [2 * (v >= 0) - 1 for v in x]
 
 
 def _pick(flags: list[Any], x: list[Any]) -> Any:
@@ -91,7 +98,7 @@ def dlacn2_iteration(apply: Operator, apply_t: Operator, p: int, state: list[Any
     on the state of :func:`dlacn2_start` (entries after it pass through); ``last``: the
     iteration ITMAX. An inactive state passes unchanged."""
     est, active, isgn, j = state[0], state[1], state[2: 2 + p], state[2 + p: 2 + 2 * p]
-    y = apply([ca.if_else(f, 1.0, 0.0) for f in j])
+    y = apply(j)  # e_j: the flags are 0 or 1
     est_new = _asum(y)
     s = _signs(y)
     same: Any = ca.SX(1)
@@ -100,11 +107,11 @@ def dlacn2_iteration(apply: Operator, apply_t: Operator, p: int, state: list[Any
     stop = ca.logic_or(same, est_new <= est)  # converged, or cycling (label 90)
     est = ca.if_else(active, est_new, est)
     active = ca.logic_and(active, ca.logic_not(stop))
-    isgn = [ca.if_else(active, a, b) for a, b in zip(s, isgn)]
+    isgn = [_select(active, a, b) for a, b in zip(s, isgn)]
     z = apply_t(s)  # kase 2
     j_new = _idamax(z)
     cont = ca.SX(0) if last else (_pick(j, z) != ca.fabs(_pick(j_new, z)))
-    j = [ca.if_else(active, a, b) for a, b in zip(j_new, j)]
+    j = [_select(active, a, b) for a, b in zip(j_new, j)]
     return [est, ca.logic_and(active, cont), *isgn, *j, *state[2 + 2 * p:]]
 
 
