@@ -15,7 +15,8 @@ from typing import Any
 
 import casadi as ca
 
-__all__ = ["ITMAX", "dlacn2", "dlacn2_finish", "dlacn2_iteration", "dlacn2_start",
+__all__ = ["ITMAX", "dlacn2", "dlacn2_alternating", "dlacn2_finish", "dlacn2_iteration",
+           "dlacn2_start",
            "inverse_norm1_estimate", "triangular_rcond"]
 
 Rows = list[list[Any]]
@@ -115,11 +116,16 @@ def dlacn2_iteration(apply: Operator, apply_t: Operator, p: int, state: list[Any
     return [est, ca.logic_and(active, cont), *isgn, *j, *state[2 + 2 * p:]]
 
 
-def dlacn2_finish(apply: Operator, p: int, est: Any) -> Any:
-    """Label 120: the alternating test vector ``(-1)^i (1 + i / (p-1))``; the final
-    estimate."""
+def dlacn2_alternating(apply: Operator, p: int) -> Any:
+    """Label 120: the estimate from the alternating test vector ``(-1)^i (1 + i / (p-1))``;
+    the final estimate is the larger of it and the iteration's (:func:`dlacn2_finish`)."""
     alt = [(1.0 if i % 2 == 0 else -1.0) * (1.0 + i / (p - 1)) for i in range(p)]
-    temp = 2.0 * (_asum(apply(alt)) / (3 * p))
+    return 2.0 * (_asum(apply(alt)) / (3 * p))
+
+
+def dlacn2_finish(temp: Any, est: Any) -> Any:
+    """The final estimate from :func:`dlacn2_alternating` ``temp`` and the iteration's
+    ``est``."""
     return ca.if_else(temp > est, temp, est)
 
 
@@ -138,7 +144,7 @@ def dlacn2(apply: Operator, apply_t: Operator, p: int) -> Any:
     state = dlacn2_start(apply, apply_t, p)
     for it in range(2, ITMAX + 1):
         state = dlacn2_iteration(apply, apply_t, p, state, it == ITMAX)
-    return dlacn2_finish(apply, p, state[0])
+    return dlacn2_finish(dlacn2_alternating(apply, p), state[0])
 
 
 def inverse_norm1_estimate(A: Rows, p: int) -> Any:

@@ -54,25 +54,33 @@ def _row_times(x: list[Any], M: Rows) -> list[Any]:
     return [sum(x[i] * M[i][c] for i in range(len(x))) for c in range(len(M[0]))]
 
 
-def lu_factor(M: Rows, pivot: bool = True) -> list[Any]:
-    """The pivoted LU of the k x k ``M`` for :func:`lu_apply`: ``[L\\U, L^-1 P]`` flat
-    (row-major), from :func:`~ddpp_opt.codegen.symbolic.lu_pivoted` of ``[M | I]``."""
-    from .symbolic import lu_pivoted
-
+def lu_factor(M: Rows) -> list[Any]:
+    """The LU of the k x k ``M`` without row exchanges (Gaussian elimination in the given
+    order, for callers that verify the result: a small pivot shows as a large backward error),
+    for :func:`lu_apply`: the multipliers of the unit lower L below the diagonal, U above it,
+    and ``1 / u_ii`` on it (flat, row-major). One division per pivot."""
     k = len(M)
-    A = lu_pivoted([list(r) + [1.0 if i == j else 0.0 for j in range(k)]
-                    for i, r in enumerate(M)], k, pivot)
-    return [v for r in A for v in r[:k]] + [v for r in A for v in r[k:]]
+    A = [list(r) for r in M]
+    for c in range(k):
+        r = 1.0 / A[c][c]
+        A[c][c] = r
+        for i in range(c + 1, k):
+            li = A[i][c] * r
+            A[i][c] = li
+            A[i][c + 1:] = [A[i][j] - li * A[c][j] for j in range(c + 1, k)]
+    return [v for row in A for v in row]
 
 
 def lu_apply(f: list[Any], k: int, v: list[Any]) -> list[Any]:
-    """``M^-1 v`` from :func:`lu_factor`'s ``f``: the product with ``L^-1 P``, then the back
-    substitution with U (backward stable, unlike a product with an explicit inverse)."""
-    from .symbolic import back_substitute
-
+    """``M^-1 v`` from :func:`lu_factor`'s ``f``: forward substitution with L, back
+    substitution with U."""
     A = [f[i * k:(i + 1) * k] for i in range(k)]
-    Y = [f[k * k + i * k: k * k + (i + 1) * k] for i in range(k)]
-    return back_substitute(A, k, _matvec(Y, v))
+    y = list(v)
+    for i in range(k):
+        y[i] = y[i] - sum(A[i][j] * y[j] for j in range(i))
+    for i in range(k - 1, -1, -1):
+        y[i] = (y[i] - sum(A[i][j] * y[j] for j in range(i + 1, k))) * A[i][i]
+    return y
 
 
 @dataclass(frozen=True)
@@ -118,19 +126,19 @@ def _inverse(f: list[Any], k: int) -> Rows:
 def factors(ring: Any, n: int) -> Factors:
     """The :class:`Factors` of the window ``ring`` (row j of ``D^T`` is ``[x_j; u_j]``).
 
-    Both LUs are unpivoted (no row exchanges: about 700 operations fewer than with partial
+    Both LUs are unpivoted (:func:`lu_factor`; about 700 operations fewer than with partial
     pivoting); a small pivot shows as a large backward error of the solution, and then
     :mod:`~ddpp_opt.codegen.symbolic` uses the dense solve.
     """
     N, q = n + 1, 2 * n + 1
     z = [[ring[j * q + c] for c in range(q)] for j in range(N)]
-    lu_D = lu_factor([zj[: n + 1] for zj in z], pivot=False)
+    lu_D = lu_factor([zj[: n + 1] for zj in z])
     Mt = [lu_apply(lu_D, N, [z[j][n + 1 + b] for j in range(N)]) for b in range(n)]
     Ah = [[Mt[b][c] for c in range(n)] for b in range(n)]
     cols = [[Mt[b][n] for b in range(n)]]  # c_0 = B^, c_(k+1) = A^ c_k
     for _ in range(n - 1):
         cols.append(_matvec(Ah, cols[-1]))
-    lu_C = lu_factor(cols, pivot=False)
+    lu_C = lu_factor(cols)
     return Factors(Ah, cols, _inverse(lu_D, N), _inverse(lu_C, n), lu_D, lu_C)
 
 

@@ -55,20 +55,19 @@ def _zero(v: Any) -> bool:
         isinstance(v, ca.SX) and v.is_zero())
 
 
-def lu_pivoted(M: Rows, p: int, pivot: bool = True) -> Rows:
+def lu_pivoted(M: Rows, p: int) -> Rows:
     """Gaussian elimination with partial pivoting of the first p columns of ``M`` (rows of SX).
 
     Returns the rows of ``[L\\U | L^-1 P M[:, p:]]``: U on and above the diagonal of the first
     p columns, the multipliers of the unit lower L below it (stored as LAPACK's ``dgetrf``),
     the other columns transformed by the same row operations. Rows whose entry in the pivot
     column is a structural zero (the sparsity of the row map) are neither pivot candidates nor
-    eliminated at that step: the same result, fewer operations. ``pivot=False``: no row
-    exchanges (elimination in the given order, for callers that verify the result).
+    eliminated at that step: the same result, fewer operations.
     """
     A = [list(r) for r in M]
     width = len(A[0])
     for k in range(p):
-        cand = [i for i in range(k + 1, p) if pivot and not _zero(A[i][k])]
+        cand = [i for i in range(k + 1, p) if not _zero(A[i][k])]
         best, idx = ca.fabs(A[k][k]), ca.SX(k)
         for i in cand:  # idamax: the first largest |a_ik|
             v = ca.fabs(A[i][k])
@@ -239,22 +238,26 @@ def _recover(d: StepDefinition, eta: list[Any]) -> tuple[Any, Rows, Rows, Rows]:
     return condT, F, A, B
 
 
-def _verdict(d: StepDefinition, eta: list[Any], rcond: Any) -> list[Any]:
-    """``[code, rcond, F, A, B]`` (flat SX) of one solve: the recovery (1.19) and the hold rules
-    of the Python estimator (NaN reads as a hold everywhere)."""
-    p = d.p
+def _recovered(d: StepDefinition, eta: list[Any]) -> list[Any]:
+    """``[cond_1(T), eta' eta, F, A, B]`` (flat SX): the recovery (1.19) of eta."""
     condT, F, A, B = _recover(d, eta)
-    ss = sum(v * v for v in eta)
+    return [condT, sum(v * v for v in eta), *[v for M in (F, A, B) for r in M for v in r]]
+
+
+def _code(d: StepDefinition, rcond: Any, rec: list[Any]) -> list[Any]:
+    """``[code, rcond, F, A, B]`` from rcond and :func:`_recovered`'s ``rec``: the hold rules
+    of the Python estimator (NaN reads as a hold everywhere)."""
+    condT, ss = rec[0], rec[1]
     code = ca.if_else(
-        rcond > p * _EPS,
+        rcond > d.p * _EPS,
         ca.if_else(rcond * d.cond_max < 1.0, 2,
                    ca.if_else(ca.fabs(ss) < ca.inf,
                               ca.if_else(condT <= d.t_cond_max, 0, 3), 4)), 1)
-    return [code, rcond, *[v for M in (F, A, B) for r in M for v in r]]
+    return [code, rcond, *rec[2:]]
 
 
 def _dense(d: StepDefinition, ring: Any, order: str, statistic: str) -> list[Any]:
-    """The outputs of :func:`_verdict` by the pivoted LU of the 20 x 20 X (LAPACK's pivots for
+    """The outputs of :func:`_code` by the pivoted LU of the 20 x 20 X (LAPACK's pivots for
     ``order="natural"``)."""
     p = d.p
     XU = _system(d, ring)
@@ -268,7 +271,7 @@ def _dense(d: StepDefinition, ring: Any, order: str, statistic: str) -> list[Any
     # as dgecon; ||X^-1||_1 = ||Q U^-1 L^-1 P||_1 = ||U^-1 L^-1||_1 (permutations)
     ninv = inverse_norm1(LU, p) if statistic == "exact" else _finite_or_inf(
         inverse_norm1_estimate(LU, p))
-    return _verdict(d, eta, (1.0 / ninv) / norm1([r[:p] for r in XU]))
+    return _code(d, (1.0 / ninv) / norm1([r[:p] for r in XU]), _recovered(d, eta))
 
 
 def _backward_ok(XU: Rows, eta: list[Any], p: int) -> tuple[Any, Any]:
@@ -283,11 +286,11 @@ def _backward_ok(XU: Rows, eta: list[Any], p: int) -> tuple[Any, Any]:
 
 def _structured_parts(d: StepDefinition, name: str) -> tuple[ca.Function, ...]:
     """The SX Functions of the structured solve (:mod:`~ddpp_opt.codegen.structured`):
-    ``solve: ring -> (f, ok, eta, state)`` (the factors f for the estimate, the backward-error
-    test, (4.2), ``dlacn2`` up to its iteration 2 and ``||X||_1`` last in the state),
-    ``iteration`` and ``last`` (``(f, state) -> state``: iterations 3 ... ITMAX - 1 and ITMAX)
-    and ``finish: (f, eta, state) -> outputs of _verdict``."""
-    from .condest import ITMAX, dlacn2_finish, dlacn2_iteration, dlacn2_start
+    ``solve: ring -> (f, ok, rest, state)`` (the factors f for the estimate, the backward-error
+    test, ``rest = [dlacn2_alternating, ||X||_1, _recovered of (4.2)]`` and ``dlacn2``'s state
+    after its iteration 2), ``iteration`` and ``last`` (``(f, state) -> state``: iterations
+    3 ... ITMAX - 1 and ITMAX) and ``finish: (rest, state) -> outputs of _code``."""
+    from .condest import ITMAX, dlacn2_alternating, dlacn2_finish, dlacn2_iteration, dlacn2_start
     from .structured import Factors, factors, operator, transpose_operator
 
     p, n, a = d.p, d.n, d.Ad[d.n - 1]
@@ -299,25 +302,26 @@ def _structured_parts(d: StepDefinition, name: str) -> tuple[ca.Function, ...]:
     apply_t = transpose_operator(apply, p)
     state = dlacn2_iteration(apply, apply_t, p, dlacn2_start(apply, apply_t, p), ITMAX == 2)
     ok, norm_x = _backward_ok(XU, eta, p)
+    rest = [dlacn2_alternating(apply, p), norm_x, *_recovered(d, eta)]
     vec = ca.vertcat
-    solve = ca.Function(f"{name}_solve", [ring], [vec(*fac.estimate_part()), ok, vec(*eta),
-                                                   vec(*state, norm_x)], _CSE)
-    f, st = ca.SX.sym("f", Factors.estimate_size(n)), ca.SX.sym("state", len(state) + 1)
+    solve = ca.Function(f"{name}_solve", [ring], [vec(*fac.estimate_part()), ok, vec(*rest),
+                                                   vec(*state)], _CSE)
+    f, st = ca.SX.sym("f", Factors.estimate_size(n)), ca.SX.sym("state", len(state))
     sl = [st[i] for i in range(st.numel())]
     op = operator(Factors.from_estimate_part([f[i] for i in range(f.numel())], n), a)
     its = [ca.Function(f"{name}_{label}", [f, st], [vec(*dlacn2_iteration(
         op, transpose_operator(op, p), p, sl, last))], _CSE) for label, last in (
         ("iteration", False), ("last", True))]
-    e = ca.SX.sym("eta", p)
-    ninv = _finite_or_inf(dlacn2_finish(op, p, sl[0]))
-    out = _verdict(d, [e[i] for i in range(p)], (1.0 / ninv) / sl[-1])
-    finish = ca.Function(f"{name}_finish", [f, e, st], [vec(*out)], _CSE)
+    r = ca.SX.sym("rest", len(rest))
+    ninv = _finite_or_inf(dlacn2_finish(r[0], sl[0]))
+    out = _code(d, (1.0 / ninv) / r[1], [r[i] for i in range(2, len(rest))])
+    finish = ca.Function(f"{name}_finish", [r, st], [vec(*out)], _CSE)
     return solve, its[0], its[1], finish
 
 
 def _structured_function(d: StepDefinition, name: str, order: str,
                          statistic: str) -> tuple[Any, Any]:
-    """``(ring, outputs of _verdict)`` (MX) of the structured solve: ``dlacn2``'s
+    """``(ring, outputs of _code)`` (MX) of the structured solve: ``dlacn2``'s
     iterations 3 ... ITMAX run only while it is active, the dense solve only when the
     backward-error test fails (conditionals in the generated code)."""
     from .condest import ITMAX
@@ -327,14 +331,14 @@ def _structured_function(d: StepDefinition, name: str, order: str,
     dense_sx = ca.Function(f"{name}_dense", [ring], [ca.vertcat(*_dense(d, ring, order,
                                                                         statistic))])
     r = ca.MX.sym("ring", d.N * d.q)
-    fac, ok, eta, state = solve(r)
+    fac, ok, rest, state = solve(r)
     for it in range(3, ITMAX + 1):
         f, s = ca.MX.sym("f", fac.numel()), ca.MX.sym("s", state.numel())
         keep = ca.Function(f"{name}_keep{it}", [f, s], [s])
         step = ca.Function.conditional(f"{name}_it{it}", [keep],
                                        last if it == ITMAX else iteration)
         state = step(state[1], fac, state)  # 0: inactive, keep the state
-    out = finish(fac, eta, state)
+    out = finish(rest, state)
     s = ca.MX.sym("s", out.numel())
     keep = ca.Function(f"{name}_keep", [r, s], [s])
     dense = ca.Function(f"{name}_fallback", [r, s], [dense_sx(r)])
