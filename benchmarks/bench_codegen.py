@@ -8,7 +8,10 @@ from a binary file), and prints the median and quartiles beside those of the Pyt
 the same data, in one run. The load average is printed: wall times on a possibly shared machine.
 
     python benchmarks/bench_codegen.py [--steps 10000] [--out DIR] [--cflags "-O2 -std=c99"]
-        [--stack] [--order natural|sparse]
+        [--stack] [--work static,stack] [--order natural|sparse] [--method auto|dense]
+
+``--work static,stack`` times both placements of the intermediates (the state struct, the
+default; or the stack) in the same run, each its own build.
 """
 
 from __future__ import annotations
@@ -95,11 +98,13 @@ def time_python(xm: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 def time_c(out: Path, xm: np.ndarray, u: np.ndarray, cflags: list[str],
-           static_work: bool = True, order: str = "natural") -> list[str]:
+           static_work: bool = True, order: str = "natural", method: str = "auto") -> list[str]:
     cc = find_compiler()
     if cc is None:
         raise SystemExit("no C compiler (gcc/cc or $CC): cannot run the C benchmark")
-    code = generate(estimator_of(SPEC), out, static_work=static_work, order=order)
+    out.mkdir(parents=True, exist_ok=True)
+    code = generate(estimator_of(SPEC), out, static_work=static_work, order=order,
+                    method=method)
     (out / "bench_main.c").write_text(MAIN)
     data = out / "data.bin"
     np.ascontiguousarray(np.vstack([xm, u]).T).tofile(data)
@@ -123,23 +128,31 @@ def main() -> None:
                     help="intermediates on the stack (generate(static_work=False))")
     ap.add_argument("--order", choices=("natural", "sparse"), default="natural",
                     help="column order of the elimination (generate(order=...))")
+    ap.add_argument("--method", choices=("auto", "structured", "dense"), default="auto",
+                    help="the solve (generate(method=...))")
+    ap.add_argument("--work", default=None,
+                    help="comma-separated placements to time: static (state struct), stack")
     args = ap.parse_args()
+    works = args.work.split(",") if args.work else ["stack" if args.stack else "static"]
     xm, u = closed_loop_data(args.steps)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ddpp_codegen_"))
-    out.mkdir(parents=True, exist_ok=True)
-    med, q1, q3, c_updates, size = time_c(out, xm, u, args.cflags.split(), not args.stack,
-                                          args.order)
+    rows = [(w, time_c(out / w, xm, u, args.cflags.split(), w != "stack", args.order,
+                       args.method)) for w in works]
     tp, p_updates = time_python(xm, u)
     print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} steps of Algorithm 1, n = 4, "
-          f"m = 1, N = 5 (state {size} bytes)")
-    print(f"{'step':30s} {'median us':>10s} {'q1 us':>8s} {'q3 us':>8s} {'updates':>8s}")
-    label = f"C ({args.cflags}, {args.order}{', stack' if args.stack else ''})"
-    print(f"{label:30s} {float(med) / 1e3:10.2f} "
-          f"{float(q1) / 1e3:8.2f} {float(q3) / 1e3:8.2f} {int(c_updates):8d}")
+          f"m = 1, N = 5")
+    print(f"{'step':44s} {'median us':>10s} {'q1 us':>8s} {'q3 us':>8s} {'updates':>8s} "
+          f"{'state B':>8s}")
+    for w, (med, q1, q3, c_updates, size) in rows:
+        label = f"C ({args.cflags}, {args.method}, {args.order}, {w})"
+        print(f"{label:44s} {float(med) / 1e3:10.2f} {float(q1) / 1e3:8.2f} "
+              f"{float(q3) / 1e3:8.2f} {int(c_updates):8d} {int(size):8d}")
     qp = np.percentile(tp, [50, 25, 75]) / 1e3
-    print(f"{'Python OnlineEstimator.update':30s} {qp[0]:10.2f} {qp[1]:8.2f} {qp[2]:8.2f} "
+    print(f"{'Python OnlineEstimator.update':44s} {qp[0]:10.2f} {qp[1]:8.2f} {qp[2]:8.2f} "
           f"{p_updates:8d}")
-    print(f"target (issue 15): <= 2 us per step in C: {'met' if float(med) <= 2e3 else 'NOT met'}")
+    for w, (med, *_) in rows:
+        print(f"target (issue 15): <= 2 us per step in C ({w}): "
+              f"{'met' if float(med) <= 2e3 else 'NOT met'}")
 
 
 if __name__ == "__main__":
