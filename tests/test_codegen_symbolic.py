@@ -2,6 +2,8 @@
 needed: the SX Functions are evaluated by CasADi)."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.linalg import lapack
@@ -100,3 +102,85 @@ def test_tls_inverse_iteration_is_the_python_solvers_and_lapacks(warm):
         assert np.allclose(got, v[:p] / -v[p], rtol=1e-7, atol=1e-9)
         rc = lapack.dtrcon(Rn[:p, :p], norm="1")[0]  # of R_11, as LSSolver
         assert float(out[3]) == pytest.approx(rc, rel=1e-9)
+
+
+def _robot_definition():
+    from ddpp_opt.codegen import estimator_of
+
+    return estimator_of(Path(__file__).resolve().parent.parent / "formulations"
+                        / "chapter-4-online.toml")
+
+
+def _window(est, rng, u_scale=1.0):
+    """A ring of n + m transitions of a random stable plant under random inputs, and its
+    ``[X U]`` as the Python estimator builds it."""
+    n, m = est.n, est.m
+    A = 0.5 * rng.standard_normal((n, n)) / np.sqrt(n)
+    B = rng.standard_normal((n, m))
+    x, Z = rng.standard_normal(n), []
+    for _ in range(n + m):
+        u = u_scale * rng.standard_normal(m)
+        x1 = A @ x + B @ u
+        Z.append(np.concatenate([x, u, x1]))
+        x = x1
+    Z = np.array(Z)
+    return Z, est.pipeline.data.map.rows(Z).copy()
+
+
+def test_structured_operator_is_the_inverse_of_x_and_its_transpose():
+    """``structured.operator``: ``X^-1 v`` (by the LUs and by the explicit inverses) and, by
+    CasADi's reverse mode, ``X^-T v``, against numpy on random windows."""
+    from ddpp_opt.codegen import structured as T
+
+    est = _robot_definition()
+    n, p = est.n, est.n * (est.n + est.m)
+    ring, v = ca.SX.sym("ring", (n + 1) * (2 * n + 1)), ca.SX.sym("v", p)
+    fac = T.factors(ring, n)
+    a = np.asarray(est.target.Ad)[n - 1]
+    vl = [v[i] for i in range(p)]
+    ops = [T.operator(fac, a), T.operator(fac, a, explicit=True)]
+    ops.append(T.transpose_operator(ops[1], p))
+    f = ca.Function("f", [ring, v], [ca.vertcat(*op(vl)) for op in ops])
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        Z, XU = _window(est, rng)
+        X, b = XU[:, :p], rng.standard_normal(p)
+        lu, solve, solve_t = (np.array(y).ravel() for y in f(Z.ravel(), b))
+        tol = 1e-13 * np.linalg.cond(X, 1)
+        for got, ref in ((lu, np.linalg.solve(X, b)), (solve, np.linalg.solve(X, b)),
+                         (solve_t, np.linalg.solve(X.T, b))):
+            assert np.max(np.abs(got - ref)) <= tol * np.max(np.abs(ref))
+    assert T.structured_target(np.asarray(est.target.Ad), np.asarray(est.target.Bd))
+    assert not T.structured_target(np.eye(2), np.ones((2, 1)))
+    assert not T.structured_target(np.zeros((2, 2)), np.eye(2))
+
+
+@pytest.mark.parametrize("u_scale", [1.0, 0.0], ids=["structured", "singular-D"])
+def test_structured_core_is_the_python_solve_and_falls_back(u_scale):
+    """The structured core Function (its conditionals evaluated by CasADi) against the
+    Python estimator's solve and recovery: the same verdict, gain and model. With u = 0 the
+    regressor D is singular while X is not (eta = 0, T = 0: ``singular_T``): the structured
+    solution is not finite, the backward-error test fails and the dense LU decides."""
+    from ddpp_opt.codegen import _definition
+    from ddpp_opt.codegen import symbolic as S
+
+    est = _robot_definition()
+    d = _definition(est)
+    core = S.core_function(d, "core")
+    solve = S.sx_parts(core)[0]
+    pipe = est.pipeline
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        Z, XU = _window(est, rng, u_scale)
+        verdict, rcond, eta = pipe.solver.solve(XU)
+        code, rc, F, A, B = (np.array(y).ravel() for y in core(Z.ravel()))
+        ok = float(solve(Z.ravel())[1])
+        assert ok == (u_scale != 0)
+        rec = pipe.recovery.recover(eta) if eta is not None else None
+        expected = verdict or ("singular_T" if rec is None else "updated")
+        assert S.CORE_CODES[int(code[0])] == expected
+        assert rc[0] == pytest.approx(rcond, rel=1e-6)
+        if rec is not None:
+            assert np.allclose(F, rec[0].ravel(), rtol=1e-9, atol=0)
+            assert np.allclose(A, rec[1].ravel(), rtol=1e-8, atol=1e-12)
+            assert np.allclose(B, rec[2].ravel(), rtol=1e-8, atol=1e-12)
