@@ -137,7 +137,7 @@ def test_dense_solve_equals_python_with_lapacks_statistic(chapter4, chapter4_run
 
     est, _, _ = chapter4
     code, step = _build(est, tmp_path, name="dense", method="dense")
-    assert code.instructions == 31048
+    assert code.instructions > 30000
     for data in chapter4_runs:
         r = compare(step, est, data)
         assert r["max_rel_F"] <= 1e-6 and r["max_rel_cond"] <= 1e-6

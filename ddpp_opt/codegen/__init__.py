@@ -4,7 +4,8 @@
 :class:`~ddpp_opt.online.OnlineEstimator` with a fixed n, m, variant and window: ``init``,
 ``reset`` and ``step(state, x_k, u_prev, F_out) -> status``, all memory in one state struct of a
 size fixed at build time, no library beyond ``math.h``. The numerics of the step are CasADi SX
-Functions (:mod:`ddpp_opt.codegen.symbolic`) turned into C by CasADi's ``CodeGenerator``; the
+and MX Functions (:mod:`ddpp_opt.codegen.symbolic`; the structured solve of the canonical
+target, :mod:`ddpp_opt.codegen.structured`) turned into C by CasADi's ``CodeGenerator``; the
 state and hold bookkeeping is a small fixed C template (:mod:`ddpp_opt.codegen.template`).
 :mod:`ddpp_opt.codegen.harness` compiles it and runs it from Python (ctypes). This slice covers
 the variant ``"algorithm1"`` (any n, m with a unique identity, ``offset=False``); see
