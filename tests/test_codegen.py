@@ -120,7 +120,7 @@ def test_c_step_equals_python_at_every_step(chapter4, chapter4_runs, run):
     from ddpp_opt.codegen.replay import compare
 
     est, code, step = chapter4
-    assert code.instructions < 7000  # the structured solve (the dense one: 31,048)
+    assert code.instructions < 7000  # the structured solve (the dense one: 30,631)
     r = compare(step, est, chapter4_runs[run])
     assert r["steps"] >= 1000 and r["max_rel_F"] <= 1e-6
     assert len(r["cond_differs"]) <= 5

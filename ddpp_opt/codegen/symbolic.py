@@ -17,6 +17,12 @@ CasADi has no pivoted LU and no condition estimate, so they are built here:
 The Python estimator's statistic is LAPACK's ``dgecon`` 1-norm *estimate* (a lower bound of the
 exact one, equal to it on most windows); see docs/codegen.md for how far the two are apart on the
 chapter-4 runs.
+
+:func:`core_function` assembles the step: the dense solve above as one SX Function, or (the
+default for the canonical target with m = 1) an MX Function around the SX parts of the
+structured solve of :mod:`~ddpp_opt.codegen.structured`, with generated conditionals for
+``dlacn2``'s later iterations and for the dense solve as the fallback when the structured
+solution fails its backward-error test.
 """
 from __future__ import annotations
 
@@ -28,7 +34,7 @@ import numpy as np
 
 from .condest import inverse_norm1_estimate
 
-__all__ = ["CORE_CODES", "METHODS", "StepDefinition", "column_order", "core_function",
+__all__ = ["CORE_CODES", "StepDefinition", "column_order", "core_function",
            "instruction_count", "inverse_norm1", "lu_pivoted", "predict_function",
            "sx_parts"]
 
@@ -343,9 +349,6 @@ def _structured_function(d: StepDefinition, name: str, order: str,
     keep = ca.Function(f"{name}_keep", [r, s], [s])
     dense = ca.Function(f"{name}_fallback", [r, s], [dense_sx(r)])
     return r, ca.Function.conditional(f"{name}_pick", [dense], keep)(ok, r, out)
-
-
-METHODS = ("structured", "dense")
 
 
 def core_function(d: StepDefinition, name: str, order: str = "natural",
