@@ -9,12 +9,12 @@ With the window's square regressor ``D = [X0; U0]`` and its model ``[A^ B^] = X1
 the rows of T (``t_(i+1) = t_i A^ - r_i``), one ``n x n`` solve with the controllability matrix
 ``C = [B^, A^ B^, ..., A^(n-1) B^]`` for the first row, and ``F = r_n + a^T T - t_n A^`` (a: the
 last row of A_d). For the right-hand side of (4.2) this is Ackermann's formula on the window's
-model. :func:`operator` returns ``v -> X^-1 v`` (the products of the solve, of its
-refinement test and of ``dgecon``'s estimate); the transposed products are its reverse-mode
+model. :func:`operator` returns ``v -> X^-1 v`` (the solve and the products of ``dgecon``'s
+estimate); the transposed products are its reverse-mode
 derivative (CasADi's ``jtimes``), not a second hand-written recursion.
 
 It factors X through D: when D is (nearly) singular while X is not, the structured solution is
-inaccurate or not finite. :mod:`ddpp_opt.codegen.symbolic` therefore tests the componentwise
+inaccurate or not finite. :mod:`ddpp_opt.codegen.symbolic` therefore tests the normwise
 backward error of every structured solution and falls back to the dense pivoted LU (see
 docs/codegen.md).
 """
@@ -58,7 +58,7 @@ def lu_factor(M: Rows) -> list[Any]:
     """The LU of the k x k ``M`` without row exchanges (Gaussian elimination in the given
     order, for callers that verify the result: a small pivot shows as a large backward error),
     for :func:`lu_apply`: the multipliers of the unit lower L below the diagonal, U above it,
-    and ``1 / u_ii`` on it (flat, row-major). One division per pivot."""
+    and ``1 / u_ii`` on it (flat, row-major)."""
     k = len(M)
     A = [list(r) for r in M]
     for c in range(k):
