@@ -1,17 +1,21 @@
 """Per-step cost of the generated C step (issue 15) beside the Python ``OnlineEstimator.update``.
 
-Generates the C of Algorithm 1 for the chapter-4 robot (n = 4, m = 1, N = 5; the spec
-formulations/chapter-4-online.toml), compiles a small C main with ``gcc -O2 -std=c99`` that
-times each of ``--steps`` calls of ``ddpp_step_step`` on closed-loop data (the robot's
-linearization under the ideal gain with excitation and measurement noise, sigma = 0.4e-6, read
-from a binary file), and prints the median and quartiles beside those of the Python update on
-the same data, in one run. The load average is printed: wall times on a possibly shared machine.
+Generates the C of Algorithm 1 (n = 4, m = 1, N = 5) and of the recommended variant (window-
+tls, N = 200) for the chapter-4 robot (formulations/chapter-4-online.toml), compiles a small C
+main with ``gcc -O2 -std=c99`` that times each of ``--steps`` calls of ``ddpp_step_step`` on
+closed-loop data (the robot's linearization under the ideal gain with excitation and
+measurement noise, sigma = 0.4e-6, read from a binary file), and prints the median and
+quartiles beside those of the Python update on the same data, in one run. The load average is
+printed: wall times on a possibly shared machine.
 
     python benchmarks/bench_codegen.py [--steps 10000] [--out DIR] [--cflags "-O2 -std=c99"]
-        [--stack] [--order natural|sparse] [--variant algorithm1|window-tls]
+        [--variant algorithm1,window-tls] [--work static,stack] [--order natural|sparse]
+        [--method auto|structured|dense]
 
-``--variant window-tls`` times the recommended variant instead (the spec's run "sliding-window
-TLS (recommended), noisy": N = 200, check "history", gate 6).
+``--variant`` lists the variants to time (default both: Algorithm 1 and the spec's run
+"sliding-window TLS (recommended), noisy": N = 200, check "history", gate 6); ``--work``
+the placements of the intermediates (the state struct, the default; or the stack), each its
+own build; ``--order`` and ``--method`` are options of Algorithm 1's solve.
 """
 
 from __future__ import annotations
@@ -100,14 +104,15 @@ def time_python(xm: np.ndarray, u: np.ndarray, variant: str = "algorithm1"
 
 
 def time_c(out: Path, xm: np.ndarray, u: np.ndarray, cflags: list[str],
-           static_work: bool = True, order: str = "natural", variant: str = "algorithm1"
-           ) -> list[str]:
+           static_work: bool = True, variant: str = "algorithm1", **options: str) -> list[str]:
+    """Build one variant's step with ``generate(..., **options)`` and time it in C."""
     cc = find_compiler()
     if cc is None:
         raise SystemExit("no C compiler (gcc/cc or $CC): cannot run the C benchmark")
+    out.mkdir(parents=True, exist_ok=True)
     est = estimator_of(SPEC, RUNS[variant])
-    code = generate(est, out, static_work=static_work, **(
-        {"order": order} if variant == "algorithm1" else {}))
+    code = generate(est, out, static_work=static_work,
+                    **(options if variant == "algorithm1" else {}))
     (out / "bench_main.c").write_text(MAIN)
     data = out / "data.bin"
     np.ascontiguousarray(np.vstack([xm, u]).T).tofile(data)
@@ -127,36 +132,43 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=10_000)
     ap.add_argument("--out", default=None, help="folder for the generated code (default: temp)")
     ap.add_argument("--cflags", default="-O2 -std=c99", help="compiler flags of the C main")
-    ap.add_argument("--stack", action="store_true",
-                    help="intermediates on the stack (generate(static_work=False))")
+    ap.add_argument("--variant", default=",".join(RUNS),
+                    help=f"comma-separated variants to time, of {', '.join(RUNS)}")
+    ap.add_argument("--work", default="static",
+                    help="comma-separated placements of the intermediates: static (the state "
+                         "struct), stack")
     ap.add_argument("--order", choices=("natural", "sparse"), default="natural",
-                    help="column order of the elimination (generate(order=...))")
-    ap.add_argument("--variant", choices=tuple(RUNS), default="algorithm1",
-                    help="estimator variant (window-tls: the spec's recommended run)")
+                    help="Algorithm 1: column order of the dense elimination")
+    ap.add_argument("--method", choices=("auto", "structured", "dense"), default="auto",
+                    help="Algorithm 1: the solve (generate(method=...))")
     args = ap.parse_args()
+    variants, works = args.variant.split(","), args.work.split(",")
+    for v in variants:
+        if v not in RUNS:
+            ap.error(f"--variant: unknown variant {v!r} (choose from {', '.join(RUNS)})")
     xm, u = closed_loop_data(args.steps)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ddpp_codegen_"))
-    out.mkdir(parents=True, exist_ok=True)
-    med, q1, q3, c_updates, size, p99, top = time_c(
-        out, xm, u, args.cflags.split(), not args.stack, args.order, args.variant)
-    tp, p_updates = time_python(xm, u, args.variant)
-    what = "Algorithm 1, n = 4, m = 1, N = 5" if args.variant == "algorithm1" else \
-        "window-tls, n = 4, m = 1, N = 200"
-    print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} steps of {what} "
-          f"(state {size} bytes)")
-    print(f"{'step':30s} {'median us':>10s} {'q1 us':>8s} {'q3 us':>8s} {'updates':>8s} "
-          f"{'p99 us':>8s} {'max us':>8s}")
-    label = f"C ({args.cflags}, {args.order if args.variant == 'algorithm1' else 'window'}" \
-        f"{', stack' if args.stack else ''})"
-    print(f"{label:30s} {float(med) / 1e3:10.2f} "
-          f"{float(q1) / 1e3:8.2f} {float(q3) / 1e3:8.2f} {int(c_updates):8d} "
-          f"{float(p99) / 1e3:8.2f} {float(top) / 1e3:8.2f}")
-    qp = np.percentile(tp, [50, 25, 75]) / 1e3
-    print(f"{'Python OnlineEstimator.update':30s} {qp[0]:10.2f} {qp[1]:8.2f} {qp[2]:8.2f} "
-          f"{p_updates:8d} {np.percentile(tp, 99) / 1e3:8.2f} {tp.max() / 1e3:8.2f}")
-    target = 2.0 if args.variant == "algorithm1" else 10.0
-    print(f"target (issue 15): <= {target:g} us per step in C: "
-          f"{'met' if float(med) <= target * 1e3 else 'NOT met'}")
+    rows = [(v, w, time_c(out / f"{v}-{w}", xm, u, args.cflags.split(), w != "stack", v,
+                          order=args.order, method=args.method))
+            for v in variants for w in works]
+    python = {v: time_python(xm, u, v) for v in variants}
+    print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} steps, n = 4, m = 1 "
+          f"(Algorithm 1: N = 5, window-tls: N = 200); {args.cflags}")
+    print("| step | median us | q1 us | q3 us | p99 us | max us | updates | state B |")
+    print("|---|---|---|---|---|---|---|---|")
+    for v, w, (med, q1, q3, c_updates, size, p99, top) in rows:
+        opts = f"{args.method}, {args.order}, " if v == "algorithm1" else ""
+        print(f"| C {v} ({opts}{w}) | {float(med) / 1e3:.2f} | {float(q1) / 1e3:.2f} | "
+              f"{float(q3) / 1e3:.2f} | {float(p99) / 1e3:.2f} | {float(top) / 1e3:.2f} | "
+              f"{int(c_updates)} | {int(size)} |")
+    for v, (tp, p_updates) in python.items():
+        q = np.percentile(tp, [50, 25, 75, 99]) / 1e3
+        print(f"| Python {v} update | {q[0]:.2f} | {q[1]:.2f} | {q[2]:.2f} | {q[3]:.2f} | "
+              f"{tp.max() / 1e3:.2f} | {p_updates} | |")
+    for v, w, (med, *_) in rows:
+        target = 2.0 if v == "algorithm1" else 10.0
+        print(f"target (issue 15): {v} ({w}) <= {target:g} us per step in C: "
+              f"{'met' if float(med) <= target * 1e3 else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@
 :class:`~ddpp_opt.online.OnlineEstimator` with a fixed n, m, variant and window: ``init``,
 ``reset`` and ``step(state, x_k, u_prev, F_out) -> status``, all memory in one state struct of a
 size fixed at build time, no library beyond ``math.h``. The numerics of the step are CasADi SX
-Functions (:mod:`ddpp_opt.codegen.symbolic`) turned into C by CasADi's ``CodeGenerator``; the
+and MX Functions (:mod:`ddpp_opt.codegen.symbolic`; the structured solve of the canonical
+target, :mod:`ddpp_opt.codegen.structured`) turned into C by CasADi's ``CodeGenerator``; the
 state and hold bookkeeping is a small fixed C template (:mod:`ddpp_opt.codegen.template`).
 :mod:`ddpp_opt.codegen.harness` compiles it and runs it from Python (ctypes). Variants:
 ``"algorithm1"`` (any n, m with a unique identity, ``offset=False``) and the sliding windows
@@ -64,7 +65,8 @@ class GeneratedCode:
         Local ``double`` variables of the generated solve (on the stack per call; 0 with
         ``static_work``, when they are part of the state).
     instructions : int
-        Number of SX instructions of the generated solve (a size of the code).
+        Number of SX instructions of the generated solve (a size of the code); for the
+        structured method those of its usual path (the dense fallback not counted).
     """
 
     source: Path
@@ -149,7 +151,7 @@ def _definition(est: OnlineEstimator) -> Any:
 def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_step",
              run: str | None = None, static_work: bool = True,
              order: str = "natural", statistic: str = "dgecon",
-             block: int | None = None) -> GeneratedCode:
+             block: int | None = None, method: str = "auto") -> GeneratedCode:
     """Write ``NAME.c`` and ``NAME.h`` for one step of the estimator into ``out_dir``.
 
     Parameters
@@ -175,11 +177,18 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     statistic : {"dgecon", "exact"}
         ``||X^-1||_1`` of the hold rule: LAPACK's estimate, as the Python estimator
         (``dgecon``'s ``dlacn2`` iteration, :mod:`ddpp_opt.codegen.condest`), or the exact
-        value (never below the estimate: holds at least as often).
+        value (never below the estimate: holds at least as often). Both apply to the dense
+        solve of ``algorithm1``.
     block : int, optional
         ``window-tls`` / ``window-ls`` only: the block length B of the window's factor (a
         divisor of the window with at least 2 blocks; default
         :func:`~ddpp_opt.codegen.window_template.default_block`).
+    method : {"auto", "structured", "dense"}
+        ``algorithm1`` only. ``"structured"``: the solve through the window's regressor and the
+        controllability matrix (:mod:`ddpp_opt.codegen.structured`; canonical target with
+        m = 1 only), with the dense solve as fallback when its backward error test fails;
+        ``"dense"``: the pivoted LU of the square X only. ``"auto"``: structured where it
+        applies.
 
     Returns
     -------
@@ -189,19 +198,20 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     ------
     InvalidParameterError
         ``name`` not a C identifier, an unknown ``order``, or an estimator the generator does
-        not support.
+        not support, or ``method="structured"`` for another target.
     """
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,40}", name):
         raise InvalidParameterError(f"name: expected a C identifier, got {name!r}")
     check_choice("order", order, ("natural", "sparse"))
     check_choice("statistic", statistic, ("dgecon", "exact"))
+    check_choice("method", method, ("auto", "structured", "dense"))
     est = estimator_of(estimator_or_spec, run)
     _check_estimator(est)
     if est.variant in WINDOW_VARIANTS:
-        if (order, statistic) != ("natural", "dgecon"):
+        if (order, statistic, method) != ("natural", "dgecon", "auto"):
             raise InvalidParameterError(
-                f"order, statistic: options of algorithm1 only, got order={order!r}, "
-                f"statistic={statistic!r} for {est.variant}")
+                f"order, statistic, method: options of algorithm1 only, got order={order!r}, "
+                f"statistic={statistic!r}, method={method!r} for {est.variant}")
         from .window_template import generate_window
 
         return generate_window(est, out_dir, name, static_work, block)  # type: ignore[no-any-return]
@@ -210,20 +220,28 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     import casadi as ca
 
     from . import symbolic, template
+    from .structured import structured_target
 
     d = _definition(est)
-    core = symbolic.core_function(d, f"{name}_core", order, statistic)
+    fits = structured_target(d.Ad, d.Bd)
+    if method == "structured" and not fits:
+        raise InvalidParameterError(
+            "method: 'structured' needs the controllable canonical target with m = 1 "
+            "(Target.from_poles); use 'dense' or 'auto'")
+    method = "structured" if method != "dense" and fits else "dense"
+    core = symbolic.core_function(d, f"{name}_core", order, statistic, method)
     pred = symbolic.predict_function(d, f"{name}_predict")
     cg = ca.CodeGenerator(name, {"with_header": False, "with_export": False,
                                  "avoid_stack": bool(static_work)})
     cg.add(core)
     cg.add(pred)
-    temps = max(core.sz_w(), pred.sz_w())  # intermediates of the generated code
+    # locals of the generated SX code without avoid_stack (the largest of its functions)
+    temps = max([int(f.sz_w()) for f in symbolic.sx_parts(core)] + [int(pred.sz_w())])
     sz = {"arg": core.sz_arg(), "res": core.sz_res(), "iw": max(core.sz_iw(), pred.sz_iw()),
           "w": max(core.sz_w(), pred.sz_w()), "parg": pred.sz_arg(), "pres": pred.sz_res(),
           "piw": pred.sz_iw()}
     code = cg.dump()
-    if not re.search(r"\bw\[", code):  # SX code keeps its values in locals: no work vector
+    if not re.search(r"\bw(\[|\+)", code):  # SX code keeps its values in locals: no w
         sz["w"] = 0
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -234,4 +252,4 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     return GeneratedCode(src, hdr, name, est.variant, d.n, d.m, d.N,
                          8 * template.state_doubles(d.n, d.m, d.N, sz["w"]),
                          0 if static_work else temps,
-                         int(core.n_instructions()))
+                         symbolic.instruction_count(core))

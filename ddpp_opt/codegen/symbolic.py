@@ -17,6 +17,12 @@ CasADi has no pivoted LU and no condition estimate, so they are built here:
 The Python estimator's statistic is LAPACK's ``dgecon`` 1-norm *estimate* (a lower bound of the
 exact one, equal to it on most windows); see docs/codegen.md for how far the two are apart on the
 chapter-4 runs.
+
+:func:`core_function` assembles the step: the dense solve above as one SX Function, or (the
+default for the canonical target with m = 1) an MX Function around the SX parts of the
+structured solve of :mod:`~ddpp_opt.codegen.structured`, with generated conditionals for
+``dlacn2``'s later iterations and for the dense solve as the fallback when the structured
+solution fails its backward-error test.
 """
 from __future__ import annotations
 
@@ -28,14 +34,16 @@ import numpy as np
 
 from .condest import inverse_norm1_estimate
 
-__all__ = ["CORE_CODES", "StepDefinition", "column_order", "core_function", "inverse_norm1",
-           "lu_pivoted", "predict_function"]
+__all__ = ["CORE_CODES", "StepDefinition", "column_order", "core_function",
+           "instruction_count", "inverse_norm1", "lu_pivoted", "predict_function",
+           "sx_parts"]
 
 _EPS = float(np.finfo(float).eps)
 CORE_CODES = ("updated", "singular", "ill_conditioned", "singular_T", "nonfinite")
 """Codes of the core function's first output (0 ... 4; the C template adds ``warmup``)."""
 
 Rows = list[list[Any]]
+_CSE = {"cse": True}  # common subexpressions (e.g. |x_ij| of the norm and of the error test)
 
 
 def _pick(flags: list[Any], values: list[Any]) -> Any:
@@ -236,24 +244,28 @@ def _recover(d: StepDefinition, eta: list[Any]) -> tuple[Any, Rows, Rows, Rows]:
     return condT, F, A, B
 
 
-def core_function(d: StepDefinition, name: str, order: str = "natural",
-                  statistic: str = "dgecon") -> ca.Function:
-    """The SX Function ``(ring) -> (code, rcond, F, A, B)`` of one solve of Algorithm 1.
+def _recovered(d: StepDefinition, eta: list[Any]) -> list[Any]:
+    """``[cond_1(T), eta' eta, F, A, B]`` (flat SX): the recovery (1.19) of eta."""
+    condT, F, A, B = _recover(d, eta)
+    return [condT, sum(v * v for v in eta), *[v for M in (F, A, B) for r in M for v in r]]
 
-    ``ring`` is the window, row-major ``N x (2n+m)``; ``code`` one of :data:`CORE_CODES`:
-    ``order`` is the column order of the elimination: ``"natural"`` (LAPACK's, so that the
-    pivots and rounding follow the Python estimator's ``dgetrf``) or ``"sparse"``
-    (:func:`column_order`: fewer instructions, other rounding). ``singular`` for
-    ``rcond <= p eps``, ``ill_conditioned`` for ``1/rcond > cond_max``,
-    ``nonfinite`` for a non-finite ``eta'eta``, ``singular_T`` for ``not cond_1(T) <=
-    t_cond_max`` (NaN reads as a hold everywhere, as in the Python estimator). ``rcond =
-    1 / (||X||_1 ||X^-1||_1)`` with ``||X^-1||_1`` LAPACK's estimate (``statistic="dgecon"``,
-    :mod:`~ddpp_opt.codegen.condest`, as the Python estimator) or the exact value
-    (``"exact"``, :func:`inverse_norm1`). F (m x n), A, B are row-major (meaningful only for
-    code 0).
-    """
+
+def _code(d: StepDefinition, rcond: Any, rec: list[Any]) -> list[Any]:
+    """``[code, rcond, F, A, B]`` from rcond and :func:`_recovered`'s ``rec``: the hold rules
+    of the Python estimator (NaN reads as a hold everywhere)."""
+    condT, ss = rec[0], rec[1]
+    code = ca.if_else(
+        rcond > d.p * _EPS,
+        ca.if_else(rcond * d.cond_max < 1.0, 2,
+                   ca.if_else(ca.fabs(ss) < ca.inf,
+                              ca.if_else(condT <= d.t_cond_max, 0, 3), 4)), 1)
+    return [code, rcond, *rec[2:]]
+
+
+def _dense(d: StepDefinition, ring: Any, order: str, statistic: str) -> list[Any]:
+    """The outputs of :func:`_code` by the pivoted LU of the 20 x 20 X (LAPACK's pivots for
+    ``order="natural"``)."""
     p = d.p
-    ring = ca.SX.sym("ring", d.N * d.q)
     XU = _system(d, ring)
     # X Q = P^T L U, eta = Q U^-1 L^-1 P U; "natural": Q = I, LAPACK's pivot sequence
     cols = column_order(XU, p) if order == "sparse" else list(range(p))
@@ -265,20 +277,130 @@ def core_function(d: StepDefinition, name: str, order: str = "natural",
     # as dgecon; ||X^-1||_1 = ||Q U^-1 L^-1 P||_1 = ||U^-1 L^-1||_1 (permutations)
     ninv = inverse_norm1(LU, p) if statistic == "exact" else _finite_or_inf(
         inverse_norm1_estimate(LU, p))
-    rcond = (1.0 / ninv) / norm1([r[:p] for r in XU])
-    condT, F, A, B = _recover(d, eta)
-    ss = sum(v * v for v in eta)
-    code = ca.if_else(
-        rcond > p * _EPS,
-        ca.if_else(rcond * d.cond_max < 1.0, 2,
-                   ca.if_else(ca.fabs(ss) < ca.inf,
-                              ca.if_else(condT <= d.t_cond_max, 0, 3), 4)), 1)
+    return _code(d, (1.0 / ninv) / norm1([r[:p] for r in XU]), _recovered(d, eta))
 
-    def flat(M: Rows) -> Any:
-        return ca.vertcat(*[v for r in M for v in r])
 
-    return ca.Function(name, [ring], [code, rcond, flat(F), flat(A), flat(B)],
-                       ["ring"], ["code", "rcond", "F", "A", "B"])
+def _backward_ok(XU: Rows, eta: list[Any], p: int) -> tuple[Any, Any]:
+    """``(ok, ||X||_1)``: ok whether the normwise backward error of eta is at most ``p eps``,
+    ``||U - X eta||_1 <= p eps (||X||_1 ||eta||_1 + ||U||_1)`` (false for NaN; the criterion
+    of LAPACK's ``dgerfs`` with norms instead of components)."""
+    res = [r[p] - sum(r[c] * eta[c] for c in range(p) if not _zero(r[c])) for r in XU]
+    norm_x = norm1([r[:p] for r in XU])
+    bound = norm_x * sum(ca.fabs(v) for v in eta) + sum(ca.fabs(r[p]) for r in XU)
+    return sum(ca.fabs(v) for v in res) <= p * _EPS * bound, norm_x
+
+
+def _structured_parts(d: StepDefinition, name: str) -> tuple[ca.Function, ...]:
+    """The SX Functions of the structured solve (:mod:`~ddpp_opt.codegen.structured`):
+    ``solve: ring -> (f, ok, rest, state)`` (the factors f for the estimate, the backward-error
+    test, ``rest = [dlacn2_alternating, ||X||_1, _recovered of (4.2)]`` and ``dlacn2``'s state
+    after its iteration 2), ``iteration`` and ``last`` (``(f, state) -> state``: iterations
+    3 ... ITMAX - 1 and ITMAX) and ``finish: (rest, state) -> outputs of _code``."""
+    from .condest import ITMAX, dlacn2_alternating, dlacn2_finish, dlacn2_iteration, dlacn2_start
+    from .structured import Factors, factors, operator, transpose_operator
+
+    p, n, a = d.p, d.n, d.Ad[d.n - 1]
+    ring = ca.SX.sym("ring", d.N * d.q)
+    fac = factors(ring, n)
+    XU = _system(d, ring)
+    eta = operator(fac, a)([r[p] for r in XU])
+    apply = operator(fac, a, explicit=True)
+    apply_t = transpose_operator(apply, p)
+    state = dlacn2_iteration(apply, apply_t, p, dlacn2_start(apply, apply_t, p), ITMAX == 2)
+    ok, norm_x = _backward_ok(XU, eta, p)
+    rest = [dlacn2_alternating(apply, p), norm_x, *_recovered(d, eta)]
+    vec = ca.vertcat
+    solve = ca.Function(f"{name}_solve", [ring], [vec(*fac.estimate_part()), ok, vec(*rest),
+                                                   vec(*state)], _CSE)
+    f, st = ca.SX.sym("f", Factors.estimate_size(n)), ca.SX.sym("state", len(state))
+    sl = [st[i] for i in range(st.numel())]
+    op = operator(Factors.from_estimate_part([f[i] for i in range(f.numel())], n), a)
+    its = [ca.Function(f"{name}_{label}", [f, st], [vec(*dlacn2_iteration(
+        op, transpose_operator(op, p), p, sl, last))], _CSE) for label, last in (
+        ("iteration", False), ("last", True))]
+    r = ca.SX.sym("rest", len(rest))
+    ninv = _finite_or_inf(dlacn2_finish(r[0], sl[0]))
+    out = _code(d, (1.0 / ninv) / r[1], [r[i] for i in range(2, len(rest))])
+    finish = ca.Function(f"{name}_finish", [r, st], [vec(*out)], _CSE)
+    return solve, its[0], its[1], finish
+
+
+def _structured_function(d: StepDefinition, name: str, order: str,
+                         statistic: str) -> tuple[Any, Any]:
+    """``(ring, outputs of _code)`` (MX) of the structured solve: ``dlacn2``'s
+    iterations 3 ... ITMAX run only while it is active, the dense solve only when the
+    backward-error test fails (conditionals in the generated code)."""
+    from .condest import ITMAX
+
+    solve, iteration, last, finish = _structured_parts(d, name)
+    ring = ca.SX.sym("ring", d.N * d.q)
+    dense_sx = ca.Function(f"{name}_dense", [ring], [ca.vertcat(*_dense(d, ring, order,
+                                                                        statistic))])
+    r = ca.MX.sym("ring", d.N * d.q)
+    fac, ok, rest, state = solve(r)
+    for it in range(3, ITMAX + 1):
+        f, s = ca.MX.sym("f", fac.numel()), ca.MX.sym("s", state.numel())
+        keep = ca.Function(f"{name}_keep{it}", [f, s], [s])
+        step = ca.Function.conditional(f"{name}_it{it}", [keep],
+                                       last if it == ITMAX else iteration)
+        state = step(state[1], fac, state)  # 0: inactive, keep the state
+    out = finish(rest, state)
+    s = ca.MX.sym("s", out.numel())
+    keep = ca.Function(f"{name}_keep", [r, s], [s])
+    dense = ca.Function(f"{name}_fallback", [r, s], [dense_sx(r)])
+    return r, ca.Function.conditional(f"{name}_pick", [dense], keep)(ok, r, out)
+
+
+def core_function(d: StepDefinition, name: str, order: str = "natural",
+                  statistic: str = "dgecon", method: str = "structured") -> ca.Function:
+    """The Function ``(ring) -> (code, rcond, F, A, B)`` of one solve of Algorithm 1.
+
+    ``ring`` is the window, row-major ``N x (2n+m)``; ``code`` one of :data:`CORE_CODES`:
+    ``singular`` for ``rcond <= p eps``, ``ill_conditioned`` for ``1/rcond > cond_max``,
+    ``nonfinite`` for a non-finite ``eta'eta``, ``singular_T`` for ``not cond_1(T) <=
+    t_cond_max``. F (m x n), A, B are row-major (meaningful only for code 0).
+
+    ``method="dense"``: an SX Function, (4.2) by the pivoted LU of X and ``rcond = 1 /
+    (||X||_1 ||X^-1||_1)`` with LAPACK's estimate (``statistic="dgecon"``,
+    :mod:`~ddpp_opt.codegen.condest`) or the exact value (``"exact"``,
+    :func:`inverse_norm1`); ``order`` is the column order of the elimination: ``"natural"``
+    (LAPACK's pivots and rounding) or ``"sparse"`` (:func:`column_order`).
+    ``method="structured"`` (canonical target, m = 1 only): an MX Function that solves by
+    :mod:`~ddpp_opt.codegen.structured` (``dlacn2`` on its ``X^-1`` products) and calls the
+    dense Function only when the structured solution fails its backward-error test
+    (a conditional in the generated code).
+    """
+    ring = ca.SX.sym("ring", d.N * d.q)
+    names = (["ring"], ["code", "rcond", "F", "A", "B"])
+    sizes = [1, 1, d.m * d.n, d.n * d.n, d.n * d.m]
+
+    def split(out: Any) -> list[Any]:
+        offs = np.cumsum([0, *sizes])
+        return [out[int(a):int(b)] for a, b in zip(offs[:-1], offs[1:])]
+
+    if method == "dense":
+        return ca.Function(name, [ring], split(ca.vertcat(*_dense(d, ring, order, statistic))),
+                           *names)
+    r, out = _structured_function(d, name, order, statistic)
+    return ca.Function(name, [r], split(out), *names)
+
+
+def sx_parts(core: ca.Function) -> list[ca.Function]:
+    """The SX Functions of :func:`core_function`'s result: itself (``method="dense"``), or the
+    parts of the structured solve, its usual path first (``solve``, ``finish``), then
+    ``iteration``, ``last`` and the dense fallback."""
+    if core.is_a("SXFunction"):
+        return [core]
+    return [core.find_function(f"{core.name()}_{part}")
+            for part in ("solve", "finish", "iteration", "last", "dense")]
+
+
+def instruction_count(core: ca.Function) -> int:
+    """SX instructions of :func:`core_function`'s usual path: the whole SX Function for
+    ``method="dense"``; the ``solve`` and ``finish`` parts of the structured solve (without
+    the ``dlacn2`` iterations 3 ... 5 and the dense fallback, which its conditionals skip on
+    most windows)."""
+    return sum(int(f.n_instructions()) for f in sx_parts(core)[:2])
 
 
 def predict_function(d: StepDefinition, name: str) -> ca.Function:
