@@ -217,6 +217,12 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
         return generate_window(est, out_dir, name, static_work, block)  # type: ignore[no-any-return]
     if block is not None:
         raise InvalidParameterError(f"block: an option of the window variants, got {block!r}")
+    return _generate_algorithm1(est, Path(out_dir), name, static_work, order, statistic, method)
+
+
+def _generate_algorithm1(est: OnlineEstimator, out: Path, name: str, static_work: bool,
+                         order: str, statistic: str, method: str) -> GeneratedCode:
+    """:func:`generate` for the variant ``"algorithm1"`` (options already checked)."""
     import casadi as ca
 
     from . import symbolic, template
@@ -243,7 +249,6 @@ def generate(estimator_or_spec: Any, out_dir: str | Path, *, name: str = "ddpp_s
     code = cg.dump()
     if not re.search(r"\bw(\[|\+)", code):  # SX code keeps its values in locals: no w
         sz["w"] = 0
-    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     init = {"F": d.F_init, "A": d.A_init, "B": d.B_init, "model_given": d.model_given}
     src, hdr = out / f"{name}.c", out / f"{name}.h"
