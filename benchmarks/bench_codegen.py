@@ -1,12 +1,13 @@
 """Per-step cost of the generated C step (issue 15) beside the Python ``OnlineEstimator.update``.
 
-Generates the C of Algorithm 1 (n = 4, m = 1, N = 5) and of the recommended variant (window-
-tls, N = 200) for the chapter-4 robot (formulations/chapter-4-online.toml), compiles a small C
+Generates the C of Algorithm 1 (n = 4, m = 1, N = 5) and of the recommended variant (`window-tls`,
+N = 200) for the chapter-4 robot (formulations/chapter-4-online.toml), compiles a small C
 main with ``gcc -O2 -std=c99`` that times each of ``--steps`` calls of ``ddpp_step_step`` on
 closed-loop data (the robot's linearization under the ideal gain with excitation and
 measurement noise, sigma = 0.4e-6, read from a binary file), and prints the median and
-quartiles beside those of the Python update on the same data, in one run. The load average is
-printed: wall times on a possibly shared machine.
+quartiles beside those of the Python update on the same data, in one run (each binary runs
+:data:`RUNS_PER_BUILD` times; the middle run is reported). The load average is printed:
+wall times on a possibly shared machine.
 
     python benchmarks/bench_codegen.py [--steps 10000] [--out DIR] [--cflags "-O2 -std=c99"]
         [--variant algorithm1,window-tls] [--work static,stack] [--order natural|sparse]
@@ -38,6 +39,9 @@ from ddpp_opt.simulate import measurement_noise
 ROOT = Path(__file__).resolve().parent.parent
 SPEC = ROOT / "formulations" / "chapter-4-online.toml"
 RUNS = {"algorithm1": None, "window-tls": "sliding-window TLS (recommended), noisy"}
+RUNS_PER_BUILD = 3
+"""Each binary times all steps this many times; the run with the middle median is reported
+(the first run after a build was up to 1.4x slower on the shared machine)."""
 
 MAIN = r"""
 #include <stdio.h>
@@ -122,9 +126,9 @@ def time_c(out: Path, xm: np.ndarray, u: np.ndarray, cflags: list[str],
                     str(out / "bench_main.c"), str(code.source), "-lm"], check=True)
     print(f"compiled {code.source.name} ({code.instructions} SX instructions) with "
           f"{' '.join(cflags)} in {time.perf_counter() - t0:.0f} s")
-    res = subprocess.run([str(exe), str(data), str(xm.shape[1])], capture_output=True,
-                         text=True, check=True)
-    return res.stdout.split()
+    runs = [subprocess.run([str(exe), str(data), str(xm.shape[1])], capture_output=True,
+                           text=True, check=True).stdout.split() for _ in range(RUNS_PER_BUILD)]
+    return sorted(runs, key=lambda r: float(r[0]))[RUNS_PER_BUILD // 2]  # the middle run
 
 
 def main() -> None:

@@ -341,6 +341,36 @@ def test_c_step_equals_python_at_every_step(recommended, label):
         assert r["holds"]["nonfinite"] > 10
 
 
+def test_condition_statistic_equals_pythons_on_other_data(recommended):
+    """Off the chapter-4 runs (a random stable plant, open loop, windows conditioned 1e4 ...
+    1e17): wherever a hold decision can turn on it (Python's statistic <= 10 cond_max), the C
+    step's dtrcon statistic equals the Python estimator's to 1e-6, because both take it on the
+    factor with a nonnegative diagonal (online/solve.LSSolver; without that normalization they
+    differed by 27 % here); and the holds agree at every step."""
+    from ddpp_opt.codegen.window_harness import _options
+    from ddpp_opt.codegen.window_template import WINDOW_STATUS_NAMES
+
+    est0, _, step, _ = recommended
+    est = OnlineEstimator(est0.target, est0.variant, **_options(est0))
+    rng = np.random.default_rng(3)
+    A = np.diag([0.95, 0.9, 0.8, 0.5]) + 0.05 * rng.standard_normal((4, 4))
+    B = rng.standard_normal(4)
+    K = 700
+    x, u = np.zeros((4, K)), rng.uniform(-1, 1, (1, K))
+    for k in range(K - 1):
+        x[:, k + 1] = A @ x[:, k] + B * u[0, k] + 1e-3 * rng.standard_normal(4)
+    x += 1e-4 * rng.standard_normal(x.shape)
+    step.reset()
+    worst, compared = 0.0, 0
+    for k in range(K):
+        s = est.update(x[:, k], u[:, k - 1] if k else None)
+        status, _ = step.step(x[:, k], u[:, k - 1] if k else None)
+        assert WINDOW_STATUS_NAMES[status] == s.reason, k
+        if np.isfinite(s.cond) and s.cond <= 10 * est.cond_max:
+            worst, compared = max(worst, abs(step.cond / s.cond - 1)), compared + 1
+    assert compared >= 200 and worst <= 1e-6, (compared, worst)
+
+
 def test_stack_variant_equals_python_too(recommended, tmp_path):
     """``static_work=False``: the intermediates on the stack, a smaller state, the same
     replay of the recommended run."""

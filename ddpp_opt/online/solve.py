@@ -66,6 +66,10 @@ class LSSolver(_Solver):
         """``(verdict, rcond, eta)`` for the factor ``R`` (upper triangle of ``dgeqrf``)."""
         p = self.p
         R = R[: p + 1]
+        # rows signed so that the diagonal is >= 0: the same R^T R and solutions (bit for bit),
+        # and dtrcon's estimate (which depends on the signs) that of the unique such factor,
+        # the one the generated C step computes (docs/codegen.md)
+        R = R * np.where(np.diag(R) < 0, -1.0, 1.0)[:, None]
         rcond = lapack.dtrcon(R[:p, :p], norm="1")[0]
         verdict = self.verdict(rcond)
         if verdict:
