@@ -4,7 +4,10 @@
    N = 2000 (poles, i.e. the refined realization, and a given Target): the wall time of
    ``place()`` against its solve (``Timings.solve``), the kernel alone and the dense lstsq on
    the explicit Kronecker matrix (:func:`ddpp_opt.bench.front_door`).
-2. ``place(method="eiv")`` against N for both backends, first and next call
+2. The verdict (``verify=True``) against the solve at n = 20, m = 4, N = 2000 and n = 4,
+   m = 1, N = 400 (:func:`ddpp_opt.bench.verdict_cost`; issue 11: at most half the solve, and
+   at most 1 ms at the small size).
+3. ``place(method="eiv")`` against N for both backends, first and next call
    (:func:`ddpp_opt.bench.eiv_sweep`; ``bench_eiv.py`` section 0 does it in a fresh process per
    cell).
 
@@ -29,6 +32,9 @@ def child(quick: bool, sizes: list[int]) -> None:
     size = (4, 1, 200) if quick else (20, 4, 2000)
     print(bench.front_door_markdown(bench.front_door(*size, repeats=2 if quick else 7)),
           flush=True)
+    sizes_v = ((4, 1, 200),) if quick else ((20, 4, 2000), (4, 1, 400))
+    print(bench.verdict_markdown(bench.verdict_cost(sizes_v, windows=2 if quick else 8,
+                                                    repeats=2 if quick else 5)), flush=True)
     print(bench.eiv_markdown(bench.eiv_sweep(sizes, repeats=2 if quick else 5)), flush=True)
 
 

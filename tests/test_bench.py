@@ -59,3 +59,15 @@ def test_front_door_and_eiv_sweep_tables():
     casadi = next(r for r in eiv if r["backend"] == "casadi")
     assert casadi["dF"] <= 1e-5, eiv
     assert "| structured | 120 |" in bench.eiv_markdown(eiv)
+
+
+def test_verdict_cost_table():
+    """bench.verdict_cost (issue 11, the verdict against the solve) at a small size: the
+    verdict's own work is a part of the place() call that includes it."""
+    from ddpp_opt import bench
+
+    rows = bench.verdict_cost(((4, 1, 200),), windows=2, repeats=2)
+    assert [(r["n"], r["m"], r["N"]) for r in rows] == [(4, 1, 200)]
+    r = rows[0]
+    assert 0 < r["own_ms"] < r["with_ms"] and 0 < r["solve_ms"] < r["with_ms"], r
+    assert "| 4 | 1 | 200 |" in bench.verdict_markdown(rows)

@@ -4,8 +4,9 @@ Everything is measured side by side in one run (this machine is small and noisy:
 absolute times, are the result). ``ddpp bench`` and ``benchmarks/bench_structured.py`` call
 :func:`run` (:mod:`.scaling`), :func:`grid` (:mod:`.formulation_grid`) and :func:`overhead`;
 ``benchmarks/bench_front.py`` calls :func:`front_door` (``place()`` against its kernel and the
-dense lstsq, issue 13) and :func:`eiv_sweep` (eiv against N, both backends), once per BLAS
-thread setting (:mod:`.per_call`).
+dense lstsq, issue 13), :func:`verdict_cost` (the verdict against the solve, issue 11) and
+:func:`eiv_sweep` (eiv against N, both backends), once per BLAS thread setting
+(:mod:`.per_call`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from .per_call import front_door as front_door
 from .per_call import front_door_markdown as front_door_markdown
 from .per_call import overhead as overhead
 from .per_call import overhead_markdown as overhead_markdown
+from .per_call import verdict_cost as verdict_cost
+from .per_call import verdict_markdown as verdict_markdown
 from .scaling import WARMUP as WARMUP
 from .scaling import Case as Case
 from .scaling import acceptance as acceptance

@@ -1,5 +1,6 @@
 """Per-call costs: first solve against re-solves (:func:`overhead`), ``place()`` against its
-kernel (:func:`front_door`, issue 13) and eiv against N (:func:`eiv_sweep`)."""
+kernel (:func:`front_door`, issue 13), the verdict against the solve (:func:`verdict_cost`,
+issue 11) and eiv against N (:func:`eiv_sweep`)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ import numpy as np
 from .scaling import _seconds, closed_loop_data, random_data
 
 __all__ = ["OVERHEAD_CASES", "overhead", "overhead_markdown", "front_door",
-           "front_door_markdown", "eiv_sweep", "eiv_markdown"]
+           "front_door_markdown", "verdict_cost", "verdict_markdown", "eiv_sweep",
+           "eiv_markdown"]
 
 
 OVERHEAD_CASES: tuple[tuple[str, str, dict[str, Any]], ...] = (
@@ -147,6 +149,68 @@ def front_door_markdown(rows: list[dict[str, Any]]) -> str:
             f"{r['setup_ms']:.3g} | {r['solve_ms']:.3g} | {r['total_ms'] / r['solve_ms']:.2f} | "
             f"{r['kernel_ms']:.3g} | {r['refined']}/{r['calls']} | {r['dense_ms']:.4g} | "
             f"{r['dense_ms'] / r['total_ms']:.1f}x | {r['dF']:.1e} | {r['status']} |")
+    return "\n".join(lines) + "\n"
+
+
+def verdict_cost(sizes: Sequence[tuple[int, int, int]] = ((20, 4, 2000), (4, 1, 400)),
+                 windows: int = 8, repeats: int = 5) -> list[dict[str, Any]]:
+    """What the independent verdict (``verify=True``, :mod:`ddpp_opt.evidence`) costs against
+    the solve, for ``place(method="ls")`` with a given Target (defaults otherwise).
+
+    Per (n, m, N), on ``windows`` new windows (:func:`random_data`), each timed ``repeats``
+    times alternately with and without the verdict: ``with`` / ``without`` the median wall
+    times of ``place()``, ``difference`` their paired median difference, ``own`` the median
+    time of the verdict's own work on the same windows (``evidence.evidence_models`` from the
+    shared window factor, then ``evidence.assess``), ``solve`` the median
+    :attr:`~ddpp_opt.result.Timings.solve`.
+    """
+    from ..data import Trajectory
+    from ..evidence import assess, evidence_models
+    from ..place import place
+    from ..target import Target
+    from ..threads import single_blas_thread
+    from ..window_qr import WindowQR
+
+    rows = []
+    for n, m, N in sizes:
+        tgt = Target.from_poles(np.linspace(-0.8, 0.8, n), m)
+        data = [random_data(n, m, N, seed=s) for s in range(windows)]
+        place(Trajectory(*data[0]), tgt, method="ls")  # imports, caches of the target
+        on, off, diff, own, solve = [], [], [], [], []
+        for xs, us in data:
+            traj = Trajectory(xs, us)
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                p = place(traj, tgt, method="ls")
+                t1 = time.perf_counter()
+                place(traj, tgt, method="ls", verify=False)
+                t2 = time.perf_counter()
+                on.append(t1 - t0)
+                off.append(t2 - t1)
+                diff.append((t1 - t0) - (t2 - t1))
+                solve.append(p.timings.solve)
+            X0, U0 = p.scaling.data(xs, us) if p.scaling is not None else (xs, us)
+            wqr = WindowQR(X0, U0)
+            F = p.scaling.gain_internal(p.F) if p.scaling is not None else p.F
+            with single_blas_thread():
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    assess(F, tgt.poles, evidence_models(X0, U0, None, False, wqr=wqr))
+                    own.append(time.perf_counter() - t0)
+        rows.append({"n": n, "m": m, "N": N, **{k: 1e3 * float(np.median(v)) for k, v in (
+            ("with_ms", on), ("without_ms", off), ("difference_ms", diff), ("own_ms", own),
+            ("solve_ms", solve))}})
+    return rows
+
+
+def verdict_markdown(rows: list[dict[str, Any]]) -> str:
+    """:func:`verdict_cost` as a Markdown table."""
+    lines = ["| n | m | N | place() ms | verify=False ms | paired difference ms | verdict's own "
+             "work ms | solve ms | own / solve |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['n']} | {r['m']} | {r['N']} | {r['with_ms']:.3g} | "
+                     f"{r['without_ms']:.3g} | {r['difference_ms']:.3g} | {r['own_ms']:.3g} | "
+                     f"{r['solve_ms']:.3g} | {r['own_ms'] / r['solve_ms']:.2f} |")
     return "\n".join(lines) + "\n"
 
 
