@@ -5,7 +5,6 @@ the compiled step (so that :func:`ddpp_opt.simulate.run_online` closes the loop 
 from __future__ import annotations
 
 import ctypes
-import math
 import os
 import shutil
 import subprocess
@@ -85,7 +84,6 @@ class CStep:
         self._step.argtypes = [ctypes.c_void_p, dp, dp, dp]
         self._reset = getattr(lib, f"{name}_reset")
         self._reset.argtypes = [ctypes.c_void_p]
-        getattr(lib, f"{name}_init").argtypes = [ctypes.c_void_p]
         self.state_size = int(getattr(lib, f"{name}_state_size")())
         if self.state_size != code.state_bytes:
             raise InvalidParameterError(
@@ -93,14 +91,24 @@ class CStep:
                 f"{code.state_bytes}")
         self._lib = lib
         self._buf = np.zeros(self.state_size // 8)  # 8-byte aligned state
-        n, m, N = code.n, code.m, code.window
-        off = N * (2 * n + m) + 2 * (m * n + n * n + n * m)
-        self.x_fb, self._cond = self._buf[off: off + n], self._buf[off + n: off + n + 1]
+        self.F, self.A, self.B, self.x_fb, self._cond = (
+            self._buf[o: o + size] for o, size in self._fields())
+        self._x, self._u, self._F = np.zeros(self.n), np.zeros(self.m), np.zeros(self.m * self.n)
+        self._start()
+
+    def _fields(self) -> list[tuple[int, int]]:
+        """(offset, size) in doubles of F, A, B, x_fb and cond in the state struct (after the
+        ring of N transitions; two copies of F, A, B, the accepted and the initial)."""
+        n, m, N = self.n, self.m, self.code.window
         o = N * (2 * n + m)
-        self.F, self.A = self._buf[o: o + m * n], self._buf[o + m * n: o + m * n + n * n]
-        self.B = self._buf[o + m * n + n * n: o + 2 * n * m + n * n]
-        self._x, self._u, self._F = np.zeros(n), np.zeros(m), np.zeros(m * n)
-        getattr(lib, f"{name}_init")(self._ptr())
+        x = o + 2 * (m * n + n * n + n * m)
+        return [(o, m * n), (o + m * n, n * n), (o + m * n + n * n, n * m), (x, n), (x + n, 1)]
+
+    def _start(self) -> None:
+        """``NAME_init``: the initial gain and model."""
+        init = getattr(self._lib, f"{self.code.name}_init")
+        init.argtypes = [ctypes.c_void_p]
+        init(self._ptr())
 
     def _ptr(self) -> int:
         return int(self._buf.ctypes.data)
@@ -135,21 +143,35 @@ class CEstimator(OnlineEstimator):
     estimator : OnlineEstimator
         The estimator the code was generated from (its options are copied).
     step : CStep
-        The compiled step.
+        The compiled step (the window variants: a
+        :class:`~ddpp_opt.codegen.window_harness.CWindowStep`, through
+        :class:`~ddpp_opt.codegen.window_harness.CWindowEstimator`).
+
+    Raises
+    ------
+    InvalidParameterError
+        A step built for other sizes.
     """
 
-    def __init__(self, estimator: OnlineEstimator, step: CStep) -> None:
-        opt = estimator.options
-        given = opt.model_given
-        super().__init__(estimator.target, estimator.variant, cond_max=estimator.cond_max,
-                         t_cond_max=estimator.t_cond_max, F_init=opt.F_init,
-                         A_init=opt.A_init if given else None,
-                         B_init=opt.B_init if given else None)
+    status_names: tuple[str, ...] = STATUS_NAMES
+    """The reason of each status code of the step."""
+
+    def __init__(self, estimator: OnlineEstimator, step: Any) -> None:
+        super().__init__(estimator.target, estimator.variant, **self.options_of(estimator))
         if (step.n, step.m) != (self.n, self.m):
             raise InvalidParameterError(
                 f"step: built for n = {step.n}, m = {step.m}, the estimator has n = {self.n},"
                 f" m = {self.m}")
         self.c_step = step
+
+    @staticmethod
+    def options_of(estimator: OnlineEstimator) -> dict[str, Any]:
+        """The keyword options of ``estimator`` that the generated step was built with."""
+        opt = estimator.options
+        given = opt.model_given
+        return {"cond_max": estimator.cond_max, "t_cond_max": estimator.t_cond_max,
+                "F_init": opt.F_init, "A_init": opt.A_init if given else None,
+                "B_init": opt.B_init if given else None}
 
     def reset(self) -> None:
         """Reset the Python bookkeeping and the C state."""
@@ -162,7 +184,7 @@ class CEstimator(OnlineEstimator):
         k = self.k
         self.k = k + 1
         status, F = self.c_step.step(x, None if k == 0 else u_prev)
-        reason = STATUS_NAMES[status]
+        reason = self.status_names[status]
         s = self.c_step
         n, m = self.n, self.m
         self.F = F
@@ -173,7 +195,5 @@ class CEstimator(OnlineEstimator):
                 self.first_update_k = k
         else:
             self.hold_counts[reason] += 1
-        cond = s.cond
         return OnlineStep(F, self.A, self.B, Status.UPDATED if status == 0 else Status.HELD,
-                          reason, cond if not math.isnan(cond) else math.nan, k,
-                          s.x_fb.copy())
+                          reason, s.cond, k, s.x_fb.copy())

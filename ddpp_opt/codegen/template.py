@@ -82,6 +82,23 @@ int {name}_state_size(void);
 """
 
 
+def prelude(name: str, init: dict[str, Any]) -> str:
+    """The start of part 2 of every template: the initial gain and model as constants, the
+    finiteness test of a vector (``s - s == 0`` on its square sum) and ``NAME_state_size``."""
+    return f"""{_array(name + "_F_init", init["F"])}
+{_array(name + "_A_init", init["A"])}
+{_array(name + "_B_init", init["B"])}
+
+static int {name}_finite(const double* v, int size) {{
+  double s = 0.0;
+  int i;
+  for (i = 0; i < size; ++i) s += v[i] * v[i];
+  return (s - s) == 0.0; /* false for inf and NaN */
+}}
+
+int {name}_state_size(void) {{ return (int) sizeof({name}_state); }}"""
+
+
 def source(name: str, casadi_code: str, n: int, m: int, N: int, sz: dict[str, int],
            init: dict[str, Any]) -> str:
     """The C source: the CasADi code, then the template (state handling and the hold rules)."""
@@ -94,18 +111,7 @@ def source(name: str, casadi_code: str, n: int, m: int, N: int, sz: dict[str, in
 #include "{name}.h"
 {casadi_code}
 /* ---- part 2: template ---- */
-{_array(name + "_F_init", init["F"])}
-{_array(name + "_A_init", init["A"])}
-{_array(name + "_B_init", init["B"])}
-
-static int {name}_finite(const double* v, int size) {{
-  double s = 0.0;
-  int i;
-  for (i = 0; i < size; ++i) s += v[i] * v[i];
-  return (s - s) == 0.0; /* false for inf and NaN */
-}}
-
-int {name}_state_size(void) {{ return (int) sizeof({name}_state); }}
+{prelude(name, init)}
 
 void {name}_reset({name}_state* s) {{
   int i;

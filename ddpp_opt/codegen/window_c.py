@@ -3,7 +3,6 @@ the template of :mod:`ddpp_opt.codegen.window_template` (state handling, the win
 the control flow of :meth:`OnlineEstimator.update`). No arithmetic on the data here."""
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -386,9 +385,9 @@ static int {name}_process({name}_state* s, const double* z, const double* x_k) {
 """
 
 
-def source(cfg: dict[str, Any], casadi_code: str, init: dict[str, Any],
-           array: Callable[[str, np.ndarray], str]) -> str:
+def source(cfg: dict[str, Any], casadi_code: str, init: dict[str, Any]) -> str:
     """The C source: the CasADi code, then the template."""
+    from .template import prelude
     from .window_template import COUNTERS, fields
 
     name, n, m, N, B = cfg["name"], cfg["n"], cfg["m"], cfg["N"], cfg["B"]
@@ -403,18 +402,7 @@ def source(cfg: dict[str, Any], casadi_code: str, init: dict[str, Any],
 #include "{name}.h"
 {casadi_code}
 /* ---- part 2: template ---- */
-{array(name + "_F_init", init["F"])}
-{array(name + "_A_init", init["A"])}
-{array(name + "_B_init", init["B"])}
-
-static int {name}_finite(const double* v, int size) {{
-  double s = 0.0;
-  int i;
-  for (i = 0; i < size; ++i) s += v[i] * v[i];
-  return (s - s) == 0.0; /* false for inf and NaN */
-}}
-
-int {name}_state_size(void) {{ return (int) sizeof({name}_state); }}
+{prelude(name, init)}
 
 void {name}_reset({name}_state* s) {{
   int i;

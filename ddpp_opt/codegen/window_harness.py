@@ -5,18 +5,14 @@ through the C and reports the agreement and how close each test statistic came t
 """
 from __future__ import annotations
 
-import ctypes
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import InvalidParameterError
-from ..online import OnlineEstimator, OnlineStep
+from ..online import OnlineEstimator
 from ..online.safeguards import spectral_radius2
-from ..result import Status
-from . import GeneratedCode
+from .harness import CEstimator, CStep
 from .window_template import WINDOW_STATUS_NAMES
 
 __all__ = ["CWindowEstimator", "CWindowStep", "compare", "record_margins"]
@@ -34,8 +30,9 @@ def _options(est: OnlineEstimator) -> dict[str, Any]:
             "B_init": opt.B_init if given else None}
 
 
-class CWindowStep:
-    """One instance of the compiled window step (its own state buffer).
+class CWindowStep(CStep):
+    """One instance of the compiled window step (its own state buffer): :class:`CStep` with
+    the state layout of the window variants (F, A, B, x_fb and cond first).
 
     Parameters
     ----------
@@ -50,95 +47,27 @@ class CWindowStep:
         A library whose state size differs from ``code.state_bytes``.
     """
 
-    def __init__(self, code: GeneratedCode, library: str | Path) -> None:
-        self.code, self.n, self.m = code, code.n, code.m
-        lib = ctypes.CDLL(str(Path(library).resolve()))
-        name = code.name
-        self._step = getattr(lib, f"{name}_step")
-        self._step.restype = ctypes.c_int
-        dp = ctypes.POINTER(ctypes.c_double)
-        self._step.argtypes = [ctypes.c_void_p, dp, dp, dp]
-        self._reset = getattr(lib, f"{name}_reset")
-        self._reset.argtypes = [ctypes.c_void_p]
-        self.state_size = int(getattr(lib, f"{name}_state_size")())
-        if self.state_size != code.state_bytes:
-            raise InvalidParameterError(
-                f"library: state of {self.state_size} bytes, generate reported "
-                f"{code.state_bytes}")
-        self._lib = lib
-        self._buf = np.zeros(self.state_size // 8)
+    def _fields(self) -> list[tuple[int, int]]:
         n, m = self.n, self.m
         o = np.cumsum([0, m * n, n * n, n * m, n, 1])  # F, A, B, x_fb, cond (fields())
-        self.F, self.A, self.B = (self._buf[o[i]: o[i + 1]] for i in range(3))
-        self.x_fb, self._cond = self._buf[o[3]: o[4]], self._buf[o[4]: o[5]]
-        self._x, self._u, self._F = np.zeros(n), np.zeros(m), np.zeros(m * n)
+        return [(int(o[i]), int(o[i + 1] - o[i])) for i in range(5)]
+
+    def _start(self) -> None:
         self.reset()
 
-    def _ptr(self) -> int:
-        return int(self._buf.ctypes.data)
 
-    def reset(self) -> None:
-        """``NAME_reset``: forget all data."""
-        self._reset(self._ptr())
+class CWindowEstimator(CEstimator):
+    """:class:`~ddpp_opt.codegen.harness.CEstimator` for the window variants: an
+    :class:`OnlineEstimator` whose :meth:`update` is the compiled window step
+    (:class:`CWindowStep`); everything else (options, counts) as the Python estimator it was
+    generated from."""
 
-    def step(self, x: Any, u_prev: Any = None) -> tuple[int, np.ndarray]:
-        """``NAME_step``: ``(status, F)`` (F a new m x n array)."""
-        self._x[:] = np.asarray(x, dtype=float).reshape(self.n)
-        dp = ctypes.POINTER(ctypes.c_double)
-        if u_prev is not None:
-            self._u[:] = np.asarray(u_prev, dtype=float).reshape(self.m)
-        status = self._step(self._ptr(), self._x.ctypes.data_as(dp),
-                            self._u.ctypes.data_as(dp), self._F.ctypes.data_as(dp))
-        return int(status), self._F.reshape(self.m, self.n).copy()
+    status_names = WINDOW_STATUS_NAMES
 
-    @property
-    def cond(self) -> float:
-        """Condition statistic of the last solve (NaN: none)."""
-        return float(self._cond[0])
-
-
-class CWindowEstimator(OnlineEstimator):
-    """An :class:`OnlineEstimator` whose :meth:`update` is the compiled window step;
-    everything else (options, counts) as the Python estimator it was generated from.
-
-    Raises
-    ------
-    InvalidParameterError
-        A step built for other sizes.
-    """
-
-    def __init__(self, estimator: OnlineEstimator, step: CWindowStep) -> None:
-        super().__init__(estimator.target, estimator.variant, **_options(estimator))
-        if (step.n, step.m) != (self.n, self.m):
-            raise InvalidParameterError(
-                f"step: built for n = {step.n}, m = {step.m}, the estimator has n = {self.n},"
-                f" m = {self.m}")
-        self.c_step = step
-
-    def reset(self) -> None:
-        """Reset the Python bookkeeping and the C state."""
-        super().reset()
-        if hasattr(self, "c_step"):
-            self.c_step.reset()
-
-    def update(self, x: Any, u_prev: Any = None) -> OnlineStep:
-        """One call of the C step; the same :class:`OnlineStep` as the Python estimator."""
-        k = self.k
-        self.k = k + 1
-        status, F = self.c_step.step(x, None if k == 0 else u_prev)
-        reason = WINDOW_STATUS_NAMES[status]
-        s = self.c_step
-        n, m = self.n, self.m
-        self.F = F
-        self.A, self.B = s.A.reshape(n, n).copy(), s.B.reshape(n, m).copy()
-        if status == 0:
-            self.updates += 1
-            if self.first_update_k is None:
-                self.first_update_k = k
-        else:
-            self.hold_counts[reason] += 1
-        return OnlineStep(F, self.A, self.B, Status.UPDATED if status == 0 else Status.HELD,
-                          reason, s.cond, k, s.x_fb.copy())
+    @staticmethod
+    def options_of(estimator: OnlineEstimator) -> dict[str, Any]:
+        """All the options of the window estimator (:func:`_options`)."""
+        return _options(estimator)
 
 
 def record_margins(est: OnlineEstimator) -> dict[str, float]:

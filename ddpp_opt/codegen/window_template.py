@@ -26,7 +26,6 @@ from ..errors import InvalidParameterError
 from ..online import OnlineEstimator
 from ..validate import as_int
 from .symbolic import StepDefinition, predict_function
-from .template import _array
 
 __all__ = ["WINDOW_STATUS_NAMES", "default_block", "fields", "generate_window"]
 
@@ -187,7 +186,7 @@ def generate_window(est: OnlineEstimator, out_dir: str | Path, name: str,
     src, hdr = out / f"{name}.c", out / f"{name}.h"
     fl = fields(d.n, d.m, d.N, B, sz["w"])
     hdr.write_text(header(cfg, fl))
-    src.write_text(source(cfg, code, init, _array))
+    src.write_text(source(cfg, code, init))
     state = 8 * (sum(size for _, size, _ in fl) + len(COUNTERS))
     return GeneratedCode(src, hdr, name, est.variant, d.n, d.m, d.N, state,
                          0 if static_work else temps,
