@@ -34,7 +34,7 @@ normal equations are used (``cond^2 eps = 0.02``: each refinement step gains at 
 digits; the Cholesky factorization itself fails near ``cond = eps^-1/2 = 7e7``)."""
 
 REFINE_STEPS = 10
-"""At most this many refinement steps (two at cond 1e4, four at 1e6: docs/benchmarks.md)."""
+"""At most this many refinement steps (two sufficed up to cond 2e6: tests/test_refined.py)."""
 
 REFINE_TOL = 1e-10
 """Converged when the last correction is at most this relative to eta (in the 2-norm): the error
