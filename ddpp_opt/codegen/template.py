@@ -99,6 +99,22 @@ static int {name}_finite(const double* v, int size) {{
 int {name}_state_size(void) {{ return (int) sizeof({name}_state); }}"""
 
 
+def step_end(name: str, n: int, m: int) -> str:
+    """The end of ``NAME_step`` in every template: an accepted gain and model replace the ones
+    in use, the feedback state is chosen (``NAME_feedback``), and the gain in use is returned."""
+    S = name.upper()
+    return f"""  if (status == {S}_UPDATED) {{
+    for (i = 0; i < {m * n}; ++i) s->F[i] = s->F_new[i];
+    for (i = 0; i < {n * n}; ++i) s->A[i] = s->A_new[i];
+    for (i = 0; i < {n * m}; ++i) s->B[i] = s->B_new[i];
+  }}
+  {name}_feedback(s, x_k, x_ok, u_prev, u_ok);
+  if (status == {S}_UPDATED) s->updates += 1;
+  for (i = 0; i < {m * n}; ++i) F_out[i] = s->F[i];
+  return status;
+}}"""
+
+
 def source(name: str, casadi_code: str, n: int, m: int, N: int, sz: dict[str, int],
            init: dict[str, Any]) -> str:
     """The C source: the CasADi code, then the template (state handling and the hold rules)."""
@@ -189,14 +205,5 @@ int {name}_step({name}_state* s, const double* x_k, const double* u_prev, double
       status = s->count < {n + m} ? {S}_WARMUP : {name}_solve(s);
     }}
   }}
-  if (status == {S}_UPDATED) {{
-    for (i = 0; i < {m * n}; ++i) s->F[i] = s->F_new[i];
-    for (i = 0; i < {n * n}; ++i) s->A[i] = s->A_new[i];
-    for (i = 0; i < {n * m}; ++i) s->B[i] = s->B_new[i];
-  }}
-  {name}_feedback(s, x_k, x_ok, u_prev, u_ok);
-  if (status == {S}_UPDATED) s->updates += 1;
-  for (i = 0; i < {m * n}; ++i) F_out[i] = s->F[i];
-  return status;
-}}
+{step_end(name, n, m)}
 """

@@ -387,7 +387,7 @@ static int {name}_process({name}_state* s, const double* z, const double* x_k) {
 
 def source(cfg: dict[str, Any], casadi_code: str, init: dict[str, Any]) -> str:
     """The C source: the CasADi code, then the template."""
-    from .template import prelude
+    from .template import prelude, step_end
     from .window_template import COUNTERS, fields
 
     name, n, m, N, B = cfg["name"], cfg["n"], cfg["m"], cfg["N"], cfg["B"]
@@ -454,14 +454,5 @@ int {name}_step({name}_state* s, const double* x_k, const double* u_prev, double
       status = {name}_process(s, z, x_k);
     }}
   }}
-  if (status == {S}_UPDATED) {{
-    for (i = 0; i < {m * n}; ++i) s->F[i] = s->F_new[i];
-    for (i = 0; i < {n * n}; ++i) s->A[i] = s->A_new[i];
-    for (i = 0; i < {n * m}; ++i) s->B[i] = s->B_new[i];
-  }}
-  {name}_feedback(s, x_k, x_ok, u_prev, u_ok);
-  if (status == {S}_UPDATED) s->updates += 1;
-  for (i = 0; i < {m * n}; ++i) F_out[i] = s->F[i];
-  return status;
-}}
+{step_end(name, n, m)}
 """
