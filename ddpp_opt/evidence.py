@@ -182,7 +182,8 @@ estimated from 15 samples was 1.3-1.7x worse than two-step)."""
 
 
 def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
-                   offset: bool) -> tuple[np.ndarray, np.ndarray] | None:
+                   offset: bool, wqr: WindowQR | None = None
+                   ) -> tuple[np.ndarray, np.ndarray] | None:
     """Per-channel measurement-noise variance and its significance from a raw window.
 
     With a consistent model (the instrumental one) the one-step residual is
@@ -193,20 +194,33 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
 
     Returns ``(s, z)``: the estimates (variances, clipped at 0) and ``z_j = s_j / se_j`` (0 for
     an estimate at the rounding level ``(1e3 eps max_k |x_j(k)|)^2`` of the channel: noiseless
-    data); None without a model.
+    data); None without a model. ``wqr``: the window's :class:`WindowQR`, from which ``C0`` and
+    ``C1`` are small products (both residuals at a row k >= 1 of its regression matrix D are
+    combinations of D's columns: ``r(k) = D M1``, ``r(k-1) = D M0``).
     """
     if iv is None:
         return None
-    Phi, Y = _regressors(X0, U0, offset)
-    theta = np.hstack([iv.A, iv.B] + ([iv.c[:, None]] if offset else []))
-    r = Y - theta @ Phi
-    N = r.shape[1]
-    C0 = r @ r.T / N
-    C1 = r[:, 1:] @ r[:, :-1].T / (N - 1)
+    N = U0.shape[1]
+    if wqr is None:
+        Phi, Y = _regressors(X0, U0, offset)
+        theta = np.hstack([iv.A, iv.B] + ([iv.c[:, None]] if offset else []))
+        r = Y - theta @ Phi
+        c0 = np.sum(r * r, axis=1) / N
+        C1 = r[:, 1:] @ r[:, :-1].T / (N - 1)
+    else:
+        M1 = wqr.select("y") - wqr.select("x") @ iv.A.T - wqr.select("u") @ iv.B.T
+        M0 = wqr.select("x") - wqr.select("xl") @ iv.A.T - wqr.select("ul") @ iv.B.T
+        if offset:
+            M1 -= np.outer(wqr.select("1"), iv.c)
+            M0 -= np.outer(wqr.select("1"), iv.c)
+        E1, E0 = wqr.R @ M1, wqr.R @ M0
+        e0 = wqr.row0 @ M1[: wqr.row0.size]  # r(0): the first sample, outside D
+        c0 = (np.sum(E1 * E1, axis=0) + e0 * e0) / N
+        C1 = E1.T @ E0 / (N - 1)
     a2 = np.sum(iv.A**2, axis=0)
     a2 = np.where(a2 > 0, a2, np.inf)
     s = -np.einsum("ij,ij->j", iv.A, C1) / a2
-    se = np.sqrt(np.einsum("ij,i,j->j", iv.A**2, np.diag(C0), np.diag(C0)) / N) / a2
+    se = np.sqrt(np.einsum("ij,i,j->j", iv.A**2, c0, c0) / N) / a2
     z = np.where(se > 0, s / np.where(se > 0, se, 1.0), 0.0)
     # rounding, not noise: a variance at the rounding level of the channel is not significant
     # (noiseless data gave z up to 20 for std 1e-15 on states of size 15)
@@ -392,7 +406,7 @@ def evidence_models(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
                 wqr = WindowQR(X0, U0, V0)
             ls = fit_ls(X0, U0, offset, wqr) if ls is None else ls
             iv = fit_iv(X0, U0, V0, offset, ls, wqr)
-            est = noise_variance(X0, U0, iv, offset)
+            est = noise_variance(X0, U0, iv, offset, wqr)
             bc = None
             if (est is not None and (est[1] > NOISE_Z).any()
                     and U0.shape[1] >= MIN_NOISE_SAMPLES * q):

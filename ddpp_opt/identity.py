@@ -180,8 +180,12 @@ def _system_matrix(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targe
 
 
 def _r_factor(M: np.ndarray) -> np.ndarray:
-    """Upper-triangular R of ``M = Q R`` (``min(M.shape)`` rows) by LAPACK ``dgeqrf``, blocked
-    (workspace query), in place when M is Fortran-ordered (no copy: issue 7's memory).
+    """Upper-triangular R of ``M = Q R`` (``min(M.shape)`` rows), in place when M is
+    Fortran-ordered (no copy: issue 7's memory).
+
+    Tall matrices (``rows >= 2 cols``) by LAPACK ``dgeqrt`` (compact WY; block 8 below 100
+    columns, else 32: 2x faster on 1999 x 69, ``benchmarks/bench_front.py --qr``), the others
+    by the blocked ``dgeqrf`` (faster there). The same R to 2e-16 relative.
 
     All factorizations of the structured paths go through SciPy's LAPACK: numpy and SciPy
     wheels load separate OpenBLAS copies, and alternating between their thread pools stalls
@@ -190,10 +194,15 @@ def _r_factor(M: np.ndarray) -> np.ndarray:
     from scipy.linalg import lapack
 
     rows, cols = M.shape
-    lwork = int(lapack.dgeqrf_lwork(rows, cols)[0])
-    qr, _, _, info = lapack.dgeqrf(M, lwork=max(lwork, cols, 1), overwrite_a=True)
+    if not rows * cols:
+        return np.zeros((min(rows, cols), cols))
+    if rows >= 2 * cols:
+        qr, _, info = lapack.dgeqrt(min(8 if cols < 100 else 32, cols), M, overwrite_a=True)
+    else:
+        # the workspace of block 32 (what the workspace query returns), without the query
+        qr, _, _, info = lapack.dgeqrf(M, lwork=max(32 * cols, 1), overwrite_a=True)
     if info != 0:  # pragma: no cover - LAPACK argument error
-        raise np.linalg.LinAlgError(f"dgeqrf failed with info = {info}")
+        raise np.linalg.LinAlgError(f"QR failed with LAPACK info = {info}")
     return np.triu(qr[: min(rows, cols)])
 
 
@@ -585,6 +594,6 @@ class IdentityProblem(_Memo):
             return float(np.hypot(np.linalg.norm(R[:p, :p] @ eta - R[:p, p]), R[p, p]))
         from .operator import residual_matrix
 
-        blocks = self._known("compressed")
+        blocks = self._peek("compressed", (self.Y1, self.Y0, self.U0))
         blocks = (self.Y1, self.Y0, self.U0) if blocks is None else blocks
         return float(np.linalg.norm(residual_matrix(eta, blocks, self.target)))

@@ -99,8 +99,10 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
         parts.append((np.stack([Qc, Qc.conj()], 1).reshape(-1, n, m),
                       np.stack([Gc, Gc.conj()], 1).reshape(-1, m, m), np.repeat(sc, 2)))
     Q, G, smin = (np.concatenate(a) for a in zip(*parts))
+    if not cpx.size:  # real poles only: the same sweeps in real arithmetic (4x fewer flops)
+        Q, G = Q.real, G.real
     lead = list(range(nr)) + list(range(nr, n, 2))  # real poles, first of each pair
-    C = np.zeros((n, m), complex)
+    C = np.zeros((n, m), Q.dtype)
     count: dict[tuple[float, float], int] = {}
     for i in lead:
         key = (round(lam[i].real, 9), round(lam[i].imag, 9))

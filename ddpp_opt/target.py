@@ -369,11 +369,10 @@ def family_dim(target: Target) -> int:
     The nullity of ``(S, G, Z) -> (S B_d - B_d L Z S_c^T, S A_d - A_d S + B_d G)``: zero for
     m = 1 and for equal controllability indices, ``r (m - r)`` for the generic indices when
     ``n = q m + r``. Clearly generic pairs get that value from :func:`_generic_family_dim`
-    (O(q n^2 m)); the others an SVD of size ``n (n + m)``, cached on the target's array bytes,
-    so equal targets built anew hit the cache.
+    (O(q n^2 m)); the others an SVD of size ``n (n + m)``; both cached on the target's array
+    bytes, so equal targets built anew hit the cache.
     """
-    d = _generic_family_dim(target.Ad, target.Bd)
-    return d if d is not None else _family_dim(_target_key(target))
+    return _family_dim(_target_key(target))
 
 
 GENERIC_RTOL = 1e-3
@@ -413,8 +412,12 @@ def _generic_family_dim(Ad: np.ndarray, Bd: np.ndarray) -> int | None:
 
 @lru_cache(maxsize=64)
 def _family_dim(key: tuple[bytes, bytes, tuple[int, int]]) -> int:
-    """The nullity of :func:`family_dim` by an SVD of size ``n (n + m)``."""
+    """The nullity of :func:`family_dim`: :func:`_generic_family_dim`, else by an SVD of size
+    ``n (n + m)``."""
     Ad, Bd = _from_key(key)
+    d = _generic_family_dim(Ad, Bd)
+    if d is not None:
+        return d
     n, m = Bd.shape
     L, Sc = _coupling_bases(key) if n % m else (np.zeros((m, 0)), np.zeros((m, 0)))
     eye = np.eye(n)

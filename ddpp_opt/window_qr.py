@@ -7,7 +7,7 @@ first estimate and the compressed data of the structured solvers
 ``D = [x(k) u(k) 1 x(k+1) x(k-1) u(k-1) (v(k))]`` (rows k = 1 ... N-1) and ``D = Q R``, any
 matrix ``D M`` (a column subset, a combination such as the reconstructed excitation
 ``u - F0 x``, a rescaling) has the R factor of the small ``R M``. :class:`WindowQR` computes R
-once (LAPACK ``dgeqrf`` over chunks of rows, columns scaled to unit norm for the QR, as
+once (LAPACK ``dgeqrt`` over chunks of rows, columns scaled to unit norm for the QR, as
 :func:`~ddpp_opt.identity.compress`) and hands out those small factors; the first sample
 (k = 0, which has no lagged regressors) is added to the regressions that use it.
 """
@@ -23,7 +23,7 @@ CHUNK = 4096
 
 
 def r_factor(M: np.ndarray) -> np.ndarray:
-    """The square (zero-padded) R factor of ``M = Q R`` (LAPACK ``dgeqrf``, Q never formed)."""
+    """The square (zero-padded) R factor of ``M = Q R`` (LAPACK ``dgeqrt``, Q never formed)."""
     from .identity import _r_factor
 
     R = _r_factor(np.asfortranarray(M))
@@ -59,12 +59,16 @@ class WindowQR:
         parts = [X0[:, :-1], U0, ones, X0[:, 1:]]
         self.row0 = np.concatenate([a[:, 0] for a in parts])
         D = np.vstack([a[:, 1:] for a in parts] + [X0[:, :N - 1], U0[:, :N - 1]]
-                      + ([] if V0 is None else [V0[:, 1:]])).T
+                      + ([] if V0 is None else [V0[:, 1:]])).T  # Fortran order: no copy below
         d = np.linalg.norm(D, axis=0)
         d = np.where(d > 0, d, 1.0)
-        R = np.zeros((0, k))
-        for i in range(0, D.shape[0], CHUNK):
-            R = r_factor(np.vstack([R, D[i: i + CHUNK] / d]))
+        D /= d
+        if D.shape[0] <= CHUNK:
+            R = r_factor(D)  # in place
+        else:
+            R = np.zeros((0, k))
+            for i in range(0, D.shape[0], CHUNK):
+                R = r_factor(np.vstack([R, D[i: i + CHUNK]]))
         self.R = R * d
 
     @property

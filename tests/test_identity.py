@@ -225,3 +225,17 @@ def test_near_non_generic_refined_targets_take_the_svd():
     t = place(case.traj, case.poles, method="tls").target
     assert _generic_family_dim(t.Ad, t.Bd) is None
     assert family_dim(t) == _family_dim(_target_key(t)) == 2
+
+
+def test_family_dimension_is_cached_on_the_target_values():
+    """Equal targets built anew (every place() call builds its own) hit the cache of
+    family_dim, including the generic Krylov path (issue 13: the cache keyed on an
+    identity-hashed Target never hit)."""
+    from ddpp_opt import target as target_mod
+
+    poles = np.linspace(-0.5, 0.5, 7)
+    first = family_dim(Target.from_poles(poles, 3))
+    before = target_mod._family_dim.cache_info()
+    assert family_dim(Target.from_poles(poles, 3)) == first == 2  # n = 7, m = 3: r (m - r)
+    after = target_mod._family_dim.cache_info()
+    assert after.hits == before.hits + 1 and after.misses == before.misses

@@ -133,3 +133,18 @@ def test_place_reports_the_refined_solve_and_matches_the_dense_path():
     assert fast.residual == pytest.approx(dense.residual, rel=1e-9)
     assert fast.cond_X == pytest.approx(dense.cond_X, rel=0.5)  # two estimates of one number
     assert isinstance(traj, Trajectory)
+
+
+def test_residual_from_the_compressed_blocks_is_the_explicit_one():
+    """IdentityProblem.residual on a problem whose compressed data are at hand (N x fewer
+    columns) equals ||U - X eta|| of the explicit Kronecker system, at any eta."""
+    _, _, _, traj = random_closed_loop(6, 2, seed=7, K=500, noise=1e-2)
+    problem = IdentityProblem.from_window(*traj.window(), Target.from_poles(
+        np.linspace(-0.7, 0.7, 6), 2))
+    blocks = problem.compressed()
+    assert blocks[0].shape[1] < problem.Y1.shape[1]
+    X, U = kron_system(problem.Y1, problem.Y0, problem.U0, problem.target.Ad,
+                       problem.target.Bd)
+    for eta in (np.linalg.lstsq(X, U, rcond=None)[0],
+                np.random.default_rng(0).standard_normal(problem.p)):
+        assert problem.residual(eta) == pytest.approx(np.linalg.norm(X @ eta - U), rel=1e-10)

@@ -92,3 +92,35 @@ def test_long_windows_are_factored_in_chunks():
                    u[:, : N - 1]]).T
     G = D.T @ D
     assert np.allclose(w.R.T @ w.R, G, rtol=0, atol=1e-10 * np.abs(G).max())
+
+
+@pytest.mark.parametrize("offset,recorded", [(False, False), (True, False), (False, True)])
+def test_noise_variance_from_the_factor_equals_the_one_from_the_residuals(offset, recorded):
+    """evidence.noise_variance with the window factor (C0, C1 as small products of R) gives
+    the estimates and z-values of the explicit residual time series (issue 13: no 2000-sample
+    residual in the verdict)."""
+    x, u = _window(noise=1e-2, offset=0.3 if offset else 0.0)
+    V = np.random.default_rng(2).uniform(-1, 1, u.shape) if recorded else None
+    w = WindowQR(x, u, V)
+    iv = evidence.fit_iv(x, u, V, offset, evidence.fit_ls(x, u, offset, w), w)
+    s0, z0 = evidence.noise_variance(x, u, iv, offset)
+    s1, z1 = evidence.noise_variance(x, u, iv, offset, w)
+    assert np.allclose(s1, s0, rtol=1e-10, atol=1e-14 * np.abs(s0).max())
+    assert np.allclose(z1, z0, rtol=1e-9, atol=1e-9)
+    assert (z0 > evidence.NOISE_Z).any()  # the data do carry measurement noise
+
+
+@pytest.mark.parametrize("shape", [(400, 9), (1999, 69), (70, 45), (45, 70), (300, 150)])
+def test_r_factor_is_the_r_of_numpys_qr(shape):
+    """identity._r_factor (dgeqrt for tall matrices, dgeqrf otherwise) gives numpy's R up to
+    the signs of its rows, and does not depend on the memory order of its input."""
+    from ddpp_opt.identity import _r_factor
+
+    M = np.random.default_rng(4).standard_normal(shape)
+    R0 = np.linalg.qr(M, mode="r")
+    for A in (np.asfortranarray(M), np.ascontiguousarray(M)):
+        R = _r_factor(A.copy())
+        s = np.sign(np.diag(R)) * np.sign(np.diag(R0))
+        assert R.shape == R0.shape
+        assert np.allclose(s[:, None] * R, R0, rtol=0, atol=1e-12 * np.abs(R0).max())
+    assert _r_factor(np.zeros((0, 3))).shape == (0, 3)
