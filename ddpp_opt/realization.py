@@ -111,7 +111,7 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
         if i >= nr:
             C[i + 1] = C[i]  # Q[i + 1] = conj(Q[i]): the conjugate vector
     V = np.einsum("inm,im->ni", Q, C)
-    for _ in range(sweeps):
+    for _ in range(sweeps if m > 1 else 0):  # m = 1: each S_i is a line, nothing to choose
         Y = np.linalg.inv(V)
         for i in lead:
             y = Y[i].conj() if i >= nr else Y[i].real  # a real pole keeps a real vector

@@ -141,13 +141,14 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
 def front_door_markdown(rows: list[dict[str, Any]]) -> str:
     """:func:`front_door` as a Markdown table."""
     lines = ["| target | n | m | N | place() total ms | setup ms | solve ms | total / solve | "
-             "kernel ms | refined | dense lstsq ms | dense / total | dF | status |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "kernel ms | total / kernel | refined | dense lstsq ms | dense / total | dF | "
+             "status |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
             f"| {r['target']} | {r['n']} | {r['m']} | {r['N']} | {r['total_ms']:.3g} | "
             f"{r['setup_ms']:.3g} | {r['solve_ms']:.3g} | {r['total_ms'] / r['solve_ms']:.2f} | "
-            f"{r['kernel_ms']:.3g} | {r['refined']}/{r['calls']} | {r['dense_ms']:.4g} | "
+            f"{r['kernel_ms']:.3g} | {r['total_ms'] / r['kernel_ms']:.2f} | "
+            f"{r['refined']}/{r['calls']} | {r['dense_ms']:.4g} | "
             f"{r['dense_ms'] / r['total_ms']:.1f}x | {r['dF']:.1e} | {r['status']} |")
     return "\n".join(lines) + "\n"
 
