@@ -12,7 +12,7 @@ import scipy.linalg
 from ddpp_opt import battery as bt
 from ddpp_opt.errors import SpecError
 
-CONTINUOUS = [name for name in bt.PLANTS if name != "random-6x2"]
+CONTINUOUS = [name for name in bt.PLANTS if bt._CATALOGUE[name][1]]
 
 # Plants where noiseless ls did NOT place the poles with the dissertation's canonical target
 # (the refined realization of issue 11 fixed both; the canonical failures stay recorded):

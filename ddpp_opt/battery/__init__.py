@@ -37,6 +37,29 @@ Plants (all discrete time; continuous models are discretized by ZOH with
     ``test_tricky_B`` (the batch reactor with the single input column ``[0, 0, 1, 5]``,
     h = 0.1).
 
+The stress battery (``formulations/real-plants-stress.toml``, docs/stress-battery.md) adds
+plants of other kinds (sources in :mod:`ddpp_opt.battery.plants`):
+
+``dc-motor-servo``
+    DC-motor position servo (CTMS parameters), states (theta, omega, i), h = 0.05; an
+    integrator.
+``three-mass-chain``
+    Wall-anchored chain of three unit masses and springs, zeta 0.001-0.004, force on the free
+    end; 6x1, h = 0.2, window 600.
+``b747-longitudinal``
+    Boeing 747 longitudinal model at cruise (Franklin, Powell & Emami-Naeini), states
+    (u, w, q, theta) of very different scales, elevator input, h = 0.5.
+``ball-beam``
+    Ball and beam (CTMS), four integrators, h = 0.05.
+``planar-quadrotor``
+    Planar quadrotor at hover, three double integrators, 6x2, h = 0.01.
+``three-tank``
+    Coupled three-tank process (DTS200 layout), slow and well damped, 3x2, h = 5.
+``maglev-fast``
+    Magnetic levitation, open-loop unstable at 44 rad/s, h = 0.002.
+``random-8x3``
+    Seeded random 8x3 discrete plant, spectral radius 1.02.
+
 Initial gain: discrete LQR with Q = I, R = I in the plant's own units,
 ``F0 = -K`` (:func:`scipy.linalg.solve_discrete_are` gives K for ``A - B K``).
 Target poles: the LQR closed-loop poles with their magnitudes multiplied by ``shrink``

@@ -122,6 +122,97 @@ def _random(n: int = 6, m: int = 2, rho: float = 1.05, seed: int = 0) -> tuple[n
     return A, rng.standard_normal((n, m))
 
 
+# ---- stress battery plants (formulations/real-plants-stress.toml, docs/stress-battery.md) ----
+
+def _dc_motor_servo(J: float = 0.01, b: float = 0.1, K: float = 0.01, R: float = 1.0,
+                    L: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """DC-motor position servo, states (theta, omega, current), voltage input; the parameters
+    of the "DC Motor Speed" example of Control Tutorials for MATLAB & Simulink (CTMS, Univ. of
+    Michigan) with the position integrator added (an open-loop pole at s = 0)."""
+    A = np.array([[0, 1, 0], [0, -b / J, K / J], [0, -K / L, -R / L]], dtype=float)
+    B = np.array([[0], [0], [1 / L]], dtype=float)
+    return A, B
+
+
+def _three_mass_chain(k: float = 1.0, c: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+    """Wall - k - m1 - k - m2 - k - m3 (unit masses, springs k, light dampers c in parallel:
+    zeta 0.001-0.004), force on m3 only (non-collocated with the anchored end); states
+    (x1, x2, x3, v1, v2, v3)."""
+    Kst = k * np.array([[2, -1, 0], [-1, 2, -1], [0, -1, 1]], dtype=float)
+    C = (c / k) * Kst
+    A = np.block([[np.zeros((3, 3)), np.eye(3)], [-Kst, -C]])
+    B = np.array([[0], [0], [0], [0], [0], [1]], dtype=float)
+    return A, B
+
+
+def _b747_longitudinal() -> tuple[np.ndarray, np.ndarray]:
+    """Boeing 747 longitudinal dynamics at cruise (Mach 0.8, 40 kft), states (u [ft/s],
+    w [ft/s], q [rad/s], theta [rad]), elevator input [rad]; Franklin, Powell & Emami-Naeini,
+    Feedback Control of Dynamic Systems (the 747 longitudinal example, after Bryson 1994).
+    Lightly damped phugoid, states of very different scales."""
+    A = np.array([[-0.006868, 0.01395, 0.0, -32.2],
+                  [-0.09055, -0.3151, 773.98, 0.0],
+                  [0.0001187, -0.001026, -0.4285, 0.0],
+                  [0.0, 0.0, 1.0, 0.0]])
+    B = np.array([[-0.000187], [-17.85], [-1.158], [0.0]])
+    return A, B
+
+
+def _ball_beam(m: float = 0.111, R: float = 0.015, g: float = -9.8,
+               J: float = 9.99e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Ball and beam, state-space form with the beam's angular acceleration as input (CTMS
+    "Ball & Beam: System Modeling"): states (r, dr, alpha, dalpha), a chain of four
+    integrators (H = -m g / (J / R^2 + m) = 7.0)."""
+    H = -m * g / (J / R**2 + m)
+    A = np.array([[0, 1, 0, 0], [0, 0, H, 0], [0, 0, 0, 1], [0, 0, 0, 0]], dtype=float)
+    B = np.array([[0], [0], [0], [1]], dtype=float)
+    return A, B
+
+
+def _planar_quadrotor(mass: float = 0.18, Ixx: float = 2.5e-4,
+                      g: float = 9.81) -> tuple[np.ndarray, np.ndarray]:
+    """Planar (y-z) quadrotor linearized at hover (the model of the Penn "Aerial Robotics"
+    course, Mellinger & Kumar): states (y, z, phi, dy, dz, dphi), inputs (thrust deviation,
+    roll moment); three double integrators, dd y = -g phi, dd z = u1 / m, dd phi = u2 / Ixx."""
+    A = np.zeros((6, 6))
+    A[:3, 3:] = np.eye(3)
+    A[3, 2] = -g
+    B = np.zeros((6, 2))
+    B[4, 0] = 1 / mass
+    B[5, 1] = 1 / Ixx
+    return A, B
+
+
+def _three_tank(S: float = 0.0154, k13: float = 0.012, k32: float = 0.010,
+                k20: float = 0.008) -> tuple[np.ndarray, np.ndarray]:
+    """Coupled three-tank process linearized at an operating point (layout of the Amira DTS200
+    laboratory plant: tanks 1 - 3 - 2 in series, outflow from tank 2, pumps into tanks 1 and
+    2, cross-section S = 0.0154 m^2; the linearized valve coefficients k [1/s] are ours): levels
+    (h1, h2, h3) [m], pump flows [m^3/s]. Slow (time constants 30-300 s), well damped (real
+    poles), two inputs."""
+    A = np.array([[-k13, 0, k13], [0, -k32 - k20, k32], [k13, k32, -k13 - k32]], dtype=float)
+    B = np.array([[1 / S, 0], [0, 1 / S], [0, 0]], dtype=float)
+    return A, B
+
+
+def _maglev(m: float = 0.05, x0: float = 0.01, i0: float = 1.0, L: float = 0.01,
+            R: float = 1.0, g: float = 9.81) -> tuple[np.ndarray, np.ndarray]:
+    """Magnetic levitation of a steel ball under an electromagnet (force k i^2 / x^2),
+    linearized at gap x0 and current i0 (the textbook model, e.g. Franklin, Powell &
+    Emami-Naeini; parameter values ours): states (gap, velocity, current), voltage input;
+    open-loop unstable at s = sqrt(2 g / x0) = 44 rad/s, sampled fast."""
+    A = np.array([[0, 1, 0], [2 * g / x0, 0, -2 * g / i0], [0, 0, -R / L]], dtype=float)
+    B = np.array([[0], [0], [1 / L]], dtype=float)
+    del m  # the linearization at equilibrium does not depend on the mass
+    return A, B
+
+
+def _random_8x3(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A seeded random 8x3 discrete plant, A scaled to spectral radius 1.02 (slightly
+    unstable)."""
+    return _random(n=8, m=3, rho=1.02, seed=1000 + seed)
+
+
 # name -> (continuous (A, B) builder or None for discrete, default h, default window)
 _CATALOGUE: dict[str, tuple[Callable[[], tuple[np.ndarray, np.ndarray]], bool, float, int]] = {
     "batch-reactor": (lambda: (_KNV_A, _KNV_B), True, 0.1, 240),
@@ -136,7 +227,21 @@ _CATALOGUE: dict[str, tuple[Callable[[], tuple[np.ndarray, np.ndarray]], bool, f
     "scipy-tricky-b1": (lambda: (_KNV_A, np.array([[0.0], [0.0], [1.0], [5.0]])), True, 0.1, 240),
     "scipy-mc-6x5": (lambda: (_MC_A, _MC_B), True, 2e-4, 240),
     "scipy-big-11x10": (_big, True, 2e-4, 240),
+    # the stress battery (formulations/real-plants-stress.toml)
+    "dc-motor-servo": (_dc_motor_servo, True, 0.05, 240),
+    "three-mass-chain": (_three_mass_chain, True, 0.2, 600),
+    "b747-longitudinal": (_b747_longitudinal, True, 0.5, 240),
+    "ball-beam": (_ball_beam, True, 0.05, 240),
+    "planar-quadrotor": (_planar_quadrotor, True, 0.01, 240),
+    "three-tank": (_three_tank, True, 5.0, 240),
+    "maglev-fast": (_maglev, True, 0.002, 240),
+    "random-8x3": (_random_8x3, False, 1.0, 240),
 }
+_SEEDED: dict[str, Callable[[int], tuple[np.ndarray, np.ndarray]]] = {
+    "random-6x2": lambda seed: _random(seed=seed),
+    "random-8x3": _random_8x3,
+}
+"""Catalogue plants built from the entry's ``seed``."""
 PLANTS: tuple[str, ...] = tuple(_CATALOGUE)
 """Names accepted by :func:`make_plant`."""
 
@@ -175,7 +280,7 @@ def make_plant(name: str, *, h: float | None = None, window: int | None = None,
     shrink : float
         Target poles = LQR closed-loop poles times ``shrink`` (ignored when ``poles`` given).
     seed : int
-        Seed of the random plant (``random-6x2`` only).
+        Seed of the random plants (``random-6x2``, ``random-8x3``).
     poles : sequence of complex, optional
         Explicit target poles.
 
@@ -187,7 +292,7 @@ def make_plant(name: str, *, h: float | None = None, window: int | None = None,
     if name not in _CATALOGUE:
         raise SpecError(f"plant: unknown plant {name!r}; valid: {', '.join(PLANTS)}")
     build, continuous, h0, n0 = _CATALOGUE[name]
-    A, B = _random(seed=seed) if name == "random-6x2" else build()
+    A, B = _SEEDED[name](seed) if name in _SEEDED else build()
     hh = float(h0 if h is None or not continuous else h)
     if continuous:
         A, B = c2d(A, B, hh)
