@@ -13,12 +13,12 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
    it): ``two-step``, the least-squares model (the maximum-likelihood estimate under white
    process noise) and ``place_poles`` (the robust eigenstructure for m >= 2).
 4. **Measurement noise** found: ``eiv`` with ``noise_std`` = the estimated standard deviations
-   (channels without significant noise get 5 % of the largest, not 0, so that a channel
-   wrongly found exact is not forced to be exact). ``two-step`` is computed too, and returned
-   instead when ``eiv`` gives no gain, when eiv's gain destabilizes the verdict's independent
-   model and two-step's does not, or when, on the bias-compensated model
-   (:func:`ddpp_opt.evidence.fit_bc`; the IV one without it), eiv's gain misses the poles by
-   more than two-step's plus twice the model's 1-sigma band.
+   (:func:`eiv_noise_std`: every channel its own estimate, at least 5 % of the largest
+   significant one, so that no channel is forced to be exact). ``two-step`` is computed too,
+   and returned instead when ``eiv`` gives no gain, when eiv's gain destabilizes the
+   verdict's independent model and two-step's does not, or when, on the bias-compensated
+   model (:func:`ddpp_opt.evidence.fit_bc`; the IV one without it), eiv's gain misses the
+   poles by more than two-step's plus twice the model's 1-sigma band.
 
 ``Placement.info["auto"]`` records the decision, the estimated noise and the method used.
 """
@@ -33,13 +33,30 @@ from . import evidence
 from .errors import InvalidParameterError
 from .scaling import Scaling
 
-__all__ = ["place_auto"]
+__all__ = ["eiv_noise_std", "place_auto"]
 
 FLOOR = 0.05
+"""Smallest noise level auto hands to eiv for a channel, relative to the largest significant
+one (:func:`eiv_noise_std`)."""
 MARGIN = 2.0
 """eiv is replaced by two-step when its gain misses the poles on the consistent model by more than
 two-step's plus this many 1-sigma bands (0 made auto worse than 2x eiv-with-the-true-noise in
 7-13 cells of the batteries, 1 and 2 gave the same results)."""
+
+
+def eiv_noise_std(s: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The ``noise_std`` auto hands to eiv from the estimated variances ``s`` and their
+    z-values (:func:`ddpp_opt.evidence.noise_variance`, internal units).
+
+    Every channel keeps its own estimate, raised to at least :data:`FLOOR` times the largest
+    significant one (z above :data:`ddpp_opt.evidence.NOISE_Z`), so that no channel is treated
+    as exact. (Setting the insignificant channels to the floor instead made eiv treat channels
+    with z = 3-4 and a real noise 5-20x the floor as nearly exact: docs/stress-battery.md,
+    failure 1.)
+    """
+    std = np.sqrt(np.maximum(np.asarray(s, float), 0.0))
+    big = np.where(np.asarray(z) > evidence.NOISE_Z, std, 0.0).max()
+    return np.maximum(std, FLOOR * big)
 
 
 def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -> Any:
@@ -74,9 +91,7 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
                     f"{evidence.MIN_NOISE_SAMPLES} x {q}): two-step (least-squares model)")
     if est is not None and (est[1] > evidence.NOISE_Z).any():
         s, z = est
-        std = np.sqrt(s)
-        std = np.where(z > evidence.NOISE_Z, std, 0.0)
-        std = np.maximum(std, FLOOR * std.max()) * sc.x_scale  # the user's units
+        std = eiv_noise_std(s, z) * sc.x_scale  # the user's units
         p = place(traj, target, method="eiv", noise_std=tuple(std), **kw)
         decision = (f"measurement noise found (z = {np.round(z, 1).tolist()}): eiv with "
                     f"noise_std = {np.array2string(std, precision=3)}")

@@ -36,7 +36,7 @@ import numpy as np
 from .window_qr import WindowQR
 
 __all__ = ["ModelFit", "Verdict", "assess", "bottleneck", "fit_bc", "fit_iv", "fit_ls",
-           "noise_variance", "offset_test"]
+           "noise_variance", "offset_test", "sampled_error"]
 
 MISS = 0.05
 """A gain whose closed loop on the trusted independent model misses a target pole by more than
@@ -44,6 +44,17 @@ this (bottleneck distance, discrete-time poles) is :attr:`~ddpp_opt.result.Statu
 VOUCH = 0.1
 """... and so is one for which ``pole error + band`` (3 sigma) exceeds this: the data cannot
 exclude that the gain misses a pole by 0.1 (the battery's "bad" threshold)."""
+SAMPLE_FROM = 0.25
+"""A gain the first-order band vouches for, with a band (3 sigma) of at least this times
+:data:`VOUCH`, is checked again on models drawn from the trusted model's distribution
+(:func:`sampled_error`): near the threshold the first-order band understates the tail of the
+pole error (the worst pole of n, and the curvature of the eigenvalues). Measured on the
+batteries' scipy-tricky-b1 plant under process noise: a 3-sigma band of 0.086-0.099 against a
+99.7 % sampled quantile of 0.14, and true errors of 0.11-0.14 (bad gains called ``optimal``)."""
+SAMPLE_DRAWS = 400
+"""Models drawn by :func:`sampled_error` (fixed seed: the verdict is deterministic)."""
+SAMPLE_Q = 0.99
+"""... and the quantile of their pole errors that must stay within :data:`VOUCH`."""
 BIAS_Z = 3.0
 """The LS and IV closed loops differing by more than this many IV sigmas mark the LS model as
 biased (measurement noise)."""
@@ -337,6 +348,28 @@ def closed_loop(fit: ModelFit, F: np.ndarray, poles: np.ndarray) -> tuple[float,
     return err, band if np.isfinite(band) else np.inf, float(np.max(np.abs(lam))), lam
 
 
+def sampled_error(fit: ModelFit, F: np.ndarray, poles: np.ndarray,
+                  draws: int = SAMPLE_DRAWS, q: float = SAMPLE_Q) -> float:
+    """The ``q`` quantile of the pole error of ``A + B F`` over ``draws`` models drawn from the
+    fit's distribution, ``[A B (c)] = theta + L_s Z L_g^T`` (``L_s L_s^T = sigma``,
+    ``L_g L_g^T = ginv``, Z standard normal, seed 0): a check of the first-order band that
+    keeps the nonlinearity of the eigenvalues and the maximum over the poles. The pole error
+    of a draw is the largest row / column minimum of the distance matrix (the lower bound of
+    :func:`bottleneck`, exact when the pairing is clear)."""
+    n, m = fit.B.shape
+
+    def root(S: np.ndarray) -> np.ndarray:
+        w, V = np.linalg.eigh((S + S.T) / 2)
+        return V * np.sqrt(np.maximum(w, 0.0))
+
+    Z = np.random.default_rng(0).standard_normal((draws, n, fit.ginv.shape[0]))
+    dT = root(fit.sigma) @ Z @ root(fit.ginv).T
+    lam = np.linalg.eigvals(fit.A + dT[:, :, :n] + (fit.B + dT[:, :, n:n + m]) @ F)
+    D = np.abs(np.asarray(poles, complex)[None, :, None] - lam[:, None, :])
+    err = np.maximum(D.min(axis=2).max(axis=1), D.min(axis=1).max(axis=1))
+    return float(np.quantile(err, q))
+
+
 @dataclass(frozen=True)
 class Verdict:
     """The independent check of a gain (see the module docstring).
@@ -446,7 +479,8 @@ def assess(F: np.ndarray, poles: np.ndarray, models: Models | None, *, miss: flo
     if bc is not None:
         e, b, r, _ = closed_loop(bc, F, poles)
         if np.isfinite(b):
-            return _judge(e, 3.0 * b, r, poles, "bc", True, miss, vouch)
+            return _resampled(_judge(e, 3.0 * b, r, poles, "bc", True, miss, vouch), bc, F,
+                              poles, vouch)
     if ls_is_own and iv is None:
         return Verdict(True, "the data cannot vouch for the gain: it comes from the "
                        "least-squares model itself and no instrumental model could be fitted",
@@ -459,7 +493,25 @@ def assess(F: np.ndarray, poles: np.ndarray, models: Models | None, *, miss: flo
         biased = bool(np.isfinite(b_iv) and gap > BIAS_Z * max(b_iv, b_ls) and gap > 1e-8)
         if biased or ls_is_own:
             use, err, band, radius = "iv", e_iv, b_iv, r_iv
-    return _judge(err, 3.0 * band, radius, poles, use, biased, miss, vouch)
+    return _resampled(_judge(err, 3.0 * band, radius, poles, use, biased, miss, vouch),
+                      iv if use == "iv" else ls, F, poles, vouch)
+
+
+def _resampled(v: Verdict, fit: ModelFit | None, F: np.ndarray, poles: np.ndarray,
+               vouch: float) -> Verdict:
+    """A vouched verdict near the threshold checked by :func:`sampled_error`."""
+    if v.suspect or fit is None or not v.band >= SAMPLE_FROM * vouch:
+        return v
+    with np.errstate(all="ignore"):
+        q = sampled_error(fit, F, poles)
+    if q <= vouch:
+        return v
+    where = WHERE[v.model] + (" (the LS one is biased)" if v.biased and v.model == "iv" else "")
+    return Verdict(True, f"the data cannot vouch for the gain: on {SAMPLE_DRAWS} models drawn "
+                   f"from the uncertainty of the independent {where} its pole error reaches "
+                   f"{q:.2g} ({SAMPLE_Q:.0%} quantile; > {vouch:g}; the first-order band "
+                   f"+-{v.band:.2g} understates the tail)", v.pole_error, v.band, v.model,
+                   v.biased, v.radius)
 
 
 WHERE = {"ls": "least-squares model of the raw window",

@@ -385,3 +385,51 @@ def test_bottleneck_is_the_best_matchings_largest_distance():
         brute = min(max(abs(a[i] - b[p[i]]) for i in range(n))
                     for p in itertools.permutations(range(n)))
         assert bottleneck(a, b) == pytest.approx(brute, rel=0, abs=1e-15)
+
+
+def test_auto_keeps_each_channels_own_noise_estimate():
+    """auto.eiv_noise_std: a channel whose estimate is not significant keeps it (raised to
+    FLOOR x the largest significant one), instead of being set to the floor (the stress
+    battery's failure 1: z = 3.7 with a real noise 16x the floor, docs/stress-battery.md)."""
+    from ddpp_opt import auto
+
+    s = np.array([4e-4, 1e-4, 1e-8, 0.0])  # variances
+    z = np.array([12.0, evidence.NOISE_Z - 0.3, 0.5, 0.0])
+    std = auto.eiv_noise_std(s, z)
+    assert std[0] == pytest.approx(2e-2) and std[1] == pytest.approx(1e-2)  # its own
+    assert std[2] == std[3] == pytest.approx(auto.FLOOR * 2e-2)  # the floor
+    assert np.all(std > 0)
+
+
+def test_sampled_error_is_the_point_error_without_uncertainty_and_scales_with_it():
+    """evidence.sampled_error: with a vanishing covariance every draw is the fit itself (the
+    pole error of the point model); for small covariances the quantile scales with the noise
+    level (first order), and it is reproducible (fixed seed)."""
+    from dataclasses import replace
+
+    A, B, _, traj = random_closed_loop(4, 1, seed=2, K=300, noise=1e-3)
+    fit = evidence.fit_ls(traj.x, traj.u)
+    poles = np.array([0.3, 0.4, 0.5, 0.6])
+    F = place(traj, poles, method="two-step", verify=False).F
+    point = evidence.bottleneck(np.linalg.eigvals(fit.A + fit.B @ F), poles)
+    tiny = replace(fit, sigma=fit.sigma * 1e-24)
+    assert evidence.sampled_error(tiny, F, poles) == pytest.approx(point, abs=1e-9)
+    small = replace(fit, sigma=fit.sigma * 1e-8)
+    q1, q2 = (evidence.sampled_error(replace(fit, sigma=small.sigma * k), F, poles) - point
+              for k in (1.0, 4.0))
+    assert q2 == pytest.approx(2.0 * q1, rel=0.05)  # std x 2
+    assert evidence.sampled_error(fit, F, poles) == evidence.sampled_error(fit, F, poles)
+
+
+def test_verdict_does_not_vouch_for_a_heavy_tailed_miss():
+    """The hold-out battery's scipy-tricky-b1 under process noise, seed 12: two-step's gain
+    misses a true pole by 0.14; the first-order band (3 sigma 0.095 < 0.1) vouched for it
+    (status optimal before the resampled check), the drawn models do not."""
+    spec = bt.load_spec("formulations/real-plants-holdout.toml")
+    plant = next(p for p in spec.plants if p.name == "scipy-tricky-b1")
+    cond = next(c for c in spec.conditions if c.name == "proc-1e-3")
+    case = bt.make_case(plant, cond, 12)
+    p = place(case.traj, case.poles, method="two-step")
+    assert bt.evaluate_gain(case.A, case.B, p.F, case.poles)[0] > 0.1  # bad on the true plant
+    assert p.verdict.band < evidence.VOUCH  # the first-order band alone would vouch
+    assert p.status is Status.SUSPECT and "models drawn" in p.message
