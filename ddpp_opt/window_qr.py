@@ -7,7 +7,7 @@ first estimate and the compressed data of the structured solvers
 ``D = [x(k) u(k) 1 x(k+1) x(k-1) u(k-1) (v(k))]`` (rows k = 1 ... N-1) and ``D = Q R``, any
 matrix ``D M`` (a column subset, a combination such as the reconstructed excitation
 ``u - F0 x``, a rescaling) has the R factor of the small ``R M``. :class:`WindowQR` computes R
-once (LAPACK ``dgeqrt`` over chunks of rows, columns scaled to unit norm for the QR, as
+once (LAPACK QR over chunks of rows, columns scaled to unit norm for the QR, as
 :func:`~ddpp_opt.identity.compress`) and hands out those small factors; the first sample
 (k = 0, which has no lagged regressors) is added to the regressions that use it.
 """
@@ -23,7 +23,8 @@ CHUNK = 4096
 
 
 def r_factor(M: np.ndarray) -> np.ndarray:
-    """The square (zero-padded) R factor of ``M = Q R`` (LAPACK ``dgeqrt``, Q never formed)."""
+    """The square (zero-padded) R factor of ``M = Q R`` (:func:`ddpp_opt.identity._r_factor`,
+    Q never formed)."""
     from .identity import _r_factor
 
     R = _r_factor(np.asfortranarray(M))
