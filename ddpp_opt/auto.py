@@ -49,14 +49,14 @@ def eiv_noise_std(s: np.ndarray, z: np.ndarray) -> np.ndarray:
     z-values (:func:`ddpp_opt.evidence.noise_variance`, internal units).
 
     Every channel keeps its own estimate, raised to at least :data:`FLOOR` times the largest
-    significant one (z above :data:`ddpp_opt.evidence.NOISE_Z`), so that no channel is treated
-    as exact. (Setting the insignificant channels to the floor instead made eiv treat channels
-    with z = 3-4 and a real noise 5-20x the floor as nearly exact: docs/stress-battery.md,
-    failure 1.)
+    significant one (z above :data:`ddpp_opt.evidence.NOISE_Z`; the largest one when none is),
+    so that no channel is treated as exact. (Setting the insignificant channels to the floor
+    instead made eiv treat channels with z = 3-4 and a real noise 5-20x the floor as nearly
+    exact: docs/stress-battery.md, failure 1.)
     """
     std = np.sqrt(np.maximum(np.asarray(s, float), 0.0))
     big = np.where(np.asarray(z) > evidence.NOISE_Z, std, 0.0).max()
-    return np.maximum(std, FLOOR * big)
+    return np.maximum(std, FLOOR * (big if big > 0 else std.max()))
 
 
 def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -> Any:

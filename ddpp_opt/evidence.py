@@ -36,7 +36,7 @@ import numpy as np
 from .window_qr import WindowQR
 
 __all__ = ["ModelFit", "Verdict", "assess", "bottleneck", "fit_bc", "fit_iv", "fit_ls",
-           "noise_variance", "offset_test", "sampled_error"]
+           "noise_variance", "offset_test", "sampled_miss"]
 
 MISS = 0.05
 """A gain whose closed loop on the trusted independent model misses a target pole by more than
@@ -47,14 +47,15 @@ exclude that the gain misses a pole by 0.1 (the battery's "bad" threshold)."""
 SAMPLE_FROM = 0.25
 """A gain the first-order band vouches for, with a band (3 sigma) of at least this times
 :data:`VOUCH`, is checked again on models drawn from the trusted model's distribution
-(:func:`sampled_error`): near the threshold the first-order band understates the tail of the
+(:func:`sampled_miss`): near the threshold the first-order band understates the tail of the
 pole error (the worst pole of n, and the curvature of the eigenvalues). Measured on the
 batteries' scipy-tricky-b1 plant under process noise: a 3-sigma band of 0.086-0.099 against a
 99.7 % sampled quantile of 0.14, and true errors of 0.11-0.14 (bad gains called ``optimal``)."""
 SAMPLE_DRAWS = 400
-"""Models drawn by :func:`sampled_error` (fixed seed: the verdict is deterministic)."""
+"""Models drawn by :func:`sampled_miss` (fixed seed: the verdict is deterministic)."""
 SAMPLE_Q = 0.99
-"""... and the quantile of their pole errors that must stay within :data:`VOUCH`."""
+"""... of which at least this share must have the gain within :data:`VOUCH` of every pole (the
+99 % quantile of the drawn pole errors within it)."""
 BIAS_Z = 3.0
 """The LS and IV closed loops differing by more than this many IV sigmas mark the LS model as
 biased (measurement noise)."""
@@ -348,26 +349,40 @@ def closed_loop(fit: ModelFit, F: np.ndarray, poles: np.ndarray) -> tuple[float,
     return err, band if np.isfinite(band) else np.inf, float(np.max(np.abs(lam))), lam
 
 
-def sampled_error(fit: ModelFit, F: np.ndarray, poles: np.ndarray,
-                  draws: int = SAMPLE_DRAWS, q: float = SAMPLE_Q) -> float:
-    """The ``q`` quantile of the pole error of ``A + B F`` over ``draws`` models drawn from the
-    fit's distribution, ``[A B (c)] = theta + L_s Z L_g^T`` (``L_s L_s^T = sigma``,
-    ``L_g L_g^T = ginv``, Z standard normal, seed 0): a check of the first-order band that
-    keeps the nonlinearity of the eigenvalues and the maximum over the poles. The pole error
-    of a draw is the largest row / column minimum of the distance matrix (the lower bound of
-    :func:`bottleneck`, exact when the pairing is clear)."""
+def sampled_miss(fit: ModelFit, F: np.ndarray, poles: np.ndarray, tol: float,
+                 draws: int = SAMPLE_DRAWS) -> float:
+    """The fraction of ``draws`` models drawn from the fit's distribution on which the gain
+    misses a target pole by more than ``tol``: ``[A B] = theta + L_s Z L_g^T`` (``L_s L_s^T =
+    sigma``, ``L_g L_g^T`` the ``[A B]`` block of ``ginv``, Z standard normal, seed 0), a check
+    of the first-order band that keeps the nonlinearity of the eigenvalues and the maximum over
+    the poles.
+
+    The miss of a draw is decided exactly: its bottleneck distance exceeds ``tol`` when the
+    largest row / column minimum of the distance matrix does (a lower bound), equals that bound
+    when every eigenvalue's nearest pole is a different one, and otherwise exceeds ``tol`` when
+    no perfect matching uses only distances within ``tol`` (one assignment problem).
+    """
+    from scipy.optimize import linear_sum_assignment
+
     n, m = fit.B.shape
+    q = n + m
 
     def root(S: np.ndarray) -> np.ndarray:
         w, V = np.linalg.eigh((S + S.T) / 2)
         return V * np.sqrt(np.maximum(w, 0.0))
 
-    Z = np.random.default_rng(0).standard_normal((draws, n, fit.ginv.shape[0]))
-    dT = root(fit.sigma) @ Z @ root(fit.ginv).T
-    lam = np.linalg.eigvals(fit.A + dT[:, :, :n] + (fit.B + dT[:, :, n:n + m]) @ F)
-    D = np.abs(np.asarray(poles, complex)[None, :, None] - lam[:, None, :])
-    err = np.maximum(D.min(axis=2).max(axis=1), D.min(axis=1).max(axis=1))
-    return float(np.quantile(err, q))
+    Z = np.random.default_rng(0).standard_normal((draws, n, q))
+    dT = root(fit.sigma) @ Z @ root(fit.ginv[:q, :q]).T
+    lam = np.linalg.eigvals(fit.A + dT[:, :, :n] + (fit.B + dT[:, :, n:]) @ F)
+    D = np.abs(np.asarray(poles, complex)[None, :, None] - lam[:, None, :])  # pole x eig
+    low = np.maximum(D.min(axis=2).max(axis=1), D.min(axis=1).max(axis=1))
+    miss = low > tol
+    nearest = np.sort(D.argmin(axis=1), axis=1)  # the nearest pole of each eigenvalue
+    unclear = ~miss & (nearest != np.arange(n)).any(axis=1)
+    for i in np.flatnonzero(unclear):
+        r, c = linear_sum_assignment(D[i] > tol)
+        miss[i] = bool((D[i][r, c] > tol).any())
+    return float(np.mean(miss))
 
 
 @dataclass(frozen=True)
@@ -499,19 +514,22 @@ def assess(F: np.ndarray, poles: np.ndarray, models: Models | None, *, miss: flo
 
 def _resampled(v: Verdict, fit: ModelFit | None, F: np.ndarray, poles: np.ndarray,
                vouch: float) -> Verdict:
-    """A vouched verdict near the threshold checked by :func:`sampled_error`."""
+    """A vouched verdict near the threshold checked by :func:`sampled_miss`."""
     if v.suspect or fit is None or not v.band >= SAMPLE_FROM * vouch:
         return v
-    with np.errstate(all="ignore"):
-        q = sampled_error(fit, F, poles)
-    if q <= vouch:
+    try:
+        with np.errstate(all="ignore"):
+            share = sampled_miss(fit, F, poles, vouch)
+    except np.linalg.LinAlgError:
+        return v
+    if share <= 1.0 - SAMPLE_Q:
         return v
     where = WHERE[v.model] + (" (the LS one is biased)" if v.biased and v.model == "iv" else "")
-    return Verdict(True, f"the data cannot vouch for the gain: on {SAMPLE_DRAWS} models drawn "
-                   f"from the uncertainty of the independent {where} its pole error reaches "
-                   f"{q:.2g} ({SAMPLE_Q:.0%} quantile; > {vouch:g}; the first-order band "
-                   f"+-{v.band:.2g} understates the tail)", v.pole_error, v.band, v.model,
-                   v.biased, v.radius)
+    return Verdict(True, f"the data cannot vouch for the gain: on {share:.0%} of {SAMPLE_DRAWS} "
+                   f"models drawn from the uncertainty of the independent {where} it misses a "
+                   f"target pole by more than {vouch:g} (allowed: {1.0 - SAMPLE_Q:.0%}; the "
+                   f"first-order band +-{v.band:.2g} understates the tail)", v.pole_error,
+                   v.band, v.model, v.biased, v.radius)
 
 
 WHERE = {"ls": "least-squares model of the raw window",

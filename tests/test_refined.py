@@ -135,12 +135,22 @@ def test_place_reports_the_refined_solve_and_matches_the_dense_path():
     assert isinstance(traj, Trajectory)
 
 
-def test_residual_from_the_compressed_blocks_is_the_explicit_one():
+@pytest.mark.parametrize("offset,prefilter,shared", [(False, None, False), (True, None, True),
+                                                     (False, 3, True), (True, None, False)])
+def test_residual_from_the_compressed_blocks_is_the_explicit_one(offset, prefilter, shared):
     """IdentityProblem.residual on a problem whose compressed data are at hand (N x fewer
-    columns) equals ||U - X eta|| of the explicit Kronecker system, at any eta."""
+    columns; from the shared window factor when there is one, centred with the offset)
+    equals ||U - X eta|| of the explicit Kronecker system of its (centred, filtered) data, at
+    any eta."""
+    from ddpp_opt.window_qr import WindowQR
+
     _, _, _, traj = random_closed_loop(6, 2, seed=7, K=500, noise=1e-2)
-    problem = IdentityProblem.from_window(*traj.window(), Target.from_poles(
-        np.linspace(-0.7, 0.7, 6), 2))
+    X0, U0 = traj.window()
+    X0 = X0 + 0.3
+    problem = IdentityProblem.from_window(
+        X0, U0, Target.from_poles(np.linspace(-0.7, 0.7, 6), 2), prefilter, offset=offset,
+        window_qr=WindowQR(X0, U0) if shared else None)
+    assert (problem.window_qr() is not None) == shared
     blocks = problem.compressed()
     assert blocks[0].shape[1] < problem.Y1.shape[1]
     X, U = kron_system(problem.Y1, problem.Y0, problem.U0, problem.target.Ad,

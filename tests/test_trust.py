@@ -399,26 +399,51 @@ def test_auto_keeps_each_channels_own_noise_estimate():
     assert std[0] == pytest.approx(2e-2) and std[1] == pytest.approx(1e-2)  # its own
     assert std[2] == std[3] == pytest.approx(auto.FLOOR * 2e-2)  # the floor
     assert np.all(std > 0)
+    none = auto.eiv_noise_std(s, np.zeros(4))  # nothing significant: the largest sets the floor
+    assert none[0] == pytest.approx(2e-2) and none[3] == pytest.approx(auto.FLOOR * 2e-2)
 
 
-def test_sampled_error_is_the_point_error_without_uncertainty_and_scales_with_it():
-    """evidence.sampled_error: with a vanishing covariance every draw is the fit itself (the
-    pole error of the point model); for small covariances the quantile scales with the noise
-    level (first order), and it is reproducible (fixed seed)."""
+def _drawn_errors(fit, F, poles, draws):
+    """The exact bottleneck pole error on each model evidence.sampled_miss draws (same seed)."""
+    n, m = fit.B.shape
+
+    def root(S):
+        w, V = np.linalg.eigh((S + S.T) / 2)
+        return V * np.sqrt(np.maximum(w, 0.0))
+
+    Z = np.random.default_rng(0).standard_normal((draws, n, n + m))
+    dT = root(fit.sigma) @ Z @ root(fit.ginv[: n + m, : n + m]).T
+    lam = np.linalg.eigvals(fit.A + dT[:, :, :n] + (fit.B + dT[:, :, n:]) @ F)
+    return np.array([evidence.bottleneck(l, poles) for l in lam])
+
+
+@pytest.mark.parametrize("poles", [np.array([0.5 + 0.02j, 0.5 - 0.02j, 0.3, 0.31]),
+                                   np.array([0.5, 0.5, 0.3, 0.3]),
+                                   np.array([0.2, 0.4, 0.6, 0.8])])
+def test_sampled_miss_is_the_exact_share_of_drawn_models_that_miss(poles):
+    """evidence.sampled_miss decides each draw exactly (clustered poles included, where the
+    lower bound of the bottleneck distance alone would vouch: the review of session 6), is 0 /
+    1 without uncertainty, grows with the noise level and is reproducible."""
     from dataclasses import replace
 
-    A, B, _, traj = random_closed_loop(4, 1, seed=2, K=300, noise=1e-3)
+    from ddpp_opt.realization import robust_gain
+
+    _, _, _, traj = random_closed_loop(4, 2, seed=3, K=300, noise=1e-2)
     fit = evidence.fit_ls(traj.x, traj.u)
-    poles = np.array([0.3, 0.4, 0.5, 0.6])
-    F = place(traj, poles, method="two-step", verify=False).F
-    point = evidence.bottleneck(np.linalg.eigvals(fit.A + fit.B @ F), poles)
+    F = robust_gain(fit.A, fit.B, poles)[0]
+    for k in (0.5, 2.0, 8.0, 32.0):
+        f = replace(fit, sigma=fit.sigma * k**2)
+        exact = _drawn_errors(f, F, poles, 200)
+        for tol in (0.05, 0.1, 0.2):
+            assert evidence.sampled_miss(f, F, poles, tol, draws=200) == np.mean(exact > tol)
+    off = robust_gain(fit.A, fit.B, poles - 0.15)[0]  # misses every pole by 0.15 on the fit
     tiny = replace(fit, sigma=fit.sigma * 1e-24)
-    assert evidence.sampled_error(tiny, F, poles) == pytest.approx(point, abs=1e-9)
-    small = replace(fit, sigma=fit.sigma * 1e-8)
-    q1, q2 = (evidence.sampled_error(replace(fit, sigma=small.sigma * k), F, poles) - point
-              for k in (1.0, 4.0))
-    assert q2 == pytest.approx(2.0 * q1, rel=0.05)  # std x 2
-    assert evidence.sampled_error(fit, F, poles) == evidence.sampled_error(fit, F, poles)
+    assert evidence.sampled_miss(tiny, off, poles, 0.1) == 1.0
+    assert evidence.sampled_miss(tiny, off, poles, 0.2) == 0.0
+    shares = [evidence.sampled_miss(replace(fit, sigma=fit.sigma * k**2), F, poles, 0.1)
+              for k in (1.0, 4.0, 16.0, 64.0)]
+    assert shares == sorted(shares) and shares[-1] > shares[0]
+    assert evidence.sampled_miss(fit, F, poles, 0.1) == evidence.sampled_miss(fit, F, poles, 0.1)
 
 
 def test_verdict_does_not_vouch_for_a_heavy_tailed_miss():
