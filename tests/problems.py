@@ -65,3 +65,16 @@ def place_paper(*args, **kwargs):
     import ddpp_opt
 
     return ddpp_opt.place(*args, **{**PAPER, **kwargs})
+
+
+def tls_window(rng: np.random.Generator, rows: int, p: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A nearly rank-deficient ``[X U]`` (U = X a + 1e-3 noise, ``rows`` x (p + 1)) for the TLS
+    tests: the matrix, its R factor (upper triangle of ``dgeqrf``) and the least-squares
+    ``eta``."""
+    from scipy.linalg import lapack
+
+    Z = rng.standard_normal((rows, p))
+    XU = np.column_stack([Z, Z @ rng.standard_normal(p) + 1e-3 * rng.standard_normal(rows)])
+    R = np.triu(lapack.dgeqrf(XU)[0][: p + 1])
+    return XU, R, lapack.dtrtrs(R[:p, :p], R[:p, p])[0]

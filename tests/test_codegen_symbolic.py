@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from problems import tls_window
 from scipy.linalg import lapack
 
 ca = pytest.importorskip("casadi")
@@ -83,11 +84,8 @@ def test_tls_inverse_iteration_is_the_python_solvers_and_lapacks(warm):
                                     triangular_rcond(R, p)])
     rng = np.random.default_rng(5)
     for _ in range(20):
-        Z = rng.standard_normal((40, p))
-        XU = np.column_stack([Z, Z @ rng.standard_normal(p) + 1e-3 * rng.standard_normal(40)])
-        Rn = np.triu(lapack.dgeqrf(XU)[0][: p + 1])
+        XU, Rn, eta_ls = tls_window(rng, 40, p)
         solver = TLSSolver(p, 1e10)
-        eta_ls = lapack.dtrtrs(Rn[:p, :p], Rn[:p, p])[0]
         w0 = np.append(eta_ls, -1.0)
         if warm:  # a warm start: the previous sample's vector, slightly off
             solver.refine(Rn, eta_ls)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from problems import tls_window
 from scipy.linalg import lapack
 
 from ddpp_opt.errors import InvalidParameterError
@@ -144,11 +145,8 @@ def test_tls_iteration_loop_is_the_python_solvers(warm):
     start, step, end = W.tls_functions(d, "t")
     rng = np.random.default_rng(5)
     for _ in range(5):
-        Z = rng.standard_normal((300, p))
-        XU = np.column_stack([Z, Z @ rng.standard_normal(p) + 1e-3 * rng.standard_normal(300)])
-        R = np.triu(lapack.dgeqrf(XU)[0][: p + 1])
+        XU, R, eta_ls = tls_window(rng, 300, p)
         solver = TLSSolver(p, 1e10)
-        eta_ls = lapack.dtrtrs(R[:p, :p], R[:p, p])[0]
         v = np.append(eta_ls, -1.0)
         if warm:
             solver.refine(R, eta_ls)
