@@ -168,9 +168,10 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     # Q_z^T Phi^T = R_a[:r, r:r+q] and Q_z^T Y^T = R_a[:r, r+q:], so the projected regressors
     # Phi Q_z Q_z^T have the R factor of R_a[:r, r:r+q] (two-stage least squares without Q)
     Ra = wqr.r_of(np.hstack([Cz, wqr.select(*_phi(offset), "y")]))
-    Qp, R = np.linalg.qr(Ra[:r, r: r + q])
-    d = np.abs(np.diag(R))
-    if d.min() <= 1e-10 * d.max():
+    P = Ra[:r, r: r + q]
+    Qp, R = np.linalg.qr(P)
+    # relative to each column's norm: the test does not depend on the channels' units
+    if not (np.abs(np.diag(R)) > 1e-10 * np.linalg.norm(P, axis=0)).all():
         return None
     theta = np.linalg.solve(R, Qp.T @ Ra[:r, r + q:]).T
     # E^T = Y^T - Phi^T theta^T = Q_a R_a[:, r:] [-theta^T; I]

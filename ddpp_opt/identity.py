@@ -542,16 +542,15 @@ class IdentityProblem(_Memo):
         """
         if self.family_dim > 0:
             return self.cond_X_exact
-        gram = self._known("gram") if self._known("R/") is None else None
-        # the Cholesky factor of the refined normal equations is R up to row signs: no QR
-        rcond = gram.rcond if gram is not None else self.r11_rcond[1]
+        R, gram = self._known("R/"), self._known("gram")
+        if R is None and gram is not None:
+            rcond = gram.rcond  # the refined normal equations' Cholesky factor is R (signs)
+        else:
+            if R is None and self.prefilter is None and self.window_qr() is not None:
+                R = self.r_factor("compressed")  # no solver factored [X U] (eiv, two-step):
+                # from the shared window factor, a QR of n (2n + m) rows, not n N
+            rcond = self.r11_rcond_of(self.R if R is None else R)[1]
         return float(1.0 / rcond) if rcond > 0 else np.inf
-
-    @property
-    def r11_rcond(self) -> tuple[np.ndarray, float]:
-        """``(R[:p, :p]`` in Fortran order, its LAPACK ``dtrcon`` reciprocal 1-norm condition
-        estimate ``)`` of :attr:`R` (:meth:`r11_rcond_of`)."""
-        return self.r11_rcond_of(self.R)
 
     def r11_rcond_of(self, R: np.ndarray) -> tuple[np.ndarray, float]:
         """``(R[:p, :p]`` in Fortran order, its ``dtrcon`` estimate ``)`` for an R factor of

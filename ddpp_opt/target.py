@@ -309,7 +309,14 @@ def as_target(value: Any, m: int, n: int) -> Target:
                 f"got n = {value.n}, m = {value.m}")
         return value
     poles = as_poles("poles", value, n=n)
-    return Target.from_poles(poles, m)
+    return _from_poles(np.ascontiguousarray(poles, complex).tobytes(), m)
+
+
+@lru_cache(maxsize=16)
+def _from_poles(key: bytes, m: int) -> Target:
+    """:meth:`Target.from_poles`, cached on the poles' bytes: a study calls :func:`place` with
+    the same poles for every window (a Target is immutable: frozen, read-only arrays)."""
+    return Target.from_poles(np.frombuffer(key, complex), m)
 
 
 def _target_key(target: Target) -> tuple[bytes, bytes, tuple[int, int]]:

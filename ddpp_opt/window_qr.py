@@ -7,8 +7,7 @@ first estimate and the compressed data of the structured solvers
 ``D = [x(k) u(k) 1 x(k+1) x(k-1) u(k-1) (v(k))]`` (rows k = 1 ... N-1) and ``D = Q R``, any
 matrix ``D M`` (a column subset, a combination such as the reconstructed excitation
 ``u - F0 x``, a rescaling) has the R factor of the small ``R M``. :class:`WindowQR` computes R
-once (LAPACK QR over chunks of rows, columns scaled to unit norm for the QR, as
-:func:`~ddpp_opt.identity.compress`) and hands out those small factors; the first sample
+once (LAPACK QR over chunks of rows) and hands out those small factors; the first sample
 (k = 0, which has no lagged regressors) is added to the regressions that use it.
 """
 
@@ -59,18 +58,18 @@ class WindowQR:
         ones = np.ones((1, N))
         parts = [X0[:, :-1], U0, ones, X0[:, 1:]]
         self.row0 = np.concatenate([a[:, 0] for a in parts])
+        # Fortran order: no copy below. The columns are not scaled: Householder QR is
+        # columnwise backward stable (Higham, Accuracy and Stability, 2nd ed., Thm 19.4), so
+        # channels of any magnitude keep their relative accuracy
         D = np.vstack([a[:, 1:] for a in parts] + [X0[:, :N - 1], U0[:, :N - 1]]
-                      + ([] if V0 is None else [V0[:, 1:]])).T  # Fortran order: no copy below
-        d = np.linalg.norm(D, axis=0)
-        d = np.where(d > 0, d, 1.0)
-        D /= d
+                      + ([] if V0 is None else [V0[:, 1:]])).T
         if D.shape[0] <= CHUNK:
             R = r_factor(D)  # in place
         else:
             R = np.zeros((0, k))
             for i in range(0, D.shape[0], CHUNK):
                 R = r_factor(np.vstack([R, D[i: i + CHUNK]]))
-        self.R = R * d
+        self.R = R
 
     @property
     def has_v(self) -> bool:

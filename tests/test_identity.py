@@ -239,3 +239,18 @@ def test_family_dimension_is_cached_on_the_target_values():
     assert family_dim(Target.from_poles(poles, 3)) == first == 2  # n = 7, m = 3: r (m - r)
     after = target_mod._family_dim.cache_info()
     assert after.hits == before.hits + 1 and after.misses == before.misses
+
+
+def test_the_canonical_target_of_given_poles_is_built_once():
+    """as_target caches Target.from_poles on the poles' values (a study passes the same poles
+    for every window): the same (immutable) Target, equal to a fresh from_poles, for real and
+    complex poles given as arrays or lists."""
+    from ddpp_opt.target import as_target
+
+    for poles, m in ((np.linspace(-0.8, 0.8, 20), 4), ([0.5 + 0.1j, 0.5 - 0.1j, 0.3], 1)):
+        a, b = as_target(poles, m, len(poles)), as_target(list(poles), m, len(poles))
+        fresh = Target.from_poles(poles, m)
+        assert a is b
+        assert np.array_equal(a.Ad, fresh.Ad) and np.array_equal(a.Bd, fresh.Bd)
+        assert np.array_equal(a.poles, fresh.poles)
+        assert not a.Ad.flags.writeable

@@ -101,16 +101,38 @@ def test_refined_normal_equations_equal_the_qr_and_the_dense_lstsq(problem):
     assert exact / 3 <= fresh.cond_X <= exact * (1 + 1e-6)
 
 
-def test_ill_conditioned_windows_fall_back_to_the_qr():
-    """Above REFINE_COND_MAX the normal equations are not used, and ls_fast's answer is the
-    QR's (a nearly collinear pair of states: cond(X) ~ 1e9)."""
-    _, _, _, traj = random_closed_loop(4, 1, seed=7, K=300)
+def _collinear(n: int, m: int, delta: float) -> IdentityProblem:
+    """A window whose last two states differ by ``delta`` times a random signal."""
+    _, _, _, traj = random_closed_loop(n, m, seed=7, K=300)
     x = traj.x.copy()
-    x[3] = x[2] + 1e-9 * x[3]
-    t = Target.from_poles(np.linspace(-0.5, 0.5, 4), 1)
-    problem = IdentityProblem.from_window(x, traj.u, t)
-    fac = refined.gram_factor(problem)
-    assert fac is None or fac.rcond * refined.REFINE_COND_MAX < 1
+    x[n - 1] = x[n - 2] + delta * x[n - 1]
+    return IdentityProblem.from_window(x, traj.u, Target.from_poles(np.linspace(-0.5, 0.5, n), m))
+
+
+@pytest.mark.parametrize("n,m,delta", [(4, 1, 1e-6), (8, 2, 1e-4), (8, 2, 1e-5)])
+def test_refinement_above_the_former_bound_is_as_accurate_as_the_qr(n, m, delta):
+    """Condition estimates of 5.7e7 - 2.7e8 (2-norm condition 2e7 - 8e7, above the former
+    REFINE_COND_MAX = 1e7): the refinement converges (5 - 8 steps) and its eta is as close to
+    the dense lstsq as the compressed QR's (measured 5.8e-10 / 7.6e-10, 7.1e-11 / 6.3e-11,
+    7.7e-10 / 7.5e-10)."""
+    problem = _collinear(n, m, delta)
+    assert 1e7 < problem.cond_X < refined.REFINE_COND_MAX
+    out = refined.ls_refined(problem)
+    assert out is not None
+    X, U = kron_system(problem.Y1, problem.Y0, problem.U0, problem.target.Ad,
+                       problem.target.Bd)
+    eta_d = np.linalg.lstsq(X, U, rcond=None)[0]
+    R = replace(problem, memo={}).r_factor("compressed")
+    eta_qr = numpy_.solve_triangular_ls(R, problem.p)
+    qr_err = np.linalg.norm(eta_qr - eta_d)
+    assert np.linalg.norm(out[0] - eta_d) <= 3 * qr_err + 1e-12 * np.linalg.norm(eta_d)
+
+
+def test_ill_conditioned_windows_fall_back_to_the_qr():
+    """Where the Cholesky factorization fails or the refinement does not contract, the normal
+    equations are not used, and ls_fast's answer is the QR's (a nearly collinear pair of
+    states: cond(X) ~ 1e9)."""
+    problem = _collinear(4, 1, 1e-9)
     assert refined.ls_refined(problem) is None
     eta, message = numpy_.ls_fast(problem, "compressed")
     assert "refinement" not in message
@@ -158,3 +180,22 @@ def test_residual_from_the_compressed_blocks_is_the_explicit_one(offset, prefilt
     for eta in (np.linalg.lstsq(X, U, rcond=None)[0],
                 np.random.default_rng(0).standard_normal(problem.p)):
         assert problem.residual(eta) == pytest.approx(np.linalg.norm(X @ eta - U), rel=1e-10)
+
+
+def test_cond_X_without_a_solver_factor_comes_from_the_window_factor():
+    """A formulation that factors no [X U] (eiv, two-step): cond_X is the dtrcon estimate of
+    the R factor of the compressed system built from the shared window factor (no QR of the
+    n N rows), the same number as from the dense R up to the estimate (within 3x here)."""
+    from ddpp_opt.window_qr import WindowQR
+
+    _, _, _, traj = random_closed_loop(4, 1, seed=3, K=400, noise=1e-3)
+    X0, U0 = traj.window()
+    t = Target.from_poles(np.linspace(-0.5, 0.5, 4), 1)
+    shared = IdentityProblem.from_window(X0, U0, t, window_qr=WindowQR(X0, U0))
+    alone = IdentityProblem.from_window(X0, U0, t)
+    c_shared, c_alone = shared.cond_X, alone.cond_X
+    assert "R/compressed" in shared.memo and "R/dense" not in shared.memo
+    assert "R/dense" in alone.memo
+    assert c_alone / 3 <= c_shared <= 3 * c_alone
+    s = np.linalg.svd(alone.XU[0], compute_uv=False)  # cond_1 and cond_2 differ by <= p
+    assert s[0] / s[-1] / shared.p <= c_shared <= shared.p * s[0] / s[-1]

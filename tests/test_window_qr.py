@@ -70,6 +70,23 @@ def test_compressed_blocks_have_the_gram_of_the_data(centre):
         assert np.allclose(Wq @ Wq.T, Wc @ Wc.T, rtol=0, atol=1e-11 * np.abs(G).max())
 
 
+def test_fits_are_equivariant_under_channel_units_of_any_magnitude():
+    """The window factor has no column scaling (Householder QR is columnwise backward
+    stable): states in units 1e-9 ... 1e6 and inputs in 1e4 / 1e-5 give the LS and IV models
+    of the unscaled window mapped by the units, to 1e-9 relative per entry."""
+    x, u = _window(offset=0.3)
+    sx, su = np.array([1e-9, 1.0, 1e6, 1e-3]), np.array([1e4, 1e-5])
+    xs, us = x * sx[:, None], u * su[:, None]
+    for fit_ in (lambda a, b, w: evidence.fit_ls(a, b, True, w),
+                 lambda a, b, w: evidence.fit_iv(a, b, None, True, wqr=w)):
+        ref, got = fit_(x, u, WindowQR(x, u)), fit_(xs, us, WindowQR(xs, us))
+        A = sx[:, None] * ref.A / sx[None, :]
+        B = sx[:, None] * ref.B / su[None, :]
+        assert np.allclose(got.A, A, rtol=1e-9, atol=0)
+        assert np.allclose(got.B, B, rtol=1e-9, atol=0)
+        assert np.allclose(got.c, sx * ref.c, rtol=1e-9, atol=0)
+
+
 def test_scaled_factor_is_the_factor_of_the_scaled_window():
     x, u = _window()
     V = np.random.default_rng(1).uniform(-1, 1, u.shape)

@@ -186,7 +186,7 @@ def solve_triangular_ls(R: np.ndarray, p: int, rcond_min: float = 1e-13,
     """LS solution ``R[:p, :p]^-1 R[:p, p]`` from the R factor, or None when ``R[:p, :p]`` is
     too ill-conditioned (LAPACK ``dtrcon`` estimate below ``rcond_min``) for a triangular solve.
     O(p^2); the structured backends use it instead of an SVD. ``r11_rcond``:
-    :attr:`IdentityProblem.r11_rcond` of this R, if known."""
+    :meth:`IdentityProblem.r11_rcond_of` this R, if known."""
     from scipy.linalg import lapack
 
     if r11_rcond is None:

@@ -12,9 +12,10 @@ O(n^2 r) each, X is never formed). Each step multiplies the error by about
 ``cond(X)^2 eps``; the limit is set by the rounding of the residual, as for the QR (Higham,
 *Accuracy and Stability of Numerical Algorithms*, 2nd ed., ch. 20). Measured: the same eta as
 the compressed QR and the dense lstsq, to 4e-12 relative at cond(X) = 2e6, in two steps
-(tests/test_refined.py). The path is taken only when the Cholesky factor's condition estimate
-is below :data:`REFINE_COND_MAX` (there ``cond^2 eps`` is at
-most 0.02) and the refinement has converged; otherwise the caller uses the QR.
+(tests/test_refined.py). The path is taken when the Cholesky factorization succeeds, its
+condition estimate is below :data:`REFINE_COND_MAX` and the refinement has converged with a
+measured contraction of at most :data:`REFINE_CONTRACTION`, which bounds the error left by the
+last correction; otherwise the caller uses the QR.
 """
 
 from __future__ import annotations
@@ -26,15 +27,25 @@ import numpy as np
 from ..identity import IdentityProblem
 from ..operator import gradient, residual_matrix, structured_gram
 
-__all__ = ["REFINE_COND_MAX", "GramFactor", "gram_factor", "ls_refined"]
+__all__ = ["REFINE_COND_MAX", "REFINE_CONTRACTION", "GramFactor", "gram_factor", "ls_refined"]
 
-REFINE_COND_MAX = 1e7
+REFINE_COND_MAX = 1e10
 """Largest 1-norm condition estimate of the Cholesky factor (= that of X) for which the refined
-normal equations are used (``cond^2 eps = 0.02``: each refinement step gains at least 1.7
-digits; the Cholesky factorization itself fails near ``cond = eps^-1/2 = 7e7``)."""
+normal equations are tried. The estimate is of ``cond_1``, which exceeds the ``cond_2`` that
+sets the convergence (each step multiplies the error by about ``cond_2^2 eps``) by up to the
+number of unknowns p: at n = 20, m = 4 (p = 480) estimates of 5e7 and 3e8 were 2-norm
+conditions of 1e6 and 1.2e7, which converged in 2 and 3 steps to the QR's eta within 8e-12
+(the former bound 1e7 sent them to the 20-45 ms QR). Above 1e10, ``cond_2 >= 1e10 / p``: the
+steps would contract by 0.1 or less, if the factorization succeeds at all (it fails near
+``cond_2 = eps^-1/2 = 7e7``), so the QR is used at once."""
 
 REFINE_STEPS = 10
 """At most this many refinement steps (two sufficed up to cond 2e6: tests/test_refined.py)."""
+
+REFINE_CONTRACTION = 0.5
+"""The refinement is accepted only when its last correction is at most this times the one
+before (at least two corrections): with the measured contraction rho the error left is at most
+``rho / (1 - rho)`` times the last correction, i.e. below it."""
 
 REFINE_TOL = 1e-10
 """Converged when the last correction is at most this relative to eta (in the 2-norm): the error
@@ -75,7 +86,9 @@ def ls_refined(problem: IdentityProblem) -> tuple[np.ndarray, int] | None:
     """The least-squares eta of the problem by the refined normal equations (module docstring)
     and the number of refinement steps taken, or None when they do not apply: a solution
     family (d > 0), a Gram matrix that is not numerically positive definite, a condition
-    estimate above :data:`REFINE_COND_MAX`, or no convergence in :data:`REFINE_STEPS` steps."""
+    estimate above :data:`REFINE_COND_MAX`, or no convergence (a correction of at most
+    :data:`REFINE_TOL` relative after a contraction of at most :data:`REFINE_CONTRACTION`) in
+    :data:`REFINE_STEPS` steps."""
     from scipy.linalg import lapack
 
     if problem.family_dim > 0:
@@ -85,12 +98,15 @@ def ls_refined(problem: IdentityProblem) -> tuple[np.ndarray, int] | None:
         return None
     blocks, p = problem.compressed(), problem.p
     eta = lapack.dpotrs(fac.C, fac.G[:p, p], lower=0)[0]
+    last = np.inf
     for step in range(REFINE_STEPS):
         d = lapack.dpotrs(fac.C, gradient(residual_matrix(eta, blocks, problem.target), blocks,
                                           problem.target), lower=0)[0]
         eta = eta + d
         if not np.isfinite(eta).all():
             return None
-        if np.linalg.norm(d) <= REFINE_TOL * np.linalg.norm(eta):
+        size = float(np.linalg.norm(d))
+        if size <= REFINE_TOL * np.linalg.norm(eta) and size <= REFINE_CONTRACTION * last:
             return eta, step + 1
+        last = size
     return None
