@@ -30,13 +30,14 @@ battery of ``formulations/real-plants.toml`` and checked on ``real-plants-holdou
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from .window_qr import WindowQR
 
 __all__ = ["ModelFit", "Verdict", "assess", "bottleneck", "fit_bc", "fit_iv", "fit_ls",
-           "noise_variance", "offset_test", "sampled_miss"]
+           "noise_variance", "offset_test", "sampled_miss", "window_ls"]
 
 MISS = 0.05
 """A gain whose closed loop on the trusted independent model misses a target pole by more than
@@ -87,6 +88,10 @@ class ModelFit:
     R: np.ndarray | None = field(default=None, repr=False, compare=False)
     """The R factor of ``[Phi^T Y^T]`` of a least-squares fit (regressors x, u (, 1) first),
     reused by :func:`fit_iv`."""
+    overid: np.ndarray | None = field(default=None, repr=False, compare=False)
+    """Of an instrumental-variable fit: per state channel the Sargan statistic
+    ``(N - 1) ||P_Z e_j||^2 / ||e_j||^2`` of its residual e_j (chi-square with ``r - q`` = m
+    degrees of freedom when the instruments are valid; :mod:`ddpp_opt.structure`)."""
 
 
 def _regressors(X0: np.ndarray, U0: np.ndarray, offset: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -129,6 +134,25 @@ def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: bool = False,
     theta, EE, Rinv = _triangular_fit(R, q)
     dof = max(U0.shape[1] - q, 1)
     return ModelFit(*_split(theta, n, m), EE / dof, Rinv @ Rinv.T, "ls", R)
+
+
+def window_ls(problem: Any) -> ModelFit | None:
+    """:func:`fit_ls` of an :class:`~ddpp_opt.identity.IdentityProblem`'s raw (unfiltered)
+    window, with its offset and shared window factor, computed once per window (shared with
+    the problem's copies): the verdict's LS model, the refined realization's first estimate and
+    the weight of its eigenstructure. None without a raw window or for singular regressors."""
+    if problem.raw is None:
+        return None
+    X0, U0 = problem.raw
+
+    def fit() -> ModelFit | None:
+        try:
+            with np.errstate(all="ignore"):
+                return fit_ls(X0, U0, problem.offset, problem.window_qr())
+        except np.linalg.LinAlgError:
+            return None
+
+    return problem._shared("raw_ls", problem.raw, fit)  # type: ignore[no-any-return]
 
 
 def _phi(offset: bool) -> tuple[str, ...]:
@@ -179,7 +203,11 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     E2 = K.T @ K
     dof = max(N - 1 - q, 1)
     Rinv = np.linalg.inv(R)
-    return ModelFit(*_split(theta, n, m), E2 / dof, Rinv @ Rinv.T, "iv")
+    # Sargan: the instruments span the first r columns of Q_a, so P_Z e_j = Q_a[:, :r] K[:r, j];
+    # a residual at the rounding level of the channel is not tested (noiseless data)
+    floor = (N - 1) * (1e3 * np.finfo(float).eps * np.max(np.abs(X0), axis=1)) ** 2
+    overid = (N - 1) * np.sum(K[:r] ** 2, axis=0) / (np.diag(E2) + floor)
+    return ModelFit(*_split(theta, n, m), E2 / dof, Rinv @ Rinv.T, "iv", overid=overid)
 
 
 NOISE_Z = 4.0

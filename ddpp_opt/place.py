@@ -18,6 +18,7 @@ from .realization import REALIZATIONS, refined_target
 from .regression import Formulation, Solution, resolve
 from .result import Placement, Status, Timings
 from .scaling import Scaling
+from .structure import misfit
 from .target import Target, as_target
 from .threads import blas_limit
 from .validate import as_float, check_choice
@@ -223,7 +224,8 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
     if (not given and call.realization == "refined" and form_i.uses_realization
             and not form_i.fixed_target()):
         with np.errstate(all="ignore"):
-            tgt, how = refined_target(*_first_estimate(problem), canonical.poles, canonical)
+            A0, B0, fit = _first_estimate(problem)
+            tgt, how = refined_target(A0, B0, canonical.poles, canonical, fit=fit)
         problem = replace(problem, target=tgt)
     setup = time.perf_counter() - t0
     with np.errstate(all="ignore"):
@@ -239,33 +241,18 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
     return result
 
 
-def _raw_ls(problem: IdentityProblem) -> evidence.ModelFit | None:
-    """The least-squares model of the raw (unfiltered) window, :func:`evidence.fit_ls`,
-    computed once per window: the verdict's LS model and the realization's first estimate."""
-    if problem.raw is None:
-        return None
-    raw = problem.raw
-
-    def fit() -> evidence.ModelFit | None:
-        try:
-            with np.errstate(all="ignore"):
-                return evidence.fit_ls(*raw, problem.offset, problem.window_qr())
-        except np.linalg.LinAlgError:
-            return None
-
-    return problem._shared("raw_ls", raw, fit)
-
-
-def _first_estimate(problem: IdentityProblem) -> tuple[np.ndarray, np.ndarray]:
-    """``(A0, B0)`` for the refined target: the raw window's LS model (the same regression as
-    the two-step model when there is no prefilter; with the offset, centring = fitting c), else
-    :func:`~ddpp_opt.backends.numpy_.two_step_model` of the (prefiltered) problem."""
-    fit = _raw_ls(problem) if problem.prefilter is None else None
+def _first_estimate(problem: IdentityProblem
+                    ) -> tuple[np.ndarray, np.ndarray, evidence.ModelFit | None]:
+    """``(A0, B0, fit)`` for the refined target: the raw window's LS model and its fit (the
+    same regression as the two-step model when there is no prefilter; with the offset,
+    centring = fitting c), else :func:`~ddpp_opt.backends.numpy_.two_step_model` of the
+    (prefiltered) problem and None."""
+    fit = evidence.window_ls(problem) if problem.prefilter is None else None
     if fit is not None and np.isfinite(fit.A).all() and np.isfinite(fit.B).all():
-        return fit.A, fit.B
+        return fit.A, fit.B, fit
     from .backends.numpy_ import two_step_model
 
-    return two_step_model(problem)
+    return (*two_step_model(problem), None)
 
 
 @dataclass
@@ -332,8 +319,14 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
     if verify:
         X0, U0 = problem.raw  # type: ignore[misc]
         models = evidence.evidence_models(X0, U0, problem.V0, problem.offset,
-                                          ls=_raw_ls(problem), wqr=problem.window_qr())
+                                          ls=evidence.window_ls(problem), wqr=problem.window_qr())
         verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
+        why = misfit(X0, U0, None if models is None else models[1], problem.offset,
+                     problem.window_qr())
+        if why is not None:  # a defect every model shares: outside the verdict's band
+            verdict = replace(verdict, suspect=True, reason=(
+                f"the data do not fit x(k+1) = A x + B u (+ c), the structure of every model "
+                f"here, so none can vouch for the gain: {why} ({verdict.reason})"))
         if verdict.suspect and ans.status.ok:
             ans.status, ans.message = Status.SUSPECT, verdict.reason
         elif ans.status.ok:

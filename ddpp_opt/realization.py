@@ -14,8 +14,11 @@ a robust eigenstructure: for real poles the Kautsky-Nichols-Van Dooren method 0 
 :func:`robust_gain` (:data:`PLACE_ITER` sweeps; the eigenvector conditioning of
 ``scipy.signal.place_poles`` at a fraction of its cost), for complex ones ``place_poles``'
 Tits-Yang method (:data:`PLACE_ITER` iterations; it conditions complex eigenvectors better than
-method 0: 3.9 against 12.3 on the battery's scipy-real plant).
-When that fails (a pole repeated more than rank B times, an uncontrollable estimate) or the
+method 0: 3.9 against 12.3 on the battery's scipy-real plant). With the first estimate's
+covariance (the LS fit of the window), :func:`least_sensitive_gain` then replaces that gain by
+one whose predicted pole-error band is clearly smaller, with eigenvectors almost as well
+conditioned: the sensitivity that matters is to the model's actual error, not to an isotropic
+one. When that fails (a pole repeated more than rank B times, an uncontrollable estimate) or the
 result is not accurate, the canonical form is moved into the estimate's coordinates instead:
 ``A_d = T0^-1 A_c T0``, ``B_d = T0^-1 B_c`` with T0 of the model-based identity, so again
 ``T ~ I``. One step only: iterating the refinement on noisy data was measured to diverge.
@@ -23,13 +26,17 @@ result is not accurate, the canonical form is moved into the estimate's coordina
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .errors import DDPPError
 from .metrics import char_poly_error
 from .target import Target
 
-__all__ = ["REALIZATIONS", "refined_target", "robust_gain"]
+__all__ = ["REALIZATIONS", "SENSITIVE_BAND_MIN", "SENSITIVE_COND", "SENSITIVE_GAIN",
+           "least_sensitive_gain",
+           "refined_target", "robust_gain"]
 
 REALIZATIONS = ("refined", "canonical")
 PLACE_ITER = 3
@@ -64,8 +71,8 @@ def _null_bases(A: np.ndarray, B: np.ndarray, lam: np.ndarray
     return Q.astype(complex), G.astype(complex), sv[:, -1]
 
 
-def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = PLACE_ITER
-                ) -> tuple[np.ndarray, float]:
+def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = PLACE_ITER,
+                weight: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """A gain F with ``eig(A + B F)`` = poles and well-conditioned eigenvectors.
 
     The method 0 of Kautsky, Nichols and Van Dooren ("Robust pole assignment in linear state
@@ -111,11 +118,16 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
         if i >= nr:
             C[i + 1] = C[i]  # Q[i + 1] = conj(Q[i]): the conjugate vector
     V = np.einsum("inm,im->ni", Q, C)
+    if weight is not None:
+        M = np.concatenate([Q, G], axis=1)  # [v_i; F v_i] = M_i c_i
+        P = np.einsum("iak,ab,ibl->ikl", M.conj(), weight, M)
     for _ in range(sweeps if m > 1 else 0):  # m = 1: each S_i is a line, nothing to choose
         Y = np.linalg.inv(V)
         for i in lead:
             y = Y[i].conj() if i >= nr else Y[i].real  # a real pole keeps a real vector
             c = Q[i].conj().T @ y
+            if weight is not None:
+                c = np.linalg.solve(P[i], c)
             norm = float(np.sqrt(np.vdot(c, c).real))
             if not norm > 0:
                 continue
@@ -144,8 +156,66 @@ def _tits_yang(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray:
         return -place_poles(A, B, poles, method="YT", maxiter=PLACE_ITER).gain_matrix
 
 
+SENSITIVE_COND = 1.4
+""":func:`least_sensitive_gain` takes the covariance-weighted gain only when the condition number
+of its eigenvectors is at most this times the robust gain's (which is within 1.0-1.4x of
+``place_poles``'), so it stays within 2x of ``place_poles``' (issue 11)."""
+
+
+SENSITIVE_BAND_MIN = 1e-8
+"""Below this predicted band (noiseless data, where rounding, e.g. of the channels' units, would
+pick the gain) :func:`least_sensitive_gain` keeps the robust gain."""
+SENSITIVE_GAIN = 0.8
+""":func:`least_sensitive_gain` switches only when the weighted gain's predicted band is below
+this times the robust gain's. Measured on 720 windows of 12 multi-input battery plants x 4
+conditions (gains placed on the LS model in normalized units, true pole errors): at 0.9 it
+switched 247 times, 42 of them for the worse by more than 1.2x, geometric mean of all paired
+ratios 0.905; at 0.8 162 times, 16 worse, 0.903; at 0.7 108, 5, 0.916."""
+
+
+def least_sensitive_gain(fit: Any, poles: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, bool]:
+    """``F`` (a robust gain placing ``poles`` on the fitted model), or the gain of
+    :func:`robust_gain` with the sweeps weighted by the fit's regressor covariance, when that
+    one has a predicted first-order pole-error band on the fit
+    (:func:`ddpp_opt.evidence.closed_loop`) below :data:`SENSITIVE_GAIN` times F's (and F's
+    above :data:`SENSITIVE_BAND_MIN`) and eigenvectors no worse conditioned than
+    :data:`SENSITIVE_COND` times F's. Returns ``(gain, weighted)``; m = 1 returns F (the gain is
+    unique).
+
+    Why: the error of the true closed-loop pole i is, to first order, ``w_i^H [dA dB] z_i``
+    (``z_i = [v_i; F v_i]``), with variance ``(w_i^H Sigma w_i) (z_i^H G^-1 z_i)`` for a model
+    error of covariance ``Sigma kron G^-1``. With the other eigenvectors fixed, ``w_i`` is the
+    normal y of their span scaled by ``1 / (y^H v_i)``, so the best ``v_i = Q_i c`` of the
+    admissible space minimises ``c^H P_i c / |y^H Q_i c|^2`` with ``P_i = M_i^H G^-1 M_i``,
+    ``M_i = [Q_i; G_i]``: ``c = P_i^-1 Q_i^H y``, the sweep of Kautsky-Nichols-Van Dooren with
+    ``P_i = I`` replaced. The eigenvector condition number alone ignores that some directions
+    of ``[x; u]`` are estimated much worse than others (poorly excited) and that large gains
+    amplify the error of B. Measured on the three batteries (30 seeds, every method, against
+    the robust eigenstructure on the same data; docs/real-plants.md, session 7): paired
+    geometric means of the true pole error 0.92-0.96, medians 0.3-0.65x on scipy-mc-6x5.
+    """
+    from .evidence import closed_loop
+
+    A, B = fit.A, fit.B
+    n, m = B.shape
+    if m == 1:
+        return F, False
+    try:
+        Fw = robust_gain(A, B, poles, weight=fit.ginv[: n + m, : n + m])[0]
+        if not (np.isfinite(Fw).all() and char_poly_error(A + B @ Fw, poles) <= 1e-9):
+            return F, False
+        (_, band, _, _), (_, band_w, _, _) = (closed_loop(fit, G, poles) for G in (F, Fw))
+        cond, cond_w = (np.linalg.cond(np.linalg.eig(A + B @ G)[1]) for G in (F, Fw))
+    except (ValueError, np.linalg.LinAlgError):
+        return F, False
+    if band > SENSITIVE_BAND_MIN and band_w < SENSITIVE_GAIN * band and (
+            cond_w <= SENSITIVE_COND * cond):
+        return Fw, True
+    return F, False
+
+
 def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
-                   canonical: Target) -> tuple[Target, str]:
+                   canonical: Target, fit: Any = None) -> tuple[Target, str]:
     """The reference model in the coordinates of the first estimate (module docstring).
 
     Parameters
@@ -156,6 +226,9 @@ def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
         The prescribed poles (exact).
     canonical : Target
         :meth:`Target.from_poles` for these poles, the fallback.
+    fit : ModelFit, optional
+        The model (A0, B0) with its covariance (:func:`ddpp_opt.evidence.fit_ls`): for m >= 2
+        the eigenstructure is then :func:`least_sensitive_gain`'s.
 
     Returns
     -------
@@ -174,12 +247,15 @@ def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
             how = "robust_gain"
         else:
             F0, smin, how = _tits_yang(A0, B0, poles), np.inf, "place_poles YT"
+        if fit is not None:
+            F0, weighted = least_sensitive_gain(fit, poles, F0)
+            how += ", covariance-weighted" if weighted else ""
         Ad = A0 + B0 @ F0
         full_rank = np.linalg.matrix_rank(B0) == B0.shape[1]
         if full_rank and smin > PBH_TOL and char_poly_error(Ad, poles) <= 1e-9 * scale ** n:
             # controllable: [Ad - s I, B0] = [A0 - s I, B0] [[I, 0], [F0, I]] (robust_gain's
             # PBH value), or checked by the Target
-            return (Target.with_poles(Ad, B0, poles, check=how != "robust_gain"),
+            return (Target.with_poles(Ad, B0, poles, check=not how.startswith("robust_gain")),
                     f"refined: A0 + B0 F0 of the least-squares model ({how})")
     except (ValueError, np.linalg.LinAlgError, DDPPError):
         pass

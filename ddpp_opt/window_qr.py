@@ -1,14 +1,15 @@
 """One QR of a raw window for every least-squares fit made from it (issue 13).
 
 ``place()`` fits several regressions to the same window: the offset test (LS with a constant),
-the verdict's LS and instrumental-variable models (:mod:`ddpp_opt.evidence`), the realization's
-first estimate and the compressed data of the structured solvers
-(:func:`ddpp_opt.identity.compress`). Each is a regression on columns of one matrix: with
-``D = [x(k) u(k) 1 x(k+1) x(k-1) u(k-1) (v(k))]`` (rows k = 1 ... N-1) and ``D = Q R``, any
-matrix ``D M`` (a column subset, a combination such as the reconstructed excitation
-``u - F0 x``, a rescaling) has the R factor of the small ``R M``. :class:`WindowQR` computes R
-once (LAPACK QR over chunks of rows) and hands out those small factors; the first sample
-(k = 0, which has no lagged regressors) is added to the regressions that use it.
+the verdict's LS and instrumental-variable models (:mod:`ddpp_opt.evidence`) and structure
+tests (:mod:`ddpp_opt.structure`), the realization's first estimate and the compressed data of
+the structured solvers (:func:`ddpp_opt.identity.compress`). Each is a regression on columns of
+one matrix: with ``D = [x(k) u(k) 1 x(k+1) (u(k) / rms u)^3 x(k-1) u(k-1) (v(k))]`` (rows
+k = 1 ... N-1) and ``D = Q R``, any matrix ``D M`` (a column subset, a combination such as
+the reconstructed excitation ``u - F0 x``, a rescaling) has the R factor of the small
+``R M``. :class:`WindowQR` computes R once (LAPACK QR over chunks of rows) and hands out
+those small factors; the first sample (k = 0, which has no lagged regressors) is added to
+the regressions that use it.
 """
 
 from __future__ import annotations
@@ -41,22 +42,25 @@ class WindowQR:
     V0 : ndarray or None, shape (m, N)
         The recorded excitation, if any (instrument columns).
 
-    Columns are named ``"x"``, ``"u"``, ``"1"``, ``"y"`` (x(k+1)), ``"xl"``, ``"ul"`` (x(k-1),
-    u(k-1)) and ``"v"``; :meth:`cols` gives their indices.
+    Columns are named ``"x"``, ``"u"``, ``"1"``, ``"y"`` (x(k+1)), ``"u3"`` ((u / rms u)^3 per
+    input), ``"xl"``, ``"ul"`` (x(k-1), u(k-1)) and ``"v"``; :meth:`cols` gives their indices.
     """
 
     def __init__(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None = None) -> None:
         n, m = X0.shape[0], U0.shape[0]
         N = U0.shape[1]
         self.n, self.m, self.N = n, m, N
-        sizes = {"x": n, "u": m, "1": 1, "y": n, "xl": n, "ul": m, "v": 0 if V0 is None else m}
+        sizes = {"x": n, "u": m, "1": 1, "y": n, "u3": m, "xl": n, "ul": m,
+                 "v": 0 if V0 is None else m}
         self._at: dict[str, slice] = {}
         k = 0
         for name, size in sizes.items():
             self._at[name] = slice(k, k + size)
             k += size
         ones = np.ones((1, N))
-        parts = [X0[:, :-1], U0, ones, X0[:, 1:]]
+        rms = np.sqrt(np.mean(U0 * U0, axis=1, keepdims=True))
+        cube = (U0 / np.where(rms > 0, rms, 1.0)) ** 3  # the RESET regressors (structure.py)
+        parts = [X0[:, :-1], U0, ones, X0[:, 1:], cube]
         self.row0 = np.concatenate([a[:, 0] for a in parts])
         # Fortran order: no copy below. The columns are not scaled: Householder QR is
         # columnwise backward stable (Higham, Accuracy and Stability, 2nd ed., Thm 19.4), so
@@ -81,7 +85,8 @@ class WindowQR:
         return np.concatenate([np.arange(self._at[s].start, self._at[s].stop) for s in names])
 
     def r(self, *names: str) -> np.ndarray:
-        """R factor of the named first-sample blocks (``"x"``, ``"u"``, ``"1"``, ``"y"``) over
+        """R factor of the named first-sample blocks (``"x"``, ``"u"``, ``"1"``, ``"y"``,
+        ``"u3"``) over
         all N samples (k = 0 ... N-1)."""
         j = self.cols(*names)
         return r_factor(np.vstack([self.R[:, j], self.row0[j]]))
@@ -105,6 +110,7 @@ class WindowQR:
             s[self._at[name]] = x_scale
         for name in ("u", "ul") + (("v",) if self.has_v else ()):
             s[self._at[name]] = u_scale
+        s[self._at["u3"]] = 1.0  # (u / rms)^3 does not depend on the units of u
         new = object.__new__(WindowQR)
         new.n, new.m, new.N, new._at = self.n, self.m, self.N, self._at
         new.R, new.row0 = self.R / s, self.row0 / s[: self.row0.size]

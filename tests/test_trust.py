@@ -168,6 +168,53 @@ def test_robust_gain_places_the_poles_as_robustly_as_place_poles(n, m, kind):
         assert cond <= 1.5 * np.linalg.cond(np.linalg.eig(A - B @ K)[1])
 
 
+def _normalized_ls_fit(plant: str, condition: str, seed: int):
+    from ddpp_opt.scaling import Scaling
+
+    case = bt.make_case(bt.make_plant(plant), bt.CONDITIONS[condition], seed)
+    X0, U0 = case.traj.window()
+    sc = Scaling.from_window(X0, U0, centre=False, common_input=False)
+    return case, evidence.fit_ls(*sc.data(X0, U0))
+
+
+def test_least_sensitive_gain_lowers_the_monte_carlo_pole_error():
+    """realization.least_sensitive_gain on the LS model of a scipy-mc-6x5 window (m = 5,
+    meas 1e-3, normalized units): the covariance-weighted gain places the poles exactly, its
+    eigenvectors are within SENSITIVE_COND of the robust gain's, and on 2000 models drawn
+    independently from the fit's distribution (not the first-order band it was chosen by) its
+    RMS pole error is below 0.9x the robust gain's (measured 0.32x)."""
+    from ddpp_opt.realization import SENSITIVE_COND, least_sensitive_gain, robust_gain
+
+    case, fit = _normalized_ls_fit("scipy-mc-6x5", "meas-1e-3", 0)
+    F0 = robust_gain(fit.A, fit.B, case.poles)[0]
+    F, weighted = least_sensitive_gain(fit, case.poles, F0)
+    assert weighted and char_poly_error(fit.A + fit.B @ F, case.poles) < 1e-9
+    cond = [np.linalg.cond(np.linalg.eig(fit.A + fit.B @ G)[1]) for G in (F0, F)]
+    assert cond[1] <= SENSITIVE_COND * cond[0]
+    n, m = fit.B.shape
+    rng = np.random.default_rng(1)
+    Ls = np.linalg.cholesky(fit.sigma)
+    Lg = np.linalg.cholesky(fit.ginv[: n + m, : n + m])
+    rms = []
+    for G in (F0, F):
+        err = [eig_distance(np.linalg.eigvals(
+            (np.hstack([fit.A, fit.B]) + Ls @ rng.standard_normal((n, n + m)) @ Lg.T)
+            @ np.vstack([np.eye(n), G])), case.poles, pairing="optimal") for _ in range(2000)]
+        rms.append(np.sqrt(np.mean(np.square(err))))
+    assert rms[1] < 0.9 * rms[0]
+
+
+def test_least_sensitive_gain_keeps_the_robust_gain_where_it_cannot_help():
+    """m = 1 (the gain is unique) and noiseless data (bands at the rounding level): F itself."""
+    from ddpp_opt.realization import least_sensitive_gain, robust_gain
+
+    for plant, condition in (("two-mass-spring", "meas-1e-3"), ("scipy-mc-6x5", "none")):
+        case, fit = _normalized_ls_fit(plant, condition, 0)
+        F0 = robust_gain(fit.A, fit.B, case.poles)[0]
+        F, weighted = least_sensitive_gain(fit, case.poles, F0)
+        assert not weighted and F is F0
+
+
 def test_robust_gain_reports_an_uncontrollable_mode():
     """A pole placed at an uncontrollable mode: the PBH value is 0, so refined_target falls
     back to the canonical form."""

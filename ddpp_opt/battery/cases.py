@@ -34,6 +34,13 @@ class Condition:
         Constant sensor bias per state (random sign).
     units : tuple of float, optional
         Recorded units ``x_rec = S x`` with ``S = diag(units)`` (padded with ones).
+    delay : float
+        Unmodelled computation delay: the input u(k) is applied ``delay * h`` after the sample
+        (``x(k+1) = A x + B1 u(k) + B2 u(k-1)``, from the continuous model ``logm(A) / h``;
+        formulations/real-plants-hunt.toml). The truth is the augmented closed loop.
+    sat : float
+        Actuator saturation at ``sat`` x the rms of the noiseless closed-loop input; the log
+        records the COMMANDED (unclipped) input. 0: none.
     """
 
     name: str
@@ -41,6 +48,8 @@ class Condition:
     proc: float = 0.0
     bias: float = 0.0
     units: tuple[float, ...] | None = None
+    delay: float = 0.0
+    sat: float = 0.0
 
     @classmethod
     def from_toml(cls, d: Any, path: str) -> Condition:
@@ -61,8 +70,9 @@ class Condition:
             return CONDITIONS[d]
         if not isinstance(d, dict):
             raise SpecError(f"{path}: expected a condition name or a table, got {d!r}")
-        spec_unknown(d, ("name", "meas", "proc", "bias", "units"), path)
-        levels = {k: spec_get(d, k, path, float, 0.0) for k in ("meas", "proc", "bias")}
+        spec_unknown(d, ("name", "meas", "proc", "bias", "units", "delay", "sat"), path)
+        levels = {k: spec_get(d, k, path, float, 0.0) for k in ("meas", "proc", "bias", "delay",
+                                                               "sat")}
         for k, val in levels.items():
             if val < 0:
                 raise SpecError(f"{path}.{k}: expected a level >= 0, got {val}")
@@ -105,6 +115,8 @@ class Case:
         Target poles.
     meas_std, proc_std : ndarray, shape (n,)
         True noise standard deviations per recorded channel.
+    B2 : ndarray, optional
+        With an unmodelled computation delay: ``x(k+1) = A x + B u(k) + B2 u(k-1)`` (B is B1).
     """
 
     plant: str
@@ -117,6 +129,21 @@ class Case:
     poles: np.ndarray
     meas_std: np.ndarray
     proc_std: np.ndarray
+    B2: np.ndarray | None = None
+
+    def score(self, F: np.ndarray) -> tuple[float, float]:
+        """:func:`evaluate_gain` on the true plant, with the computation delay when there is
+        one (the target poles matched to n of the n + m eigenvalues of
+        ``[[A + B F, B2], [F, 0]]``)."""
+        if self.B2 is None:
+            return evaluate_gain(self.A, self.B, F, self.poles)
+        F = np.asarray(F, dtype=float)
+        m = self.B.shape[1]
+        if F.shape != (m, self.A.shape[0]) or not np.isfinite(F).all():
+            return math.inf, math.inf
+        lam = np.linalg.eigvals(np.block([[self.A + self.B @ F, self.B2],
+                                          [F, np.zeros((m, m))]]))
+        return _partial_bottleneck(lam, self.poles), float(np.max(np.abs(lam)))
 
     @property
     def true_noise_std(self) -> tuple[float, ...] | None:
@@ -125,6 +152,46 @@ class Case:
             if np.any(s > 0):
                 return tuple(float(v) for v in s)
         return None
+
+
+def _partial_bottleneck(lam: np.ndarray, poles: np.ndarray) -> float:
+    """Smallest largest distance of a matching of every pole to a distinct eigenvalue."""
+    from scipy.optimize import linear_sum_assignment
+
+    D = np.abs(np.asarray(poles, complex)[:, None] - np.asarray(lam, complex)[None, :])
+    thr = np.unique(D)
+    lo, hi = 0, thr.size - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        r, c = linear_sum_assignment(D > thr[mid])
+        if (D[r, c] > thr[mid]).any():
+            lo = mid + 1
+        else:
+            hi = mid
+    return float(thr[lo])
+
+
+def split_delay(A: np.ndarray, B: np.ndarray, h: float,
+                frac: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(B1, B2)`` of a ZOH plant whose input is applied ``frac * h`` after the sample:
+    ``x(k+1) = A x + B1 u(k) + B2 u(k-1)``; the continuous model from ``logm(A) / h``."""
+    from scipy.linalg import expm, logm
+
+    n = A.shape[0]
+    Ac = logm(A) / h
+    if np.max(np.abs(np.imag(Ac))) > 1e-9 * max(1.0, float(np.max(np.abs(Ac)))):
+        raise SpecError("condition.delay: the plant has no real continuous model (logm(A))")
+    Ac = np.real(Ac)
+
+    def gamma(t: float) -> np.ndarray:  # int_0^t expm(Ac s) ds
+        M = np.zeros((2 * n, 2 * n))
+        M[:n, :n] = Ac
+        M[:n, n:] = np.eye(n)
+        return expm(M * t)[:n, n:]
+
+    Bc = np.linalg.solve(gamma(h), B)
+    tau = frac * h
+    return gamma(h - tau) @ Bc, expm(Ac * (h - tau)) @ gamma(tau) @ Bc
 
 
 def _crc(text: str) -> int:
@@ -157,6 +224,11 @@ def make_case(plant: Plant, condition: Condition, seed: int, *, burn_in: int = 1
     for k in range(K):
         xt[:, k + 1] = Acl @ xt[:, k] + B @ v[:, k]
     rms = np.sqrt(np.mean(xt[:, burn_in:] ** 2, axis=1))
+    B1, B2 = (B, None) if not condition.delay else split_delay(A, B, plant.h, condition.delay)
+    lim = math.inf
+    if condition.sat:
+        ut = F0 @ xt[:, :K] + v
+        lim = condition.sat * np.sqrt(np.mean(ut[:, burn_in:] ** 2, axis=1))
     e = rng_e.standard_normal((n, K + 1)) * (condition.meas * rms)[:, None]
     w = rng_e.standard_normal((n, K)) * (condition.proc * rms)[:, None]
     b = condition.bias * rms * rng_e.choice([-1.0, 1.0], n)
@@ -166,7 +238,12 @@ def make_case(plant: Plant, condition: Condition, seed: int, *, burn_in: int = 1
     for k in range(K):
         y[:, k] = x[:, k] + b + e[:, k]
         u[:, k] = F0 @ y[:, k] + v[:, k]
-        x[:, k + 1] = A @ x[:, k] + B @ u[:, k] + w[:, k]
+        ua = np.clip(u[:, k], -lim, lim) if condition.sat else u[:, k]
+        if B2 is None:
+            x[:, k + 1] = A @ x[:, k] + B @ ua + w[:, k]
+        else:
+            up = np.clip(u[:, k - 1], -lim, lim) if k else np.zeros(m)
+            x[:, k + 1] = A @ x[:, k] + B1 @ ua + B2 @ up + w[:, k]
     y[:, K] = x[:, K] + b + e[:, K]
     s = np.ones(n)
     if condition.units is not None:
@@ -177,8 +254,8 @@ def make_case(plant: Plant, condition: Condition, seed: int, *, burn_in: int = 1
                       x_true=s[:, None] * x[:, sl],
                       meta={"plant": plant.name, "condition": condition.name, "seed": seed})
     return Case(plant.name, condition.name, int(seed), traj, s[:, None] * A / s[None, :],
-                s[:, None] * B, F0 / s[None, :], plant.poles, s * condition.meas * rms,
-                s * condition.proc * rms)
+                s[:, None] * B1, F0 / s[None, :], plant.poles, s * condition.meas * rms,
+                s * condition.proc * rms, None if B2 is None else s[:, None] * B2)
 
 
 def evaluate_gain(A: np.ndarray, B: np.ndarray, F: np.ndarray,

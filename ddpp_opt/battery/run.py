@@ -19,7 +19,7 @@ from typing import Any
 from ..errors import DDPPError, SpecError
 from ..executors import make_executor
 from ..validate import as_int
-from .cases import Case, Condition, evaluate_gain, make_case
+from .cases import Case, Condition, make_case
 from .plants import Plant
 from .report import json_safe, markdown, summarize, write_rows
 from .spec import BatterySpec, load_spec
@@ -56,8 +56,7 @@ def _place_row(case: Case, label: str, options: dict[str, Any], bad_tol: float,
             print(f"battery: place() crashed on {case.plant} {case.condition} seed {case.seed} "
                   f"{label}: {message}", file=sys.stderr)
     seconds = time.perf_counter() - t0
-    err, rho = (math.inf, math.inf) if F is None else evaluate_gain(case.A, case.B, F,
-                                                                      case.poles)
+    err, rho = (math.inf, math.inf) if F is None else case.score(F)
     bad = not (rho < 1 and err <= bad_tol)
     row.update(status=status, message=message, pole_error=err, rho=rho, bad=bad,
                good=bool(err <= good_tol), cond_T=cond_T, seconds=seconds,

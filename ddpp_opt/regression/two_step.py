@@ -9,7 +9,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..backends.numpy_ import model_identity
+from ..evidence import window_ls
 from ..identity import IdentityProblem, recover
+from ..realization import least_sensitive_gain
 from ..target import Target
 from .base import Formulation, Solution
 from .kinds import ModelFit, Posed
@@ -84,7 +86,10 @@ class TwoStep(Formulation):
     ``[A B] = X0 P1 [X0 P2; U0]^+`` (the model (1.1) fitted to the window), then
     ``scipy.signal.place_poles`` gives K for ``A - B K`` and ``F = -K`` (sign convention
     ``u = F x + v``). If place_poles refuses (a pole repeated more than rank B times), the
-    model-based identity gives F instead. No T is produced.
+    model-based identity gives F instead. For m >= 2 (no prefilter) the gain within the family
+    that places the poles is :func:`~ddpp_opt.realization.least_sensitive_gain`'s: place_poles'
+    robust one, or the covariance-weighted one when its predicted pole-error band on the model
+    is clearly smaller. No T is produced.
     """
 
     name: ClassVar[str] = "two-step"
@@ -101,4 +106,8 @@ class TwoStep(Formulation):
         if sol.A is None or sol.B is None or not sol.status.ok:
             return sol
         F, how = place_on_model(sol.A, sol.B, problem.target)
+        fit = window_ls(problem) if problem.prefilter is None else None  # the same model
+        if fit is not None and np.isfinite(F).all():
+            F, weighted = least_sensitive_gain(fit, problem.target.poles, F)
+            how += "; covariance-weighted eigenstructure" if weighted else ""
         return replace(sol, message=f"solved ({how})", F=F)
