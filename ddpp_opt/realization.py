@@ -201,15 +201,17 @@ def least_sensitive_gain(fit: Any, poles: np.ndarray, F: np.ndarray) -> tuple[np
     if m == 1:
         return F, False
     try:
+        band = closed_loop(fit, F, poles)[1]
+        if not band > SENSITIVE_BAND_MIN:
+            return F, False
         Fw = robust_gain(A, B, poles, weight=fit.ginv[: n + m, : n + m])[0]
         if not (np.isfinite(Fw).all() and char_poly_error(A + B @ Fw, poles) <= 1e-9):
             return F, False
-        (_, band, _, _), (_, band_w, _, _) = (closed_loop(fit, G, poles) for G in (F, Fw))
+        band_w = closed_loop(fit, Fw, poles)[1]
         cond, cond_w = (np.linalg.cond(np.linalg.eig(A + B @ G)[1]) for G in (F, Fw))
     except (ValueError, np.linalg.LinAlgError):
         return F, False
-    if band > SENSITIVE_BAND_MIN and band_w < SENSITIVE_GAIN * band and (
-            cond_w <= SENSITIVE_COND * cond):
+    if band_w < SENSITIVE_GAIN * band and cond_w <= SENSITIVE_COND * cond:
         return Fw, True
     return F, False
 

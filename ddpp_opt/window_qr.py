@@ -59,7 +59,8 @@ class WindowQR:
             k += size
         ones = np.ones((1, N))
         rms = np.sqrt(np.mean(U0 * U0, axis=1, keepdims=True))
-        cube = (U0 / np.where(rms > 0, rms, 1.0)) ** 3  # the RESET regressors (structure.py)
+        cube = U0 / np.where(rms > 0, rms, 1.0)
+        cube *= cube * cube  # (u / rms)^3, the RESET regressors (structure.py); not ** 3 (pow)
         parts = [X0[:, :-1], U0, ones, X0[:, 1:], cube]
         self.row0 = np.concatenate([a[:, 0] for a in parts])
         # Fortran order: no copy below. The columns are not scaled: Householder QR is
