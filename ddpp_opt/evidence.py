@@ -333,13 +333,15 @@ def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3,
 
 
 def bottleneck(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest distance of the pairing of two eigenvalue sets that minimises it."""
+    """Largest distance of the pairing of two eigenvalue sets that minimises it (with fewer
+    elements in ``a``: each matched to a distinct element of ``b``)."""
     from scipy.optimize import linear_sum_assignment
 
     D = np.abs(np.asarray(a, complex)[:, None] - np.asarray(b, complex)[None, :])
-    # the bottleneck lies between the largest row / column minimum (every point is matched)
-    # and the largest distance of the min-sum matching; often the two agree
-    low = max(float(D.min(axis=1).max()), float(D.min(axis=0).max()))
+    # the bottleneck lies between the largest row (/ column, if every point is matched)
+    # minimum and the largest distance of the min-sum matching; often the two agree
+    low = float(D.min(axis=1).max())
+    low = max(low, float(D.min(axis=0).max())) if D.shape[0] == D.shape[1] else low
     r, c = linear_sum_assignment(D)
     high = float(D[r, c].max())
     if high <= low:

@@ -419,7 +419,8 @@ def test_evidence_fits_share_the_least_squares_r_factor():
 
 def test_bottleneck_is_the_best_matchings_largest_distance():
     """evidence.bottleneck equals the brute-force minimum over all pairings of the largest
-    distance (real and complex sets, ties included)."""
+    distance (real and complex sets, ties included; and with up to two more elements in the
+    second set, each of the first matched to a distinct one: the delayed plant's score)."""
     import itertools
 
     from ddpp_opt.evidence import bottleneck
@@ -432,6 +433,10 @@ def test_bottleneck_is_the_best_matchings_largest_distance():
         brute = min(max(abs(a[i] - b[p[i]]) for i in range(n))
                     for p in itertools.permutations(range(n)))
         assert bottleneck(a, b) == pytest.approx(brute, rel=0, abs=1e-15)
+        extra = np.concatenate([b, rng.standard_normal(trial % 3)])  # a partial matching
+        brute = min(max(abs(a[i] - extra[p[i]]) for i in range(n))
+                    for p in itertools.permutations(range(extra.size), n))
+        assert bottleneck(a, extra) == pytest.approx(brute, rel=0, abs=1e-15)
 
 
 def test_auto_keeps_each_channels_own_noise_estimate():

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..data import Trajectory
 from ..errors import SpecError
+from ..evidence import bottleneck
 from ..metrics import eig_distance
 from ..validate import spec_get, spec_unknown
 from .plants import Plant
@@ -143,7 +144,7 @@ class Case:
             return math.inf, math.inf
         lam = np.linalg.eigvals(np.block([[self.A + self.B @ F, self.B2],
                                           [F, np.zeros((m, m))]]))
-        return _partial_bottleneck(lam, self.poles), float(np.max(np.abs(lam)))
+        return bottleneck(self.poles, lam), float(np.max(np.abs(lam)))
 
     @property
     def true_noise_std(self) -> tuple[float, ...] | None:
@@ -152,23 +153,6 @@ class Case:
             if np.any(s > 0):
                 return tuple(float(v) for v in s)
         return None
-
-
-def _partial_bottleneck(lam: np.ndarray, poles: np.ndarray) -> float:
-    """Smallest largest distance of a matching of every pole to a distinct eigenvalue."""
-    from scipy.optimize import linear_sum_assignment
-
-    D = np.abs(np.asarray(poles, complex)[:, None] - np.asarray(lam, complex)[None, :])
-    thr = np.unique(D)
-    lo, hi = 0, thr.size - 1
-    while lo < hi:
-        mid = (lo + hi) // 2
-        r, c = linear_sum_assignment(D > thr[mid])
-        if (D[r, c] > thr[mid]).any():
-            lo = mid + 1
-        else:
-            hi = mid
-    return float(thr[lo])
 
 
 def split_delay(A: np.ndarray, B: np.ndarray, h: float,
