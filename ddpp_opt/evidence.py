@@ -90,8 +90,11 @@ class ModelFit:
     reused by :func:`fit_iv`."""
     overid: np.ndarray | None = field(default=None, repr=False, compare=False)
     """Of an instrumental-variable fit: per state channel the Sargan statistic
-    ``(N - 1) ||P_Z e_j||^2 / ||e_j||^2`` of its residual e_j (chi-square with ``r - q`` = m
-    degrees of freedom when the instruments are valid; :mod:`ddpp_opt.structure`)."""
+    ``(N - 1) ||P_Z e_j||^2 / ||e_j||^2`` of its residual e_j (chi-square with
+    :attr:`overid_dof` degrees of freedom when the instruments are valid;
+    :mod:`ddpp_opt.structure`)."""
+    overid_dof: int = field(default=0, repr=False, compare=False)
+    """Independent instruments minus regressors (m for the instruments of :func:`fit_iv`)."""
 
 
 def _regressors(X0: np.ndarray, U0: np.ndarray, offset: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -161,8 +164,9 @@ def _phi(offset: bool) -> tuple[str, ...]:
 
 def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
            offset: bool = False, ls: ModelFit | None = None,
-           wqr: WindowQR | None = None) -> ModelFit | None:
-    """Two-stage least-squares fit with ``z(k) = [v(k); x0(k-1); u(k-1) (; 1)]``, k >= 1.
+           wqr: WindowQR | None = None, extra: tuple[str, ...] = ()) -> ModelFit | None:
+    """Two-stage least-squares fit with ``z(k) = [v(k); x0(k-1); u(k-1) (; 1)]``, k >= 1
+    (and the ``extra`` columns of ``wqr``, e.g. ``"v3"``, as further instruments).
 
     ``V0 = None`` reconstructs v as the residual of ``u = F0 x0 (+ u0) + v`` with F0 fitted by
     least squares (as :func:`ddpp_opt.regression.iv.excitation`); without the offset F0 comes
@@ -184,30 +188,36 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
         Cv = wqr.select("u") - wqr.select("x", *one) @ F0.T  # v = u - F0 [x (; 1)]
     else:
         Cv = wqr.select("v")
-    Cz = np.hstack([Cv, wqr.select("xl", "ul", *one)])
+    Cz = np.hstack([Cv, wqr.select("xl", "ul", *one, *extra)])
     r, q = Cz.shape[1], n + m + len(one)
     if N - 1 <= r + 1:
         return None
     # the QR of [Z^T Phi^T Y^T] = Q_a R_a (rows k >= 1): with Z^T = Q_z R_z,
     # Q_z^T Phi^T = R_a[:r, r:r+q] and Q_z^T Y^T = R_a[:r, r+q:], so the projected regressors
-    # Phi Q_z Q_z^T have the R factor of R_a[:r, r:r+q] (two-stage least squares without Q)
+    # Phi Q_z Q_z^T have the R factor of R_a[:r, r:r+q] (two-stage least squares without Q);
+    # rows of instruments that depend on the previous ones (e.g. v^3 = v for a binary v) only
+    # carry rounding directions and are dropped
     Ra = wqr.r_of(np.hstack([Cz, wqr.select(*_phi(offset), "y")]))
-    P = Ra[:r, r: r + q]
+    keep = np.abs(np.diag(Ra)[:r]) > 1e-10 * np.linalg.norm(Ra[:, :r], axis=0)
+    P = Ra[:r][keep, r: r + q]
     Qp, R = np.linalg.qr(P)
-    # relative to each column's norm: the test does not depend on the channels' units
-    if not (np.abs(np.diag(R)) > 1e-10 * np.linalg.norm(P, axis=0)).all():
+    # against the regressors' own norms: unit-free, and a weak instrument is caught
+    if P.shape[0] < q or not (np.abs(np.diag(R)) > 1e-10 * np.linalg.norm(
+            Ra[:, r: r + q], axis=0)).all():
         return None
-    theta = np.linalg.solve(R, Qp.T @ Ra[:r, r + q:]).T
+    theta = np.linalg.solve(R, Qp.T @ Ra[:r][keep, r + q:]).T
     # E^T = Y^T - Phi^T theta^T = Q_a R_a[:, r:] [-theta^T; I]
     K = Ra[:, r:] @ np.vstack([-theta.T, np.eye(n)])
     E2 = K.T @ K
     dof = max(N - 1 - q, 1)
     Rinv = np.linalg.inv(R)
-    # Sargan: the instruments span the first r columns of Q_a, so P_Z e_j = Q_a[:, :r] K[:r, j];
-    # a residual at the rounding level of the channel is not tested (noiseless data)
+    # Sargan: the instruments span the kept first r columns of Q_a, so
+    # ||P_Z e_j|| = ||K[:r][keep, j]||; a residual at the rounding level of the channel is not
+    # tested (noiseless data)
     floor = (N - 1) * (1e3 * np.finfo(float).eps * np.max(np.abs(X0), axis=1)) ** 2
-    overid = (N - 1) * np.sum(K[:r] ** 2, axis=0) / (np.diag(E2) + floor)
-    return ModelFit(*_split(theta, n, m), E2 / dof, Rinv @ Rinv.T, "iv", overid=overid)
+    overid = (N - 1) * np.sum(K[:r][keep] ** 2, axis=0) / (np.diag(E2) + floor)
+    return ModelFit(*_split(theta, n, m), E2 / dof, Rinv @ Rinv.T, "iv", overid=overid,
+                    overid_dof=int(keep.sum()) - q)
 
 
 NOISE_Z = 4.0

@@ -321,8 +321,8 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
         models = evidence.evidence_models(X0, U0, problem.V0, problem.offset,
                                           ls=evidence.window_ls(problem), wqr=problem.window_qr())
         verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
-        why = misfit(X0, U0, None if models is None else models[1], problem.offset,
-                     problem.window_qr())
+        why = misfit(X0, U0, problem.V0, None if models is None else models[1],
+                     problem.offset, problem.window_qr())
         if why is not None:  # a defect every model shares: outside the verdict's band
             verdict = replace(verdict, suspect=True, reason=(
                 f"the data do not fit x(k+1) = A x + B u (+ c), the structure of every model "

@@ -35,8 +35,7 @@ from .metrics import char_poly_error
 from .target import Target
 
 __all__ = ["REALIZATIONS", "SENSITIVE_BAND_MIN", "SENSITIVE_COND", "SENSITIVE_GAIN",
-           "least_sensitive_gain",
-           "refined_target", "robust_gain"]
+           "least_sensitive_gain", "refined_target", "robust_gain"]
 
 REALIZATIONS = ("refined", "canonical")
 PLACE_ITER = 3
@@ -158,8 +157,10 @@ def _tits_yang(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray:
 
 SENSITIVE_COND = 1.4
 """:func:`least_sensitive_gain` takes the covariance-weighted gain only when the condition number
-of its eigenvectors is at most this times the robust gain's (which is within 1.0-1.4x of
-``place_poles``'), so it stays within 2x of ``place_poles``' (issue 11)."""
+of its eigenvectors is at most this times the robust gain's. The robust gain is within
+1.0-1.4x of ``place_poles``' on the batteries and the random plants of tests/test_trust.py
+(but up to 3.7x on 3 % of 300 random real-pole problems, session-7 review), so the weighted
+one is within 2x there; measured on the batteries' switched gains: at most 1.5x."""
 
 
 SENSITIVE_BAND_MIN = 1e-8

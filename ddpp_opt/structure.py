@@ -15,10 +15,14 @@ each at :data:`LEVEL` over the n state channels (Bonferroni), look for them:
   restrictions that hold, for white measurement and process noise alike, only if the residual
   is uncorrelated with every instrument. A missing ``B2 u(k-1)`` term is correlated with
   ``u(k-1)``.
-* **A RESET-type test** of the least-squares model: the Wald statistic of the coefficients of
-  ``(u / rms u)^3`` added as regressors (a clipped input ``sat(u) = u - a u^3 + ...``).
+* **The same test with the cubes** ``(v(k) / rms v)^3`` of the recorded excitation as m more
+  instruments (when v is recorded): a clipped input ``sat(u) = u - a u^3 + ...`` leaves a
+  residual correlated with them. (A first version tested ``u^3`` as extra LS regressors, a
+  RESET test; under measurement noise and a non-Gaussian excitation the LS residual really
+  is correlated with ``u^3``, and that test rejected good windows more often the longer they
+  were: 8 of 8 at N = 20000 with a binary v. The excitation's cubes are exogenous.)
 
-A window shorter than :data:`MIN_SAMPLES` samples per parameter is not tested.
+A window shorter than :data:`MIN_SAMPLES` samples per instrument is not tested.
 """
 
 from __future__ import annotations
@@ -35,24 +39,25 @@ channel). Measured on the three batteries' windows (30 seeds, every condition bu
 noiseless ones): see docs/real-plants.md, session 7."""
 
 MIN_SAMPLES = 5
-"""Each test needs at least this many samples per parameter of its regression."""
+"""The tests need at least this many samples per instrument (``N - 1 >= 5 (n + 3m (+1))``)."""
 
 
-def misfit(X0: np.ndarray, U0: np.ndarray, iv: Any, offset: bool, wqr: Any,
-           level: float = LEVEL) -> str | None:
+def misfit(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offset: bool,
+           wqr: Any, level: float = LEVEL) -> str | None:
     """Why the window does not fit ``x(k+1) = A x + B u (+ c)`` (module docstring), or None.
 
     Parameters
     ----------
     X0 : ndarray, shape (n, N + 1)
     U0 : ndarray, shape (m, N)
-        The raw window, in the units of ``wqr``.
+    V0 : ndarray or None, shape (m, N)
+        The raw window and the recorded excitation, in the units of ``wqr``.
     iv : ModelFit or None
         The instrumental-variable fit of the window (:func:`ddpp_opt.evidence.fit_iv`).
     offset : bool
         The model has the constant c.
     wqr : WindowQR or None
-        The window's factor (:class:`ddpp_opt.window_qr.WindowQR`).
+        The window's factor (:class:`ddpp_opt.window_qr.WindowQR`, with V0's columns).
     level : float
         Significance level over the n channels.
 
@@ -63,28 +68,27 @@ def misfit(X0: np.ndarray, U0: np.ndarray, iv: Any, offset: bool, wqr: Any,
     """
     from scipy.special import chdtri
 
+    from .evidence import fit_iv
+
     n, m = X0.shape[0], U0.shape[0]
     N = U0.shape[1]
-    q = n + m + int(offset)
-    limit = float(chdtri(m, level / n))  # both statistics: chi-square, m degrees of freedom
+    enough = N - 1 >= MIN_SAMPLES * (n + 3 * m + int(offset))
     found = []
-    if iv is not None and iv.overid is not None and N - 1 >= MIN_SAMPLES * (q + m):
-        j = int(np.argmax(iv.overid))
-        if iv.overid[j] > limit:
-            found.append(
-                f"the instruments v(k), x(k-1), u(k-1) are correlated with the residual of "
-                f"state {j} (Sargan statistic {iv.overid[j]:.3g} > {limit:.3g}, chi2({m})): "
-                f"an input applied late (a computation delay) or dynamics the model lacks")
-    if wqr is not None and N >= MIN_SAMPLES * (q + m):
-        R = wqr.r("x", "u", *(("1",) if offset else ()), "u3", "y")
-        gain = np.sum(R[q: q + m, q + m:] ** 2, axis=0)  # RSS drop when (u / rms)^3 is added
-        dof = N - q - m
-        floor = dof * (1e3 * np.finfo(float).eps * np.max(np.abs(X0), axis=1)) ** 2
-        wald = dof * gain / (np.sum(R[q + m:, q + m:] ** 2, axis=0) + floor)
-        j = int(np.argmax(wald))
-        if wald[j] > limit:
-            found.append(
-                f"the cubes of the recorded inputs explain the residual of state {j} (Wald "
-                f"statistic {wald[j]:.3g} > {limit:.3g}, chi2({m})): a saturated actuator "
-                f"or another input nonlinearity")
+    fits = [(iv, "the instruments v(k), x(k-1), u(k-1)", "an input applied late (a "
+             "computation delay) or dynamics the model lacks")]
+    if enough and wqr is not None and V0 is not None and wqr.has_v:
+        with np.errstate(all="ignore"):
+            cubed = fit_iv(X0, U0, V0, offset, wqr=wqr, extra=("v3",))
+        fits.append((cubed, "the cubes of the excitation (v(k) / rms v)^3", "a saturated "
+                     "actuator or another input nonlinearity"))
+    for fit, what, why in fits:
+        if not enough or fit is None or fit.overid is None or fit.overid_dof < 1:
+            continue
+        limit = float(chdtri(fit.overid_dof, level / n))
+        j = int(np.argmax(fit.overid))
+        if fit.overid[j] > limit:
+            found.append(f"{what} are correlated with the residual of state {j} (Sargan "
+                         f"statistic {fit.overid[j]:.3g} > {limit:.3g}, chi2("
+                         f"{fit.overid_dof})): {why}")
+            break  # the second test includes the first one's instruments
     return "; ".join(found) or None

@@ -4,7 +4,7 @@
 the verdict's LS and instrumental-variable models (:mod:`ddpp_opt.evidence`) and structure
 tests (:mod:`ddpp_opt.structure`), the realization's first estimate and the compressed data of
 the structured solvers (:func:`ddpp_opt.identity.compress`). Each is a regression on columns of
-one matrix: with ``D = [x(k) u(k) 1 x(k+1) (u(k) / rms u)^3 x(k-1) u(k-1) (v(k))]`` (rows
+one matrix: with ``D = [x(k) u(k) 1 x(k+1) x(k-1) u(k-1) (v(k) (v(k) / rms v)^3)]`` (rows
 k = 1 ... N-1) and ``D = Q R``, any matrix ``D M`` (a column subset, a combination such as
 the reconstructed excitation ``u - F0 x``, a rescaling) has the R factor of the small
 ``R M``. :class:`WindowQR` computes R once (LAPACK QR over chunks of rows) and hands out
@@ -42,32 +42,34 @@ class WindowQR:
     V0 : ndarray or None, shape (m, N)
         The recorded excitation, if any (instrument columns).
 
-    Columns are named ``"x"``, ``"u"``, ``"1"``, ``"y"`` (x(k+1)), ``"u3"`` ((u / rms u)^3 per
-    input), ``"xl"``, ``"ul"`` (x(k-1), u(k-1)) and ``"v"``; :meth:`cols` gives their indices.
+    Columns are named ``"x"``, ``"u"``, ``"1"``, ``"y"`` (x(k+1)), ``"xl"``, ``"ul"`` (x(k-1),
+    u(k-1)), ``"v"`` and ``"v3"`` ((v / rms v)^3 per input); :meth:`cols` gives their indices.
     """
 
     def __init__(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None = None) -> None:
         n, m = X0.shape[0], U0.shape[0]
         N = U0.shape[1]
         self.n, self.m, self.N = n, m, N
-        sizes = {"x": n, "u": m, "1": 1, "y": n, "u3": m, "xl": n, "ul": m,
-                 "v": 0 if V0 is None else m}
+        mv = 0 if V0 is None else m
+        sizes = {"x": n, "u": m, "1": 1, "y": n, "xl": n, "ul": m, "v": mv, "v3": mv}
         self._at: dict[str, slice] = {}
         k = 0
         for name, size in sizes.items():
             self._at[name] = slice(k, k + size)
             k += size
         ones = np.ones((1, N))
-        rms = np.sqrt(np.mean(U0 * U0, axis=1, keepdims=True))
-        cube = U0 / np.where(rms > 0, rms, 1.0)
-        cube *= cube * cube  # (u / rms)^3, the RESET regressors (structure.py); not ** 3 (pow)
-        parts = [X0[:, :-1], U0, ones, X0[:, 1:], cube]
+        parts = [X0[:, :-1], U0, ones, X0[:, 1:]]
+        extra = []
+        if V0 is not None:  # the excitation and its cubes (v / rms v)^3 (structure.py)
+            rms = np.sqrt(np.mean(V0 * V0, axis=1, keepdims=True))
+            cube = V0[:, 1:] / np.where(rms > 0, rms, 1.0)
+            cube *= cube * cube  # not ** 3 (pow: 20x slower)
+            extra = [V0[:, 1:], cube]
         self.row0 = np.concatenate([a[:, 0] for a in parts])
         # Fortran order: no copy below. The columns are not scaled: Householder QR is
         # columnwise backward stable (Higham, Accuracy and Stability, 2nd ed., Thm 19.4), so
         # channels of any magnitude keep their relative accuracy
-        D = np.vstack([a[:, 1:] for a in parts] + [X0[:, :N - 1], U0[:, :N - 1]]
-                      + ([] if V0 is None else [V0[:, 1:]])).T
+        D = np.vstack([a[:, 1:] for a in parts] + [X0[:, :N - 1], U0[:, :N - 1]] + extra).T
         if D.shape[0] <= CHUNK:
             R = r_factor(D)  # in place
         else:
@@ -86,8 +88,7 @@ class WindowQR:
         return np.concatenate([np.arange(self._at[s].start, self._at[s].stop) for s in names])
 
     def r(self, *names: str) -> np.ndarray:
-        """R factor of the named first-sample blocks (``"x"``, ``"u"``, ``"1"``, ``"y"``,
-        ``"u3"``) over
+        """R factor of the named first-sample blocks (``"x"``, ``"u"``, ``"1"``, ``"y"``) over
         all N samples (k = 0 ... N-1)."""
         j = self.cols(*names)
         return r_factor(np.vstack([self.R[:, j], self.row0[j]]))
@@ -111,7 +112,7 @@ class WindowQR:
             s[self._at[name]] = x_scale
         for name in ("u", "ul") + (("v",) if self.has_v else ()):
             s[self._at[name]] = u_scale
-        s[self._at["u3"]] = 1.0  # (u / rms)^3 does not depend on the units of u
+        s[self._at["v3"]] = 1.0  # (v / rms)^3 does not depend on the units of v
         new = object.__new__(WindowQR)
         new.n, new.m, new.N, new._at = self.n, self.m, self.N, self._at
         new.R, new.row0 = self.R / s, self.row0 / s[: self.row0.size]

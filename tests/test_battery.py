@@ -291,6 +291,8 @@ def test_shipped_spec_loads() -> None:
      "plants[0].poles[1]"),
     ({"plants": [{"name": "batch-reactor", "window": 1}]}, "plants[0].window"),
     ({"conditions": [{"name": "x", "units": [0.0]}]}, "conditions[0].units"),
+    ({"conditions": [{"name": "x", "delay": 1.5}]}, "conditions[0].delay"),
+    ({"conditions": [{"name": "x", "sat": -2.0}]}, "conditions[0].sat"),
 ])
 def test_spec_errors_name_the_key(over: dict, key: str) -> None:
     with pytest.raises(SpecError, match=key.replace("[", r"\[").replace("]", r"\]")):

@@ -24,7 +24,7 @@ def _misfit(case: bt.Case, offset: bool = False) -> str | None:
     X0, U0 = case.traj.window()
     wqr = WindowQR(X0, U0, case.traj.v)
     iv = evidence.fit_iv(X0, U0, case.traj.v, offset, wqr=wqr)
-    return misfit(X0, U0, iv, offset, wqr)
+    return misfit(X0, U0, case.traj.v, iv, offset, wqr)
 
 
 def test_split_delay_is_the_continuous_plant_with_a_late_input():
@@ -108,11 +108,14 @@ def test_a_computation_delay_is_not_vouched_for(plant, seed):
         assert p.status is Status.SUSPECT and "computation delay" in p.message
 
 
-def test_a_saturated_actuator_with_the_commanded_input_logged_is_not_vouched_for():
-    """random-6x2, inputs clipped at 2 x their rms (6.7 % of the samples), the commanded input
-    logged: ls misses a true pole by 0.15 and was `optimal`; the RESET test now flags it. With
-    the applied input logged the model holds and nothing is found."""
-    case = _case("random-6x2", 11, meas=1e-3, sat=2.0)
+@pytest.mark.parametrize("seed", [0, 5, 6])
+def test_a_saturated_actuator_with_the_commanded_input_logged_is_not_vouched_for(seed):
+    """The hunt battery's two-mass spring with inputs clipped at 1.5x their rms and the
+    commanded input logged (its condition "sat-1.5+meas-1e-3"): ls misses a true pole by
+    0.13-0.17 and was `optimal`; the Sargan test with the cubes of the excitation as
+    instruments now flags it."""
+    case = bt.make_case(bt.make_plant("two-mass-spring"),
+                        Condition("sat-1.5+meas-1e-3", meas=1e-3, sat=1.5), seed)
     p = place(case.traj, case.poles, method="ls")
     assert case.score(p.F)[0] > 0.1
     assert p.status is Status.SUSPECT and "saturated actuator" in p.message
@@ -126,3 +129,43 @@ def test_the_model_structure_holds_on_clean_data(plant, levels):
     white measurement or process noise, a constant bias (with the offset)."""
     case = _case(plant, 1, **levels)
     assert _misfit(case, offset="bias" in levels) is None
+
+
+def _noisy_loop(rng: np.random.Generator, N: int, binary: bool, meas: float):
+    """A stable random 3-state, 2-input plant under feedback from noisy states, excitation
+    +-1 (binary) or U(-1, 1), the excitation recorded."""
+    from scipy.signal import place_poles
+
+    r0 = np.random.default_rng(0)
+    A = r0.standard_normal((3, 3))
+    A *= 0.9 / max(abs(np.linalg.eigvals(A)))
+    B = r0.standard_normal((3, 2))
+    F0 = -place_poles(A, B, [0.3, 0.4, 0.5]).gain_matrix
+    v = np.sign(rng.standard_normal((2, N))) if binary else rng.uniform(-1, 1, (2, N))
+    x, u = np.zeros((3, N + 1)), np.zeros((2, N))
+    e = meas * rng.standard_normal((3, N + 1))
+    for k in range(N):
+        u[:, k] = F0 @ (x[:, k] + e[:, k]) + v[:, k]
+        x[:, k + 1] = A @ x[:, k] + B @ u[:, k]
+    return x + e, u, v
+
+
+def test_the_cubes_test_holds_its_level_under_measurement_noise():
+    """Review of session 7: a RESET test on u^3 rejected good windows under measurement noise
+    with a non-Gaussian excitation, more often the longer they were (8 of 8 at N = 20000 with a
+    binary v). The cubes of the excitation are exogenous: with U(-1, 1) excitation, 7 %
+    measurement noise and N = 2000, the statistic exceeds its chi2(4) 5 % quantile in 8 % of
+    100 windows x 3 states (mean 4.26); with the binary excitation at N = 20000 (v^3 = v adds
+    no instrument) nothing is found."""
+    rng = np.random.default_rng(2)
+    hits = 0
+    for _ in range(100):
+        x, u, v = _noisy_loop(rng, 2000, False, 0.15)
+        fit = evidence.fit_iv(x, u, v, False, wqr=WindowQR(x, u, v), extra=("v3",))
+        assert fit.overid_dof == 4
+        hits += int(np.sum(fit.overid > chdtri(fit.overid_dof, 0.05)))
+    assert 0.015 <= hits / 300 <= 0.10
+    for _ in range(2):
+        x, u, v = _noisy_loop(rng, 20000, True, 0.15)
+        wqr = WindowQR(x, u, v)
+        assert misfit(x, u, v, evidence.fit_iv(x, u, v, False, wqr=wqr), False, wqr) is None

@@ -191,6 +191,8 @@ def test_least_sensitive_gain_lowers_the_monte_carlo_pole_error():
     assert weighted and char_poly_error(fit.A + fit.B @ F, case.poles) < 1e-9
     cond = [np.linalg.cond(np.linalg.eig(fit.A + fit.B @ G)[1]) for G in (F0, F)]
     assert cond[1] <= SENSITIVE_COND * cond[0]
+    K = place_poles(fit.A, fit.B, case.poles).gain_matrix  # issue 11: within 2x of place_poles
+    assert cond[1] <= 2 * np.linalg.cond(np.linalg.eig(fit.A - fit.B @ K)[1])
     n, m = fit.B.shape
     rng = np.random.default_rng(1)
     Ls = np.linalg.cholesky(fit.sigma)

@@ -105,9 +105,8 @@ def test_long_windows_are_factored_in_chunks():
     x, u = _window(n=3, m=1, K=window_qr.CHUNK + 500)
     w = WindowQR(x, u)
     N = u.shape[1]
-    cube = (u / np.sqrt(np.mean(u**2, axis=1, keepdims=True))) ** 3
-    D = np.vstack([x[:, 1:N], u[:, 1:], np.ones((1, N - 1)), x[:, 2:], cube[:, 1:],
-                   x[:, : N - 1], u[:, : N - 1]]).T
+    D = np.vstack([x[:, 1:N], u[:, 1:], np.ones((1, N - 1)), x[:, 2:], x[:, : N - 1],
+                   u[:, : N - 1]]).T
     G = D.T @ D
     assert np.allclose(w.R.T @ w.R, G, rtol=0, atol=1e-10 * np.abs(G).max())
 

@@ -14,8 +14,7 @@ O(n^2 r) each, X is never formed). Each step multiplies the error by about
 the compressed QR and the dense lstsq, to 4e-12 relative at cond(X) = 2e6, in two steps
 (tests/test_refined.py). The path is taken when the Cholesky factorization succeeds, its
 condition estimate is below :data:`REFINE_COND_MAX` and the refinement has converged with a
-measured contraction of at most :data:`REFINE_CONTRACTION`, which bounds the error left by the
-last correction; otherwise the caller uses the QR.
+measured contraction of at most :data:`REFINE_CONTRACTION`; otherwise the caller uses the QR.
 """
 
 from __future__ import annotations
@@ -35,22 +34,26 @@ normal equations are tried. The estimate is of ``cond_1``, which exceeds the ``c
 sets the convergence (each step multiplies the error by about ``cond_2^2 eps``) by up to the
 number of unknowns p: at n = 20, m = 4 (p = 480) estimates of 5e7 and 3e8 were 2-norm
 conditions of 1e6 and 1.2e7, which converged in 2 and 3 steps to the QR's eta within 8e-12
-(the former bound 1e7 sent them to the 20-45 ms QR). Above 1e10, ``cond_2 >= 1e10 / p``: the
-steps would contract by 0.1 or less, if the factorization succeeds at all (it fails near
+(the former bound 1e7 sent them to the 20-45 ms QR). Above 1e10, ``cond_2 >= 1e10 / p``: each
+step would gain at most about one digit, if the factorization succeeds at all (it fails near
 ``cond_2 = eps^-1/2 = 7e7``), so the QR is used at once."""
 
 REFINE_STEPS = 10
 """At most this many refinement steps (two sufficed up to cond 2e6: tests/test_refined.py)."""
 
 REFINE_CONTRACTION = 0.5
-"""The refinement is accepted only when its last correction is at most this times the one
-before (at least two corrections): with the measured contraction rho the error left is at most
-``rho / (1 - rho)`` times the last correction, i.e. below it."""
+"""A correction after the first is accepted only when it is at most this times the one before:
+with a measured contraction rho the error left is about ``rho / (1 - rho)`` times the last
+correction, i.e. below it (an estimate: the ratio of two corrections does not bound a
+non-normal iteration). The first correction is accepted alone when it is below
+:data:`REFINE_TOL` (well-conditioned windows: one step)."""
 
 REFINE_TOL = 1e-10
-"""Converged when the last correction is at most this relative to eta (in the 2-norm): the error
-left after it is about ``cond^2 eps`` times the correction, below 2e-14 relative, unless the
-rounding floor of the residual (that of the QR) is higher."""
+"""Converged when the last correction is at most this relative to eta (in the 2-norm) and, after
+the first step, has contracted by :data:`REFINE_CONTRACTION`: the error left is then below
+the correction, unless the rounding floor of the residual (that of the QR) is higher.
+Measured on collinear windows up to cond_2 = 2e8: every accepted eta within 0.5-2x of the QR's
+error against the dense lstsq (tests/test_refined.py, and the review of session 7)."""
 
 
 @dataclass(frozen=True)

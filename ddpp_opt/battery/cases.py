@@ -77,6 +77,9 @@ class Condition:
         for k, val in levels.items():
             if val < 0:
                 raise SpecError(f"{path}.{k}: expected a level >= 0, got {val}")
+        if not levels["delay"] < 1:
+            raise SpecError(f"{path}.delay: expected a fraction of the sampling period in "
+                            f"[0, 1), got {levels['delay']}")
         units = spec_get(d, "units", path, list, None)
         if units is not None:
             if not units or not all(isinstance(q, (int, float)) and not isinstance(q, bool)
