@@ -81,7 +81,9 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
     i of ``V^-1``, kept up to date by Sherman-Morrison), which lowers ``cond(V)``. Conjugate
     poles get conjugate vectors and real poles real ones, so ``F = W V^-1`` is real (sign
     convention ``u = F x``, ``F = -K`` of ``scipy.signal.place_poles``). Repeated poles (at most
-    m times each) start from different basis vectors of their common ``S_i``.
+    m times each) start from different basis vectors of their common ``S_i``. With ``weight``
+    (the metric ``G^-1`` of ``[x; u]``, (n + m) x (n + m)) each sweep minimises the predicted
+    variance of pole i instead (:func:`least_sensitive_gain`).
 
     Returns
     -------

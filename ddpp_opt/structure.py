@@ -64,7 +64,7 @@ def misfit(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offse
     Returns
     -------
     str or None
-        The failed tests, with their statistics; None when both pass or cannot be run.
+        The first failed test, with its statistic; None when both pass or cannot be run.
     """
     from scipy.special import chdtri
 
@@ -73,12 +73,14 @@ def misfit(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offse
     n, m = X0.shape[0], U0.shape[0]
     N = U0.shape[1]
     enough = N - 1 >= MIN_SAMPLES * (n + 3 * m + int(offset))
-    found = []
     fits = [(iv, "the instruments v(k), x(k-1), u(k-1)", "an input applied late (a "
              "computation delay) or dynamics the model lacks")]
     if enough and wqr is not None and V0 is not None and wqr.has_v:
-        with np.errstate(all="ignore"):
-            cubed = fit_iv(X0, U0, V0, offset, wqr=wqr, extra=("v3",))
+        try:
+            with np.errstate(all="ignore"):
+                cubed = fit_iv(X0, U0, V0, offset, wqr=wqr, extra=("v3",))
+        except np.linalg.LinAlgError:
+            cubed = None
         fits.append((cubed, "the cubes of the excitation (v(k) / rms v)^3", "a saturated "
                      "actuator or another input nonlinearity"))
     for fit, what, why in fits:
@@ -86,9 +88,7 @@ def misfit(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offse
             continue
         limit = float(chdtri(fit.overid_dof, level / n))
         j = int(np.argmax(fit.overid))
-        if fit.overid[j] > limit:
-            found.append(f"{what} are correlated with the residual of state {j} (Sargan "
-                         f"statistic {fit.overid[j]:.3g} > {limit:.3g}, chi2("
-                         f"{fit.overid_dof})): {why}")
-            break  # the second test includes the first one's instruments
-    return "; ".join(found) or None
+        if fit.overid[j] > limit:  # (the second test includes the first one's instruments)
+            return (f"{what} are correlated with the residual of state {j} (Sargan statistic "
+                    f"{fit.overid[j]:.3g} > {limit:.3g}, chi2({fit.overid_dof})): {why}")
+    return None
