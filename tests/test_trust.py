@@ -325,6 +325,70 @@ def test_auto_uses_two_step_under_process_noise():
     assert p.method == "two-step" and "no significant measurement noise" in p.info["auto"]
 
 
+def test_whiteness_is_standard_normal_for_white_noise_and_large_for_a_drift():
+    """eiv.whiteness: the lag-1 autocorrelation in standard errors, N(0, 1) for white noise
+    (mean and spread over 400 channels), sqrt(N) phi for an AR(1) sequence."""
+    from ddpp_opt.regression import eiv
+
+    rng = np.random.default_rng(0)
+    z = eiv.whiteness(rng.standard_normal((400, 1001)) * 1e-3 + 5.0)  # any scale and offset
+    assert abs(z.mean()) < 0.15 and 0.85 < z.std() < 1.15
+    assert np.mean(np.abs(z) > eiv.WHITE_Z) == 0.0
+    e = rng.standard_normal((2, 1001))
+    for k in range(1, e.shape[1]):
+        e[:, k] += 0.5 * e[:, k - 1]  # AR(1), phi = 0.5: sqrt(1000) * 0.5 = 15.8
+    assert np.all(np.abs(eiv.whiteness(e) - 15.8) < 4)
+    assert eiv.whiteness(np.zeros((1, 10)))[0] == 0.0
+    # given the assumed levels, a channel whose estimate has less than WHITE_CARRY of its level
+    # (an exact channel assumed noisy) is not tested
+    assert np.all(eiv.whiteness(e, noise_std=[np.std(e[0]) / 0.6, np.std(e[1]) / 0.4])
+                  == [eiv.whiteness(e)[0], 0.0])
+
+
+def test_eiv_does_not_call_the_noise_of_exact_channels_coloured():
+    """The linear robot (3.31) with noise on channels 1 and 4 only, eiv told that all four are
+    noisy: the corrections of the exact channels are 0.5-2 % of their assumed level and
+    autocorrelated (11-12 standard errors), the others white; no note, and the noise model of
+    the true levels gives the same."""
+    from ddpp_opt.mechanics.robot import printed
+    from ddpp_opt.regression import eiv
+    from ddpp_opt.signals import uniform
+    from ddpp_opt.simulate import LinearPlant, simulate
+
+    m = printed("3.31")
+    traj = simulate(LinearPlant(m["A1"], m["B1"], 0.1), m["F1"],
+                    uniform(1, 460, -0.5, 0.5, rng=1), np.zeros(4),
+                    noise_std=[1e-3, 0, 0, 1e-4], rng=2)
+    poles = [6.0355e-5, 0.5253, 0.5745, 0.7630]
+    for std in ((1e-3, 5e-5, 5e-5, 1e-4), (1e-3, 0, 0, 1e-4)):
+        p = place(traj, poles, method="eiv", noise_std=std, start=50, length=400)
+        white = p.info["whiteness"]
+        assert white[1] == white[2] == 0.0 and np.all(np.abs(white) < eiv.WHITE_Z)
+        assert "not white" not in p.message
+
+
+def test_auto_leaves_eiv_when_process_noise_makes_its_noise_estimate_drift():
+    """Measurement noise 3e-3 with process noise 1e-3 on the lightly damped three-mass chain:
+    eiv (exact dynamics) fits the drift of the process noise as measurement noise, so its
+    estimated noise is far from white, and two-step's gain is better on the true plant (median
+    over 6 seeds 4.5x, measured 0.0018 against 0.0072; eiv given the true noise level). With the
+    measurement noise alone, auto keeps eiv in every seed."""
+    plant = bt.make_plant("three-mass-chain")
+    ratios = []
+    for seed in range(6):
+        mixed = bt.make_case(plant, bt.Condition("mixed", meas=3e-3, proc=1e-3), seed)
+        p = place(mixed.traj, mixed.poles, method="auto")
+        assert p.method == "two-step" and "not white" in p.info["auto"]
+        eiv = place(mixed.traj, mixed.poles, method="eiv", noise_std=tuple(mixed.meas_std))
+        assert "the estimated noise is not white" in eiv.message
+        ratios.append(true_error(mixed, eiv.F) / true_error(mixed, p.F))
+        meas = bt.make_case(plant, bt.Condition("meas", meas=3e-3), seed)
+        q = place(meas.traj, meas.poles, method="auto")
+        assert q.method == "eiv" and "not white" not in q.info["auto"] + q.message
+        assert np.max(np.abs(q.info["whiteness"])) < 4
+    assert np.median(ratios) > 2.5
+
+
 def test_auto_rejects_options_and_backend():
     _, _, _, traj = random_closed_loop(2, 1, seed=0)
     with pytest.raises(ddpp_opt.errors.InvalidParameterError, match="options"):

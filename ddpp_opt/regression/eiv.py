@@ -73,7 +73,49 @@ from .kinds import EIVFit, Posed
 from .registry import Kind, register_formulation, register_solver
 from .tls import TLS
 
-__all__ = ["EIV", "eiv_fit", "solve_eiv_casadi"]
+__all__ = ["EIV", "WHITE_CARRY", "WHITE_Z", "eiv_fit", "solve_eiv_casadi", "whiteness"]
+
+
+WHITE_Z = 4.0
+"""The estimated noise counts as not white when a channel's lag-1 autocorrelation is beyond
+this many standard errors (``1 / sqrt(N)``): about 5e-4 over 8 channels (Bonferroni) for white
+noise. Measured on the 19 plants of the three batteries x 10 seeds (docs/real-plants.md,
+session 8): white measurement noise 1e-3 / 3e-3 / 1e-2 above 4 in 0, 0 and 1 of 180 windows
+each (max 3.9, 3.3, 7.2); with process noise 1e-3 added to measurement noise 3e-3 in 95 %,
+with 3e-4 in 38 %, with 1e-4 in 9 % (median 10.0 at 1e-3). At 3 instead of 4, 2-6 % of the
+white windows would leave eiv."""
+
+
+WHITE_CARRY = 0.5
+""":func:`whiteness` tests a channel only when its estimated noise has at least this times the
+assumed standard deviation (rms): under the model it has about all of it (0.96-1.06 on the
+three-mass chain), under process noise more (2.3-3.6). A channel assumed noisier than it is
+(a noise level given to an exact channel; the estimate's floor) gets a small correction that
+is not noise but a share of the other channels' (0.005-0.02 of its level on the linear robot
+(3.31), whose channels 2 and 3 are exact), autocorrelated whatever the dynamics."""
+
+
+def whiteness(E: np.ndarray, noise_std: np.ndarray | None = None) -> np.ndarray:
+    """The lag-1 autocorrelation of each channel of an estimated noise ``E`` (n x (N + 1),
+    ``Placement.info["E"]``) in standard errors: ``sqrt(N) sum_k e(k) e(k+1) /
+    sum_k e(k)^2`` of the centred channel; 0 for a channel without noise and, given the
+    assumed ``noise_std`` (same units as E), for one whose estimate has less than
+    :data:`WHITE_CARRY` of it.
+
+    Under eiv's model (white measurement noise, exact dynamics) the estimate is the noise less
+    its projection on the model's trajectories, nearly white, so each value is about N(0, 1).
+    Process noise makes the exact-dynamics fit drift away from the measured states between
+    samples: the estimate then carries that drift, correlated from one sample to the next.
+    """
+    E = np.asarray(E, float)
+    E = E - E.mean(axis=1, keepdims=True)
+    den = np.sum(E * E, axis=1)
+    num = np.sum(E[:, 1:] * E[:, :-1], axis=1)
+    z = np.sqrt(E.shape[1]) * num / np.where(den > 0, den, 1.0)
+    keep = den > 0
+    if noise_std is not None:
+        keep &= den >= (WHITE_CARRY * np.asarray(noise_std, float)) ** 2 * E.shape[1]
+    return np.where(keep, z, 0.0)
 
 
 def _identity_is_exact(eta: np.ndarray, A: np.ndarray, B: np.ndarray,
@@ -201,10 +243,12 @@ class EIV(Formulation):
     from a model fitted to the prefiltered window, and returns eta from the model-based
     identity (:func:`~ddpp_opt.backends.numpy_.model_identity`), so that
     :func:`ddpp_opt.place` recovers the fitted (A, B) by (1.19). ``Placement.info["E"]``
-    holds the estimated measurement noise (n x (N + 1)), ``info["c"]`` the offset when the
-    problem has one (``IdentityProblem.offset``). Backends: ``structured`` (default, variable
-    projection, :mod:`~ddpp_opt.regression.eiv_structured`) and ``casadi`` (IPOPT); both reach
-    the same optimum.
+    holds the estimated measurement noise (n x (N + 1)), ``info["whiteness"]`` its lag-1
+    autocorrelation per channel in standard errors (:func:`whiteness`; beyond
+    :data:`WHITE_Z` the message says that the noise model does not hold), ``info["c"]`` the
+    offset when the problem has one (``IdentityProblem.offset``). Backends: ``structured``
+    (default, variable projection, :mod:`~ddpp_opt.regression.eiv_structured`) and ``casadi``
+    (IPOPT); both reach the same optimum.
 
     Parameters
     ----------
@@ -336,6 +380,14 @@ class EIV(Formulation):
         if not sol.status.ok or sol.A is None or sol.B is None:
             return replace(sol, A=None, B=None)
         A, B = sol.A, sol.B
+        if "E" in sol.info and isinstance(posed, EIVFit):
+            white = whiteness(sol.info["E"], posed.noise_std)
+            sol = replace(sol, info={**sol.info, "whiteness": white})
+            if white.size and np.max(np.abs(white)) > WHITE_Z:
+                sol = replace(sol, message=(
+                    f"{sol.message}; the estimated noise is not white (lag-1 autocorrelation "
+                    f"{np.max(np.abs(white)):.3g} standard errors > {WHITE_Z:g}): the data hold "
+                    "process or coloured noise, which this model lacks"))
         eta = model_identity(A, B, problem.target)
         if _identity_is_exact(eta, A, B, problem):
             return replace(sol, eta=eta, A=None, B=None)
