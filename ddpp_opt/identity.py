@@ -215,20 +215,20 @@ def _r_by(mode: str, blocks: tuple[np.ndarray, np.ndarray, np.ndarray], target: 
     if mode == "normal":
         from scipy.linalg import lapack
 
-        from .operator import structured_gram
+        from .operator import gram_parts
 
-        G = structured_gram(Y1, Y0, U0, target)
+        K, g, gamma = gram_parts(Y1, Y0, U0, target)
         # Cholesky of X^T X only: [X U] itself is singular for noiseless data
-        R11, info = lapack.dpotrf(G[:p, :p], lower=0, clean=1)
+        R11, info = lapack.dpotrf(K.T, lower=0, clean=1, overwrite_a=1)
         rcond = lapack.dtrcon(R11, norm="1", uplo="U", diag="N")[0] if info == 0 else 0.0
         # the Gram matrix squares cond(X): above cond 1e5 (1e10 squared) the normal
         # equations lose more than 6 digits (issue 11: 2e-2 in pole error at cond_X 2.5e6),
         # so the exact compressed QR is used instead
         if info == 0 and rcond >= NORMAL_RCOND_MIN:
-            r12, _ = lapack.dtrtrs(R11, G[:p, p], lower=0, trans=1)
+            r12, _ = lapack.dtrtrs(R11, g, lower=0, trans=1)
             R = np.zeros((p + 1, p + 1))
             R[:p, :p], R[:p, p] = R11, r12
-            R[p, p] = np.sqrt(max(G[p, p] - r12 @ r12, 0.0))
+            R[p, p] = np.sqrt(max(gamma - r12 @ r12, 0.0))
             return R
         mode = "compressed"  # not numerically positive definite, or too ill-conditioned
         blocks = compress(Y1, Y0, U0)

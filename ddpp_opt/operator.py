@@ -9,7 +9,7 @@ import numpy as np
 from .identity import coupling_bases, selection_matrices
 from .target import Target
 
-__all__ = ["gradient", "residual_matrix", "structured_gram"]
+__all__ = ["gradient", "gram_parts", "residual_matrix", "structured_gram"]
 
 
 def residual_matrix(eta: np.ndarray, blocks: tuple[np.ndarray, np.ndarray, np.ndarray],
@@ -58,7 +58,20 @@ def structured_gram(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targ
     ``X^T U = vec_r(S1^T B_d (Y1 U0^T)^T + S2^T B_d (Y0 U0^T)^T)``,
     ``U^T U = trace(B_d U0 U0^T B_d^T)``, and likewise for the input-coupling columns C.
     Cost O(N (2n + m)^2) + O(p^2); the normal-equations path squares the condition number.
+    The parts, with ``[X C]^T [X C]`` in its own contiguous array (for an in-place Cholesky):
+    :func:`gram_parts`.
     """
+    K, g, gamma = gram_parts(Y1, Y0, U0, target)
+    p = K.shape[0]
+    out = np.empty((p + 1, p + 1))
+    out[:p, :p], out[:p, p], out[p, :p], out[p, p] = K, g, g, gamma
+    return out
+
+
+def gram_parts(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Target
+               ) -> tuple[np.ndarray, np.ndarray, float]:
+    """``([X C]^T [X C], [X C]^T U, U^T U)`` of :func:`structured_gram`; the first is a new
+    C-contiguous (symmetric) array, so its transpose can be factored in place."""
     from scipy.linalg import blas
 
     n, m = target.n, target.m
@@ -71,20 +84,22 @@ def structured_gram(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targ
     S = np.stack(selection_matrices(target.Ad, Bd))
     L, Sc = coupling_bases(target)
     p0, d = (n + m) * n, L.shape[1] * Sc.shape[1]
-    out = np.empty((p0 + d + 1, p0 + d + 1))
-    # X^T X = sum_st (S_s^T S_t) kron G_st, written into the (j, a, k, b) view of the block
-    np.einsum("sij,tik,stab->jakb", S, S, G, optimize=True,
-              out=out[:p0, :p0].reshape(n + m, n, n + m, n))
+    K, g = np.empty((p0 + d, p0 + d)), np.empty(p0 + d)
+    # X^T X = sum_st (S_s^T S_t) kron G_st: for each (j, a) the (k, b) row block is
+    # (S^T S)[j, k, st] @ G[st, a, b], one batched product written into the (j, a, k, b) view
+    # of the block (einsum's path took 1.8 ms against 0.14 at n = 20, m = 4)
+    SS = np.einsum("sij,tik->jkst", S, S).reshape(n + m, n + m, 4)
+    np.matmul(SS[:, None], G.reshape(4, n, n).transpose(1, 0, 2)[None],
+              out=K[:p0, :p0].reshape(n + m, n, n + m, n))
     SB = np.einsum("sij,ik->sjk", S, Bd)  # S_s^T B_d
-    out[:p0, -1] = np.einsum("sjk,sak->ja", SB, H.reshape(2, n, m)).ravel()
-    out[-1, -1] = np.trace(Bd @ Guu @ Bd.T)
+    g[:p0] = np.einsum("sjk,sak->ja", SB, H.reshape(2, n, m)).ravel()
+    gamma = float(np.trace(Bd @ Guu @ Bd.T))
     if d:
         BL = Bd @ L
         SBL = np.einsum("sij,ik->sjk", S, BL)
         HS = H.reshape(2, n, m) @ Sc
-        out[:p0, p0:-1] = -np.einsum("sjc,sae->jace", SBL, HS).reshape(p0, d)
-        out[p0:-1, p0:-1] = np.kron(BL.T @ BL, Sc.T @ Guu @ Sc)
-        out[p0:-1, -1] = -(BL.T @ Bd @ Guu @ Sc).ravel()
-        out[p0:-1, :p0] = out[:p0, p0:-1].T
-    out[-1, :-1] = out[:-1, -1]
-    return out
+        K[:p0, p0:] = -np.einsum("sjc,sae->jace", SBL, HS).reshape(p0, d)
+        K[p0:, p0:] = np.kron(BL.T @ BL, Sc.T @ Guu @ Sc)
+        g[p0:] = -(BL.T @ Bd @ Guu @ Sc).ravel()
+        K[p0:, :p0] = K[:p0, p0:].T
+    return K, g, gamma

@@ -2,7 +2,7 @@
 
 The compressed QR (:func:`ddpp_opt.identity.compress`, then ``dgeqrf`` of the ``n r x (p + 1)``
 system, r = 2n + m) costs O(n r p^2); at n = 20, m = 4 that is the 880 x 481 QR that dominates
-``place()``. The Gram matrix of ``[X U]`` needs no QR: :func:`~ddpp_opt.operator.structured_gram`
+``place()``. The Gram matrix of ``[X U]`` needs no QR: :func:`~ddpp_opt.operator.gram_parts`
 builds it from the n x n data Gram blocks, and its Cholesky factor costs p^3 / 3, a sixth of the
 QR. The normal equations alone square the condition number, so the solution is refined
 (fixed-precision iterative refinement): ``eta <- eta + (X^T X)^-1 X^T (U - X eta)`` with the
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..identity import IdentityProblem
-from ..operator import gradient, residual_matrix, structured_gram
+from ..operator import gradient, gram_parts, residual_matrix
 
 __all__ = ["REFINE_COND_MAX", "REFINE_CONTRACTION", "GramFactor", "gram_factor", "ls_refined"]
 
@@ -59,27 +59,28 @@ error against the dense lstsq (tests/test_refined.py, and the review of session 
 @dataclass(frozen=True)
 class GramFactor:
     """The Cholesky factor ``C`` (upper, ``C^T C = X^T X``) of the identity's Gram matrix, the
-    Gram matrix ``G`` of ``[X U]`` it came from, and the LAPACK ``dtrcon`` reciprocal 1-norm
-    condition estimate of C (that of X's R factor: C equals R up to the signs of its rows)."""
+    right-hand side ``X^T U`` of the normal equations, and the LAPACK ``dtrcon`` reciprocal
+    1-norm condition estimate of C (that of X's R factor: C equals R up to the signs of its
+    rows)."""
 
     C: np.ndarray
-    G: np.ndarray
+    XtU: np.ndarray
     rcond: float
 
 
 def gram_factor(problem: IdentityProblem) -> GramFactor | None:
     """:class:`GramFactor` of the problem's compressed data (shared with its copies), or None
-    when the Gram matrix is not numerically positive definite."""
+    when the Gram matrix is not numerically positive definite. The Gram matrix is factored in
+    place (its transpose is Fortran-ordered): no copy of the p x p matrix."""
     from scipy.linalg import lapack
 
     def compute() -> GramFactor | None:
-        p = problem.p
-        G = structured_gram(*problem.compressed(), problem.target)
-        C, info = lapack.dpotrf(G[:p, :p], lower=0, clean=1)
+        K, g, _ = gram_parts(*problem.compressed(), problem.target)
+        C, info = lapack.dpotrf(K.T, lower=0, clean=1, overwrite_a=1)
         if info != 0:
             return None
         rcond = float(lapack.dtrcon(C, norm="1", uplo="U", diag="N")[0])
-        return GramFactor(C, G, rcond)
+        return GramFactor(C, g, rcond)
 
     return problem._shared("gram", (problem.Y1, problem.Y0, problem.U0, problem.target),
                            compute)
@@ -99,8 +100,8 @@ def ls_refined(problem: IdentityProblem) -> tuple[np.ndarray, int] | None:
     fac = gram_factor(problem)
     if fac is None or not fac.rcond * REFINE_COND_MAX >= 1.0:
         return None
-    blocks, p = problem.compressed(), problem.p
-    eta = lapack.dpotrs(fac.C, fac.G[:p, p], lower=0)[0]
+    blocks = problem.compressed()
+    eta = lapack.dpotrs(fac.C, fac.XtU, lower=0)[0]
     last = np.inf
     for step in range(REFINE_STEPS):
         d = lapack.dpotrs(fac.C, gradient(residual_matrix(eta, blocks, problem.target), blocks,
