@@ -348,9 +348,12 @@ def bottleneck(a: np.ndarray, b: np.ndarray) -> float:
     from scipy.optimize import linear_sum_assignment
 
     D = np.abs(np.asarray(a, complex)[:, None] - np.asarray(b, complex)[None, :])
-    # the bottleneck lies between the largest row (/ column, if every point is matched)
-    # minimum and the largest distance of the min-sum matching; often the two agree
+    # the bottleneck lies between the largest row (/ column, if every point is matched) minimum
+    # and the largest distance of the min-sum matching; the nearest points attain the first
+    # when they are distinct, and often the two agree
     low = float(D.min(axis=1).max())
+    if np.unique(D.argmin(axis=1)).size == D.shape[0]:
+        return low
     low = max(low, float(D.min(axis=0).max())) if D.shape[0] == D.shape[1] else low
     r, c = linear_sum_assignment(D)
     high = float(D[r, c].max())
