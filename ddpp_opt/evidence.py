@@ -348,9 +348,8 @@ def bottleneck(a: np.ndarray, b: np.ndarray) -> float:
     from scipy.optimize import linear_sum_assignment
 
     D = np.abs(np.asarray(a, complex)[:, None] - np.asarray(b, complex)[None, :])
-    # the bottleneck lies between the largest row (/ column, if every point is matched) minimum
-    # and the largest distance of the min-sum matching; the nearest points attain the first
-    # when they are distinct, and often the two agree
+    # between the largest row (/ column, every point matched) minimum and the largest distance
+    # of the min-sum matching; distinct nearest points attain the first; often the two agree
     low = float(D.min(axis=1).max())
     if np.unique(D.argmin(axis=1)).size == D.shape[0]:
         return low
@@ -547,11 +546,12 @@ def assess(F: np.ndarray, poles: np.ndarray, models: Models | None, *, miss: flo
     e_ls, b_ls, r_ls, lam_ls = closed_loop(ls, F, poles)
     use, err, band, radius, biased = "ls", e_ls, b_ls, r_ls, False
     if iv is not None:
-        e_iv, b_iv, r_iv, lam_iv = closed_loop(iv, F, poles)
-        gap = bottleneck(lam_ls, lam_iv)
-        biased = bool(np.isfinite(b_iv) and gap > BIAS_Z * max(b_iv, b_ls) and gap > 1e-8)
-        if biased or ls_is_own:
-            use, err, band, radius = "iv", e_iv, b_iv, r_iv
+        gap = bottleneck(lam_ls, np.linalg.eigvals(iv.A + iv.B @ F))
+        if ls_is_own or (gap > BIAS_Z * b_ls and gap > 1e-8):  # else unbiased whatever b_iv
+            e_iv, b_iv, r_iv, _ = closed_loop(iv, F, poles)
+            biased = bool(np.isfinite(b_iv) and gap > BIAS_Z * max(b_iv, b_ls) and gap > 1e-8)
+            if biased or ls_is_own:
+                use, err, band, radius = "iv", e_iv, b_iv, r_iv
     return _resampled(_judge(err, 3.0 * band, radius, poles, use, biased, miss, vouch),
                       iv if use == "iv" else ls, F, poles, vouch)
 
