@@ -17,10 +17,10 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
    significant one, so that no channel is forced to be exact). ``two-step`` is computed too,
    and returned instead when ``eiv`` gives no gain, when eiv's gain destabilizes the
    verdict's independent model and two-step's does not, when eiv's estimated noise is not
-   white (``info["whiteness"]``, :func:`ddpp_opt.regression.eiv.whiteness`: the lag-1
+   white (``info["not_white"]``, :func:`ddpp_opt.regression.eiv.not_white`: the lag-1
    autocorrelation of a channel beyond :data:`~ddpp_opt.regression.eiv.WHITE_Z` standard
    errors; process noise, which eiv's exact dynamics absorb as a drift of the corrected
-   states), or when, on the bias-compensated
+   states; the values are kept as ``info["eiv_whiteness"]``), or when, on the bias-compensated
    model (:func:`ddpp_opt.evidence.fit_bc`; the IV one without it), eiv's gain misses the
    poles by more than two-step's plus twice the model's 1-sigma band.
 
@@ -102,13 +102,15 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
                     f"noise_std = {np.array2string(std, precision=3)}")
         alt = place(traj, target, method="two-step", **kw)
         white = np.asarray(p.info.get("whiteness", ()))
+        bad = np.asarray(p.info.get("not_white", ()), bool)
         if not (p.ok or p.status.value == "suspect"):
             decision += f"; eiv failed ({p.status.value}: {p.message}), two-step instead"
             p = alt
-        elif white.size and np.max(np.abs(white)) > WHITE_Z:
+        elif bad.any():
             decision += (f"; eiv's estimated noise is not white (lag-1 autocorrelation "
-                         f"{np.max(np.abs(white)):.3g} standard errors > {WHITE_Z:g}: process "
-                         "noise?): two-step instead")
+                         f"{np.max(np.abs(white[bad])):.3g} standard errors > {WHITE_Z:g}: "
+                         "process noise?): two-step instead")
+            alt.info["eiv_whiteness"] = white
             p = alt
         elif (p.verdict is not None and alt.verdict is not None
               and p.verdict.radius >= 1 > alt.verdict.radius):

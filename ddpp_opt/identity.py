@@ -365,9 +365,10 @@ class IdentityProblem(_Memo):
         FIR order M of (3.11).
     structure : {"auto", "dense", "compressed", "normal"}
         How :attr:`R` is computed: ``"dense"`` QR of the explicit ``[X U]``; ``"compressed"`` QR
-        after :func:`compress` (exact, O(N (2n+m)^2)); ``"normal"`` Cholesky of
-        :func:`~ddpp_opt.operator.structured_gram` (fastest, squares the condition number; falls
-        back to ``"compressed"`` if the Gram matrix is not numerically positive definite);
+        after :func:`compress` (exact, O(N (2n+m)^2)); ``"normal"`` Cholesky of the Gram
+        matrix of :func:`~ddpp_opt.operator.gram_parts` (fastest, squares the condition
+        number; falls back to ``"compressed"`` if the Gram matrix is not numerically positive
+        definite);
         ``"auto"`` compresses when the explicit ``[X U]`` would hold more than
         ``AUTO_COMPRESS_ENTRIES`` (10^5) entries and ``N > 2 (2n + m)``, and uses the dense path
         otherwise. Measured (docs/benchmarks.md): the compressed QR is faster from about 10^4

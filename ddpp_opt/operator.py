@@ -71,7 +71,8 @@ def structured_gram(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targ
 def gram_parts(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Target
                ) -> tuple[np.ndarray, np.ndarray, float]:
     """``([X C]^T [X C], [X C]^T U, U^T U)`` of :func:`structured_gram`; the first is a new
-    C-contiguous (symmetric) array, so its transpose can be factored in place."""
+    C-contiguous array, symmetric up to rounding, so its (Fortran-ordered) transpose can be
+    factored in place."""
     from scipy.linalg import blas
 
     n, m = target.n, target.m

@@ -345,6 +345,39 @@ def test_whiteness_is_standard_normal_for_white_noise_and_large_for_a_drift():
                   == [eiv.whiteness(e)[0], 0.0])
 
 
+def test_not_white_needs_an_autocorrelation_that_matters():
+    """eiv.not_white: beyond WHITE_Z standard errors AND an autocorrelation of at least
+    WHITE_RHO; an AR(1) with phi = 0.05 over 20001 samples is 7 standard errors but not
+    counted, phi = 0.5 over 241 is."""
+    from ddpp_opt.regression import eiv
+
+    rng = np.random.default_rng(1)
+
+    def ar1(phi, K):
+        e = rng.standard_normal(K)
+        for k in range(1, K):
+            e[k] += phi * e[k - 1]
+        return e[None]
+
+    small, large = ar1(0.05, 20001), ar1(0.5, 241)
+    z_small, z_large = eiv.whiteness(small)[0], eiv.whiteness(large)[0]
+    assert z_small > eiv.WHITE_Z and not eiv.not_white([z_small], 20001)[0]
+    assert eiv.not_white([z_large], 241)[0]
+
+
+def test_eiv_tests_whiteness_without_given_noise_levels():
+    """noise_std=None (one common level): the whiteness test still runs, against the pooled
+    level; the three-mass chain with process noise is flagged, its measurement noise alone
+    is not."""
+    plant = bt.make_plant("three-mass-chain")
+    for cond, flagged in ((bt.Condition("mixed", meas=3e-3, proc=1e-3), True),
+                          (bt.Condition("meas", meas=3e-3), False)):
+        case = bt.make_case(plant, cond, 0)
+        p = place(case.traj, case.poles, method="eiv")
+        assert bool(p.info["not_white"].any()) is flagged
+        assert ("not white" in p.message) is flagged
+
+
 def test_eiv_does_not_call_the_noise_of_exact_channels_coloured():
     """The linear robot (3.31) with noise on channels 1 and 4 only, eiv told that all four are
     noisy: the corrections of the exact channels are 0.5-2 % of their assumed level and

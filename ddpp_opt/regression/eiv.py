@@ -73,7 +73,8 @@ from .kinds import EIVFit, Posed
 from .registry import Kind, register_formulation, register_solver
 from .tls import TLS
 
-__all__ = ["EIV", "WHITE_CARRY", "WHITE_Z", "eiv_fit", "solve_eiv_casadi", "whiteness"]
+__all__ = ["EIV", "WHITE_CARRY", "WHITE_RHO", "WHITE_Z", "eiv_fit", "not_white",
+           "solve_eiv_casadi", "whiteness"]
 
 
 WHITE_Z = 4.0
@@ -86,21 +87,30 @@ with 3e-4 in 38 %, with 1e-4 in 9 % (median 10.0 at 1e-3). At 3 instead of 4, 2-
 white windows would leave eiv."""
 
 
+WHITE_RHO = 0.1
+"""A channel beyond :data:`WHITE_Z` counts as not white (:func:`not_white`) only when its
+lag-1 autocorrelation itself is at least this. In the battery's windows (N <= 600) the first
+condition implies it; in long windows it keeps a colouring too small to matter from counting
+(``z = sqrt(N) rho`` exceeds 4 at rho = 0.03 for N = 20000)."""
+
+
 WHITE_CARRY = 0.5
 """:func:`whiteness` tests a channel only when its estimated noise has at least this times the
 assumed standard deviation (rms): under the model it has about all of it (0.96-1.06 on the
 three-mass chain), under process noise more (2.3-3.6). A channel assumed noisier than it is
 (a noise level given to an exact channel; the estimate's floor) gets a small correction that
 is not noise but a share of the other channels' (0.005-0.02 of its level on the linear robot
-(3.31), whose channels 2 and 3 are exact), autocorrelated whatever the dynamics."""
+(3.31), whose channels 2 and 3 are exact), autocorrelated whatever the dynamics. Without
+given levels (``noise_std=None``: the same in every channel), the level is the pooled rms of
+the estimate."""
 
 
 def whiteness(E: np.ndarray, noise_std: np.ndarray | None = None) -> np.ndarray:
-    """The lag-1 autocorrelation of each channel of an estimated noise ``E`` (n x (N + 1),
-    ``Placement.info["E"]``) in standard errors: ``sqrt(N) sum_k e(k) e(k+1) /
-    sum_k e(k)^2`` of the centred channel; 0 for a channel without noise and, given the
-    assumed ``noise_std`` (same units as E), for one whose estimate has less than
-    :data:`WHITE_CARRY` of it.
+    """The lag-1 autocorrelation of each channel of an estimated noise ``E`` (n x K, the K =
+    N + 1 samples of ``Placement.info["E"]``) in standard errors: ``sqrt(K) sum_k e(k)
+    e(k+1) / sum_k e(k)^2`` of the centred channel; 0 for a channel without noise and for one
+    whose estimate has less than :data:`WHITE_CARRY` of its assumed level (``noise_std``, in
+    the units of E; None: one common level, the pooled rms of E).
 
     Under eiv's model (white measurement noise, exact dynamics) the estimate is the noise less
     its projection on the model's trajectories, nearly white, so each value is about N(0, 1).
@@ -112,10 +122,18 @@ def whiteness(E: np.ndarray, noise_std: np.ndarray | None = None) -> np.ndarray:
     den = np.sum(E * E, axis=1)
     num = np.sum(E[:, 1:] * E[:, :-1], axis=1)
     z = np.sqrt(E.shape[1]) * num / np.where(den > 0, den, 1.0)
-    keep = den > 0
-    if noise_std is not None:
-        keep &= den >= (WHITE_CARRY * np.asarray(noise_std, float)) ** 2 * E.shape[1]
+    level = (np.full(E.shape[0], np.sqrt(np.mean(den) / E.shape[1])) if noise_std is None
+             else np.asarray(noise_std, float))
+    keep = (den > 0) & (den >= (WHITE_CARRY * level) ** 2 * E.shape[1])
     return np.where(keep, z, 0.0)
+
+
+def not_white(white: np.ndarray, samples: int) -> np.ndarray:
+    """The channels whose :func:`whiteness` ``white`` (of ``samples`` samples) says that the
+    estimated noise is not white: beyond :data:`WHITE_Z` standard errors, with an
+    autocorrelation of at least :data:`WHITE_RHO`."""
+    a = np.abs(np.asarray(white, float))
+    return (a > WHITE_Z) & (a >= WHITE_RHO * np.sqrt(samples))
 
 
 def _identity_is_exact(eta: np.ndarray, A: np.ndarray, B: np.ndarray,
@@ -244,8 +262,9 @@ class EIV(Formulation):
     identity (:func:`~ddpp_opt.backends.numpy_.model_identity`), so that
     :func:`ddpp_opt.place` recovers the fitted (A, B) by (1.19). ``Placement.info["E"]``
     holds the estimated measurement noise (n x (N + 1)), ``info["whiteness"]`` its lag-1
-    autocorrelation per channel in standard errors (:func:`whiteness`; beyond
-    :data:`WHITE_Z` the message says that the noise model does not hold), ``info["c"]`` the
+    autocorrelation per channel in standard errors (:func:`whiteness`) and
+    ``info["not_white"]`` the channels where it says the noise model does not hold
+    (:func:`not_white`; the message then says so), ``info["c"]`` the
     offset when the problem has one (``IdentityProblem.offset``). Backends: ``structured``
     (default, variable projection, :mod:`~ddpp_opt.regression.eiv_structured`) and ``casadi``
     (IPOPT); both reach the same optimum.
@@ -381,13 +400,14 @@ class EIV(Formulation):
             return replace(sol, A=None, B=None)
         A, B = sol.A, sol.B
         if "E" in sol.info and isinstance(posed, EIVFit):
-            white = whiteness(sol.info["E"], posed.noise_std)
-            sol = replace(sol, info={**sol.info, "whiteness": white})
-            if white.size and np.max(np.abs(white)) > WHITE_Z:
+            white = whiteness(sol.info["E"], None if self.noise_std is None else posed.noise_std)
+            bad = not_white(white, sol.info["E"].shape[1])
+            sol = replace(sol, info={**sol.info, "whiteness": white, "not_white": bad})
+            if bad.any():
                 sol = replace(sol, message=(
                     f"{sol.message}; the estimated noise is not white (lag-1 autocorrelation "
-                    f"{np.max(np.abs(white)):.3g} standard errors > {WHITE_Z:g}): the data hold "
-                    "process or coloured noise, which this model lacks"))
+                    f"{np.max(np.abs(white[bad])):.3g} standard errors > {WHITE_Z:g}): the data "
+                    "hold process or coloured noise, which this model lacks"))
         eta = model_identity(A, B, problem.target)
         if _identity_is_exact(eta, A, B, problem):
             return replace(sol, eta=eta, A=None, B=None)
