@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import place_poles
 
-from ddpp_opt import Trajectory
+from ddpp_opt import Trajectory, signals
 from ddpp_opt.mechanics.robot import printed
+from ddpp_opt.simulate import LinearPlant, simulate
 
 # (3.31) and (3.32) as printed, from their one home ddpp_opt.mechanics.robot.printed, which
 # corrects A1[3, 1]: the print's 3.5299 is a typo for 3.5399. Evidence (tests/test_metrics.py):
@@ -78,3 +79,14 @@ def tls_window(rng: np.random.Generator, rows: int, p: int
     XU = np.column_stack([Z, Z @ rng.standard_normal(p) + 1e-3 * rng.standard_normal(rows)])
     R = np.triu(lapack.dgeqrf(XU)[0][: p + 1])
     return XU, R, lapack.dtrtrs(R[:p, :p], R[:p, p])[0]
+
+
+NOISE_3_1 = [1e-3, 0, 0, 1e-4]  # Table 3.1, read as standard deviations
+
+
+def table_3_1(seed: int, noise=NOISE_3_1) -> Trajectory:
+    """The linear robot (3.31) under the gain (3.35), 460 samples of U(-0.5, 0.5) excitation
+    and measurement noise ``noise`` (Table 3.1's setting, linearized)."""
+    v = signals.uniform(1, 460, -0.5, 0.5, rng=seed)
+    return simulate(LinearPlant(A1, B1, 0.1), F1, v, np.zeros(4), noise_std=noise,
+                    rng=seed + 10_000)

@@ -7,23 +7,16 @@ import sys
 
 import numpy as np
 import pytest
-from problems import A1, B1, F1, LAMBDA1, random_closed_loop, spread_poles
+from problems import LAMBDA1, NOISE_3_1, random_closed_loop, spread_poles, table_3_1
 
 import ddpp_opt
-from ddpp_opt import IdentityProblem, Status, Target, place, signals
+from ddpp_opt import IdentityProblem, Status, Target, place
 from ddpp_opt.backends import casadi_ as cb
 from ddpp_opt.errors import InaccurateSolutionWarning, InvalidParameterError
 from ddpp_opt.identity import recover
 from ddpp_opt.regression import TLS
-from ddpp_opt.simulate import LinearPlant, simulate
 
-NOISE = [1e-3, 0, 0, 1e-4]  # Table 3.1, read as standard deviations
-
-
-def table_3_1(seed: int, noise=NOISE) -> ddpp_opt.Trajectory:
-    v = signals.uniform(1, 460, -0.5, 0.5, rng=seed)
-    return simulate(LinearPlant(A1, B1, 0.1), F1, v, np.zeros(4), noise_std=noise,
-                    rng=seed + 10_000)
+NOISE = NOISE_3_1  # Table 3.1, read as standard deviations
 
 
 def rel(a, b):

@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
-from problems import random_closed_loop, spread_poles
+from problems import LAMBDA1, random_closed_loop, spread_poles, table_3_1
 from scipy.signal import place_poles
 
 import ddpp_opt
@@ -325,6 +325,14 @@ def test_auto_uses_two_step_under_process_noise():
     assert p.method == "two-step" and "no significant measurement noise" in p.info["auto"]
 
 
+def _ar1(rng, phi, shape):
+    """An AR(1) sequence ``e(k) = w(k) + phi e(k-1)`` along the last axis."""
+    e = rng.standard_normal(shape)
+    for k in range(1, e.shape[-1]):
+        e[..., k] += phi * e[..., k - 1]
+    return e
+
+
 def test_whiteness_is_standard_normal_for_white_noise_and_large_for_a_drift():
     """eiv.whiteness: the lag-1 autocorrelation in standard errors, N(0, 1) for white noise
     (mean and spread over 400 channels), sqrt(N) phi for an AR(1) sequence."""
@@ -334,9 +342,7 @@ def test_whiteness_is_standard_normal_for_white_noise_and_large_for_a_drift():
     z = eiv.whiteness(rng.standard_normal((400, 1001)) * 1e-3 + 5.0)  # any scale and offset
     assert abs(z.mean()) < 0.15 and 0.85 < z.std() < 1.15
     assert np.mean(np.abs(z) > eiv.WHITE_Z) == 0.0
-    e = rng.standard_normal((2, 1001))
-    for k in range(1, e.shape[1]):
-        e[:, k] += 0.5 * e[:, k - 1]  # AR(1), phi = 0.5: sqrt(1000) * 0.5 = 15.8
+    e = _ar1(rng, 0.5, (2, 1001))  # phi = 0.5: sqrt(1000) * 0.5 = 15.8
     assert np.all(np.abs(eiv.whiteness(e) - 15.8) < 4)
     assert eiv.whiteness(np.zeros((1, 10)))[0] == 0.0
     # given the assumed levels, a channel whose estimate has less than WHITE_CARRY of its level
@@ -352,14 +358,7 @@ def test_not_white_needs_an_autocorrelation_that_matters():
     from ddpp_opt.regression import eiv
 
     rng = np.random.default_rng(1)
-
-    def ar1(phi, K):
-        e = rng.standard_normal(K)
-        for k in range(1, K):
-            e[k] += phi * e[k - 1]
-        return e[None]
-
-    small, large = ar1(0.05, 20001), ar1(0.5, 241)
+    small, large = _ar1(rng, 0.05, (1, 20001)), _ar1(rng, 0.5, (1, 241))
     z_small, z_large = eiv.whiteness(small)[0], eiv.whiteness(large)[0]
     assert z_small > eiv.WHITE_Z and not eiv.not_white([z_small], 20001)[0]
     assert eiv.not_white([z_large], 241)[0]
@@ -383,18 +382,11 @@ def test_eiv_does_not_call_the_noise_of_exact_channels_coloured():
     noisy: the corrections of the exact channels are 0.5-2 % of their assumed level and
     autocorrelated (11-12 standard errors), the others white; no note, and the noise model of
     the true levels gives the same."""
-    from ddpp_opt.mechanics.robot import printed
     from ddpp_opt.regression import eiv
-    from ddpp_opt.signals import uniform
-    from ddpp_opt.simulate import LinearPlant, simulate
 
-    m = printed("3.31")
-    traj = simulate(LinearPlant(m["A1"], m["B1"], 0.1), m["F1"],
-                    uniform(1, 460, -0.5, 0.5, rng=1), np.zeros(4),
-                    noise_std=[1e-3, 0, 0, 1e-4], rng=2)
-    poles = [6.0355e-5, 0.5253, 0.5745, 0.7630]
+    traj = table_3_1(1)
     for std in ((1e-3, 5e-5, 5e-5, 1e-4), (1e-3, 0, 0, 1e-4)):
-        p = place(traj, poles, method="eiv", noise_std=std, start=50, length=400)
+        p = place(traj, LAMBDA1, method="eiv", noise_std=std, start=50, length=400)
         white = p.info["whiteness"]
         assert white[1] == white[2] == 0.0 and np.all(np.abs(white) < eiv.WHITE_Z)
         assert "not white" not in p.message
