@@ -299,6 +299,60 @@ def test_spec_errors_name_the_key(over: dict, key: str) -> None:
         bt.load_spec(_spec(**over))
 
 
+def test_user_plant_from_matrices() -> None:
+    """A plant entry with A and B: continuous with h (ZOH = expm([[A, B], [0, 0]] h), checked
+    by hand), discrete without; LQR initial gain and 0.9 x its poles as for the catalogue."""
+    A, B, h = np.array([[0.0, 1.0], [-2.0, -0.3]]), np.array([[0.0], [1.0]]), 0.1
+    entry = bt.PlantEntry.from_toml({"name": "osc", "h": h, "A": A.tolist(), "B": [0.0, 1.0]},
+                                    "plants[0]")
+    p = entry.build()
+    E = scipy.linalg.expm(np.block([[A, B], [np.zeros((1, 3))]]) * h)
+    np.testing.assert_allclose(p.A, E[:2, :2], rtol=1e-12)
+    np.testing.assert_allclose(p.B, E[:2, 2:], rtol=1e-12)
+    np.testing.assert_allclose(p.F0, bt.lqr_gain(p.A, p.B))
+    np.testing.assert_allclose(np.sort_complex(p.poles),
+                               np.sort_complex(0.9 * np.linalg.eigvals(p.A + p.B @ p.F0)))
+    d = bt.PlantEntry.from_toml({"name": "d", "A": [[0.5, 1.0], [0.0, 1.2]], "B": [[0], [1]]},
+                                "plants[0]").build()
+    np.testing.assert_array_equal(d.A, [[0.5, 1.0], [0.0, 1.2]])
+    assert d.h == 1.0 and d.window == 240
+
+
+@pytest.mark.parametrize("entry, key", [
+    ({"name": "x", "A": [[1.0, 0.0]], "B": [[1.0]]}, r"plants\[0\]\.A: expected a square"),
+    ({"name": "x", "A": [[1.0]], "B": [[1.0], [2.0]]}, r"plants\[0\]\.B: expected 1 rows"),
+    ({"name": "x", "A": [[1.0]]}, r"plants\[0\]: give both A and B"),
+    ({"name": "x", "A": [[1.0, 2.0], [3.0]], "B": [1.0, 2.0]},
+     r"plants\[0\]\.A: expected a matrix"),
+    ({"name": "x", "A": [["a"]], "B": [[1.0]]}, r"plants\[0\]\.A: expected a matrix"),
+    ({"name": "x", "A": [[1.0]], "B": [[1.0]], "h": -1.0}, r"plant x\.h: expected a sampling"),
+    ({"name": "x", "A": [[1.0, 0.0], [0.0, 2.0]], "B": [[1.0], [0.0]]}, "not stabilizable"),
+])
+def test_user_plant_errors_name_the_key(entry: dict, key: str) -> None:
+    with pytest.raises(SpecError, match=key):
+        bt.load_spec(_spec(plants=[entry]))
+
+
+def test_delay_on_a_plant_without_a_continuous_model_fails_before_running() -> None:
+    """A negative real eigenvalue has no real logarithm: no input delay can be simulated;
+    the battery says so, naming both, before any placement."""
+    spec = _spec(plants=[{"name": "neg", "A": [[-0.5, 0.0], [0.0, 0.9]], "B": [[1.0], [1.0]]}],
+                 conditions=[{"name": "late", "delay": 0.02}])
+    with pytest.raises(SpecError, match="condition 'late' on plant 'neg'.*logm"):
+        bt.run_battery(spec, seeds=1, progress=lambda *a: pytest.fail("a placement ran"))
+
+
+def test_unseen_spec_declares_its_plants() -> None:
+    """formulations/real-plants-unseen.toml: twelve plants by their matrices, none from the
+    catalogue; the aircraft pitch model is CTMS' (A[0, 1] = 56.7) sampled at 0.05 s."""
+    spec = bt.load_spec("formulations/real-plants-unseen.toml")
+    assert len(spec.plants) == 12 and not {p.name for p in spec.plants} & set(bt.PLANTS)
+    pitch = next(p for p in spec.plants if p.name == "aircraft-pitch")
+    Ac = np.array([[-0.313, 56.7, 0], [-0.0139, -0.426, 0], [0, 56.7, 0]])
+    np.testing.assert_allclose(pitch.A, scipy.linalg.expm(Ac * 0.05), rtol=1e-12)
+    assert len(spec.conditions) == 12
+
+
 def test_spec_tables_are_typed() -> None:
     entry = bt.PlantEntry.from_toml({"name": "batch-reactor", "poles": [0.1, [0.2, 0.1],
                                                                         [0.2, -0.1], 0.3]},

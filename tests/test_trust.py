@@ -135,6 +135,30 @@ def test_multi_input_eigenstructure_is_as_robust_as_place_poles():
     assert np.isfinite(p.cond_V) and p.cond_V >= 1
 
 
+def test_eiv_places_on_its_model_when_the_realization_is_ill_conditioned_for_it():
+    """Item 3 for eiv, m >= 2: on the five-storey building of real-plants-unseen.toml the
+    refined target (from the LS model) maps eiv's fitted model through an ill-conditioned T:
+    before, the identity's gain had eigenvector condition 2.6e4-1.1e6 and missed the true
+    poles by 0.078-1.7 in these three windows. eiv now places the poles on its model
+    (place_poles) there: eigenvector condition within 2x place_poles' on that model, true
+    pole error below 1e-3. Where the identity is well conditioned (the batch reactor), its
+    gain is kept (eta reported)."""
+    plant = next(p for p in bt.load_spec("formulations/real-plants-unseen.toml").plants
+                 if p.name == "shear-building-5")
+    cases = [(bt.make_case(plant, bt.Condition("meas", meas=level), seed), True)
+             for seed, level in ((2, 1e-4), (3, 1e-4), (5, 1e-3))]
+    cases.append((bt.make_case(bt.make_plant("batch-reactor"), bt.CONDITIONS["meas-1e-3"], 0),
+                  False))
+    for case, switched in cases:
+        p = place(case.traj, case.poles, method="eiv", noise_std=case.true_noise_std)
+        Kpp = place_poles(p.A, p.B, case.poles).gain_matrix
+        assert p.cond_V <= 2 * np.linalg.cond(np.linalg.eig(p.A - p.B @ Kpp)[1])
+        assert true_error(case, p.F) < 1e-3 and p.ok
+        assert (p.eta is None) == switched
+        assert ("the target's realization gives eigenvector condition" in p.message
+                ) == switched
+
+
 @pytest.mark.parametrize("n, m, kind", [(20, 4, "real"), (10, 3, "real"), (6, 2, "complex"),
                                         (8, 3, "complex"), (4, 1, "real"), (6, 2, "repeated")])
 def test_robust_gain_places_the_poles_as_robustly_as_place_poles(n, m, kind):

@@ -60,6 +60,10 @@ plants of other kinds (sources in :mod:`ddpp_opt.battery.plants`):
 ``random-8x3``
     Seeded random 8x3 discrete plant, spectral radius 1.02.
 
+Your own plant: a plant entry with the matrices ``A`` and ``B`` (lists of rows; any name) is
+continuous-time and discretized by ZOH when it gives ``h``, discrete-time otherwise
+(:func:`make_plant`; ``formulations/real-plants-unseen.toml`` declares twelve plants so).
+
 Initial gain: discrete LQR with Q = I, R = I in the plant's own units,
 ``F0 = -K`` (:func:`scipy.linalg.solve_discrete_are` gives K for ``A - B K``).
 Target poles: the LQR closed-loop poles with their magnitudes multiplied by ``shrink``

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -14,7 +15,7 @@ from ..errors import SpecError
 from ..metrics import matlab_sort
 from ..simulate import PairSizes
 
-__all__ = ["PLANTS", "Plant", "c2d", "lqr_gain", "make_plant"]
+__all__ = ["PLANTS", "Plant", "c2d", "lqr_gain", "make_plant", "user_pair"]
 
 
 def c2d(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -262,17 +263,49 @@ def _spread(p: np.ndarray, tol: float = 1e-3, step: float = 0.01) -> np.ndarray:
     return np.concatenate([np.array(spread, dtype=complex), p[p.imag != 0]])
 
 
+def user_pair(where: str, A: Any, B: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The user's plant ``(A, B)`` as float arrays (a 1-D B is one column), checked; errors
+    name ``where`` (e.g. ``"plants[0]"``) and the matrix.
+
+    Raises
+    ------
+    SpecError
+        Only one of A and B, non-numeric or non-finite entries, A not square, B without a
+        row per state.
+    """
+    if A is None or B is None:
+        raise SpecError(f"{where}: give both A and B, not only {'A' if B is None else 'B'}")
+    try:
+        A, B = np.array(A, dtype=float), np.array(B, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise SpecError(f"{where}: A and B must be numeric matrices ({exc})") from None
+    if B.ndim == 1:
+        B = B[:, None]
+    if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
+        raise SpecError(f"{where}.A: expected a square matrix, got shape {A.shape}")
+    if B.ndim != 2 or B.shape[0] != A.shape[0] or B.shape[1] == 0:
+        raise SpecError(f"{where}.B: expected {A.shape[0]} rows (one per state) and at least "
+                        f"one column, got shape {B.shape}")
+    if not (np.isfinite(A).all() and np.isfinite(B).all()):
+        raise SpecError(f"{where}: A and B must be finite")
+    return A, B
+
+
 def make_plant(name: str, *, h: float | None = None, window: int | None = None,
                amplitude: float = 1.0, shrink: float = 0.9, seed: int = 0,
-               poles: Sequence[complex] | None = None) -> Plant:
-    """Build a catalogue plant (see the module docstring for the list).
+               poles: Sequence[complex] | None = None, A: Any = None,
+               B: Any = None) -> Plant:
+    """Build a catalogue plant (see the module docstring for the list), or the user's plant
+    ``(A, B)``.
 
     Parameters
     ----------
     name : str
-        One of :data:`PLANTS`.
+        One of :data:`PLANTS`, or any name with ``A`` and ``B``.
     h : float, optional
         Sampling period (default per plant); ignored for plants defined in discrete time.
+        With ``A`` and ``B``: given, they are continuous-time and discretized by ZOH with this
+        period; omitted, they are the discrete-time plant.
     window : int, optional
         Window length N (default 240, 15 for ``batch-reactor-15``).
     amplitude : float
@@ -283,20 +316,36 @@ def make_plant(name: str, *, h: float | None = None, window: int | None = None,
         Seed of the random plants (``random-6x2``, ``random-8x3``).
     poles : sequence of complex, optional
         Explicit target poles.
+    A, B : array_like, optional
+        The user's plant, shapes (n, n) and (n, m), given together: ``x(k+1) = A x + B u``
+        (or ``dx/dt = A x + B u`` with ``h``). Its initial gain and target poles are made as
+        for the catalogue's (discrete LQR; ``shrink`` x its closed-loop poles).
 
     Raises
     ------
     SpecError
-        Unknown name (the message lists the valid ones) or bad values.
+        Unknown name (the message lists the valid ones), A without B or B without A, bad
+        shapes or values.
     """
-    if name not in _CATALOGUE:
-        raise SpecError(f"plant: unknown plant {name!r}; valid: {', '.join(PLANTS)}")
-    build, continuous, h0, n0 = _CATALOGUE[name]
-    A, B = _SEEDED[name](seed) if name in _SEEDED else build()
-    hh = float(h0 if h is None or not continuous else h)
+    if A is not None or B is not None:
+        A, B = user_pair(f"plant {name}", A, B)
+        continuous, h0, n0 = h is not None, h, 240
+        if h is not None and not h > 0:
+            raise SpecError(f"plant {name}.h: expected a sampling period > 0, got {h}")
+    elif name not in _CATALOGUE:
+        raise SpecError(f"plant: unknown plant {name!r}; valid: {', '.join(PLANTS)} (or give "
+                        f"the matrices A and B)")
+    else:
+        build, continuous, h0, n0 = _CATALOGUE[name]
+        A, B = _SEEDED[name](seed) if name in _SEEDED else build()
+    hh = float(1.0 if h0 is None else h0 if h is None or not continuous else h)
     if continuous:
         A, B = c2d(A, B, hh)
-    F0 = lqr_gain(A, B)
+    try:
+        F0 = lqr_gain(A, B)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise SpecError(f"plant {name}: no discrete LQR gain for its initial closed loop "
+                        f"(not stabilizable?): {exc}") from None
     if poles is None:
         p = matlab_sort(_spread(shrink * np.linalg.eigvals(A + B @ F0)))
     else:

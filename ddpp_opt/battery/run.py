@@ -19,7 +19,7 @@ from typing import Any
 from ..errors import DDPPError, SpecError
 from ..executors import make_executor
 from ..validate import as_int
-from .cases import Case, Condition, make_case
+from .cases import Case, Condition, make_case, split_delay
 from .plants import Plant
 from .report import json_safe, markdown, summarize, write_rows
 from .spec import BatterySpec, load_spec
@@ -101,12 +101,25 @@ def run_battery(
         rho, bad, good, cond_T, seconds, warnings. ``status`` is ``"error"`` when ``place``
         raised a :class:`~ddpp_opt.errors.DDPPError` and ``"crash"`` for any other exception
         (the message holds it; a crash is also reported on stderr).
+
+    Raises
+    ------
+    SpecError
+        A bad specification, or a condition with a computation delay on a plant that has no
+        real continuous model (``logm(A)`` complex; checked before any placement).
     """
     spec = spec_or_path if isinstance(spec_or_path, BatterySpec) else load_spec(spec_or_path)
     seed_list = _seeds(spec, seeds)
     meths = _methods(spec, methods)
     pls = [p for p in spec.plants if plants is None or p.name in plants]
     cds = [c for c in spec.conditions if conditions is None or c.name in conditions]
+    for pl, cd in itertools.product(pls, cds):  # before any work, not in a worker midway
+        if cd.delay:
+            try:
+                split_delay(pl.A, pl.B, pl.h, cd.delay)
+            except SpecError as exc:
+                raise SpecError(f"condition {cd.name!r} on plant {pl.name!r}: {exc}; drop "
+                                f"one of them") from None
     total = len(pls) * len(cds) * len(seed_list) * len(meths)
     cb = _report if progress is True else (progress or None)
     workers = as_int("workers", workers, lo=1, hi=4 * (os.cpu_count() or 1))

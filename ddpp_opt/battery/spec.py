@@ -16,7 +16,7 @@ from ..errors import SpecError
 from ..spec import spec_poles
 from ..validate import read_toml, spec_get, spec_unknown
 from .cases import Condition
-from .plants import PLANTS, Plant, make_plant
+from .plants import PLANTS, Plant, make_plant, user_pair
 
 __all__ = ["BatterySpec", "MethodSpec", "PlantEntry", "load_spec"]
 
@@ -28,12 +28,14 @@ class PlantEntry:
     Attributes
     ----------
     name : str
-        One of :data:`~ddpp_opt.battery.PLANTS`.
+        One of :data:`~ddpp_opt.battery.PLANTS`, or the user's name for ``A``, ``B``.
     h : float, optional
     window : int, optional
     amplitude, shrink : float
     seed : int
     poles : tuple of complex, optional
+    A, B : tuple of tuple of float, optional
+        The user's plant (``make_plant``: continuous with ``h``, else discrete).
     """
 
     name: str
@@ -43,10 +45,13 @@ class PlantEntry:
     shrink: float = 0.9
     seed: int = 0
     poles: tuple[complex, ...] | None = None
+    A: tuple[tuple[float, ...], ...] | None = None
+    B: tuple[tuple[float, ...], ...] | None = None
 
     @classmethod
     def from_toml(cls, d: Any, path: str) -> PlantEntry:
-        """A plant name or a table ``{name, h, window, amplitude, shrink, seed, poles}``.
+        """A plant name or a table ``{name, h, window, amplitude, shrink, seed, poles}``, or
+        ``{name, A, B, ...}`` for the user's plant (matrices as lists of rows).
 
         Raises
         ------
@@ -57,10 +62,15 @@ class PlantEntry:
             d = {"name": d}
         if not isinstance(d, dict):
             raise SpecError(f"{path}: expected a plant name or a table, got {d!r}")
-        spec_unknown(d, ("name", "h", "window", "amplitude", "shrink", "seed", "poles"), path)
+        spec_unknown(d, ("name", "h", "window", "amplitude", "shrink", "seed", "poles", "A",
+                         "B"), path)
         name = spec_get(d, "name", path, str)
-        if name not in PLANTS:
-            raise SpecError(f"{path}.name: unknown plant {name!r}; valid: {', '.join(PLANTS)}")
+        mats = [_matrix(d, k, path) for k in ("A", "B")]
+        if mats != [None, None]:
+            user_pair(path, *mats)
+        elif name not in PLANTS:
+            raise SpecError(f"{path}.name: unknown plant {name!r}; valid: {', '.join(PLANTS)} "
+                            f"(or give the matrices A and B)")
         poles = d.get("poles")
         if poles is not None:
             poles = spec_poles(spec_get(d, "poles", path, list), f"{path}.poles")
@@ -70,12 +80,27 @@ class PlantEntry:
         return cls(name, spec_get(d, "h", path, float, None), window,
                    spec_get(d, "amplitude", path, float, 1.0),
                    spec_get(d, "shrink", path, float, 0.9), spec_get(d, "seed", path, int, 0),
-                   poles)
+                   poles, *mats)
 
     def build(self) -> Plant:
         """The plant (:func:`~ddpp_opt.battery.make_plant`)."""
         return make_plant(self.name, h=self.h, window=self.window, amplitude=self.amplitude,
-                          shrink=self.shrink, seed=self.seed, poles=self.poles)
+                          shrink=self.shrink, seed=self.seed, poles=self.poles, A=self.A,
+                          B=self.B)
+
+
+def _matrix(d: dict[str, Any], key: str, path: str) -> tuple[tuple[float, ...], ...] | None:
+    """``d[key]`` as a matrix (a list of equal-length rows of numbers; a flat list is one
+    column), or None when absent."""
+    rows = spec_get(d, key, path, list, None)
+    if rows is None:
+        return None
+    rows = [r if isinstance(r, list) else [r] for r in rows]
+    if not rows or any(len(r) != len(rows[0]) or not r for r in rows) or not all(
+            isinstance(q, (int, float)) and not isinstance(q, bool) for r in rows for q in r):
+        raise SpecError(f"{path}.{key}: expected a matrix (a list of equal-length rows of "
+                        f"numbers), got {d[key]!r}")
+    return tuple(tuple(float(q) for q in r) for r in rows)
 
 
 @dataclass(frozen=True)

@@ -136,16 +136,29 @@ def not_white(white: np.ndarray, samples: int) -> np.ndarray:
     return (a > WHITE_Z) & (a >= WHITE_RHO * np.sqrt(samples))
 
 
-def _identity_is_exact(eta: np.ndarray, A: np.ndarray, B: np.ndarray,
-                       problem: IdentityProblem) -> bool:
-    """Does eta of the model-based identity recover (A, B) by (1.19) and place the poles?"""
+ROBUST_RATIO = 2.0
+"""With m >= 2 the model-based identity's gain is kept only while the eigenvector condition
+number of its closed loop on the fitted model is at most this many times that of
+``place_poles``' gain (issue 11, item 3); else the poles are placed on the model directly."""
+
+
+def _identity_gain(eta: np.ndarray, A: np.ndarray, B: np.ndarray,
+                   problem: IdentityProblem) -> np.ndarray | None:
+    """F of eta (the model-based identity) when it recovers (A, B) by (1.19) and places the
+    poles, else None."""
     try:
         _, F, Ar, Br, _ = recover(eta, problem.target)
     except np.linalg.LinAlgError:
-        return False
+        return None
     scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]))))
     char = char_poly_error(A + B @ F, problem.target.poles)
-    return bool(np.linalg.norm(np.hstack([Ar - A, Br - B])) <= 1e-8 * scale and char <= 1e-9)
+    exact = np.linalg.norm(np.hstack([Ar - A, Br - B])) <= 1e-8 * scale and char <= 1e-9
+    return F if exact else None
+
+
+def _cond_v(A: np.ndarray, B: np.ndarray, F: np.ndarray) -> float:
+    """The eigenvector condition number of ``A + B F``."""
+    return float(np.linalg.cond(np.linalg.eig(A + B @ F)[1]))
 
 
 def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
@@ -408,13 +421,23 @@ class EIV(Formulation):
                     f"{sol.message}; the estimated noise is not white (lag-1 autocorrelation "
                     f"{np.max(np.abs(white[bad])):.3g} standard errors > {WHITE_Z:g}): the data "
                     "hold process or coloured noise, which this model lacks"))
-        eta = model_identity(A, B, problem.target)
-        if _identity_is_exact(eta, A, B, problem):
-            return replace(sol, eta=eta, A=None, B=None)
-        # no exact model-based identity for this target (e.g. controllability indices other
-        # than the generic ones, scipy's 4x2 car): place the poles on the fitted model directly
         from .two_step import place_on_model
 
+        eta = model_identity(A, B, problem.target)
+        F_id = _identity_gain(eta, A, B, problem)
+        if F_id is not None and problem.m == 1:  # the gain is unique
+            return replace(sol, eta=eta, A=None, B=None)
+        # m >= 2: the target's realization fixes the closed-loop eigenvectors of the fitted
+        # model through T, which can be nearly singular for it (cond T 6e5 on a 10-state
+        # building whose refined target came from the LS model, against 1.5 for LS itself);
+        # no exact identity (e.g. controllability indices other than the generic ones,
+        # scipy's 4x2 car): place the poles on the fitted model directly
         F, how = place_on_model(A, B, problem.target)
+        if F_id is not None:
+            c_id, c_pp = _cond_v(A, B, F_id), _cond_v(A, B, F)
+            if c_id <= ROBUST_RATIO * c_pp:
+                return replace(sol, eta=eta, A=None, B=None)
+            how += (f" (the target's realization gives eigenvector condition {c_id:.3g} > "
+                    f"{ROBUST_RATIO:g} x {c_pp:.3g})")
         return replace(sol, message=f"{sol.message}; gain by {how} on the fitted model", F=F)
 
