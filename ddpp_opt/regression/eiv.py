@@ -30,7 +30,10 @@ one. ``(T, F, E)`` has the same structure, but through T, which is badly conditi
 plants (cond T = 2.3e3 for Table 3.1), and its constraint Jacobian is singular at ``T = 0``.
 ``(T, F)`` follow from the fitted model by the model-based identity ``T A - A_d T + B_d F = 0``,
 ``T B = B_d W`` (:func:`~ddpp_opt.backends.numpy_.model_identity`, with the input coupling W
-of :mod:`ddpp_opt.identity`).
+of :mod:`ddpp_opt.identity`). For m >= 2 that gain is one of a family, with the target's
+eigenvectors mapped through T; it is kept only while its closed-loop eigenvectors on the
+fitted model are within :data:`ROBUST_RATIO` of ``place_poles``' conditioning, otherwise the
+poles are placed on the fitted model (``Placement.T`` is then None; the message says why).
 
 Channels with ``sigma_i = 0`` are exact: their rows of E are 0 and are eliminated. Their rows of
 the state equation then cannot all stay hard constraints: with 2 of 4 channels exact the window
