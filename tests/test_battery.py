@@ -342,6 +342,14 @@ def test_delay_on_a_plant_without_a_continuous_model_fails_before_running() -> N
         bt.run_battery(spec, seeds=1, progress=lambda *a: pytest.fail("a placement ran"))
 
 
+@pytest.mark.parametrize("kw, key", [({"plants": ["nope"]}, "plants"),
+                                     ({"conditions": ["meas-1e-9"]}, "conditions"),
+                                     ({"methods": ["eiv-true"]}, "methods")])
+def test_run_filters_name_what_the_spec_lacks(kw: dict, key: str) -> None:
+    with pytest.raises(SpecError, match=rf"^{key}: .*valid: "):
+        bt.run_battery(_spec(), seeds=1, **kw)
+
+
 def test_unseen_spec_declares_its_plants() -> None:
     """formulations/real-plants-unseen.toml: twelve plants by their matrices, none from the
     catalogue; the aircraft pitch model is CTMS' (A[0, 1] = 56.7) sampled at 0.05 s."""

@@ -105,14 +105,15 @@ def run_battery(
     Raises
     ------
     SpecError
-        A bad specification, or a condition with a computation delay on a plant that has no
-        real continuous model (``logm(A)`` complex; checked before any placement).
+        A bad specification, a plant, condition or method label the spec does not hold, or
+        a condition with a computation delay on a plant that has no real continuous model
+        (``logm(A)`` complex; checked before any placement).
     """
     spec = spec_or_path if isinstance(spec_or_path, BatterySpec) else load_spec(spec_or_path)
     seed_list = _seeds(spec, seeds)
     meths = _methods(spec, methods)
-    pls = [p for p in spec.plants if plants is None or p.name in plants]
-    cds = [c for c in spec.conditions if conditions is None or c.name in conditions]
+    pls = _subset("plants", spec.plants, plants)
+    cds = _subset("conditions", spec.conditions, conditions)
     for pl, cd in itertools.product(pls, cds):  # before any work, not in a worker midway
         if cd.delay:
             try:
@@ -182,6 +183,18 @@ def _methods(spec: BatterySpec, methods: Sequence[str] | dict[str, dict[str, Any
         raise SpecError(f"methods: unknown label(s) {missing}; valid: "
                         f"{', '.join(spec.methods)}")
     return {lab: spec.methods[lab] for lab in methods}
+
+
+def _subset(key: str, entries: Sequence[Any], names: Sequence[str] | None) -> list[Any]:
+    """The spec's ``entries`` (plants or conditions) whose names are in ``names`` (all for
+    None); a name the spec does not hold raises :class:`SpecError` (not an empty run)."""
+    if names is None:
+        return list(entries)
+    have = [e.name for e in entries]
+    missing = [name for name in names if name not in have]
+    if missing:
+        raise SpecError(f"{key}: not in the spec: {missing}; valid: {', '.join(have)}")
+    return [e for e in entries if e.name in names]
 
 
 def _report(i: int, tot: int, row: dict[str, Any]) -> None:
