@@ -23,12 +23,17 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
    states; the values are kept as ``info["eiv_whiteness"]``), or when, on the bias-compensated
    model (:func:`ddpp_opt.evidence.fit_bc`; the IV one without it), eiv's gain misses the
    poles by more than two-step's plus twice the model's 1-sigma band.
+5. **Measurement and process noise** (eiv's noise not white): ``two-step``, unless its gain
+   misses the poles on the IV model (consistent under both kinds of noise) by more than
+   :data:`IV_BIAS` times its band there, the bias of the LS model that long windows reveal:
+   then ``iv``.
 
 ``Placement.info["auto"]`` records the decision, the estimated noise and the method used.
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -47,6 +52,16 @@ MARGIN = 2.0
 """eiv is replaced by two-step when its gain misses the poles on the consistent model by more than
 two-step's plus this many 1-sigma bands (0 made auto worse than 2x eiv-with-the-true-noise in
 7-13 cells of the batteries, 1 and 2 gave the same results)."""
+
+
+IV_BIAS = 0.5
+"""With measurement and process noise (eiv's noise not white), ``iv`` replaces ``two-step`` when
+two-step's gain misses the poles on the IV model by more than this many of its 1-sigma bands
+there: the bias of the LS model, which stays as the window grows while IV's band shrinks.
+Measured (docs/real-plants.md, session 9): on six unseen plants with meas 3e-3 + proc 1e-3 at
+N = 240-3000, cells above 1.25x the best of four 12 -> 4 of 30 (above 2x 3 -> 0), paired
+geometric mean 0.84; on the mixed battery and the unseen mixtures (N = 240-1000) 5 -> 4 of
+84, 0.99; thresholds 0.75 and 1 switched too late (7-8 of 30 left)."""
 
 
 def eiv_noise_std(s: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -95,42 +110,74 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
         decision = (f"window too short to estimate the measurement noise (N = {U0.shape[1]} < "
                     f"{evidence.MIN_NOISE_SAMPLES} x {q}): two-step (least-squares model)")
     if est is not None and (est[1] > evidence.NOISE_Z).any():
-        s, z = est
-        std = eiv_noise_std(s, z) * sc.x_scale  # the user's units
-        p = place(traj, target, method="eiv", noise_std=tuple(std), **kw)
-        decision = (f"measurement noise found (z = {np.round(z, 1).tolist()}): eiv with "
-                    f"noise_std = {np.array2string(std, precision=3)}")
-        alt = place(traj, target, method="two-step", **kw)
-        white = np.asarray(p.info.get("whiteness", ()))
-        bad = np.asarray(p.info.get("not_white", ()), bool)
-        if not (p.ok or p.status.value == "suspect"):
-            decision += f"; eiv failed ({p.status.value}: {p.message}), two-step instead"
-            p = alt
-        elif bad.any():
-            decision += (f"; eiv's estimated noise is not white (lag-1 autocorrelation "
-                         f"{np.max(np.abs(white[bad])):.3g} standard errors > {WHITE_Z:g}: "
-                         "process noise?): two-step instead")
-            alt.info["eiv_whiteness"] = white
-            p = alt
-        elif (p.verdict is not None and alt.verdict is not None
-              and p.verdict.radius >= 1 > alt.verdict.radius):
-            decision += ("; eiv's gain destabilizes the independent model, two-step's does not: "
-                         "two-step instead")
-            p = alt
-        elif ref is not None and np.isfinite(alt.F).all():
-            # both gains on a model that is consistent under measurement noise (the
-            # bias-compensated LS, else the IV one; the plain LS model is biased here): keep
-            # eiv unless it is clearly worse
-            e1, b1 = evidence.closed_loop(ref, sc.gain_internal(p.F), p.target.poles)[:2]
-            e2, b2 = evidence.closed_loop(ref, sc.gain_internal(alt.F), p.target.poles)[:2]
-            if e1 - e2 > MARGIN * max(b1, b2):
-                decision += (f"; on the {ref.method.upper()} model eiv's gain misses by "
-                             f"{e1:.3g}, two-step's by {e2:.3g} (+-{max(b1, b2):.2g}): "
-                             "two-step instead")
-                p = alt
+        p, decision = _with_measurement_noise(traj, target, kw, est, sc, iv, ref)
     else:
         p = place(traj, target, method="two-step", **kw)
     p.info["auto"] = decision
     if common["raise_on_failure"]:
         p.raise_for_status()
     return p
+
+
+def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
+                            est: tuple[np.ndarray, np.ndarray], sc: Scaling,
+                            iv: evidence.ModelFit | None, ref: evidence.ModelFit | None
+                            ) -> tuple[Any, str]:
+    """Items 4-5 of the module docstring: eiv at the estimated noise level, or two-step or
+    iv instead, with the decision. eiv's warnings are re-issued only when its placement is
+    the answer (else the decision names them)."""
+    from .place import place
+
+    s, z = est
+    std = eiv_noise_std(s, z) * sc.x_scale  # the user's units
+    with warnings.catch_warnings(record=True) as eiv_warned:
+        warnings.simplefilter("always")
+        p = eiv = place(traj, target, method="eiv", noise_std=tuple(std), **kw)
+    decision = (f"measurement noise found (z = {np.round(z, 1).tolist()}): eiv with "
+                f"noise_std = {np.array2string(std, precision=3)}")
+    alt = place(traj, target, method="two-step", **kw)
+    white = np.asarray(p.info.get("whiteness", ()))
+    bad = np.asarray(p.info.get("not_white", ()), bool)
+    if not (p.ok or p.status.value == "suspect"):
+        decision += f"; eiv failed ({p.status.value}: {p.message}), two-step instead"
+        p = alt
+    elif bad.any():
+        decision += (f"; eiv's estimated noise is not white (lag-1 autocorrelation "
+                     f"{np.max(np.abs(white[bad])):.3g} standard errors > {WHITE_Z:g}: "
+                     "process noise?): two-step instead")
+        alt.info["eiv_whiteness"] = white
+        p = alt
+        if iv is not None and np.isfinite(alt.F).all():
+            # measurement and process noise: the LS model of two-step is biased by the first,
+            # the IV model is not; its bias shows on the IV model once the window is long
+            # enough for IV's band to shrink below it
+            e, b = evidence.closed_loop(iv, sc.gain_internal(alt.F), alt.target.poles)[:2]
+            if e > IV_BIAS * b:
+                ivp = place(traj, target, method="iv", **kw)
+                if ivp.ok or (ivp.status.value == "suspect" and not alt.ok):
+                    decision += (f"; on the IV model two-step's gain misses by {e:.3g} > "
+                                 f"{IV_BIAS:g} x its band {b:.2g} (the LS bias): iv instead")
+                    ivp.info["eiv_whiteness"] = white
+                    p = ivp
+    elif (p.verdict is not None and alt.verdict is not None
+          and p.verdict.radius >= 1 > alt.verdict.radius):
+        decision += ("; eiv's gain destabilizes the independent model, two-step's does not: "
+                     "two-step instead")
+        p = alt
+    elif ref is not None and np.isfinite(alt.F).all():
+        # both gains on a model that is consistent under measurement noise (the
+        # bias-compensated LS, else the IV one; the plain LS model is biased here): keep eiv
+        # unless it is clearly worse
+        e1, b1 = evidence.closed_loop(ref, sc.gain_internal(p.F), p.target.poles)[:2]
+        e2, b2 = evidence.closed_loop(ref, sc.gain_internal(alt.F), p.target.poles)[:2]
+        if e1 - e2 > MARGIN * max(b1, b2):
+            decision += (f"; on the {ref.method.upper()} model eiv's gain misses by "
+                         f"{e1:.3g}, two-step's by {e2:.3g} (+-{max(b1, b2):.2g}): "
+                         "two-step instead")
+            p = alt
+    if p is eiv:
+        for w in eiv_warned:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    elif eiv_warned:
+        decision += " (eiv warned: " + "; ".join(sorted({str(w.message) for w in eiv_warned})) + ")"
+    return p, decision

@@ -4,6 +4,7 @@ the defects found on the way. Every check is against the TRUE plant (ddpp_opt.ba
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -436,6 +437,26 @@ def test_auto_leaves_eiv_when_process_noise_makes_its_noise_estimate_drift():
         assert q.method == "eiv" and "not white" not in q.info["auto"] + q.message
         assert np.max(np.abs(q.info["whiteness"])) < 4
     assert np.median(ratios) > 2.5
+
+
+def test_auto_takes_iv_when_a_long_window_shows_the_ls_bias():
+    """Measurement noise 3e-3 with process noise 1e-3 on the bus suspension of
+    real-plants-unseen.toml: at N = 3000 two-step's gain misses the poles on the IV model by
+    more than IV_BIAS of its band there (the LS model's bias), auto takes iv, and the true
+    pole error falls (measured 0.0112 -> 0.0063 and 0.0083 -> 0.0023); at N = 240 IV's band
+    hides the bias and auto keeps two-step."""
+    plant = next(p for p in bt.load_spec("formulations/real-plants-unseen.toml").plants
+                 if p.name == "bus-suspension")
+    mixed = bt.Condition("mixed", meas=3e-3, proc=1e-3)
+    for seed in (0, 1):
+        case = bt.make_case(replace(plant, window=3000), mixed, seed)
+        p = place(case.traj, case.poles, method="auto")
+        two = place(case.traj, case.poles, method="two-step")
+        assert p.method == "iv" and "(the LS bias): iv instead" in p.info["auto"]
+        assert true_error(case, p.F) < 0.75 * true_error(case, two.F)
+        short = bt.make_case(plant, mixed, seed)
+        q = place(short.traj, short.poles, method="auto")
+        assert q.method == "two-step" and "not white" in q.info["auto"]
 
 
 def test_auto_rejects_options_and_backend():
