@@ -33,6 +33,7 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
 
 from __future__ import annotations
 
+import sys
 import warnings
 from typing import Any
 
@@ -130,12 +131,20 @@ def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
 
     s, z = est
     std = eiv_noise_std(s, z) * sc.x_scale  # the user's units
-    with warnings.catch_warnings(record=True) as eiv_warned:
-        warnings.simplefilter("always")
-        p = eiv = place(traj, target, method="eiv", noise_std=tuple(std), **kw)
+    warned: dict[int, list[warnings.WarningMessage]] = {}
+
+    def attempt(method: str, **extra: Any) -> Any:
+        """place() with its warnings recorded (re-issued for the placement returned)."""
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always")
+            q = place(traj, target, method=method, **kw, **extra)
+        warned[id(q)] = rec
+        return q
+
+    p = eiv = attempt("eiv", noise_std=tuple(std))
     decision = (f"measurement noise found (z = {np.round(z, 1).tolist()}): eiv with "
-                f"noise_std = {np.array2string(std, precision=3)}")
-    alt = place(traj, target, method="two-step", **kw)
+                f"noise_std = {np.array2string(std, formatter={'float': '{:.3g}'.format})}")
+    alt = attempt("two-step")
     white = np.asarray(p.info.get("whiteness", ()))
     bad = np.asarray(p.info.get("not_white", ()), bool)
     if not (p.ok or p.status.value == "suspect"):
@@ -147,18 +156,22 @@ def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
                      "process noise?): two-step instead")
         alt.info["eiv_whiteness"] = white
         p = alt
-        if iv is not None and np.isfinite(alt.F).all():
+        if iv is not None:
             # measurement and process noise: the LS model of two-step is biased by the first,
             # the IV model is not; its bias shows on the IV model once the window is long
             # enough for IV's band to shrink below it
-            e, b = evidence.closed_loop(iv, sc.gain_internal(alt.F), alt.target.poles)[:2]
+            e, b = (evidence.closed_loop(iv, sc.gain_internal(alt.F), alt.target.poles)[:2]
+                    if np.isfinite(alt.F).all() else (np.inf, 0.0))
             if e > IV_BIAS * b:
-                ivp = place(traj, target, method="iv", **kw)
-                if ivp.ok or (ivp.status.value == "suspect" and not alt.ok):
-                    decision += (f"; on the IV model two-step's gain misses by {e:.3g} > "
-                                 f"{IV_BIAS:g} x its band {b:.2g} (the LS bias): iv instead")
+                ivp = attempt("iv")
+                why = (f"on the IV model two-step's gain misses by {e:.3g} > {IV_BIAS:g} x its "
+                       f"band {b:.2g} (the LS bias)")
+                if ivp.ok:  # not when iv is suspect too: its band then vouches for nothing
+                    decision += f"; {why}: iv instead"
                     ivp.info["eiv_whiteness"] = white
                     p = ivp
+                else:
+                    decision += f"; {why}, but iv is {ivp.status.value}: two-step kept"
     elif (p.verdict is not None and alt.verdict is not None
           and p.verdict.radius >= 1 > alt.verdict.radius):
         decision += ("; eiv's gain destabilizes the independent model, two-step's does not: "
@@ -175,9 +188,20 @@ def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
                          f"{e1:.3g}, two-step's by {e2:.3g} (+-{max(b1, b2):.2g}): "
                          "two-step instead")
             p = alt
-    if p is eiv:
-        for w in eiv_warned:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    elif eiv_warned:
-        decision += " (eiv warned: " + "; ".join(sorted({str(w.message) for w in eiv_warned})) + ")"
+    if p is not eiv and warned[id(eiv)]:
+        decision += (" (eiv warned: " + "; ".join(sorted({str(w.message)
+                                                           for w in warned[id(eiv)]})) + ")")
+    _reissue(warned[id(p)])
     return p, decision
+
+
+def _reissue(caught: list[warnings.WarningMessage]) -> None:
+    """Issue recorded warnings again as if from where they were raised: the same module and
+    its registry, so the user's filters and the once-per-location default apply as usual."""
+    mods = {getattr(mod, "__file__", None): mod for mod in list(sys.modules.values())}
+    for w in caught:
+        mod = mods.get(w.filename)
+        warnings.warn_explicit(
+            w.message, w.category, w.filename, w.lineno,
+            module=None if mod is None else mod.__name__,
+            registry=None if mod is None else vars(mod).setdefault("__warningregistry__", {}))

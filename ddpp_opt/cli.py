@@ -141,10 +141,10 @@ def _cmd_place(args: argparse.Namespace) -> dict[str, Any]:
             v = result.verdict
             lines.append(f"verdict: {'SUSPECT' if v.suspect else 'ok'}: {v.reason}")
         if result.offset:
-            c, x_eq, u_eq = (np.asarray(a, float) for a in (result.c, result.x_eq, result.u_eq))
-            lines += [f"offset: c = {np.array2string(c, precision=4)}, equilibrium "
-                      f"x* = {np.array2string(x_eq, precision=4)}, "
-                      f"u* = {np.array2string(u_eq, precision=4)}"]
+            c, x_eq, u_eq = (np.array2string(np.asarray(a, float),
+                                             formatter={"float": "{:.4g}".format})
+                             for a in (result.c, result.x_eq, result.u_eq))  # 1e-5 not 0.
+            lines += [f"offset: c = {c}, equilibrium x* = {x_eq}, u* = {u_eq}"]
         print("\n".join(lines))
     return out
 

@@ -260,7 +260,8 @@ def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
         if full_rank and smin > PBH_TOL and char_poly_error(Ad, poles) <= 1e-9 * scale ** n:
             # controllable: [Ad - s I, B0] = [A0 - s I, B0] [[I, 0], [F0, I]] (robust_gain's
             # PBH value), or checked by the Target
-            return (Target.with_poles(Ad, B0, poles, check=not how.startswith("robust_gain")),
+            return (Target.with_poles(Ad, B0, poles, check=not how.startswith("robust_gain"),
+                                      free=True),
                     f"refined: A0 + B0 F0 of the least-squares model ({how})")
     except (ValueError, np.linalg.LinAlgError, DDPPError):
         pass
@@ -269,7 +270,7 @@ def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,
         if np.linalg.cond(T0) < 1e10:
             Ad = np.linalg.solve(T0, canonical.Ad @ T0)
             Bd = np.linalg.solve(T0, canonical.Bd)
-            return (Target.with_poles(Ad, Bd, poles, check=False),
+            return (Target.with_poles(Ad, Bd, poles, check=False, free=True),
                     "refined: the canonical form in the least-squares model's coordinates")
     except (np.linalg.LinAlgError, DDPPError):
         pass

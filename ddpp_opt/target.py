@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
@@ -147,10 +147,19 @@ class Target:
     -----
     UnstablePoleWarning
         An eigenvalue of ``Ad`` lies on or outside the unit circle.
+
+    Attributes
+    ----------
+    free : bool
+        The realization was chosen by the library (the refined target of
+        :func:`ddpp_opt.place`, :func:`ddpp_opt.realization.refined_target`), not given: a
+        formulation that turns a fitted model into a gain may then take any gain of the family
+        that places the poles (``eiv`` for m >= 2). False for every Target you build.
     """
 
     Ad: np.ndarray
     Bd: np.ndarray
+    free: bool = field(default=False, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self._check()
@@ -180,7 +189,8 @@ class Target:
                           UnstablePoleWarning, stacklevel=4)
 
     @classmethod
-    def with_poles(cls, Ad: Any, Bd: Any, poles: Any, *, check: bool = True) -> Target:
+    def with_poles(cls, Ad: Any, Bd: Any, poles: Any, *, check: bool = True,
+                   free: bool = False) -> Target:
         """A reference model whose poles are known exactly (not re-computed from ``Ad``).
 
         ``eig(Ad)`` of a companion matrix with repeated poles is split numerically (by about
@@ -188,7 +198,7 @@ class Target:
         ``two-step`` baseline and the metrics must use. ``check=False`` skips the
         controllability test for pairs that are controllable by construction (companion
         forms: the PBH test, relative to coefficients that grow like ``|p|^n``, fails on them
-        once ``|p| >~ 10``).
+        once ``|p| >~ 10``). ``free``: see the class attribute.
 
         Raises
         ------
@@ -210,6 +220,7 @@ class Target:
             raise DimensionError(f"poles: expected {obj.Ad.shape[0]} poles, got {p.size}")
         p.setflags(write=False)
         object.__setattr__(obj, "_exact", p)
+        object.__setattr__(obj, "free", bool(free))
         obj._warn_unstable()
         return obj
 

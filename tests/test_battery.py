@@ -325,8 +325,15 @@ def test_user_plant_from_matrices() -> None:
     ({"name": "x", "A": [[1.0, 2.0], [3.0]], "B": [1.0, 2.0]},
      r"plants\[0\]\.A: expected a matrix"),
     ({"name": "x", "A": [["a"]], "B": [[1.0]]}, r"plants\[0\]\.A: expected a matrix"),
-    ({"name": "x", "A": [[1.0]], "B": [[1.0]], "h": -1.0}, r"plant x\.h: expected a sampling"),
-    ({"name": "x", "A": [[1.0, 0.0], [0.0, 2.0]], "B": [[1.0], [0.0]]}, "not stabilizable"),
+    ({"name": "x", "A": [[1.0]], "B": [[1.0]], "h": -1.0}, r"plants\[0\]\.h: expected a finite"),
+    ({"name": "x", "A": [[1.0, 0.0], [0.0, 2.0]], "B": [[1.0], [0.0]]}, "not controllable"),
+    ({"name": "x", "A": [[0.5, 0.0], [0.0, 1.2]], "B": [[0.0], [1.0]]},
+     r"plants\[0\]: \(A, B\): the pair is not controllable; the mode at 0.5"),
+    ({"name": "x", "A": [[1.0, 0.0], [0.0, 1.0]], "B": [[1.0, 2.0], [2.0, 4.0]]},
+     r"plants\[0\]\.B: expected full column rank"),
+    ({"name": "batch-reactor", "A": [[0.5]], "B": [[1.0]]}, "is a catalogue plant"),
+    ({"name": "batch-reactor", "h": float("inf")}, r"plants\[0\]\.h: expected a finite"),
+    ({"name": "batch-reactor", "h": 0.0}, r"plants\[0\]\.h: expected a finite"),
 ])
 def test_user_plant_errors_name_the_key(entry: dict, key: str) -> None:
     with pytest.raises(SpecError, match=key):
@@ -348,6 +355,13 @@ def test_delay_on_a_plant_without_a_continuous_model_fails_before_running() -> N
 def test_run_filters_name_what_the_spec_lacks(kw: dict, key: str) -> None:
     with pytest.raises(SpecError, match=rf"^{key}: .*valid: "):
         bt.run_battery(_spec(), seeds=1, **kw)
+
+
+def test_duplicate_plant_names_and_a_name_string_filter() -> None:
+    with pytest.raises(SpecError, match=r"plants\[1\]\.name: duplicate plant name"):
+        bt.load_spec(_spec(plants=["batch-reactor", {"name": "batch-reactor", "h": 0.2}]))
+    rows = bt.run_battery(_spec(), seeds=1, plants="light-modes", conditions=["meas-1e-3"])
+    assert {r["plant"] for r in rows} == {"light-modes"} and len(rows) == 2
 
 
 def test_unseen_spec_declares_its_plants() -> None:

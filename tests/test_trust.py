@@ -153,11 +153,33 @@ def test_eiv_places_on_its_model_when_the_realization_is_ill_conditioned_for_it(
     for case, switched in cases:
         p = place(case.traj, case.poles, method="eiv", noise_std=case.true_noise_std)
         Kpp = place_poles(p.A, p.B, case.poles).gain_matrix
-        assert p.cond_V <= 2 * np.linalg.cond(np.linalg.eig(p.A - p.B @ Kpp)[1])
+        cond = [np.linalg.cond(np.linalg.eig(p.A + p.B @ F)[1]) for F in (p.F, -Kpp)]
+        assert cond[0] <= 2 * cond[1]  # both in the user's units
         assert true_error(case, p.F) < 1e-3 and p.ok
         assert (p.eta is None) == switched
         assert ("the target's realization gives eigenvector condition" in p.message
                 ) == switched
+
+
+def test_eiv_keeps_the_gain_of_a_target_you_give():
+    """The rule above is for the library's realization only: a Target you give is honoured
+    (here model matching, Target(A + B Fd, B) with Fd the companion-form member of the gains
+    that place the poles on the true 8x3 plant, eigenvector condition 118): eiv's gain is the
+    identity's, within 0.1 of Fd like ls's (measured 0.065 for both), and T is reported;
+    place_poles' gain on eiv's model is 0.8 away."""
+    from ddpp_opt.regression.two_step import model_based_gain, place_on_model
+
+    case = bt.make_case(bt.make_plant("random-8x3"), bt.CONDITIONS["meas-1e-3"], 0)
+    Fd = model_based_gain(case.A, case.B, Target.from_poles(case.poles, 3))
+    tgt = Target(case.A + case.B @ Fd, case.B)
+    assert not tgt.free
+    p = place(case.traj, tgt, method="eiv", noise_std=case.true_noise_std)
+    ls = place(case.traj, tgt, method="ls")
+    for q in (p, ls):
+        assert np.linalg.norm(q.F - Fd) < 0.1 * np.linalg.norm(Fd)
+    assert p.T is not None and "realization gives" not in p.message
+    F_pp = place_on_model(p.A, p.B, tgt)[0]
+    assert np.linalg.norm(F_pp - Fd) > 0.5 * np.linalg.norm(Fd)
 
 
 @pytest.mark.parametrize("n, m, kind", [(20, 4, "real"), (10, 3, "real"), (6, 2, "complex"),
@@ -457,6 +479,30 @@ def test_auto_takes_iv_when_a_long_window_shows_the_ls_bias():
         short = bt.make_case(plant, mixed, seed)
         q = place(short.traj, short.poles, method="auto")
         assert q.method == "two-step" and "not white" in q.info["auto"]
+
+
+def test_auto_reissues_eivs_warnings_as_eiv_would():
+    """A target pole at 1.01 on the batch reactor with measurement noise: auto keeps eiv, and
+    eiv's UnstablePoleWarning reaches the user as from eiv directly, once, from the same
+    module, so a filter on ddpp_opt's modules silences both alike."""
+    case = bt.make_case(bt.make_plant("batch-reactor"), bt.CONDITIONS["meas-1e-3"], 0)
+    poles = np.sort(case.poles.real)
+    poles[-1] = 1.01
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        place(case.traj, poles, method="ls")  # the canonical target's own warning, once (cached)
+    seen = {}
+    for method, kw in (("auto", {}), ("eiv", {"noise_std": case.true_noise_std})):
+        for quiet in (False, True):
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                if quiet:
+                    warnings.filterwarnings("ignore", module=r"ddpp_opt\..*")
+                p = place(case.traj, poles, method=method, **kw)
+            seen[method, quiet] = [w.category.__name__ for w in caught]
+        assert p.method == "eiv"
+    assert seen["auto", False] == seen["eiv", False] == ["UnstablePoleWarning"]
+    assert seen["auto", True] == seen["eiv", True] == []
 
 
 def test_auto_rejects_options_and_backend():

@@ -11,9 +11,10 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from ..errors import SpecError
+from ..errors import SpecError, UncontrollableError
 from ..metrics import matlab_sort
 from ..simulate import PairSizes
+from ..validate import check_controllable
 
 __all__ = ["PLANTS", "Plant", "c2d", "lqr_gain", "make_plant", "user_pair"]
 
@@ -288,6 +289,13 @@ def user_pair(where: str, A: Any, B: Any) -> tuple[np.ndarray, np.ndarray]:
                         f"one column, got shape {B.shape}")
     if not (np.isfinite(A).all() and np.isfinite(B).all()):
         raise SpecError(f"{where}: A and B must be finite")
+    if B.shape[1] > A.shape[0] or np.linalg.matrix_rank(B) < B.shape[1]:
+        raise SpecError(f"{where}.B: expected full column rank with at most n = {A.shape[0]} "
+                        f"columns, got shape {B.shape} and rank {np.linalg.matrix_rank(B)}")
+    try:
+        check_controllable("(A, B)", A, B)
+    except UncontrollableError as exc:
+        raise SpecError(f"{where}: {exc}; no gain can place every pole") from None
     return A, B
 
 
@@ -327,11 +335,11 @@ def make_plant(name: str, *, h: float | None = None, window: int | None = None,
         Unknown name (the message lists the valid ones), A without B or B without A, bad
         shapes or values.
     """
+    if h is not None and not (np.isfinite(h) and h > 0):
+        raise SpecError(f"plant {name}.h: expected a finite sampling period > 0, got {h}")
     if A is not None or B is not None:
         A, B = user_pair(f"plant {name}", A, B)
         continuous, h0, n0 = h is not None, h, 240
-        if h is not None and not h > 0:
-            raise SpecError(f"plant {name}.h: expected a sampling period > 0, got {h}")
     elif name not in _CATALOGUE:
         raise SpecError(f"plant: unknown plant {name!r}; valid: {', '.join(PLANTS)} (or give "
                         f"the matrices A and B)")

@@ -190,6 +190,7 @@ def _subset(key: str, entries: Sequence[Any], names: Sequence[str] | None) -> li
     None); a name the spec does not hold raises :class:`SpecError` (not an empty run)."""
     if names is None:
         return list(entries)
+    names = [names] if isinstance(names, str) else list(names)
     have = [e.name for e in entries]
     missing = [name for name in names if name not in have]
     if missing:

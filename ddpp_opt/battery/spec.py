@@ -8,6 +8,7 @@ A ``plants`` entry is a :class:`PlantEntry`, a ``conditions`` entry a
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -66,7 +67,13 @@ class PlantEntry:
                          "B"), path)
         name = spec_get(d, "name", path, str)
         mats = [_matrix(d, k, path) for k in ("A", "B")]
+        h = spec_get(d, "h", path, float, None)
+        if h is not None and not (math.isfinite(h) and h > 0):
+            raise SpecError(f"{path}.h: expected a finite sampling period > 0, got {h}")
         if mats != [None, None]:
+            if name in PLANTS:
+                raise SpecError(f"{path}.name: {name!r} is a catalogue plant; give your plant "
+                                f"(A, B) a name of its own")
             user_pair(path, *mats)
         elif name not in PLANTS:
             raise SpecError(f"{path}.name: unknown plant {name!r}; valid: {', '.join(PLANTS)} "
@@ -77,7 +84,7 @@ class PlantEntry:
         window = spec_get(d, "window", path, int, None)
         if window is not None and window < 2:
             raise SpecError(f"{path}.window: expected an integer >= 2, got {window}")
-        return cls(name, spec_get(d, "h", path, float, None), window,
+        return cls(name, h, window,
                    spec_get(d, "amplitude", path, float, 1.0),
                    spec_get(d, "shrink", path, float, 0.9), spec_get(d, "seed", path, int, 0),
                    poles, *mats)
@@ -201,6 +208,10 @@ def load_spec(source: str | Path | dict[str, Any]) -> BatterySpec:
     good_tol = spec_get(raw, "good_tol", "", float, 0.02)
     plants = tuple(PlantEntry.from_toml(d, f"plants[{i}]").build()
                    for i, d in enumerate(spec_get(raw, "plants", "", list)))
+    for i, p in enumerate(plants):
+        if p.name in [q.name for q in plants[:i]]:
+            raise SpecError(f"plants[{i}].name: duplicate plant name {p.name!r} (rows are "
+                            f"keyed by it)")
     conditions = tuple(Condition.from_toml(d, f"conditions[{i}]")
                        for i, d in enumerate(spec_get(raw, "conditions", "", list)))
     methods: dict[str, dict[str, Any]] = {}

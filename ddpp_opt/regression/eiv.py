@@ -31,9 +31,11 @@ plants (cond T = 2.3e3 for Table 3.1), and its constraint Jacobian is singular a
 ``(T, F)`` follow from the fitted model by the model-based identity ``T A - A_d T + B_d F = 0``,
 ``T B = B_d W`` (:func:`~ddpp_opt.backends.numpy_.model_identity`, with the input coupling W
 of :mod:`ddpp_opt.identity`). For m >= 2 that gain is one of a family, with the target's
-eigenvectors mapped through T; it is kept only while its closed-loop eigenvectors on the
-fitted model are within :data:`ROBUST_RATIO` of ``place_poles``' conditioning, otherwise the
-poles are placed on the fitted model (``Placement.T`` is then None; the message says why).
+eigenvectors mapped through T. A target you give (a ``Target``, or
+``realization="canonical"``) is honoured; with the library's refined realization
+(``Target.free``) the gain is kept only while its closed-loop eigenvectors on the fitted
+model are within :data:`ROBUST_RATIO` of ``place_poles``' conditioning, otherwise the poles
+are placed on the fitted model (``Placement.T`` is then None; the message says why).
 
 Channels with ``sigma_i = 0`` are exact: their rows of E are 0 and are eliminated. Their rows of
 the state equation then cannot all stay hard constraints: with 2 of 4 channels exact the window
@@ -140,9 +142,10 @@ def not_white(white: np.ndarray, samples: int) -> np.ndarray:
 
 
 ROBUST_RATIO = 2.0
-"""With m >= 2 the model-based identity's gain is kept only while the eigenvector condition
-number of its closed loop on the fitted model is at most this many times that of
-``place_poles``' gain (issue 11, item 3); else the poles are placed on the model directly."""
+"""With m >= 2 and the library's realization (``Target.free``) the model-based identity's gain
+is kept only while the eigenvector condition number of its closed loop on the fitted model is
+at most this many times that of ``place_poles``' gain (issue 11, item 3); else the poles are
+placed on the model directly."""
 
 
 def _identity_gain(eta: np.ndarray, A: np.ndarray, B: np.ndarray,
@@ -428,13 +431,13 @@ class EIV(Formulation):
 
         eta = model_identity(A, B, problem.target)
         F_id = _identity_gain(eta, A, B, problem)
-        if F_id is not None and problem.m == 1:  # the gain is unique
-            return replace(sol, eta=eta, A=None, B=None)
-        # m >= 2: the target's realization fixes the closed-loop eigenvectors of the fitted
-        # model through T, which can be nearly singular for it (cond T 6e5 on a 10-state
-        # building whose refined target came from the LS model, against 1.5 for LS itself);
-        # no exact identity (e.g. controllability indices other than the generic ones,
-        # scipy's 4x2 car): place the poles on the fitted model directly
+        if F_id is not None and (problem.m == 1 or not problem.target.free):
+            return replace(sol, eta=eta, A=None, B=None)  # m = 1: the gain is unique
+        # m >= 2 and a realization the library chose: it fixes the closed-loop eigenvectors
+        # of the fitted model through T, which can be nearly singular for it (cond T 6e5 on
+        # a 10-state building whose refined target came from the LS model, against 1.5 for LS
+        # itself); no exact identity (e.g. controllability indices other than the generic
+        # ones, scipy's 4x2 car): place the poles on the fitted model directly
         F, how = place_on_model(A, B, problem.target)
         if F_id is not None:
             c_id, c_pp = _cond_v(A, B, F_id), _cond_v(A, B, F)
