@@ -26,7 +26,10 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
 5. **Measurement and process noise** (eiv's noise not white): ``two-step``, unless its gain
    misses the poles on the IV model (consistent under both kinds of noise) by more than
    :data:`IV_BIAS` times its band there, the bias of the LS model that long windows reveal:
-   then ``iv``.
+   then ``iv``, if its placement is ok, or if both are ``suspect`` and iv's gain misses less
+   on the verdict's independent model.
+
+Each placement tried records its warnings; only those of the one returned are re-issued.
 
 ``Placement.info["auto"]`` records the decision, the estimated noise and the method used.
 """
@@ -166,7 +169,9 @@ def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
                 ivp = attempt("iv")
                 why = (f"on the IV model two-step's gain misses by {e:.3g} > {IV_BIAS:g} x its "
                        f"band {b:.2g} (the LS bias)")
-                if ivp.ok:  # not when iv is suspect too: its band then vouches for nothing
+                if ivp.ok or (ivp.status.value == alt.status.value == "suspect"
+                              and _verdict_error(ivp) < _verdict_error(alt)):
+                    # both suspect: iv only when the independent verdict also favours it
                     decision += f"; {why}: iv instead"
                     ivp.info["eiv_whiteness"] = white
                     p = ivp
@@ -193,6 +198,11 @@ def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
                                                            for w in warned[id(eiv)]})) + ")")
     _reissue(warned[id(p)])
     return p, decision
+
+
+def _verdict_error(p: Any) -> float:
+    """The pole error of p's gain on the verdict's independent model (inf without one)."""
+    return np.inf if p.verdict is None else float(p.verdict.pole_error)
 
 
 def _reissue(caught: list[warnings.WarningMessage]) -> None:
