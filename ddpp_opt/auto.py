@@ -128,8 +128,8 @@ def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
                             iv: evidence.ModelFit | None, ref: evidence.ModelFit | None
                             ) -> tuple[Any, str]:
     """Items 4-5 of the module docstring: eiv at the estimated noise level, or two-step or
-    iv instead, with the decision. eiv's warnings are re-issued only when its placement is
-    the answer (else the decision names them)."""
+    iv instead, with the decision. Only the returned placement's warnings are re-issued;
+    eiv's, when it is not the answer, are named in the decision."""
     from .place import place
 
     s, z = est
