@@ -208,6 +208,8 @@ def _verdict_error(p: Any) -> float:
 def _reissue(caught: list[warnings.WarningMessage]) -> None:
     """Issue recorded warnings again as if from where they were raised: the same module and
     its registry, so the user's filters and the once-per-location default apply as usual."""
+    if not caught:
+        return
     mods = {getattr(mod, "__file__", None): mod for mod in list(sys.modules.values())}
     for w in caught:
         mod = mods.get(w.filename)
