@@ -304,11 +304,13 @@ def _from_solution(problem: IdentityProblem, sol: Solution, t_cond_max: float,
 
 
 def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles: np.ndarray,
-                verify: bool) -> tuple[np.ndarray, float, Any]:
+                verify: bool, test_offset: bool = False) -> tuple[np.ndarray, float, Any]:
     """The closed-loop eigenvalues of an ok answer, the condition number of its eigenvectors,
     the self-check of its gain on its own model and the independent verdict
-    (:func:`ddpp_opt.evidence.assess`), which may make it ``SUSPECT``. Returns
-    ``(eigenvalues, cond_V, verdict or None)``."""
+    (:func:`ddpp_opt.evidence.assess`), which may make it ``SUSPECT``. With ``test_offset``
+    (``offset=False`` given) and a constant in the window (``evidence.offset_test``), which no
+    model without one can account for, the verdict comes from models with the constant.
+    Returns ``(eigenvalues, cond_V, verdict or None)``."""
     lam, V = np.linalg.eig(ans.A + ans.B @ ans.F)  # np.poly(Acl) would compute them again
     err = char_poly_error(lam, poles)
     if not err <= SELF_CHECK_TOL:
@@ -327,6 +329,15 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
             verdict = replace(verdict, suspect=True, reason=(
                 f"the data do not fit x(k+1) = A x + B u (+ c), the structure of every model "
                 f"here, so none can vouch for the gain: {why} ({verdict.reason})"))
+        elif test_offset:  # the constant the user left out would be missing in every model
+            has_c, stat = evidence.offset_test(X0, U0, wqr=problem.window_qr())
+            if has_c:  # so judge the gain on models that have it
+                v = evidence.assess(ans.F, poles, evidence.evidence_models(
+                    X0, U0, problem.V0, True, wqr=problem.window_qr()))
+                verdict = replace(v, reason=(
+                    f"offset=False, but the window holds a constant term (Wald statistic "
+                    f"{stat:.3g} for c = 0, level 1e-3; pass offset=True or 'auto'), so the "
+                    f"gain is judged on models with it: {v.reason}"))
         if verdict.suspect and ans.status.ok:
             ans.status, ans.message = Status.SUSPECT, verdict.reason
         elif ans.status.ok:
@@ -344,7 +355,8 @@ def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: So
     c, x_eq, u_eq = np.zeros(n), np.zeros(n), np.zeros(m)
     cond_V, verdict, lam = np.nan, None, None
     if ans.status.ok:
-        lam, cond_V, verdict = _check_gain(problem, form, ans, poles, call.verify)
+        lam, cond_V, verdict = _check_gain(problem, form, ans, poles, call.verify,
+                                           call.offset is False or call.offset is np.False_)
         c, x_eq, u_eq = _equilibrium(problem, ans.A, ans.B, ans.F, sol.info.get("c"))
     if not (ans.status.ok or ans.status is Status.SUSPECT):
         ans.F, ans.A, ans.B = (np.full((m, n), np.nan), np.full((n, n), np.nan),

@@ -88,6 +88,26 @@ def test_affine_plant_with_offset_places_the_poles(method):
     assert np.allclose(p.u_eq, p.F @ p.x_eq)
 
 
+def test_verdict_with_offset_false_judges_on_models_with_the_constant():
+    """offset=False on data with a sensor bias (the shear building of real-plants-unseen.toml,
+    bias 1e-1, the dissertation's setting, seed 6): two-step's gain destabilizes the true plant
+    (spectral radius 1.07), and the verdict's models without a constant had vouched for it
+    (0.0041 +-0.063). The window's constant is found, the gain is judged on models with it
+    (spectral radius 1.07 there too) and is suspect. Without a bias nothing changes."""
+    spec = bt.load_spec("formulations/real-plants-unseen.toml")
+    plant = next(p for p in spec.plants if p.name == "shear-building-5")
+    bias = next(c for c in spec.conditions if c.name == "bias-1e-1")
+    case = bt.make_case(plant, bias, 6)
+    p = place(case.traj, case.poles, method="two-step", realization="canonical",
+              normalize=False, offset=False)
+    assert bt.evaluate_gain(case.A, case.B, p.F, case.poles)[1] > 1.05
+    assert p.status is Status.SUSPECT and "holds a constant term" in p.message
+    assert p.verdict.radius > 1.05
+    clean = bt.make_case(plant, bt.CONDITIONS["meas-1e-3"], 6)
+    q = place(clean.traj, clean.poles, method="two-step", offset=False)
+    assert q.ok and "constant term" not in q.message
+
+
 def test_offset_auto_detects_the_constant_and_leaves_offset_free_data_alone():
     plant, c, traj = affine_case()
     p = place(traj, plant.poles)  # offset="auto" is the default
