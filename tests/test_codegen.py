@@ -51,6 +51,13 @@ def chapter4(tmp_path_factory):
     return est, code, step
 
 
+ROUNDING = 100.0
+"""Bound on ``|F_C - F_py| / (|F_py| cond eps)`` at every step (``compare``'s
+``max_rel_F_cond``): two backward-stable solves of the same window differ by rounding times
+its condition number. Measured 0.4-3.6 (AMD EPYC, OpenBLAS Haswell kernels), where the plain
+1e-6 of the first version failed on the dense solve (1.5e-6 on an ill-conditioned window)."""
+
+
 @pytest.fixture(scope="module")
 def chapter4_runs():
     from ddpp_opt.codegen.replay import chapter4_runs
@@ -114,15 +121,19 @@ def test_state_size_is_what_generate_reports(chapter4):
 @pytest.mark.parametrize("run", [0, 1], ids=["noise-free", "noisy"])
 def test_c_step_equals_python_at_every_step(chapter4, chapter4_runs, run):
     """The C step (the structured solve) fed the measurements of the Python closed loop: the
-    same gain to 1e-6 (relative, max-norm) and the same hold at every step; no statistic near
-    a threshold. The statistic equals LAPACK's estimate to 1e-6 except on a few windows where
-    the alternating test vector (in other coordinates) decides, all far from a threshold."""
+    same gain to rounding (relative, max-norm: within ROUNDING x cond eps of the window, and
+    1e-5) and the same hold at every step; no statistic near a threshold. The statistic equals
+    LAPACK's estimate to 1e-6 except on a few windows where the alternating test vector (in
+    other coordinates) decides, all far from a threshold."""
     from ddpp_opt.codegen.replay import compare
 
     est, code, step = chapter4
     assert code.instructions < 7000  # the structured solve (the dense one: 30,631)
     r = compare(step, est, chapter4_runs[run])
-    assert r["steps"] >= 1000 and r["max_rel_F"] <= 1e-6
+    # the noisy loop diverges (Figs. 4.4-4.5) at a step set by rounding: k = 1206 on the
+    # machines of sessions 1-9, 613 on an AMD EPYC with OpenBLAS's Haswell kernels
+    assert r["steps"] >= 500
+    assert r["max_rel_F_cond"] <= ROUNDING and r["max_rel_F"] <= 1e-5
     assert len(r["cond_differs"]) <= 5
     assert all(min(dp, dc) > 0.5 for _, _, dp, dc in r["cond_differs"])
     assert r["hold_mismatches"] == []
@@ -132,7 +143,8 @@ def test_c_step_equals_python_at_every_step(chapter4, chapter4_runs, run):
 
 def test_dense_solve_equals_python_with_lapacks_statistic(chapter4, chapter4_runs, tmp_path):
     """``method="dense"`` (the pivoted LU of X, LAPACK's pivots; the structured solve's
-    fallback): the same gain to 1e-6, the statistic to 1e-6 and the same hold at every step."""
+    fallback): the same gain to rounding (as above), the statistic to 1e-6 and the same hold
+    at every step."""
     from ddpp_opt.codegen.replay import compare
 
     est, _, _ = chapter4
@@ -140,7 +152,8 @@ def test_dense_solve_equals_python_with_lapacks_statistic(chapter4, chapter4_run
     assert code.instructions > 30000
     for data in chapter4_runs:
         r = compare(step, est, data)
-        assert r["max_rel_F"] <= 1e-6 and r["max_rel_cond"] <= 1e-6
+        assert r["max_rel_F_cond"] <= ROUNDING and r["max_rel_F"] <= 1e-5
+        assert r["max_rel_cond"] <= 1e-6
         assert r["hold_mismatches"] == [] and r["cond_differs"] == []
 
 

@@ -138,7 +138,10 @@ def test_projected_cost_is_the_ipopt_objective_and_noise():
     out = projected_cost(X0, U0, np.array(NOISE), fit["A"], fit["B"])
     assert out["f"] == pytest.approx(fit["result"].f, rel=1e-9)
     assert rel(out["E"], fit["E"]) <= 1e-6
-    assert np.abs(out["grad_A"]).max() <= 1e-6 * out["f"]
+    # IPOPT stops on its own scaled dual infeasibility (tol = 1e-10): the unscaled gradient at
+    # its point was below 1e-6 f on the machines of sessions 1-9 and 1.35e-6 f on an AMD EPYC
+    # (OpenBLAS Haswell kernels); the objective itself agrees to 1e-9 above
+    assert np.abs(out["grad_A"]).max() <= 1e-5 * out["f"]
 
 
 @pytest.mark.parametrize("std", [[1e-3, 0, 1e-3, 1e-3], [1e-3] * 4])

@@ -549,8 +549,8 @@ CHAPTER4_BEFORE_OFFSET = {  # `ddpp online formulations/chapter-4-online.toml --
     # label: (updates, final_F_rel_error, rho_true_max_settled, state_rms_last)
     "Algorithm 1, noise-free (Figs. 4.2-4.3)":
         (1984, 7.639660995836005e-06, 0.9544638953478988, 0.13086362603786875),
-    "Algorithm 1, noisy (Figs. 4.4-4.5)":  # diverges (chaotic): the update count only
-        (1186, None, None, None),
+    "Algorithm 1, noisy (Figs. 4.4-4.5)":  # diverges (chaotic): nothing to compare (1186
+        (None, None, None, None),  # updates in sessions 1-9, 594 on an AMD EPYC host)
     "sliding-window TLS (recommended), noisy":
         (1990, 0.036075720725045855, 0.9741870659907493, 0.12792922289606873),
     "exponential forgetting TLS, noisy":
@@ -580,11 +580,14 @@ def test_shipped_chapter4_spec_meets_the_acceptance_numbers():
         assert s["final_F_rel_error"] <= (1e-2 if s["noise_std"] == 0 else 0.1)
     for label, (updates, f_err, rho, rms) in CHAPTER4_BEFORE_OFFSET.items():
         s = out[label]  # the default offset=False: the numbers from before issue 11's offsets
-        assert s["offset"] is False and s["updates"] == updates
-        if f_err is not None:
-            assert s["final_F_rel_error"] == pytest.approx(f_err, rel=1e-9)
-            assert s["rho_true_max_settled"] == pytest.approx(rho, rel=1e-9)
-            assert s["state_rms_last"] == pytest.approx(rms, rel=1e-9)
+        assert s["offset"] is False and s["updates"] == (updates or s["updates"])
+        if f_err is not None:  # to rounding carried through 2000 steps of a closed loop:
+            # another machine's BLAS kernels (AMD EPYC, OpenBLAS Haswell) moved them by up to
+            # 3.1e-6 (Algorithm 1's final F error, itself 7.6e-6: 2.3e-11 absolute), 1.1e-8
+            # (its rho) and 6e-10 (the TLS runs); a change of method moves them by far more
+            assert s["final_F_rel_error"] == pytest.approx(f_err, rel=1e-5)
+            assert s["rho_true_max_settled"] == pytest.approx(rho, rel=1e-6)
+            assert s["state_rms_last"] == pytest.approx(rms, rel=1e-6)
 
 
 # ------------------------------------------------------------------ offsets (issue 11, item 1)

@@ -67,7 +67,9 @@ def compare(step: Any, estimator: OnlineEstimator, data: dict[str, Any]) -> dict
     Returns
     -------
     dict
-        ``steps``; ``max_rel_F``: the largest ``max|F_C - F_py| / max|F_py|`` over the steps;
+        ``steps``; ``max_rel_F``: the largest ``max|F_C - F_py| / max|F_py|`` over the steps,
+        and ``max_rel_F_cond`` that difference over ``cond_py eps`` (both solves are backward
+        stable, so it is bounded by a constant however ill-conditioned the window);
         ``hold_mismatches``: ``(k, C reason, Python reason)`` where they differ; ``holds``:
         the Python holds after the warm-up; ``min_rel_distance_python`` / ``_c``: the smallest
         relative distance of the condition statistic (Python: ``1 / dgecon``; C: the exact
@@ -80,7 +82,7 @@ def compare(step: Any, estimator: OnlineEstimator, data: dict[str, Any]) -> dict
     p = estimator.n * (estimator.n + estimator.m)
     thr = (estimator.cond_max, 1.0 / (p * _EPS))
     step.reset()
-    worst, worst_cond = 0.0, 0.0
+    worst, worst_cond, worst_scaled = 0.0, 0.0, 0.0
     d_py, d_c = math.inf, math.inf
     mismatches: list[tuple[int, str, str]] = []
     differs: list[tuple[int, float, float, float]] = []
@@ -90,8 +92,11 @@ def compare(step: Any, estimator: OnlineEstimator, data: dict[str, Any]) -> dict
         if reason != run.reasons[k]:
             mismatches.append((k, reason, run.reasons[k]))
         Fp = run.F[:, :, k]
-        worst = max(worst, float(np.max(np.abs(F - Fp)) / max(np.max(np.abs(Fp)), 1e-300)))
+        rel = float(np.max(np.abs(F - Fp)) / max(np.max(np.abs(Fp)), 1e-300))
+        worst = max(worst, rel)
         c_py, c_c = float(run.cond[k]), step.cond
+        if math.isfinite(c_py) and c_py > 0:
+            worst_scaled = max(worst_scaled, rel / (c_py * _EPS))
         d_py, d_c = min(d_py, _distance(c_py, thr)), min(d_c, _distance(c_c, thr))
         if math.isfinite(c_py) and math.isfinite(c_c):
             worst_cond = max(worst_cond, abs(c_c / c_py - 1.0))
@@ -99,5 +104,6 @@ def compare(step: Any, estimator: OnlineEstimator, data: dict[str, Any]) -> dict
                 differs.append((k, c_c / c_py - 1.0, _distance(c_py, thr), _distance(c_c, thr)))
     holds = sum(r not in ("updated", "warmup") for r in run.reasons)
     return {"label": data["label"], "steps": run.steps, "max_rel_F": worst,
+            "max_rel_F_cond": worst_scaled,
             "hold_mismatches": mismatches, "holds": holds, "min_rel_distance_python": d_py,
             "min_rel_distance_c": d_c, "max_rel_cond": worst_cond, "cond_differs": differs}
