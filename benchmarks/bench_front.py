@@ -1,7 +1,8 @@
 """The front door against its kernel, and eiv against N (issue 13); prints Markdown tables.
 
 1. ``place(method="ls", solver_options={"factorization": "compressed"})`` at n = 20, m = 4,
-   N = 2000 (poles, i.e. the refined realization, and a given Target): the wall time of
+   N = 2000 (poles, i.e. the refined realization, and a given Target; noiseless windows and
+   measurement noise of 1e-3 of each state's rms, :data:`NOISE`): the wall time of
    ``place()`` against its solve (``Timings.solve``), the kernel alone and the dense lstsq on
    the explicit Kronecker matrix (:func:`ddpp_opt.bench.front_door`).
 2. The verdict (``verify=True``) against the solve at n = 20, m = 4, N = 2000 and n = 4,
@@ -35,12 +36,19 @@ def child(quick: bool, sizes: list[int]) -> None:
 
     print(bench.blas_threads(), flush=True)
     size = (4, 1, 200) if quick else (20, 4, 2000)
-    print(bench.front_door_markdown(bench.front_door(*size, repeats=2 if quick else 7)),
-          flush=True)
+    front = [r for noise in NOISE for r in bench.front_door(
+        *size, repeats=2 if quick else 9, noise=noise)]
+    print(bench.front_door_markdown(front), flush=True)
     sizes_v = ((4, 1, 200),) if quick else ((20, 4, 2000), (4, 1, 400))
-    print(bench.verdict_markdown(bench.verdict_cost(sizes_v, windows=2 if quick else 8,
-                                                    repeats=2 if quick else 5)), flush=True)
+    print(bench.verdict_markdown([r for noise in NOISE for r in bench.verdict_cost(
+        sizes_v, windows=2 if quick else 12, repeats=2 if quick else 3, noise=noise)]),
+          flush=True)
     print(bench.eiv_markdown(bench.eiv_sweep(sizes, repeats=2 if quick else 5)), flush=True)
+
+
+NOISE = (0.0, 1e-3)
+"""Measurement noise (fraction of each state's rms) of the front-door and verdict rows: the
+verdict's noise paths (bias-compensated model, sampled check) run only on noisy data."""
 
 
 QR_SHAPES = ((70, 45), (200, 45), (400, 45), (400, 9), (1999, 44), (1999, 69), (2000, 240),

@@ -153,6 +153,9 @@ def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
     if not (p.ok or p.status.value == "suspect"):
         decision += f"; eiv failed ({p.status.value}: {p.message}), two-step instead"
         p = alt
+    elif bad.any() and not (alt.ok or alt.status.value == "suspect"):
+        decision += (f"; eiv's estimated noise is not white, but two-step failed too "
+                     f"({alt.status.value}: {alt.message}): eiv kept")
     elif bad.any():
         decision += (f"; eiv's estimated noise is not white (lag-1 autocorrelation "
                      f"{np.max(np.abs(white[bad])):.3g} standard errors > {WHITE_Z:g}: "

@@ -34,10 +34,11 @@ from typing import Any
 
 import numpy as np
 
+from .metrics import bottleneck
 from .window_qr import WindowQR
 
 __all__ = ["ModelFit", "Verdict", "assess", "bottleneck", "fit_bc", "fit_iv", "fit_ls",
-           "noise_variance", "offset_test", "sampled_miss", "window_ls"]
+           "near_threshold", "noise_variance", "offset_test", "sampled_miss", "window_ls"]
 
 MISS = 0.05
 """A gain whose closed loop on the trusted independent model misses a target pole by more than
@@ -52,6 +53,13 @@ SAMPLE_FROM = 0.25
 pole error (the worst pole of n, and the curvature of the eigenvalues). Measured on the
 batteries' scipy-tricky-b1 plant under process noise: a 3-sigma band of 0.086-0.099 against a
 99.7 % sampled quantile of 0.14, and true errors of 0.11-0.14 (bad gains called ``optimal``)."""
+SAMPLE_NEAR = 0.5
+"""... and only when its pole error + band is at least this times :data:`VOUCH`: further from
+the threshold the tail would have to be understated more than twofold. Measured on the 3449
+checks of seven batteries (formulations/real-plants*.toml, 10 seeds; ls, tls, two-step, iv,
+eiv given the true noise) without this condition: in none of the 1497 below 0.5 x VOUCH did a
+single drawn model miss; the lowest that found more than 1 % was at 0.66 x. Each check costs
+400 eigenvalue problems (30-45 ms at n = 20)."""
 SAMPLE_DRAWS = 400
 """Models drawn by :func:`sampled_miss` (fixed seed: the verdict is deterministic)."""
 SAMPLE_Q = 0.99
@@ -95,11 +103,6 @@ class ModelFit:
     :mod:`ddpp_opt.structure`)."""
     overid_dof: int = field(default=0, repr=False, compare=False)
     """Independent instruments minus regressors (m for the instruments of :func:`fit_iv`)."""
-
-
-def _regressors(X0: np.ndarray, U0: np.ndarray, offset: bool) -> tuple[np.ndarray, np.ndarray]:
-    Phi = np.vstack([X0[:, :-1], U0] + ([np.ones((1, U0.shape[1]))] if offset else []))
-    return Phi, X0[:, 1:]
 
 
 def _split(theta: np.ndarray, n: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -245,29 +248,23 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
 
     Returns ``(s, z)``: the estimates (variances, clipped at 0) and ``z_j = s_j / se_j`` (0 for
     an estimate at the rounding level ``(1e3 eps max_k |x_j(k)|)^2`` of the channel: noiseless
-    data); None without a model. ``wqr``: the window's :class:`WindowQR`, from which ``C0`` and
-    ``C1`` are small products (both residuals at a row k >= 1 of its regression matrix D are
-    combinations of D's columns: ``r(k) = D M1``, ``r(k-1) = D M0``).
+    data); None without a model. ``wqr``: the window's :class:`WindowQR` (built if not given),
+    from which ``C0`` and ``C1`` are small products (both residuals at a row k >= 1 of its
+    regression matrix D are combinations of D's columns: ``r(k) = D M1``, ``r(k-1) = D M0``).
     """
     if iv is None:
         return None
     N = U0.shape[1]
-    if wqr is None:
-        Phi, Y = _regressors(X0, U0, offset)
-        theta = np.hstack([iv.A, iv.B] + ([iv.c[:, None]] if offset else []))
-        r = Y - theta @ Phi
-        c0 = np.sum(r * r, axis=1) / N
-        C1 = r[:, 1:] @ r[:, :-1].T / (N - 1)
-    else:
-        M1 = wqr.select("y") - wqr.select("x") @ iv.A.T - wqr.select("u") @ iv.B.T
-        M0 = wqr.select("x") - wqr.select("xl") @ iv.A.T - wqr.select("ul") @ iv.B.T
-        if offset:
-            M1 -= np.outer(wqr.select("1"), iv.c)
-            M0 -= np.outer(wqr.select("1"), iv.c)
-        E1, E0 = wqr.R @ M1, wqr.R @ M0
-        e0 = wqr.row0 @ M1[: wqr.row0.size]  # r(0): the first sample, outside D
-        c0 = (np.sum(E1 * E1, axis=0) + e0 * e0) / N
-        C1 = E1.T @ E0 / (N - 1)
+    wqr = WindowQR(X0, U0) if wqr is None else wqr
+    M1 = wqr.select("y") - wqr.select("x") @ iv.A.T - wqr.select("u") @ iv.B.T
+    M0 = wqr.select("x") - wqr.select("xl") @ iv.A.T - wqr.select("ul") @ iv.B.T
+    if offset:
+        M1 -= np.outer(wqr.select("1"), iv.c)
+        M0 -= np.outer(wqr.select("1"), iv.c)
+    E1, E0 = wqr.R @ M1, wqr.R @ M0
+    e0 = wqr.row0 @ M1[: wqr.row0.size]  # r(0): the first sample, outside D
+    c0 = (np.sum(E1 * E1, axis=0) + e0 * e0) / N
+    C1 = E1.T @ E0 / (N - 1)
     a2 = np.sum(iv.A**2, axis=0)
     a2 = np.where(a2 > 0, a2, np.inf)
     s = -np.einsum("ij,ij->j", iv.A, C1) / a2
@@ -281,7 +278,8 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
 
 
 def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
-           offset: bool = False) -> ModelFit | None:
+           offset: bool = False, ls: ModelFit | None = None,
+           wqr: WindowQR | None = None) -> ModelFit | None:
     """Bias-compensated least squares for measurement noise of variances ``s`` on the states.
 
     With ``x0 = x + eps`` and ``u = F0 x0 + v`` (feedback from the measured state), the normal
@@ -289,26 +287,32 @@ def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
     (``S = diag(s)``), so ``Theta = Y Phi^T (Phi Phi^T - N M)^-1`` with
     ``M = [[S, S F0^T, 0], 0, 0]`` is consistent. F0 is fitted from the window (exactly, from
     ``u - v``, when v is recorded). The covariance is the sandwich ``Gc^-1 G Gc^-T``. None when
-    the corrected Gram matrix is not positive definite (the noise estimate is too large).
+    the corrected Gram matrix is not positive definite (the noise estimate is too large). Every
+    product comes from the R factor of ``[Phi^T Y^T]`` (``ls.R``, :func:`fit_ls` of this
+    window, if the caller has it) and the window's factor ``wqr``: no pass over the data.
     """
-    n, m = X0.shape[0], U0.shape[0]
-    Phi, Y = _regressors(X0, U0, offset)
-    N, q = Phi.shape[1], Phi.shape[0]
-    reg = np.vstack([X0[:, :-1]] + ([np.ones((1, N))] if offset else []))
-    target = U0 if V0 is None else U0 - V0
-    F0 = np.linalg.lstsq(reg.T, target.T, rcond=None)[0].T[:, :n]
+    n, m, N = X0.shape[0], U0.shape[0], U0.shape[1]
+    if wqr is None or (V0 is not None and not wqr.has_v):
+        wqr = WindowQR(X0, U0, V0)
+    one = ("1",) if offset else ()
+    R = ls.R if ls is not None and ls.R is not None else fit_ls(X0, U0, offset, wqr).R
+    assert R is not None  # fit_ls keeps its factor
+    q = n + m + len(one)
+    Rf = wqr.r("x", *one, "u") if V0 is None else wqr.r_of(np.hstack(  # u - v on [x (1)]
+        [wqr.select("x", *one), wqr.select("u") - wqr.select("v")]))
+    F0 = _triangular_fit(Rf, n + len(one))[0][:, :n]
     M = np.zeros((q, q))
     M[:n, :n] = np.diag(s)
     M[:n, n:n + m] = np.diag(s) @ F0.T
-    G = Phi @ Phi.T
+    R11, R12 = R[:q, :q], R[:q, q:]
+    G = R11.T @ R11  # Phi Phi^T
     Gc = G - N * M
     if np.linalg.eigvalsh((Gc + Gc.T) / 2).min() <= 1e-8 * np.linalg.norm(G, 2):
         return None
     Gi = np.linalg.inv(Gc)
-    theta = (Y @ Phi.T) @ Gi
-    E = Y - theta @ Phi
-    dof = max(N - q, 1)
-    return ModelFit(*_split(theta, n, m), E @ E.T / dof, Gi @ G @ Gi.T, "bc")
+    theta = (R12.T @ R11) @ Gi  # Y Phi^T Gc^-1
+    K = np.vstack([R12 - R11 @ theta.T, R[q:, q:]])  # E^T = Q K
+    return ModelFit(*_split(theta, n, m), K.T @ K / max(N - q, 1), Gi @ G @ Gi.T, "bc")
 
 
 def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3,
@@ -342,44 +346,16 @@ def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3,
     return bool(stat > q), stat
 
 
-def bottleneck(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest distance of the pairing of two eigenvalue sets that minimises it (with fewer
-    elements in ``a``: each matched to a distinct element of ``b``)."""
-    from scipy.optimize import linear_sum_assignment
-
-    D = np.abs(np.asarray(a, complex)[:, None] - np.asarray(b, complex)[None, :])
-    # between the largest row (/ column, every point matched) minimum and the largest distance
-    # of the min-sum matching; distinct nearest points attain the first; often the two agree
-    low = float(D.min(axis=1).max())
-    if np.unique(D.argmin(axis=1)).size == D.shape[0]:
-        return low
-    low = max(low, float(D.min(axis=0).max())) if D.shape[0] == D.shape[1] else low
-    r, c = linear_sum_assignment(D)
-    high = float(D[r, c].max())
-    if high <= low:
-        return high
-    thr = np.unique(D[(D >= low) & (D <= high)])
-    lo, hi = 0, thr.size - 1
-    while lo < hi:  # smallest threshold that admits a perfect matching
-        mid = (lo + hi) // 2
-        r, c = linear_sum_assignment(D > thr[mid])
-        if (D[r, c] > thr[mid]).any():
-            lo = mid + 1
-        else:
-            hi = mid
-    return float(thr[lo])
-
-
-def closed_loop(fit: ModelFit, F: np.ndarray, poles: np.ndarray) -> tuple[float, float, float,
-                                                                         np.ndarray]:
-    """``(pole error, 1-sigma band, spectral radius, eigenvalues)`` of ``A + B F`` of a fit.
+def closed_loop(fit: ModelFit, F: np.ndarray, poles: np.ndarray, eig: Any = None
+                ) -> tuple[float, float, float, np.ndarray]:
+    """``(pole error, 1-sigma band, spectral radius, eigenvalues)`` of ``A + B F`` of a fit
+    (``eig``: ``np.linalg.eig`` of that matrix, if the caller has it).
 
     The band is the largest predicted standard deviation of an eigenvalue (first order, see the
     module docstring); inf for a defective closed loop.
     """
     n, m = fit.B.shape
-    Acl = fit.A + fit.B @ F
-    lam, V = np.linalg.eig(Acl)
+    lam, V = np.linalg.eig(fit.A + fit.B @ F) if eig is None else eig
     err = bottleneck(lam, poles)
     try:
         Wh = np.linalg.inv(V)  # rows: left eigenvectors with w_i^H v_i = 1
@@ -501,7 +477,8 @@ def evidence_models(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
             bc = None
             if (est is not None and (est[1] > NOISE_Z).any()
                     and U0.shape[1] >= MIN_NOISE_SAMPLES * q):
-                bc = fit_bc(X0, U0, V0, np.where(est[1] > NOISE_Z, est[0], 0.0), offset)
+                bc = fit_bc(X0, U0, V0, np.where(est[1] > NOISE_Z, est[0], 0.0), offset,
+                            ls, wqr)
             return ls, iv, bc
         except np.linalg.LinAlgError:
             return None
@@ -559,7 +536,7 @@ def assess(F: np.ndarray, poles: np.ndarray, models: Models | None, *, miss: flo
 def _resampled(v: Verdict, fit: ModelFit | None, F: np.ndarray, poles: np.ndarray,
                vouch: float) -> Verdict:
     """A vouched verdict near the threshold checked by :func:`sampled_miss`."""
-    if v.suspect or fit is None or not v.band >= SAMPLE_FROM * vouch:
+    if v.suspect or fit is None or not near_threshold(v, vouch):
         return v
     try:
         with np.errstate(all="ignore"):
@@ -574,6 +551,12 @@ def _resampled(v: Verdict, fit: ModelFit | None, F: np.ndarray, poles: np.ndarra
                    f"target pole by more than {vouch:g} (allowed: {1.0 - SAMPLE_Q:.0%}; the "
                    f"first-order band +-{v.band:.2g} understates the tail)", v.pole_error,
                    v.band, v.model, v.biased, v.radius)
+
+
+def near_threshold(v: Verdict, vouch: float = VOUCH) -> bool:
+    """The verdict's band and pole error are near enough the threshold for the sampled check
+    (:data:`SAMPLE_FROM`, :data:`SAMPLE_NEAR`)."""
+    return bool(v.band >= SAMPLE_FROM * vouch and v.pole_error + v.band >= SAMPLE_NEAR * vouch)
 
 
 WHERE = {"ls": "least-squares model of the raw window",

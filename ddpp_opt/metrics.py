@@ -17,6 +17,7 @@ from .validate import as_float, as_int, as_matrix, as_poles, check_choice
 
 __all__ = [
     "METRICS",
+    "bottleneck",
     "eig_distance",
     "eig_error",
     "evaluate",
@@ -63,12 +64,33 @@ def eig_distance(a: Any, b: Any, pairing: str = "sorted") -> float:
         raise DimensionError(f"eigenvalues: expected equal counts, got {a.size} and {b.size}")
     if pairing == "sorted":
         return float(np.max(np.abs(matlab_sort(a) - matlab_sort(b))))
-    D = np.abs(a[:, None] - b[None, :])
-    for thr in np.unique(D):  # smallest threshold admitting a perfect matching
-        rows, cols = linear_sum_assignment(D > thr)
-        if not (D[rows, cols] > thr).any():
-            return float(thr)
-    return float(D.max())  # pragma: no cover - the largest threshold always admits one
+    return bottleneck(a, b)
+
+
+def bottleneck(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest distance of the pairing of two eigenvalue sets that minimises it (with fewer
+    elements in ``a``: each matched to a distinct element of ``b``)."""
+    D = np.abs(np.asarray(a, complex)[:, None] - np.asarray(b, complex)[None, :])
+    # between the largest row (/ column, every point matched) minimum and the largest distance
+    # of the min-sum matching; distinct nearest points attain the first; often the two agree
+    low = float(D.min(axis=1).max())
+    if np.unique(D.argmin(axis=1)).size == D.shape[0]:
+        return low
+    low = max(low, float(D.min(axis=0).max())) if D.shape[0] == D.shape[1] else low
+    r, c = linear_sum_assignment(D)
+    high = float(D[r, c].max())
+    if high <= low:
+        return high
+    thr = np.unique(D[(D >= low) & (D <= high)])
+    lo, hi = 0, thr.size - 1
+    while lo < hi:  # smallest threshold that admits a perfect matching
+        mid = (lo + hi) // 2
+        r, c = linear_sum_assignment(D > thr[mid])
+        if (D[r, c] > thr[mid]).any():
+            lo = mid + 1
+        else:
+            hi = mid
+    return float(thr[lo])
 
 
 def model_error(estimate: Any, true: Any) -> float:

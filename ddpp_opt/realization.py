@@ -26,6 +26,7 @@ result is not accurate, the canonical form is moved into the estimate's coordina
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -50,24 +51,43 @@ PBH_TOL = 1e-9
 :func:`ddpp_opt.validate.check_controllable`."""
 
 
+_LAST_BASES: list[Any] = [None]
+"""The last ``(key, bases)`` of :func:`_null_bases`: the refined target asks for the same bases
+twice (:func:`robust_gain`, then its weighted sweeps in :func:`least_sensitive_gain`)."""
+
+
 def _null_bases(A: np.ndarray, B: np.ndarray, lam: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each ``lam_i``: an orthonormal basis ``Q_i`` (n x m) of the state parts of
     ``null([A - lam_i I, B])``, the map ``G_i`` with ``[Q_i c; G_i c]`` in that null space,
-    and the smallest singular value of ``[A - lam_i I, B]`` (the PBH test). One batched complete
-    QR of the transposed pencils (the last m columns of Q span the null space) and the singular
-    values of their n x n R factors."""
+    and a lower bound of the smallest singular value of ``[A - lam_i I, B]`` (the PBH test).
+    One batched complete QR of the transposed pencils (the last m columns of Q span the null
+    space; the n x n block R of the factor has the pencil's singular values). The bound is
+    ``1 / ||R^-1||_F``, within ``sqrt(n)`` of the singular value (an SVD of every R cost more
+    than the rest of this function), the SVD itself for an exactly singular R. The last
+    result is kept (read-only) for the same arguments."""
+    key = (A.shape, B.shape, A.tobytes(), B.tobytes(), lam.tobytes())
+    last = _LAST_BASES[0]
+    if last is not None and last[0] == key:
+        return last[1]  # type: ignore[no-any-return]
     n, m = B.shape
     real = bool(np.all(lam.imag == 0))
     lam_ = lam.real if real else lam
     M = np.concatenate([A[None] - lam_[:, None, None] * np.eye(n)[None],
                         np.broadcast_to(B.astype(lam_.dtype), (lam.size, n, m))], axis=2)
     Qm, Rm = np.linalg.qr(M.conj().transpose(0, 2, 1), mode="complete")  # M^H = Q R
-    sv = np.linalg.svd(Rm[:, :n, :], compute_uv=False)  # = the singular values of M
+    try:
+        smin = 1.0 / np.linalg.norm(np.linalg.inv(Rm[:, :n, :]), axis=(1, 2))
+    except np.linalg.LinAlgError:  # an exactly uncontrollable pole
+        smin = np.linalg.svd(Rm[:, :n, :], compute_uv=False)[:, -1]
     null = Qm[:, :, n:]  # (k, n + m, m)
     Q, R = np.linalg.qr(null[:, :n, :])
     G = null[:, n:, :] @ np.linalg.inv(R)
-    return Q.astype(complex), G.astype(complex), sv[:, -1]
+    out = (Q.astype(complex), G.astype(complex), smin)
+    for a in out:
+        a.flags.writeable = False
+    _LAST_BASES[0] = (key, out)
+    return out
 
 
 def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = PLACE_ITER,
@@ -112,24 +132,23 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
     lead = list(range(nr)) + list(range(nr, n, 2))  # real poles, first of each pair
     C = np.zeros((n, m), Q.dtype)
     count: dict[tuple[float, float], int] = {}
+    keys = list(zip(np.round(lam.real, 9).tolist(), np.round(lam.imag, 9).tolist()))
     for i in lead:
-        key = (round(lam[i].real, 9), round(lam[i].imag, 9))
+        key = keys[i]
         C[i, count.get(key, 0) % m] = 1.0  # repeated poles: different basis vectors
         count[key] = count.get(key, 0) + 1
         if i >= nr:
             C[i + 1] = C[i]  # Q[i + 1] = conj(Q[i]): the conjugate vector
     V = np.einsum("inm,im->ni", Q, C)
+    QH = np.ascontiguousarray(Q.conj().transpose(0, 2, 1))  # c = Q_i^H y
     if weight is not None:
         M = np.concatenate([Q, G], axis=1)  # [v_i; F v_i] = M_i c_i
-        P = np.einsum("iak,ab,ibl->ikl", M.conj(), weight, M)
+        QH = np.linalg.solve(np.einsum("iak,ab,ibl->ikl", M.conj(), weight, M), QH)  # P_i^-1
     for _ in range(sweeps if m > 1 else 0):  # m = 1: each S_i is a line, nothing to choose
         Y = np.linalg.inv(V)
         for i in lead:
-            y = Y[i].conj() if i >= nr else Y[i].real  # a real pole keeps a real vector
-            c = Q[i].conj().T @ y
-            if weight is not None:
-                c = np.linalg.solve(P[i], c)
-            norm = float(np.sqrt(np.vdot(c, c).real))
+            c = QH[i] @ (Y[i].conj() if i >= nr else Y[i].real)  # real poles: real vectors
+            norm = math.sqrt(np.vdot(c, c).real)
             if not norm > 0:
                 continue
             C[i] = c / norm
@@ -139,7 +158,7 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
                 new.append((i + 1, new[0][1].conj()))
             for j, v in new:  # V[:, j] <- v, and V^-1 by Sherman-Morrison
                 Yd = Y @ (v - V[:, j])
-                Y -= np.outer(Yd, Y[j]) / (1.0 + Yd[j])
+                Y -= np.multiply.outer(Yd / (1.0 + Yd[j]), Y[j])
                 V[:, j] = v
     W = np.einsum("imk,ik->mi", G, C)
     scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]), 2)))
@@ -204,14 +223,18 @@ def least_sensitive_gain(fit: Any, poles: np.ndarray, F: np.ndarray) -> tuple[np
     if m == 1:
         return F, False
     try:
-        band = closed_loop(fit, F, poles)[1]
+        eig = np.linalg.eig(A + B @ F)
+        band = closed_loop(fit, F, poles, eig)[1]
         if not band > SENSITIVE_BAND_MIN:
             return F, False
         Fw = robust_gain(A, B, poles, weight=fit.ginv[: n + m, : n + m])[0]
-        if not (np.isfinite(Fw).all() and char_poly_error(A + B @ Fw, poles) <= 1e-9):
+        if not np.isfinite(Fw).all():
             return F, False
-        band_w = closed_loop(fit, Fw, poles)[1]
-        cond, cond_w = (np.linalg.cond(np.linalg.eig(A + B @ G)[1]) for G in (F, Fw))
+        eig_w = np.linalg.eig(A + B @ Fw)
+        if not char_poly_error(eig_w[0], poles) <= 1e-9:
+            return F, False
+        band_w = closed_loop(fit, Fw, poles, eig_w)[1]
+        cond, cond_w = np.linalg.cond(eig[1]), np.linalg.cond(eig_w[1])
     except (ValueError, np.linalg.LinAlgError):
         return F, False
     if band_w < SENSITIVE_GAIN * band and cond_w <= SENSITIVE_COND * cond:

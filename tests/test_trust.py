@@ -284,6 +284,32 @@ def test_least_sensitive_gain_keeps_the_robust_gain_where_it_cannot_help():
         assert not weighted and F is F0
 
 
+@pytest.mark.parametrize("kind", ["real", "complex"])
+def test_null_bases_give_the_null_space_and_a_pbh_bound(kind):
+    """realization._null_bases: [Q_i c; G_i c] lies in null([A - lam_i I, B]), Q_i is
+    orthonormal, and the PBH value is a lower bound of the pencil's smallest singular value
+    within sqrt(n) of it (1 / ||R^-1||_F; the SVD it replaced gave the value itself). A second
+    call with other arguments is not answered from the kept last result."""
+    from ddpp_opt.realization import _null_bases
+
+    rng = np.random.default_rng(7)
+    n, m = 8, 3
+    A, B = rng.standard_normal((n, n)), rng.standard_normal((n, m))
+    lam = (rng.uniform(-0.9, 0.9, n) + (1j * rng.uniform(0.1, 0.5, n) if kind == "complex"
+                                        else 0.0)).astype(complex)
+    for _ in range(2):  # the second call is answered from the kept result
+        Q, G, smin = _null_bases(A, B, lam)
+    for i, z in enumerate(lam):
+        pencil = np.hstack([A - z * np.eye(n), B])
+        assert np.allclose(pencil @ np.vstack([Q[i], G[i]]), 0, atol=1e-10)
+        assert np.allclose(Q[i].conj().T @ Q[i], np.eye(m), atol=1e-12)
+        s = np.linalg.svd(pencil, compute_uv=False)[-1]
+        assert s / np.sqrt(n) * (1 - 1e-12) <= smin[i] <= s * (1 + 1e-12)
+    assert not Q.flags.writeable  # the kept result is shared
+    Q2 = _null_bases(A + 0.1, B, lam)[0]
+    assert not np.allclose(Q2, Q)
+
+
 def test_robust_gain_reports_an_uncontrollable_mode():
     """A pole placed at an uncontrollable mode: the PBH value is 0, so refined_target falls
     back to the canonical form."""
@@ -501,6 +527,48 @@ def test_auto_takes_iv_when_a_long_window_shows_the_ls_bias():
         assert q.method == "two-step" and "not white" in q.info["auto"]
 
 
+def _failing(monkeypatch, method):
+    """Make place(method=...) inside auto return a failed placement (SOLVER_ERROR)."""
+    import importlib
+
+    mod = importlib.import_module("ddpp_opt.place")
+    real = mod.place
+
+    def fake(*args, **kw):
+        p = real(*args, **kw)
+        if kw.get("method") != method:
+            return p
+        nan = np.full_like(p.F, np.nan)
+        return replace(p, status=Status.SOLVER_ERROR, message="stub failure", F=nan)
+
+    monkeypatch.setattr(mod, "place", fake)
+    return real
+
+
+def test_auto_keeps_eiv_when_not_white_but_two_step_fails(monkeypatch):
+    """Process noise makes eiv's noise not white (the three-mass chain above), but two-step
+    fails: auto returns eiv's placement, which has a gain and a verdict, not the failure."""
+    real = _failing(monkeypatch, "two-step")
+    case = bt.make_case(bt.make_plant("three-mass-chain"),
+                        bt.Condition("mixed", meas=3e-3, proc=1e-3), 0)
+    p = real(case.traj, case.poles, method="auto")
+    assert p.method == "eiv" and np.isfinite(p.F).all()
+    assert "two-step failed too (solver_error: stub failure): eiv kept" in p.info["auto"]
+
+
+def test_auto_keeps_two_step_when_iv_fails(monkeypatch):
+    """The long bus-suspension window of the test above, where auto takes iv: with iv failing
+    it keeps two-step and says why."""
+    real = _failing(monkeypatch, "iv")
+    plant = next(p for p in bt.load_spec("formulations/real-plants-unseen.toml").plants
+                 if p.name == "bus-suspension")
+    case = bt.make_case(replace(plant, window=3000), bt.Condition("mixed", meas=3e-3,
+                                                                   proc=1e-3), 0)
+    p = real(case.traj, case.poles, method="auto")
+    assert p.method == "two-step" and np.isfinite(p.F).all()
+    assert "(the LS bias), but iv is solver_error: two-step kept" in p.info["auto"]
+
+
 def test_auto_reissues_eivs_warnings_as_eiv_would():
     """A target pole at 1.01 on the batch reactor with measurement noise: auto keeps eiv, and
     eiv's UnstablePoleWarning reaches the user as from eiv directly, once, from the same
@@ -698,6 +766,32 @@ def test_sampled_miss_is_the_exact_share_of_drawn_models_that_miss(poles):
               for k in (1.0, 4.0, 16.0, 64.0)]
     assert shares == sorted(shares) and shares[-1] > shares[0]
     assert evidence.sampled_miss(fit, F, poles, 0.1) == evidence.sampled_miss(fit, F, poles, 0.1)
+
+
+def test_sampled_check_runs_only_near_the_threshold(monkeypatch):
+    """evidence._resampled draws models only for a vouched verdict whose 3-sigma band is at
+    least SAMPLE_FROM x VOUCH and whose pole error + band is at least SAMPLE_NEAR x VOUCH;
+    further from the threshold no drawn model of seven batteries ever missed (evidence.py)."""
+    calls = []
+    monkeypatch.setattr(evidence, "sampled_miss", lambda *a, **k: calls.append(a) or 1.0)
+    fit = evidence.fit_ls(*_window_for_sampling())
+    F = np.zeros((fit.B.shape[1], fit.A.shape[0]))
+    for err, band, sampled in ((0.01, 0.03, False), (0.03, 0.03, True), (0.04, 0.02, False),
+                               (0.001, 0.024, False)):
+        v = evidence.Verdict(False, "vouched", err, band, "ls", False, 0.5)
+        out = evidence._resampled(v, fit, F, np.zeros(fit.A.shape[0]), evidence.VOUCH)
+        assert evidence.near_threshold(v) is sampled and len(calls) == int(sampled)
+        assert out.suspect is sampled  # the stub says every drawn model misses
+        calls.clear()
+
+
+def _window_for_sampling():
+    A, B = np.array([[0.9, 0.1], [0.0, 0.8]]), np.array([[0.0], [1.0]])
+    u = np.random.default_rng(0).uniform(-1, 1, (1, 60))
+    x = np.zeros((2, 61))
+    for k in range(60):
+        x[:, k + 1] = A @ x[:, k] + B @ u[:, k]
+    return x, u
 
 
 def test_verdict_does_not_vouch_for_a_heavy_tailed_miss():

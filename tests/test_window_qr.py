@@ -120,11 +120,45 @@ def test_noise_variance_from_the_factor_equals_the_one_from_the_residuals(offset
     V = np.random.default_rng(2).uniform(-1, 1, u.shape) if recorded else None
     w = WindowQR(x, u, V)
     iv = evidence.fit_iv(x, u, V, offset, evidence.fit_ls(x, u, offset, w), w)
-    s0, z0 = evidence.noise_variance(x, u, iv, offset)
     s1, z1 = evidence.noise_variance(x, u, iv, offset, w)
-    assert np.allclose(s1, s0, rtol=1e-10, atol=1e-14 * np.abs(s0).max())
+    # the docstring's formulas on the explicit residual r(k) = x(k+1) - A x(k) - B u(k) - c
+    N = u.shape[1]
+    r = x[:, 1:] - iv.A @ x[:, :-1] - iv.B @ u - iv.c[:, None]
+    c0, C1 = np.sum(r * r, axis=1) / N, r[:, 1:] @ r[:, :-1].T / (N - 1)
+    a2 = np.sum(iv.A ** 2, axis=0)
+    s0 = -np.einsum("ij,ij->j", iv.A, C1) / a2
+    z0 = s0 / (np.sqrt(np.einsum("ij,i,j->j", iv.A ** 2, c0, c0) / N) / a2)
+    assert np.allclose(s1, np.maximum(s0, 0), rtol=1e-10, atol=1e-14 * np.abs(s0).max())
     assert np.allclose(z1, z0, rtol=1e-9, atol=1e-9)
     assert (z0 > evidence.NOISE_Z).any()  # the data do carry measurement noise
+
+
+@pytest.mark.parametrize("offset,recorded", [(False, False), (True, False), (False, True)])
+def test_bias_compensated_fit_from_the_factor_equals_the_explicit_formula(offset, recorded):
+    """evidence.fit_bc from the R factors (no pass over the data) gives the docstring's
+    ``Theta = Y Phi^T (Phi Phi^T - N M)^-1``, residual covariance and sandwich covariance
+    computed on the explicit 2000-sample regressors."""
+    x, u = _window(noise=1e-2, offset=0.3 if offset else 0.0)
+    F_rec = random_closed_loop(4, 2, seed=3)[2]  # u = F0 x0 + v, x0 the measured state
+    V = u - F_rec @ x[:, :-1] if recorded else None
+    n, m, N = x.shape[0], u.shape[0], u.shape[1]
+    s = np.full(n, 1e-4)
+    bc = evidence.fit_bc(x, u, V, s, offset)
+    Phi = np.vstack([x[:, :-1], u] + ([np.ones((1, N))] if offset else []))
+    Y, q = x[:, 1:], Phi.shape[0]
+    reg = np.vstack([x[:, :-1]] + ([np.ones((1, N))] if offset else []))
+    F0 = np.linalg.lstsq(reg.T, (u if V is None else u - V).T, rcond=None)[0].T[:, :n]
+    M = np.zeros((q, q))
+    M[:n, :n], M[:n, n:n + m] = np.diag(s), np.diag(s) @ F0.T
+    G = Phi @ Phi.T
+    Gi = np.linalg.inv(G - N * M)
+    theta = Y @ Phi.T @ Gi
+    E = Y - theta @ Phi
+    assert np.allclose(np.hstack([bc.A, bc.B]), theta[:, :n + m], rtol=0, atol=1e-9)
+    if offset:
+        assert np.allclose(bc.c, theta[:, -1], rtol=0, atol=1e-9)
+    assert np.allclose(bc.sigma, E @ E.T / (N - q), rtol=1e-8, atol=0)
+    assert np.allclose(bc.ginv, Gi @ G @ Gi.T, rtol=1e-8, atol=1e-14)
 
 
 @pytest.mark.parametrize("shape", [(400, 9), (1999, 69), (70, 45), (45, 70), (300, 150)])

@@ -69,12 +69,26 @@ def overhead_markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _windows(n: int, m: int, N: int, count: int, noise: float
+             ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``count`` new windows of :func:`random_data` (seeds 0, 1, ...), with white measurement
+    noise of ``noise`` times each state's rms on the recorded states (seed 100 + window)."""
+    out = []
+    for s in range(count):
+        x, u = random_data(n, m, N, seed=s)
+        rng = np.random.default_rng(100 + s)
+        out.append((x + noise * x.std(axis=1, keepdims=True) * rng.standard_normal(x.shape), u))
+    return out
+
+
 def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
-               dense: bool = True, dense_repeats: int = 3) -> list[dict[str, Any]]:
+               dense: bool = True, dense_repeats: int = 3, noise: float = 0.0
+               ) -> list[dict[str, Any]]:
     """``place(method="ls")`` with the compressed factorization against its kernel and the
     dense lstsq.
 
-    On :func:`random_data` (noiseless, open loop), two targets: the poles (the library's
+    On :func:`random_data` (open loop; ``noise``: measurement noise of that fraction of each
+    state's rms, so that the verdict's noise paths run), two targets: the poles (the library's
     refined realization, :mod:`ddpp_opt.realization`) and a given :class:`~ddpp_opt.target.Target`
     (``Target.from_poles``). Per row, medians over ``repeats`` calls after one untimed call,
     each on a new window (new data: the refined target is new, so no cache keyed on it hits):
@@ -84,7 +98,9 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
     same window and target (the thread settings in force, i.e. outside
     :mod:`ddpp_opt.threads`), ``dense`` the fastest of ``dense_repeats`` runs of numpy's
     ``lstsq`` on the explicit Kronecker system of the last window's (normalized) problem and
-    ``dF`` the relative difference of its gain to ``place()``'s. ``refined`` counts the calls
+    ``dF`` the relative difference of its gain to ``place()``'s. ``mean`` is the mean of the
+    totals (the verdict's sampled check runs in some windows only: a median hides it).
+    ``refined`` counts the calls
     whose solve took the refined normal equations (:mod:`ddpp_opt.backends.refined`).
     """
     from ..data import Trajectory
@@ -93,7 +109,7 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
     from ..regression import LS
     from ..target import Target
 
-    data = [random_data(n, m, N, seed=s) for s in range(repeats + 1)]  # a new window each call
+    data = _windows(n, m, N, repeats + 1, noise)  # a new window each call
     poles = np.linspace(-0.8, 0.8, n)
     rows = []
     for kind, target in (("poles", poles), ("Target", Target.from_poles(poles, m))):
@@ -113,8 +129,9 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
                                               {"factorization": "compressed"}),
                 X0[:, 1:], X0[:, :-1], U0, p.target)))
         p = runs[-1]
-        row = {"target": kind, "n": n, "m": m, "N": N, "status": p.status.value,
-               "total_ms": 1e3 * float(np.median(walls)),
+        row = {"target": kind, "n": n, "m": m, "N": N, "noise": noise,
+               "status": p.status.value, "total_ms": 1e3 * float(np.median(walls)),
+               "mean_ms": 1e3 * float(np.mean(walls)),
                "setup_ms": 1e3 * float(np.median([r.timings.setup for r in runs])),
                "solve_ms": 1e3 * float(np.median([r.timings.solve for r in runs])),
                "kernel_ms": 1e3 * float(np.median(kernels)),
@@ -140,12 +157,14 @@ def front_door(n: int = 20, m: int = 4, N: int = 2000, repeats: int = 5,
 
 def front_door_markdown(rows: list[dict[str, Any]]) -> str:
     """:func:`front_door` as a Markdown table."""
-    lines = ["| target | n | m | N | place() total ms | setup ms | solve ms | total / solve | "
-             "kernel ms | total / kernel | refined | dense lstsq ms | dense / total | dF | "
-             "status |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| target | n | m | N | noise | place() total ms (mean) | setup ms | solve ms | "
+             "total / solve | kernel ms | total / kernel | refined | dense lstsq ms | "
+             "dense / total | dF | status |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
-            f"| {r['target']} | {r['n']} | {r['m']} | {r['N']} | {r['total_ms']:.3g} | "
+            f"| {r['target']} | {r['n']} | {r['m']} | {r['N']} | {r['noise']:g} | "
+            f"{r['total_ms']:.3g} ({r['mean_ms']:.3g}) | "
             f"{r['setup_ms']:.3g} | {r['solve_ms']:.3g} | {r['total_ms'] / r['solve_ms']:.2f} | "
             f"{r['kernel_ms']:.3g} | {r['total_ms'] / r['kernel_ms']:.2f} | "
             f"{r['refined']}/{r['calls']} | {r['dense_ms']:.4g} | "
@@ -154,17 +173,22 @@ def front_door_markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def verdict_cost(sizes: Sequence[tuple[int, int, int]] = ((20, 4, 2000), (4, 1, 400)),
-                 windows: int = 8, repeats: int = 5) -> list[dict[str, Any]]:
+                 windows: int = 8, repeats: int = 5, noise: float = 0.0
+                 ) -> list[dict[str, Any]]:
     """What the independent verdict (``verify=True``, :mod:`ddpp_opt.evidence`) costs against
     the solve, for ``place(method="ls")`` with a given Target (defaults otherwise).
 
-    Per (n, m, N), on ``windows`` new windows (:func:`random_data`), each timed ``repeats``
-    times alternately with and without the verdict: ``with`` / ``without`` the median wall
-    times of ``place()``, ``difference`` their paired median difference, ``own`` the median
-    time of the verdict's own work on the same windows (``evidence.evidence_models`` from the
-    shared window factor, then ``evidence.assess``), ``solve`` the median
-    :attr:`~ddpp_opt.result.Timings.solve`.
+    Per (n, m, N), on ``windows`` new windows (:func:`random_data`, measurement noise of
+    ``noise`` times each state's rms), each timed ``repeats`` times alternately with and
+    without the verdict: ``with`` / ``without`` the median wall times of ``place()``,
+    ``difference`` their paired median difference, ``own`` the median time of the verdict's
+    own work on the same windows (``evidence.evidence_models`` from the shared window factor,
+    then ``evidence.assess``) and ``own_mean`` its mean (the sampled check of
+    :func:`~ddpp_opt.evidence.sampled_miss` runs only near the threshold), ``solve`` the
+    median :attr:`~ddpp_opt.result.Timings.solve`, ``sampled`` the windows whose verdict ran
+    the sampled check.
     """
+    from .. import evidence
     from ..data import Trajectory
     from ..evidence import assess, evidence_models
     from ..place import place
@@ -175,9 +199,9 @@ def verdict_cost(sizes: Sequence[tuple[int, int, int]] = ((20, 4, 2000), (4, 1, 
     rows = []
     for n, m, N in sizes:
         tgt = Target.from_poles(np.linspace(-0.8, 0.8, n), m)
-        data = [random_data(n, m, N, seed=s) for s in range(windows)]
+        data = _windows(n, m, N, windows, noise)
         place(Trajectory(*data[0]), tgt, method="ls")  # imports, caches of the target
-        on, off, diff, own, solve = [], [], [], [], []
+        on, off, diff, own, solve, sampled = [], [], [], [], [], 0
         for xs, us in data:
             traj = Trajectory(xs, us)
             for _ in range(repeats):
@@ -196,22 +220,29 @@ def verdict_cost(sizes: Sequence[tuple[int, int, int]] = ((20, 4, 2000), (4, 1, 
             with single_blas_thread():
                 for _ in range(repeats):
                     t0 = time.perf_counter()
-                    assess(F, tgt.poles, evidence_models(X0, U0, None, False, wqr=wqr))
+                    v = assess(F, tgt.poles, evidence_models(X0, U0, None, False, wqr=wqr))
                     own.append(time.perf_counter() - t0)
-        rows.append({"n": n, "m": m, "N": N, **{k: 1e3 * float(np.median(v)) for k, v in (
-            ("with_ms", on), ("without_ms", off), ("difference_ms", diff), ("own_ms", own),
-            ("solve_ms", solve))}})
+            sampled += int(evidence.near_threshold(v)
+                           and (not v.suspect or "drawn from" in v.reason))
+        rows.append({"n": n, "m": m, "N": N, "noise": noise, "windows": windows,
+                     "sampled": sampled, "own_mean_ms": 1e3 * float(np.mean(own)),
+                     **{k: 1e3 * float(np.median(v)) for k, v in (
+                         ("with_ms", on), ("without_ms", off), ("difference_ms", diff),
+                         ("own_ms", own), ("solve_ms", solve))}})
     return rows
 
 
 def verdict_markdown(rows: list[dict[str, Any]]) -> str:
     """:func:`verdict_cost` as a Markdown table."""
-    lines = ["| n | m | N | place() ms | verify=False ms | paired difference ms | verdict's own "
-             "work ms | solve ms | own / solve |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| n | m | N | noise | place() ms | verify=False ms | paired difference ms | "
+             "verdict's own work ms (mean) | solve ms | own / solve (mean) | sampled check |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['n']} | {r['m']} | {r['N']} | {r['with_ms']:.3g} | "
-                     f"{r['without_ms']:.3g} | {r['difference_ms']:.3g} | {r['own_ms']:.3g} | "
-                     f"{r['solve_ms']:.3g} | {r['own_ms'] / r['solve_ms']:.2f} |")
+        lines.append(f"| {r['n']} | {r['m']} | {r['N']} | {r['noise']:g} | {r['with_ms']:.3g} | "
+                     f"{r['without_ms']:.3g} | {r['difference_ms']:.3g} | {r['own_ms']:.3g} "
+                     f"({r['own_mean_ms']:.3g}) | {r['solve_ms']:.3g} | "
+                     f"{r['own_ms'] / r['solve_ms']:.2f} ({r['own_mean_ms'] / r['solve_ms']:.2f})"
+                     f" | {r['sampled']} of {r['windows']} |")
     return "\n".join(lines) + "\n"
 
 
