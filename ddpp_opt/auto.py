@@ -27,7 +27,8 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
    misses the poles on the IV model (consistent under both kinds of noise) by more than
    :data:`IV_BIAS` times its band there, the bias of the LS model that long windows reveal:
    then ``iv``, if its placement is ok, or if both are ``suspect`` and iv's gain misses less
-   on the verdict's independent model.
+   on the verdict's independent model. When two-step fails here, ``iv`` (ok or suspect),
+   else ``eiv``: never a failed placement when another has a gain.
 
 Each placement tried records its warnings; only those of the one returned are re-issued.
 
@@ -46,6 +47,7 @@ from . import evidence
 from .errors import InvalidParameterError
 from .regression.eiv import WHITE_Z
 from .scaling import Scaling
+from .window_qr import WindowQR
 
 __all__ = ["eiv_noise_std", "place_auto"]
 
@@ -101,11 +103,13 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
     V0 = None if traj.v is None else traj.v[:, int(common["start"]): int(common["start"])
                                             + U0.shape[1]] / sc.u_scale[:, None]
     with np.errstate(all="ignore"):
-        models = (evidence.evidence_models(*sc.data(X0, U0), V0, bool(offset))
-                  if np.isfinite(X0).all() else None)
+        Xs, Us = sc.data(X0, U0)
+        wqr = WindowQR(Xs, Us, V0) if np.isfinite(X0).all() else None  # one QR for both
+        models = (evidence.evidence_models(Xs, Us, V0, bool(offset), wqr=wqr)
+                  if wqr is not None else None)
         iv = None if models is None else models[1]
         ref = None if models is None else (models[2] or models[1])  # bias-compensated, or IV
-        est = evidence.noise_variance(*sc.data(X0, U0), iv, bool(offset))
+        est = evidence.noise_variance(Xs, Us, iv, bool(offset), wqr)
     kw = {**common, "offset": offset, "raise_on_failure": False}
     decision = "no significant measurement noise: two-step (least-squares model)"
     q = traj.n + traj.m + int(bool(offset))
@@ -153,33 +157,9 @@ def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
     if not (p.ok or p.status.value == "suspect"):
         decision += f"; eiv failed ({p.status.value}: {p.message}), two-step instead"
         p = alt
-    elif bad.any() and not (alt.ok or alt.status.value == "suspect"):
-        decision += (f"; eiv's estimated noise is not white, but two-step failed too "
-                     f"({alt.status.value}: {alt.message}): eiv kept")
     elif bad.any():
-        decision += (f"; eiv's estimated noise is not white (lag-1 autocorrelation "
-                     f"{np.max(np.abs(white[bad])):.3g} standard errors > {WHITE_Z:g}: "
-                     "process noise?): two-step instead")
-        alt.info["eiv_whiteness"] = white
-        p = alt
-        if iv is not None:
-            # measurement and process noise: the LS model of two-step is biased by the first,
-            # the IV model is not; its bias shows on the IV model once the window is long
-            # enough for IV's band to shrink below it
-            e, b = (evidence.closed_loop(iv, sc.gain_internal(alt.F), alt.target.poles)[:2]
-                    if np.isfinite(alt.F).all() else (np.inf, 0.0))
-            if e > IV_BIAS * b:
-                ivp = attempt("iv")
-                why = (f"on the IV model two-step's gain misses by {e:.3g} > {IV_BIAS:g} x its "
-                       f"band {b:.2g} (the LS bias)")
-                if ivp.ok or (ivp.status.value == alt.status.value == "suspect"
-                              and _verdict_error(ivp) < _verdict_error(alt)):
-                    # both suspect: iv only when the independent verdict also favours it
-                    decision += f"; {why}: iv instead"
-                    ivp.info["eiv_whiteness"] = white
-                    p = ivp
-                else:
-                    decision += f"; {why}, but iv is {ivp.status.value}: two-step kept"
+        p, more = _not_white(attempt, eiv, alt, iv, sc, white, bad)
+        decision += more
     elif (p.verdict is not None and alt.verdict is not None
           and p.verdict.radius >= 1 > alt.verdict.radius):
         decision += ("; eiv's gain destabilizes the independent model, two-step's does not: "
@@ -201,6 +181,43 @@ def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
                                                            for w in warned[id(eiv)]})) + ")")
     _reissue(warned[id(p)])
     return p, decision
+
+
+def _not_white(attempt: Any, eiv: Any, alt: Any, iv: evidence.ModelFit | None, sc: Scaling,
+               white: np.ndarray, bad: np.ndarray) -> tuple[Any, str]:
+    """eiv's estimated noise is not white (process noise): two-step, or iv when two-step's
+    gain shows the LS bias on the IV model or two-step failed; eiv only when both fail.
+    Returns ``(placement, the decision's next clause)``."""
+    if not (alt.ok or alt.status.value == "suspect"):
+        # no least-squares answer: iv is consistent under both noises
+        text = (f"; eiv's estimated noise is not white, but two-step failed "
+                f"({alt.status.value}: {alt.message})")
+        ivp = attempt("iv") if iv is not None else None
+        if ivp is not None and (ivp.ok or ivp.status.value == "suspect"):
+            ivp.info["eiv_whiteness"] = white
+            return ivp, text + ": iv instead"
+        return eiv, text + ": eiv kept" + ("" if ivp is None else f" (iv {ivp.status.value} too)")
+    text = (f"; eiv's estimated noise is not white (lag-1 autocorrelation "
+            f"{np.max(np.abs(white[bad])):.3g} standard errors > {WHITE_Z:g}: "
+            "process noise?): two-step instead")
+    alt.info["eiv_whiteness"] = white
+    if iv is None:
+        return alt, text
+    # measurement and process noise: the LS model of two-step is biased by the first, the IV
+    # model is not; its bias shows on the IV model once the window is long enough for IV's
+    # band to shrink below it
+    e, b = evidence.closed_loop(iv, sc.gain_internal(alt.F), alt.target.poles)[:2]
+    if not e > IV_BIAS * b:
+        return alt, text
+    ivp = attempt("iv")
+    why = (f"on the IV model two-step's gain misses by {e:.3g} > {IV_BIAS:g} x its band "
+           f"{b:.2g} (the LS bias)")
+    if ivp.ok or (ivp.status.value == alt.status.value == "suspect"
+                  and _verdict_error(ivp) < _verdict_error(alt)):
+        # both suspect: iv only when the independent verdict also favours it
+        ivp.info["eiv_whiteness"] = white
+        return ivp, f"{text}; {why}: iv instead"
+    return alt, f"{text}; {why}, but iv is {ivp.status.value}: two-step kept"
 
 
 def _verdict_error(p: Any) -> float:

@@ -53,7 +53,8 @@ def eig_distance(a: Any, b: Any, pairing: str = "sorted") -> float:
 
     ``pairing="sorted"`` pairs them after :func:`matlab_sort` (the dissertation's reading of
     (2.19), (3.36), (3.38)); ``"optimal"`` uses the bottleneck assignment (the pairing that
-    minimises the largest distance), which is never larger.
+    minimises the largest distance, :func:`bottleneck`; inf for non-finite values), which is
+    never larger.
     """
     check_choice("pairing", pairing, ("sorted", "optimal"))
     a = np.asarray(a, dtype=complex).ravel()
@@ -69,8 +70,11 @@ def eig_distance(a: Any, b: Any, pairing: str = "sorted") -> float:
 
 def bottleneck(a: np.ndarray, b: np.ndarray) -> float:
     """Largest distance of the pairing of two eigenvalue sets that minimises it (with fewer
-    elements in ``a``: each matched to a distinct element of ``b``)."""
+    elements in ``a``: each matched to a distinct element of ``b``); inf when a value is not
+    finite (the eigenvalues of a failed model)."""
     D = np.abs(np.asarray(a, complex)[:, None] - np.asarray(b, complex)[None, :])
+    if not np.isfinite(D).all():
+        return float("inf")
     # between the largest row (/ column, every point matched) minimum and the largest distance
     # of the min-sum matching; distinct nearest points attain the first; often the two agree
     low = float(D.min(axis=1).max())

@@ -66,7 +66,7 @@ def _null_bases(A: np.ndarray, B: np.ndarray, lam: np.ndarray
     ``1 / ||R^-1||_F``, within ``sqrt(n)`` of the singular value (an SVD of every R cost more
     than the rest of this function), the SVD itself for an exactly singular R. The last
     result is kept (read-only) for the same arguments."""
-    key = (A.shape, B.shape, A.tobytes(), B.tobytes(), lam.tobytes())
+    key = tuple((a.shape, a.dtype.str, a.tobytes()) for a in (A, B, lam))
     last = _LAST_BASES[0]
     if last is not None and last[0] == key:
         return last[1]  # type: ignore[no-any-return]

@@ -87,6 +87,26 @@ def test_optimal_pairing_never_worse_and_can_be_better():
         assert metrics.eig_distance(x, y, "optimal") <= metrics.eig_distance(x, y) + 1e-15
 
 
+def test_bottleneck_is_the_brute_force_minimum_over_pairings():
+    """metrics.bottleneck (binary search over assignment thresholds, with shortcuts) equals
+    the minimum over all permutations of the largest paired distance, ties and clusters
+    included; a non-finite value gives inf (eig_distance's "optimal" pairing too)."""
+    import itertools
+
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        k = int(rng.integers(1, 6))
+        a = rng.standard_normal(k) + 1j * rng.standard_normal(k) * (trial % 2)
+        b = a[rng.permutation(k)] + rng.normal(0, 10.0 ** -rng.integers(0, 4), k)
+        if trial % 5 == 0:
+            b[:] = b[0]  # a cluster
+        brute = min(max(abs(a[i] - b[j]) for i, j in enumerate(p))
+                    for p in itertools.permutations(range(k)))
+        assert metrics.bottleneck(a, b) == pytest.approx(brute, rel=1e-12, abs=1e-15)
+    assert metrics.bottleneck([np.nan, 1.0], [0.0, 1.0]) == np.inf
+    assert metrics.eig_distance([np.inf, 1.0], [0.0, 1.0], "optimal") == np.inf
+
+
 def test_impulse_error_matches_scipy_dimpulse():
     """(3.39) with x(k) = A^k B equals scipy's impulse response y(k+1) = A^k B (C = I)."""
     from scipy.signal import dimpulse

@@ -580,7 +580,8 @@ def test_shipped_chapter4_spec_meets_the_acceptance_numbers():
         assert s["final_F_rel_error"] <= (1e-2 if s["noise_std"] == 0 else 0.1)
     for label, (updates, f_err, rho, rms) in CHAPTER4_BEFORE_OFFSET.items():
         s = out[label]  # the default offset=False: the numbers from before issue 11's offsets
-        assert s["offset"] is False and s["updates"] == (updates or s["updates"])
+        assert s["offset"] is False
+        assert s["updates"] == updates if updates is not None else s["diverged_k"] is not None
         if f_err is not None:  # to rounding carried through 2000 steps of a closed loop:
             # another machine's BLAS kernels (AMD EPYC, OpenBLAS Haswell) moved them by up to
             # 3.1e-6 (Algorithm 1's final F error, itself 7.6e-6: 2.3e-11 absolute), 1.1e-8

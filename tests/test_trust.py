@@ -308,6 +308,9 @@ def test_null_bases_give_the_null_space_and_a_pbh_bound(kind):
     assert not Q.flags.writeable  # the kept result is shared
     Q2 = _null_bases(A + 0.1, B, lam)[0]
     assert not np.allclose(Q2, Q)
+    # the same bytes in another dtype / shape are other arguments (review of session 10)
+    as_real = lam.view(float) if kind == "complex" else lam.real.copy()
+    assert _null_bases(A, B, as_real)[0].shape[0] == as_real.size
 
 
 def test_robust_gain_reports_an_uncontrollable_mode():
@@ -527,7 +530,7 @@ def test_auto_takes_iv_when_a_long_window_shows_the_ls_bias():
         assert q.method == "two-step" and "not white" in q.info["auto"]
 
 
-def _failing(monkeypatch, method):
+def _failing(monkeypatch, *methods):
     """Make place(method=...) inside auto return a failed placement (SOLVER_ERROR)."""
     import importlib
 
@@ -536,7 +539,7 @@ def _failing(monkeypatch, method):
 
     def fake(*args, **kw):
         p = real(*args, **kw)
-        if kw.get("method") != method:
+        if kw.get("method") not in methods:
             return p
         nan = np.full_like(p.F, np.nan)
         return replace(p, status=Status.SOLVER_ERROR, message="stub failure", F=nan)
@@ -545,15 +548,23 @@ def _failing(monkeypatch, method):
     return real
 
 
-def test_auto_keeps_eiv_when_not_white_but_two_step_fails(monkeypatch):
+def test_auto_takes_iv_when_not_white_and_two_step_fails(monkeypatch):
     """Process noise makes eiv's noise not white (the three-mass chain above), but two-step
-    fails: auto returns eiv's placement, which has a gain and a verdict, not the failure."""
-    real = _failing(monkeypatch, "two-step")
+    fails: auto returns iv (consistent under both noises; here 5-10x better than eiv on the
+    true plant), and eiv only when iv fails too, never the failure."""
     case = bt.make_case(bt.make_plant("three-mass-chain"),
                         bt.Condition("mixed", meas=3e-3, proc=1e-3), 0)
+    with monkeypatch.context() as mp:
+        real = _failing(mp, "two-step")
+        p = real(case.traj, case.poles, method="auto")
+        assert p.method == "iv" and np.isfinite(p.F).all()
+        assert "two-step failed (solver_error: stub failure): iv instead" in p.info["auto"]
+        eiv = real(case.traj, case.poles, method="eiv", noise_std=tuple(case.meas_std))
+        assert true_error(case, p.F) < true_error(case, eiv.F)
+    real = _failing(monkeypatch, "two-step", "iv")
     p = real(case.traj, case.poles, method="auto")
     assert p.method == "eiv" and np.isfinite(p.F).all()
-    assert "two-step failed too (solver_error: stub failure): eiv kept" in p.info["auto"]
+    assert "stub failure): eiv kept (iv solver_error too)" in p.info["auto"]
 
 
 def test_auto_keeps_two_step_when_iv_fails(monkeypatch):
@@ -783,6 +794,20 @@ def test_sampled_check_runs_only_near_the_threshold(monkeypatch):
         assert evidence.near_threshold(v) is sampled and len(calls) == int(sampled)
         assert out.suspect is sampled  # the stub says every drawn model misses
         calls.clear()
+
+
+def test_sampled_check_still_catches_the_lowest_tail_of_the_batteries():
+    """The lowest pole error + band at which the sampled check found more than 1 % misses on
+    the seven batteries (0.66 x VOUCH: the 15-sample batch reactor, measurement noise 1e-2 and
+    process noise 1e-3, seed 1, tls): above SAMPLE_NEAR, so it is still checked and suspect."""
+    spec = bt.load_spec("formulations/real-plants-mixed.toml")
+    plant = next(p for p in spec.plants if p.name == "batch-reactor-15")
+    cond = next(c for c in spec.conditions if c.name == "meas-1e-2+proc-1e-3")
+    case = bt.make_case(plant, cond, 1, burn_in=spec.burn_in)
+    p = place(case.traj, case.poles, method="tls")
+    v = p.verdict
+    assert evidence.SAMPLE_NEAR * evidence.VOUCH < v.pole_error + v.band < 0.7 * evidence.VOUCH
+    assert p.status is Status.SUSPECT and "models drawn" in p.message
 
 
 def _window_for_sampling():
