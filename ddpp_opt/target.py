@@ -155,11 +155,18 @@ class Target:
         :func:`ddpp_opt.place`, :func:`ddpp_opt.realization.refined_target`), not given: a
         formulation that turns a fitted model into a gain may then take any gain of the family
         that places the poles (``eiv`` for m >= 2). False for every Target you build.
+    canonical : bool
+        Built by :meth:`from_poles` (the dissertation's canonical realization): ``two-step``
+        then places the poles with ``place_poles``' robust eigenstructure, the conventional
+        baseline. Any other Target you build is a realization you chose, and ``two-step``
+        keeps its eigenstructure (``T (A + B F) T^-1 = A_d``, ``T B = B_d``) when the fitted
+        model admits it.
     """
 
     Ad: np.ndarray
     Bd: np.ndarray
     free: bool = field(default=False, init=False, repr=False, compare=False)
+    canonical: bool = field(default=False, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self._check()
@@ -190,7 +197,7 @@ class Target:
 
     @classmethod
     def with_poles(cls, Ad: Any, Bd: Any, poles: Any, *, check: bool = True,
-                   free: bool = False) -> Target:
+                   free: bool = False, canonical: bool = False) -> Target:
         """A reference model whose poles are known exactly (not re-computed from ``Ad``).
 
         ``eig(Ad)`` of a companion matrix with repeated poles is split numerically (by about
@@ -198,7 +205,7 @@ class Target:
         ``two-step`` baseline and the metrics must use. ``check=False`` skips the
         controllability test for pairs that are controllable by construction (companion
         forms: the PBH test, relative to coefficients that grow like ``|p|^n``, fails on them
-        once ``|p| >~ 10``). ``free``: see the class attribute.
+        once ``|p| >~ 10``). ``free``, ``canonical``: see the class attributes.
 
         Raises
         ------
@@ -221,6 +228,7 @@ class Target:
         p.setflags(write=False)
         object.__setattr__(obj, "_exact", p)
         object.__setattr__(obj, "free", bool(free))
+        object.__setattr__(obj, "canonical", bool(canonical))
         obj._warn_unstable()
         return obj
 
@@ -285,8 +293,8 @@ class Target:
                 a, b = offsets[j], offsets[j + 1]
                 Ad[a:b, a:b] = _companion(np.array(g))
                 Bd[b - 1, j] = 1.0
-            return cls.with_poles(Ad, Bd, p, check=False)
-        return cls.with_poles(*_chained(p, sizes), p, check=False)
+            return cls.with_poles(Ad, Bd, p, check=False, canonical=True)
+        return cls.with_poles(*_chained(p, sizes), p, check=False, canonical=True)
 
     def __repr__(self) -> str:
         return f"Target(n={self.n}, m={self.m}, poles={np.round(self.poles, 6).tolist()})"

@@ -202,6 +202,49 @@ def test_eiv_keeps_the_gain_of_a_target_you_give():
     assert np.linalg.norm(F_pp - Fd) > 0.5 * np.linalg.norm(Fd)
 
 
+def test_two_step_and_auto_keep_the_eigenstructure_of_a_target_you_give():
+    """Model matching with two-step (and auto, which uses two-step without measurement
+    noise): Target(A + B Fd, B) on noiseless data gives Fd back (place_poles' gain on the same
+    model is 0.8 away); the canonical Target.from_poles and poles keep place_poles' robust
+    eigenstructure, the conventional two-step baseline; a target the fitted model cannot
+    realize (other controllability indices) falls back to place_poles and says so."""
+    from ddpp_opt.regression.two_step import model_based_gain, place_on_model
+
+    case = bt.make_case(bt.make_plant("random-6x2"), bt.CONDITIONS["none"], 0)
+    Fd = model_based_gain(case.A, case.B, Target.from_poles(case.poles, 2))
+    tgt = Target(case.A + case.B @ Fd, case.B)  # indices (3, 3): one gain realizes it
+    assert not (tgt.free or tgt.canonical) and Target.from_poles(case.poles, 2).canonical
+    for method in ("two-step", "auto"):
+        p = place(case.traj, tgt, method=method)
+        assert np.linalg.norm(p.F - Fd) < 1e-6 * np.linalg.norm(Fd), method
+        assert "given target's eigenstructure" in p.message
+    F_pp = place_on_model(case.A, case.B, tgt)[0]
+    assert np.linalg.norm(F_pp - Fd) > 0.5 * np.linalg.norm(Fd)
+    from_poles = Target.from_poles(case.poles, 2)
+    canonical = place(case.traj, from_poles, method="two-step", normalize=False)
+    F_c = place_on_model(case.A, case.B, from_poles)[0]  # (in the data's own units)
+    assert np.linalg.norm(canonical.F - F_c) < 1e-6 * np.linalg.norm(F_c)
+    assert "eigenstructure" not in canonical.message
+    # indices (3, 3) of the plant against a target with a 5-chain and a 1-chain
+    chain = Target.with_poles(*_chain_pair(case.poles), case.poles)
+    q = place(case.traj, chain, method="two-step")
+    assert "does not admit the given target's realization" in q.message
+    assert char_poly_error(case.A + case.B @ q.F, case.poles) < 1e-6
+
+
+def _chain_pair(poles):
+    """(Ad, Bd) with six poles (the last one real) and controllability indices (5, 1): a
+    5-state companion block and a 1-state block."""
+    p = np.asarray(poles, complex)
+    p = np.concatenate([p[np.argsort(p.imag == 0, kind="stable")][:5], [p[p.imag == 0][-1]]])
+    Ad, Bd = np.zeros((6, 6)), np.zeros((6, 2))
+    Ad[:4, 1:5] = np.eye(4)
+    Ad[4, :5] = -np.real(np.poly(p[:5]))[:0:-1]
+    Ad[5, 5] = p[5].real
+    Bd[4, 0] = Bd[5, 1] = 1.0
+    return Ad, Bd
+
+
 @pytest.mark.parametrize("n, m, kind", [(20, 4, "real"), (10, 3, "real"), (6, 2, "complex"),
                                         (8, 3, "complex"), (4, 1, "real"), (6, 2, "repeated")])
 def test_robust_gain_places_the_poles_as_robustly_as_place_poles(n, m, kind):

@@ -66,10 +66,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..backends.numpy_ import model_identity, two_step_model
+from ..backends.numpy_ import two_step_model
 from ..errors import DimensionError, InvalidParameterError
 from ..identity import IdentityProblem, recover
-from ..metrics import char_poly_error
 from ..result import Status
 from ..validate import as_float, as_int, as_vector, check_choice
 from . import eiv_structured as _eiv_structured  # noqa: F401  (registers its solver)
@@ -146,20 +145,6 @@ ROBUST_RATIO = 2.0
 is kept only while the eigenvector condition number of its closed loop on the fitted model is
 at most this many times that of ``place_poles``' gain (issue 11, item 3); else the poles are
 placed on the model directly."""
-
-
-def _identity_gain(eta: np.ndarray, A: np.ndarray, B: np.ndarray,
-                   problem: IdentityProblem) -> np.ndarray | None:
-    """F of eta (the model-based identity) when it recovers (A, B) by (1.19) and places the
-    poles, else None."""
-    try:
-        _, F, Ar, Br, _ = recover(eta, problem.target)
-    except np.linalg.LinAlgError:
-        return None
-    scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]))))
-    char = char_poly_error(A + B @ F, problem.target.poles)
-    exact = np.linalg.norm(np.hstack([Ar - A, Br - B])) <= 1e-8 * scale and char <= 1e-9
-    return F if exact else None
 
 
 def _cond_v(A: np.ndarray, B: np.ndarray, F: np.ndarray) -> float:
@@ -427,10 +412,9 @@ class EIV(Formulation):
                     f"{sol.message}; the estimated noise is not white (lag-1 autocorrelation "
                     f"{np.max(np.abs(white[bad])):.3g} standard errors > {WHITE_Z:g}): the data "
                     "hold process or coloured noise, which this model lacks"))
-        from .two_step import place_on_model
+        from .two_step import exact_identity_gain, place_on_model
 
-        eta = model_identity(A, B, problem.target)
-        F_id = _identity_gain(eta, A, B, problem)
+        eta, F_id = exact_identity_gain(A, B, problem.target)
         if F_id is not None and (problem.m == 1 or not problem.target.free):
             return replace(sol, eta=eta, A=None, B=None)  # m = 1: the gain is unique
         # m >= 2 and a realization the library chose: it fixes the closed-loop eigenvectors

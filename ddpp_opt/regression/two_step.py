@@ -11,6 +11,7 @@ import numpy as np
 from ..backends.numpy_ import model_identity
 from ..evidence import window_ls
 from ..identity import IdentityProblem, recover
+from ..metrics import char_poly_error
 from ..realization import least_sensitive_gain
 from ..target import Target
 from .base import Formulation, Solution
@@ -23,6 +24,23 @@ def model_based_gain(A: np.ndarray, B: np.ndarray, target: Target) -> np.ndarray
     (:func:`~ddpp_opt.backends.numpy_.model_identity`, recovered by (1.19)); used when
     ``scipy.signal.place_poles`` refuses (pole multiplicity above rank B)."""
     return recover(model_identity(A, B, target), target)[1]
+
+
+def exact_identity_gain(A: np.ndarray, B: np.ndarray, target: Target
+                        ) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(eta, F)`` of the model-based identity for a known model: F (by (1.19)) when it
+    recovers (A, B) to 1e-8 and places the poles (characteristic polynomial to 1e-9), i.e.
+    when the model admits the target's realization (``T (A + B F) T^-1 = A_d``,
+    ``T B = B_d W``); else ``(eta, None)``."""
+    eta = model_identity(A, B, target)
+    try:
+        _, F, Ar, Br, _ = recover(eta, target)
+    except np.linalg.LinAlgError:
+        return eta, None
+    scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]))))
+    exact = (np.linalg.norm(np.hstack([Ar - A, Br - B])) <= 1e-8 * scale
+             and char_poly_error(A + B @ F, target.poles) <= 1e-9)
+    return eta, F if exact else None
 
 
 def place_on_model(A: np.ndarray, B: np.ndarray, target: Target) -> tuple[np.ndarray, str]:
@@ -89,7 +107,10 @@ class TwoStep(Formulation):
     model-based identity gives F instead. For m >= 2 (no prefilter) the gain within the family
     that places the poles is :func:`~ddpp_opt.realization.least_sensitive_gain`'s: place_poles'
     robust one, or the covariance-weighted one when its predicted pole-error band on the model
-    is clearly smaller. No T is produced.
+    is clearly smaller. A Target you built yourself (not :meth:`Target.from_poles`, not the
+    library's refined one) fixes the eigenstructure instead: for m >= 2 the gain is then the
+    model-based identity's (:func:`exact_identity_gain`), as for the identity formulations,
+    when the fitted model admits that realization. No T is produced.
     """
 
     name: ClassVar[str] = "two-step"
@@ -105,9 +126,16 @@ class TwoStep(Formulation):
         """Place the poles on the fitted model (:func:`place_on_model`)."""
         if sol.A is None or sol.B is None or not sol.status.ok:
             return sol
-        F, how = place_on_model(sol.A, sol.B, problem.target)
+        target, note = problem.target, ""
+        if problem.m > 1 and not (target.free or target.canonical):  # the user's realization
+            F_id = exact_identity_gain(sol.A, sol.B, target)[1]
+            if F_id is not None:
+                return replace(sol, message="solved (the model-based identity: the given "
+                               "target's eigenstructure)", F=F_id)
+            note = "; the fitted model does not admit the given target's realization"
+        F, how = place_on_model(sol.A, sol.B, target)
         fit = window_ls(problem) if problem.prefilter is None else None  # the same model
         if fit is not None and np.isfinite(F).all():
             F, weighted = least_sensitive_gain(fit, problem.target.poles, F)
             how += "; covariance-weighted eigenstructure" if weighted else ""
-        return replace(sol, message=f"solved ({how})", F=F)
+        return replace(sol, message=f"solved ({how}){note}", F=F)
