@@ -48,7 +48,8 @@ of 3 sweeps are within 1.0-1.4x of ``place_poles`` (KNV0 / YT, 3 iterations), at
 (n, m) = (20, 4) against 5-8 ms, and 0.5-1 ms against 2-10 ms for n <= 10."""
 PBH_TOL = 1e-9
 """Controllability tolerance (relative to ``||[A0 B0]||``) of the first estimate, as
-:func:`ddpp_opt.validate.check_controllable`."""
+:func:`ddpp_opt.validate.check_controllable`, applied to :func:`robust_gain`'s lower bound of
+the PBH value (stricter by at most sqrt(n))."""
 
 
 _LAST_BASES: list[Any] = [None]
@@ -108,8 +109,9 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
     Returns
     -------
     (F, smin)
-        The gain, and the smallest PBH singular value of ``[A - lambda_i I, B]`` over the
-        poles relative to ``||[A B]||`` (0 for a pole at an uncontrollable mode).
+        The gain, and a lower bound (within sqrt(n), :func:`_null_bases`) of the smallest
+        PBH singular value of ``[A - lambda_i I, B]`` over the poles, relative to
+        ``||[A B]||`` (0 for a pole at an uncontrollable mode).
 
     Raises
     ------
