@@ -254,9 +254,23 @@ def check_controllable(name: str, A: np.ndarray, B: np.ndarray, *, tol: float = 
     """Raise :class:`UncontrollableError` unless (A, B) is controllable (PBH test).
 
     For each eigenvalue ``s`` of ``A``, ``[A - s I, B]`` must have full row rank; the test uses
-    the smallest singular value relative to the norm of ``[A, B]``.
+    the smallest singular value relative to the norm of ``[A, B]``, after a diagonal balancing
+    of the states (``scipy.linalg.matrix_balance`` of ``[[A, B], [0, 0]]``) and every input
+    column of B scaled to the norm of the balanced A. Neither changes the controllability or
+    the modes, so the test does not depend on the units of the channels. (Without it a stiff
+    continuous plant with the states in ill-matched units, poles -10 and -1e4, had a relative
+    PBH value of 1e-9 and was rejected; balanced, 2.6e-6.)
     """
-    n = A.shape[0]
+    from scipy.linalg import matrix_balance
+
+    n, m = B.shape
+    if np.isfinite(A).all() and np.isfinite(B).all():
+        S = np.zeros((n + m, n + m))
+        S[:n, :n], S[:n, n:] = A, B
+        d = matrix_balance(S, permute=False, separate=True)[1][0][:n]
+        A, B = A * d[None, :] / d[:, None], B / d[:, None]
+        a, nb = float(np.linalg.norm(A, 2)) or 1.0, np.linalg.norm(B, axis=0)
+        B = B * np.where(nb > 0, a / np.where(nb > 0, nb, 1.0), 1.0)
     scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]), 2)))
     lam = np.linalg.eigvals(A)
     M = np.concatenate([A[None] - lam[:, None, None] * np.eye(n)[None],
@@ -267,7 +281,8 @@ def check_controllable(name: str, A: np.ndarray, B: np.ndarray, *, tol: float = 
         s, sv = lam[bad[0]], smin[bad[0]]
         raise UncontrollableError(
             f"{name}: the pair is not controllable; the mode at {s:.6g} cannot be moved "
-            f"(PBH: smallest singular value {sv:.3g})"
+            f"(PBH: smallest singular value {sv:.3g} of the balanced pair, relative "
+            f"{sv / scale:.3g} <= {tol:g})"
         )
 
 

@@ -59,6 +59,23 @@ def test_repeated_poles_spread_over_blocks():
     assert np.allclose(t.Ad[:2, 2:], 0) and np.allclose(t.Ad[2:, :2], 0)
 
 
+def test_controllability_test_does_not_depend_on_the_units():
+    """validate.check_controllable balances the pair first: a stiff companion pair (poles -10
+    and -1e4, B = [0; 1]) is controllable (its ZOH pair is placed by place_poles), but its
+    unbalanced relative PBH value of 1e-9 failed the 1e-9 test; and a pair that passes keeps
+    passing in states of units 1e-6 and 1e6, while an uncontrollable one fails in any units."""
+    from ddpp_opt.validate import check_controllable
+
+    A, B = np.array([[0.0, 1.0], [-1e5, -10010.0]]), np.array([[0.0], [1.0]])
+    check_controllable("stiff", A, B)
+    S = np.diag([1e-6, 1e6])
+    check_controllable("units", np.linalg.solve(S, A @ S), np.linalg.solve(S, B))
+    Au, Bu = np.diag([0.1, 0.2]), np.array([[1.0], [0.0]])
+    for s in (1e-6, 1.0, 1e6):
+        with pytest.raises(UncontrollableError, match="the mode at 0.2 cannot be moved"):
+            check_controllable("u", Au * [[1, s], [1 / s, 1]], Bu)
+
+
 def test_validation():
     with pytest.raises(InvalidParameterError, match="poles: the poles must form a self-conj"):
         Target.from_poles([0.1 + 0.2j, 0.3])
