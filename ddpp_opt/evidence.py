@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from .metrics import bottleneck
-from .window_qr import WindowQR
+from .window_qr import WindowQR, r_factor
 
 __all__ = ["ModelFit", "Verdict", "assess", "bottleneck", "fit_bc", "fit_iv", "fit_ls",
            "near_threshold", "noise_variance", "offset_test", "sampled_miss", "window_ls"]
@@ -188,11 +188,13 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
             F0 = _triangular_fit(ls.R[: n + m, : n + m], n)[0]
         else:
             F0 = _triangular_fit(wqr.r("x", *one, "u"), n + len(one))[0]
-        Cv = wqr.select("u") - wqr.select("x", *one) @ F0.T  # v = u - F0 [x (; 1)]
+        parts = [("u", np.eye(m)), ("x", -F0[:, :n].T)] + ([("1", -F0[:, n:].T)] if offset
+                                                              else [])
+        Cv = wqr.stack(*parts)  # v = u - F0 [x (; 1)]
     else:
-        Cv = wqr.select("v")
-    Cz = np.hstack([Cv, wqr.select("xl", "ul", *one, *extra)])
-    r, q = Cz.shape[1], n + m + len(one)
+        Cv = wqr.stack(("v", np.eye(m)))
+    zs = ("xl", "ul", *one, *extra)
+    r, q = m + int(wqr.cols(*zs).size), n + m + len(one)
     if N - 1 <= r + 1:
         return None
     # the QR of [Z^T Phi^T Y^T] = Q_a R_a (rows k >= 1): with Z^T = Q_z R_z,
@@ -200,24 +202,24 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     # Phi Q_z Q_z^T have the R factor of R_a[:r, r:r+q] (two-stage least squares without Q);
     # rows of instruments that depend on the previous ones (e.g. v^3 = v for a binary v) only
     # carry rounding directions and are dropped
-    Ra = wqr.r_of(np.hstack([Cz, wqr.select(*_phi(offset), "y")]))
+    Ra = wqr.r_of(Cv, *zs, *_phi(offset), "y")
     keep = np.abs(np.diag(Ra)[:r]) > 1e-10 * np.linalg.norm(Ra[:, :r], axis=0)
-    P = Ra[:r][keep, r: r + q]
-    Qp, R = np.linalg.qr(P)
-    # against the regressors' own norms: unit-free, and a weak instrument is caught
-    if P.shape[0] < q or not (np.abs(np.diag(R)) > 1e-10 * np.linalg.norm(
-            Ra[:, r: r + q], axis=0)).all():
+    if int(keep.sum()) < q:
         return None
-    theta = np.linalg.solve(R, Qp.T @ Ra[:r][keep, r + q:]).T
+    # the second stage from the R factor of [P Y~] (P = the kept R_a[:r, r:r+q]): no Q formed
+    R2 = r_factor(Ra[:r][keep, r:])
+    # against the regressors' own norms: unit-free, and a weak instrument is caught
+    if not (np.abs(np.diag(R2)[:q]) > 1e-10 * np.linalg.norm(Ra[:, r: r + q], axis=0)).all():
+        return None
+    theta, _, Rinv = _triangular_fit(R2, q)
     # E^T = Y^T - Phi^T theta^T = Q_a R_a[:, r:] [-theta^T; I]
     K = Ra[:, r:] @ np.vstack([-theta.T, np.eye(n)])
     E2 = K.T @ K
     dof = max(N - 1 - q, 1)
-    Rinv = np.linalg.inv(R)
     # Sargan: the instruments span the kept first r columns of Q_a, so
     # ||P_Z e_j|| = ||K[:r][keep, j]||; a residual at the rounding level of the channel is not
     # tested (noiseless data)
-    floor = (N - 1) * (1e3 * np.finfo(float).eps * np.max(np.abs(X0), axis=1)) ** 2
+    floor = (N - 1) * (1e3 * np.finfo(float).eps * wqr.xmax) ** 2
     overid = (N - 1) * np.sum(K[:r][keep] ** 2, axis=0) / (np.diag(E2) + floor)
     return ModelFit(*_split(theta, n, m), E2 / dof, Rinv @ Rinv.T, "iv", overid=overid,
                     overid_dof=int(keep.sum()) - q)
@@ -256,11 +258,9 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
         return None
     N = U0.shape[1]
     wqr = WindowQR(X0, U0) if wqr is None else wqr
-    M1 = wqr.select("y") - wqr.select("x") @ iv.A.T - wqr.select("u") @ iv.B.T
-    M0 = wqr.select("x") - wqr.select("xl") @ iv.A.T - wqr.select("ul") @ iv.B.T
-    if offset:
-        M1 -= np.outer(wqr.select("1"), iv.c)
-        M0 -= np.outer(wqr.select("1"), iv.c)
+    eye, c = np.eye(iv.A.shape[0]), [("1", -iv.c[None])] if offset else []
+    M1 = wqr.stack(("y", eye), ("x", -iv.A.T), ("u", -iv.B.T), *c)
+    M0 = wqr.stack(("x", eye), ("xl", -iv.A.T), ("ul", -iv.B.T), *c)
     E1, E0 = wqr.R @ M1, wqr.R @ M0
     e0 = wqr.row0 @ M1[: wqr.row0.size]  # r(0): the first sample, outside D
     c0 = (np.sum(E1 * E1, axis=0) + e0 * e0) / N
@@ -272,7 +272,7 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
     z = np.where(se > 0, s / np.where(se > 0, se, 1.0), 0.0)
     # rounding, not noise: a variance at the rounding level of the channel is not significant
     # (noiseless data gave z up to 20 for std 1e-15 on states of size 15)
-    floor = (1e3 * np.finfo(float).eps * np.max(np.abs(X0), axis=1)) ** 2
+    floor = (1e3 * np.finfo(float).eps * wqr.xmax) ** 2
     z = np.where(s > floor, z, 0.0)
     return np.maximum(s, 0.0), z
 
@@ -298,9 +298,12 @@ def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
     R = ls.R if ls is not None and ls.R is not None else fit_ls(X0, U0, offset, wqr).R
     assert R is not None  # fit_ls keeps its factor
     q = n + m + len(one)
-    Rf = wqr.r("x", *one, "u") if V0 is None else wqr.r_of(np.hstack(  # u - v on [x (1)]
-        [wqr.select("x", *one), wqr.select("u") - wqr.select("v")]))
-    F0 = _triangular_fit(Rf, n + len(one))[0][:, :n]
+    if V0 is None and not offset:  # [x u] leads R (as in fit_iv)
+        F0 = _triangular_fit(R[: n + m, : n + m], n)[0]
+    else:
+        Rf = wqr.r("x", *one, "u") if V0 is None else wqr.r_of(  # u - v on [x (1)]
+            "x", *one, wqr.stack(("u", np.eye(m)), ("v", -np.eye(m))))
+        F0 = _triangular_fit(Rf, n + len(one))[0][:, :n]
     M = np.zeros((q, q))
     M[:n, :n] = np.diag(s)
     M[:n, n:n + m] = np.diag(s) @ F0.T
@@ -331,8 +334,9 @@ def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3,
         return False, float("nan")  # too few samples to tell a constant from the model
     with np.errstate(all="ignore"):
         try:
+            wqr = WindowQR(X0, U0) if wqr is None else wqr
             fit = fit_ls(X0, U0, offset=True, wqr=wqr)
-            scale = float(np.max(np.abs(X0))) or 1.0
+            scale = float(np.max(wqr.xmax)) or 1.0
             floor = (1e3 * np.finfo(float).eps * scale) ** 2
             S = fit.sigma + floor * np.eye(n)
             stat = float(fit.c @ np.linalg.solve(S, fit.c) / fit.ginv[-1, -1])
@@ -362,8 +366,8 @@ def closed_loop(fit: ModelFit, F: np.ndarray, poles: np.ndarray, eig: Any = None
     except np.linalg.LinAlgError:
         return err, np.inf, float(np.max(np.abs(lam))), lam
     Zs = np.vstack([V, F @ V, np.zeros((fit.ginv.shape[0] - n - m, n))])
-    sw = np.einsum("ia,ab,ib->i", Wh, fit.sigma, Wh.conj()).real
-    gz = np.einsum("ai,ab,bi->i", Zs.conj(), fit.ginv, Zs).real
+    sw = np.sum((Wh @ fit.sigma) * Wh.conj(), axis=1).real  # w_i^H Sigma w_i
+    gz = np.sum(Zs.conj() * (fit.ginv @ Zs), axis=0).real  # z_i^H G^-1 z_i
     band = float(np.sqrt(np.max(np.maximum(sw, 0) * np.maximum(gz, 0))))
     return err, band if np.isfinite(band) else np.inf, float(np.max(np.abs(lam))), lam
 

@@ -128,9 +128,21 @@ def char_poly_error(M: Any, poles: Any) -> float:
     of the eigenvalues, well conditioned even for repeated poles, where the eigenvalues
     themselves split by ``eps^(1/k)`` (the self-check of :func:`ddpp_opt.place`).
     """
-    want = np.real(np.poly(np.asarray(poles, dtype=complex)))
-    got = np.real(np.poly(np.asarray(M)))
+    M = np.asarray(M)
+    want = _poly(np.asarray(poles, dtype=complex)).real
+    got = _poly(np.linalg.eigvals(M) if M.ndim == 2 else np.ravel(M)).real
     return float(np.max(np.abs(got - want)) / max(1.0, float(np.max(np.abs(want)))))
+
+
+def _poly(roots: np.ndarray) -> np.ndarray:
+    """``np.poly`` of a 1-D array of roots: the coefficients of ``prod (s - r_i)``, highest
+    first, by the same recurrence ``c <- c - r_i [0, c]`` in place (np.poly convolves once per
+    root and sorts the roots to test for conjugate pairs: 2x the time at n = 20)."""
+    c = np.zeros(roots.size + 1, dtype=np.result_type(roots.dtype, float))
+    c[0] = 1.0
+    for i, z in enumerate(roots.tolist()):
+        c[1: i + 2] -= z * c[: i + 1]
+    return c
 
 
 def spectral_radius(M: Any) -> float:

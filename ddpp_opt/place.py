@@ -290,7 +290,7 @@ def _from_solution(problem: IdentityProblem, sol: Solution, t_cond_max: float,
                                f"t_cond_max = {t_cond_max:.3g}); (1.19) cannot recover (A, B)")
             else:
                 ans.T, ans.F, ans.A, ans.B, W = recover(eta, problem.target)
-                if W.shape[0] > 1 and not np.allclose(W, np.eye(m), rtol=0, atol=0):
+                if W.shape[0] > 1 and not np.array_equal(W, np.eye(m)):
                     info["W"] = W
         elif sol.F is not None and sol.A is not None and sol.B is not None and ans.status.ok:
             ans.F, ans.A, ans.B = sol.F, sol.A, sol.B

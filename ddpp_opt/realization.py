@@ -65,8 +65,9 @@ def _null_bases(A: np.ndarray, B: np.ndarray, lam: np.ndarray
     One batched complete QR of the transposed pencils (the last m columns of Q span the null
     space; the n x n block R of the factor has the pencil's singular values). The bound is
     ``1 / ||R^-1||_F``, within ``sqrt(n)`` of the singular value (an SVD of every R cost more
-    than the rest of this function), the SVD itself for an exactly singular R. The last
-    result is kept (read-only) for the same arguments."""
+    than the rest of this function), the SVD itself for an exactly singular R. Q and G are
+    real when every ``lam_i`` is. The last result is kept (read-only) for the same
+    arguments."""
     key = tuple((a.shape, a.dtype.str, a.tobytes()) for a in (A, B, lam))
     last = _LAST_BASES[0]
     if last is not None and last[0] == key:
@@ -84,7 +85,7 @@ def _null_bases(A: np.ndarray, B: np.ndarray, lam: np.ndarray
     null = Qm[:, :, n:]  # (k, n + m, m)
     Q, R = np.linalg.qr(null[:, :n, :])
     G = null[:, n:, :] @ np.linalg.inv(R)
-    out = (Q.astype(complex), G.astype(complex), smin)
+    out = (Q, G, smin)  # real for real poles (robust_gain's real sweeps)
     for a in out:
         a.flags.writeable = False
     _LAST_BASES[0] = (key, out)
@@ -123,14 +124,13 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
     real, cpx = p[p.imag == 0].real, p[p.imag > 0]
     nr = real.size
     lam = np.concatenate([real, np.ravel(np.column_stack([cpx, cpx.conj()]))]).astype(complex)
-    parts = [_null_bases(A, B, real.astype(complex))] if nr else []
+    parts = [_null_bases(A, B, real)] if nr else []
     if cpx.size:
         Qc, Gc, sc = _null_bases(A, B, cpx)
         parts.append((np.stack([Qc, Qc.conj()], 1).reshape(-1, n, m),
                       np.stack([Gc, Gc.conj()], 1).reshape(-1, m, m), np.repeat(sc, 2)))
+    # real poles only: real bases, the same sweeps in real arithmetic (4x fewer flops)
     Q, G, smin = (np.concatenate(a) for a in zip(*parts))
-    if not cpx.size:  # real poles only: the same sweeps in real arithmetic (4x fewer flops)
-        Q, G = Q.real, G.real
     lead = list(range(nr)) + list(range(nr, n, 2))  # real poles, first of each pair
     C = np.zeros((n, m), Q.dtype)
     count: dict[tuple[float, float], int] = {}

@@ -44,6 +44,8 @@ class WindowQR:
 
     Columns are named ``"x"``, ``"u"``, ``"1"``, ``"y"`` (x(k+1)), ``"xl"``, ``"ul"`` (x(k-1),
     u(k-1)), ``"v"`` and ``"v3"`` ((v / rms v)^3 per input); :meth:`cols` gives their indices.
+    ``xmax`` is ``max_k |x0_i(k)|`` per state over the window (the rounding floors of
+    :mod:`ddpp_opt.evidence`).
     """
 
     def __init__(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None = None) -> None:
@@ -66,6 +68,7 @@ class WindowQR:
             cube *= cube * cube  # not ** 3 (pow: 20x slower)
             extra = [V0[:, 1:], cube]
         self.row0 = np.concatenate([a[:, 0] for a in parts])
+        self.xmax = np.max(np.abs(X0), axis=1)
         # Fortran order: no copy below. The columns are not scaled: Householder QR is
         # columnwise backward stable (Higham, Accuracy and Stability, 2nd ed., Thm 19.4), so
         # channels of any magnitude keep their relative accuracy
@@ -93,16 +96,21 @@ class WindowQR:
         j = self.cols(*names)
         return r_factor(np.vstack([self.R[:, j], self.row0[j]]))
 
-    def select(self, *names: str) -> np.ndarray:
-        """The 0/1 matrix M with ``D M`` = the named columns, in the order given."""
-        j = self.cols(*names)
-        M = np.zeros((self.R.shape[1], j.size))
-        M[j, np.arange(j.size)] = 1.0
+    def stack(self, *parts: tuple[str, np.ndarray]) -> np.ndarray:
+        """The matrix M with ``D M = sum_b D_b M_b`` for ``(name b, M_b)`` pairs (M_b: a row per
+        column of block b, a column per combination): e.g. the residual ``y - A x - B u`` from
+        ``("y", I), ("x", -A^T), ("u", -B^T)``."""
+        M = np.zeros((self.R.shape[1], parts[0][1].shape[1]))
+        for name, Mb in parts:
+            M[self._at[name]] += Mb
         return M
 
-    def r_of(self, M: np.ndarray) -> np.ndarray:
-        """R factor of ``D M`` over the samples k = 1 ... N-1 (M: columns x combinations)."""
-        return r_factor(self.R @ M)
+    def r_of(self, *blocks: str | np.ndarray) -> np.ndarray:
+        """R factor of ``[D b_1, D b_2, ...]`` over the samples k = 1 ... N-1, in the order
+        given: a name is that block's columns, a matrix M (columns x combinations, e.g. from
+        :meth:`stack`) the combinations ``D M``."""
+        return r_factor(np.hstack([self.R[:, self._at[b]] if isinstance(b, str) else self.R @ b
+                                   for b in blocks]))
 
     def scaled(self, x_scale: np.ndarray, u_scale: np.ndarray) -> WindowQR:
         """The factor of the window with the states divided by ``x_scale`` and the inputs (and
@@ -116,6 +124,7 @@ class WindowQR:
         new = object.__new__(WindowQR)
         new.n, new.m, new.N, new._at = self.n, self.m, self.N, self._at
         new.R, new.row0 = self.R / s, self.row0 / s[: self.row0.size]
+        new.xmax = self.xmax / x_scale  # |x| / s is monotone in |x|: the same maxima
         return new
 
     def compressed(self, centre: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -31,27 +31,48 @@ def test_least_squares_fit_equals_lstsq(offset):
     assert np.allclose(fit.sigma, E @ E.T / (Phi.shape[1] - Phi.shape[0]), rtol=1e-8)
 
 
+@pytest.mark.parametrize("offset", [False, True])
 @pytest.mark.parametrize("recorded", [False, True])
-def test_iv_fit_equals_explicit_two_stage_least_squares(recorded):
+def test_iv_fit_equals_explicit_two_stage_least_squares(recorded, offset):
     """fit_iv from the window factor (the instruments as combinations of its columns) is the
-    textbook 2SLS on k = 1 ... N-1: project the regressors on the instruments, then lstsq."""
-    x, u = _window(noise=1e-2)
+    textbook 2SLS on k = 1 ... N-1: project the regressors on the instruments, then lstsq;
+    its covariance factor is (P^T P)^-1 of the projected regressors P."""
+    x, u = _window(noise=1e-2, offset=0.3 if offset else 0.0)
     n, m = x.shape[0], u.shape[0]
     N = u.shape[1]
+    one = [np.ones((1, N))] if offset else []
     if recorded:
         V = np.random.default_rng(5).uniform(-1, 1, u.shape)  # any recorded instrument
     else:
-        F0 = np.linalg.lstsq(x[:, :-1].T, u.T, rcond=None)[0].T
-        V = u - F0 @ x[:, :-1]
-    fit = evidence.fit_iv(x, u, V if recorded else None)
-    Z = np.vstack([V[:, 1:], x[:, : N - 1], u[:, : N - 1]])
-    Phi = np.vstack([x[:, 1:N], u[:, 1:]])
+        X = np.vstack([x[:, :-1]] + one)
+        V = u - np.linalg.lstsq(X.T, u.T, rcond=None)[0].T @ X
+    fit = evidence.fit_iv(x, u, V if recorded else None, offset)
+    Z = np.vstack([V[:, 1:], x[:, : N - 1], u[:, : N - 1]] + [o[:, 1:] for o in one])
+    Phi = np.vstack([x[:, 1:N], u[:, 1:]] + [o[:, 1:] for o in one])
     Y = x[:, 2:]
     P = Z.T @ np.linalg.lstsq(Z.T, Phi.T, rcond=None)[0]  # projected regressors (N-1) x q
     theta = np.linalg.lstsq(P, Y.T, rcond=None)[0].T
-    assert np.allclose(np.hstack([fit.A, fit.B]), theta, rtol=0, atol=1e-9)
+    assert np.allclose(np.hstack([fit.A, fit.B]), theta[:, : n + m], rtol=0, atol=1e-9)
+    if offset:
+        assert np.allclose(fit.c, theta[:, -1], rtol=0, atol=1e-9)
     E = Y - theta @ Phi
-    assert np.allclose(fit.sigma, E @ E.T / (N - 1 - (n + m)), rtol=1e-7)
+    assert np.allclose(fit.sigma, E @ E.T / (N - 1 - Phi.shape[0]), rtol=1e-7)
+    G = np.linalg.inv(P.T @ P)
+    assert np.allclose(fit.ginv, G, rtol=1e-7, atol=1e-9 * np.abs(G).max())
+
+
+def test_combinations_of_the_factor_are_the_explicit_columns():
+    """WindowQR.stack and r_of: the R factor of [D_x, D (y - A x - B u)] has the Gram matrix
+    of the explicit columns (k = 1 ... N-1); xmax is the largest |x| of each state."""
+    x, u = _window()
+    n, m = x.shape[0], u.shape[0]
+    A, B = np.random.default_rng(2).standard_normal((n, n)), np.ones((n, m))
+    w = WindowQR(x, u)
+    R = w.r_of("x", w.stack(("y", np.eye(n)), ("x", -A.T), ("u", -B.T)))
+    C = np.vstack([x[:, 1:-1], x[:, 2:] - A @ x[:, 1:-1] - B @ u[:, 1:]]).T
+    G = C.T @ C
+    assert np.allclose(R.T @ R, G, rtol=0, atol=1e-11 * np.abs(G).max())
+    assert np.array_equal(w.xmax, np.abs(x).max(axis=1))
 
 
 @pytest.mark.parametrize("centre", [False, True])
@@ -96,6 +117,7 @@ def test_scaled_factor_is_the_factor_of_the_scaled_window():
     # R factors are unique up to the signs of their rows: compare R^T R
     assert np.allclose(a.R.T @ a.R, b.R.T @ b.R, rtol=1e-10, atol=1e-12)
     assert np.allclose(a.row0, b.row0)
+    assert np.array_equal(a.xmax, b.xmax)  # |x| / s is monotone in |x|: the same maxima
 
 
 def test_long_windows_are_factored_in_chunks():
