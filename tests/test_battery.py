@@ -357,8 +357,44 @@ def test_run_filters_name_what_the_spec_lacks(kw: dict, key: str) -> None:
         bt.run_battery(_spec(), seeds=1, **kw)
 
 
+@pytest.mark.parametrize("over, key", [
+    ({"plants": [{"name": "batch-reactor", "amplitude": -1.0}]},
+     r"plants\[0\]\.amplitude: expected a finite number > 0, got -1"),
+    ({"plants": [{"name": "batch-reactor", "amplitude": 0}]}, r"plants\[0\]\.amplitude"),
+    ({"plants": [{"name": "batch-reactor", "shrink": 1.5}]},
+     r"plants\[0\]: plant batch-reactor: the target poles \(shrink = 1.5 x the LQR"),
+    ({"plants": [{"name": "batch-reactor", "poles": [0.5, 0.4]}]},
+     r"plants\[0\]: plant batch-reactor\.poles: expected 4 poles, got 2"),
+    ({"conditions": ["meas-1e-3", {"name": "meas-1e-3", "meas": 1e-2}]},
+     r"conditions\[1\]\.name: duplicate name 'meas-1e-3'"),
+    ({"methods": [{"label": "ls", "method": "lss"}]},
+     r"methods\[0\]: method: unknown formulation 'lss'"),
+    ({"methods": [{"label": "ls", "method": "ls", "alpha": 1.0}]},
+     r"methods\[0\]: options: unknown option\(s\) \['alpha'\] for method 'ls'"),
+    ({"methods": [{"label": "ls", "method": "ls", "noise_std": "true"}]},
+     r"methods\[0\]: options: unknown option\(s\) \['noise_std'\]"),
+    ({"methods": [{"label": "ls", "method": "ls", "backend": "casadi"}]},
+     r"methods\[0\]: backend: 'ls' does not support backend 'casadi'"),
+    ({"methods": [{"label": "a", "method": "auto", "noise_std": [1.0]}]},
+     r"methods\[0\]: options: method 'auto' chooses its own options"),
+    ({"verdict": {"labels": ["ls", "lsq"]}},
+     r"verdict\.labels: 'lsq' is not a method label; valid: ls, tls"),
+    ({"auto": {"compare": ["ls", "iv"]}}, r"auto\.compare: 'iv' is not a method label"),
+    ({"auto": {"label": "auto"}}, r"auto\.label: 'auto' is not a method label"),
+])
+def test_spec_mistakes_fail_at_load_naming_the_key(over: dict, key: str) -> None:
+    """Found by a hold-out run (session 11): each of these was accepted and then failed per
+    row, merged cells, scored against nothing (ratio inf) or blamed the wrong key."""
+    with pytest.raises(SpecError, match=key):
+        bt.load_spec(_spec(**over))
+    spec = _spec(methods=[{"label": "e", "method": "eiv", "noise_std": "true"},
+                          {"label": "a", "method": "auto", "offset": True}],
+                 verdict={"labels": ["e"]}, auto={"label": "a", "compare": ["e"], "eiv": "e"})
+    assert bt.load_spec(spec).methods["e"] == {"method": "eiv", "noise_std": "true"}
+
+
 def test_duplicate_plant_names_and_a_name_string_filter() -> None:
-    with pytest.raises(SpecError, match=r"plants\[1\]\.name: duplicate plant name"):
+    with pytest.raises(SpecError, match=r"plants\[1\]\.name: duplicate name"):
         bt.load_spec(_spec(plants=["batch-reactor", {"name": "batch-reactor", "h": 0.2}]))
     rows = bt.run_battery(_spec(), seeds=1, plants="light-modes", conditions=["meas-1e-3"])
     assert {r["plant"] for r in rows} == {"light-modes"} and len(rows) == 2

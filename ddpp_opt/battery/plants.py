@@ -337,6 +337,9 @@ def make_plant(name: str, *, h: float | None = None, window: int | None = None,
     """
     if h is not None and not (np.isfinite(h) and h > 0):
         raise SpecError(f"plant {name}.h: expected a finite sampling period > 0, got {h}")
+    for key, value in (("amplitude", amplitude), ("shrink", shrink)):
+        if not (np.isfinite(value) and value > 0):
+            raise SpecError(f"plant {name}.{key}: expected a finite number > 0, got {value}")
     if A is not None or B is not None:
         A, B = user_pair(f"plant {name}", A, B)
         continuous, h0, n0 = h is not None, h, 240
@@ -356,12 +359,15 @@ def make_plant(name: str, *, h: float | None = None, window: int | None = None,
                         f"(not stabilizable?): {exc}") from None
     if poles is None:
         p = matlab_sort(_spread(shrink * np.linalg.eigvals(A + B @ F0)))
+        source = f"the target poles (shrink = {shrink:g} x the LQR closed loop's)"
     else:
         p = np.asarray(poles, dtype=complex)
         if p.size != A.shape[0]:
-            raise SpecError(f"plant.poles: expected {A.shape[0]} poles for {name}, got {p.size}")
+            raise SpecError(f"plant {name}.poles: expected {A.shape[0]} poles, got {p.size}")
+        source = "poles"
     if not np.all(np.abs(p) < 1):
-        raise SpecError(f"plant {name}: target poles must lie inside the unit circle")
+        raise SpecError(f"plant {name}: {source} must lie inside the unit circle (largest "
+                        f"modulus {np.max(np.abs(p)):.4g})")
     for a in (A, B, F0):
         a.setflags(write=False)
     return Plant(name, A, B, hh, F0, p, int(n0 if window is None else window), float(amplitude))

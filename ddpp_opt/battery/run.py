@@ -92,7 +92,9 @@ def run_battery(
         Restrict to these plant / condition names.
     workers : int
         Local worker processes (:class:`~ddpp_opt.executors.ProcessExecutor`; 1 = this
-        process). The rows are the same, in the same order.
+        process). The rows are the same, in the same order. The workers are spawned, so a
+        script that calls this with ``workers > 1`` must do so under
+        ``if __name__ == "__main__":`` (as for any spawned process pool).
 
     Returns
     -------

@@ -84,9 +84,12 @@ class PlantEntry:
         window = spec_get(d, "window", path, int, None)
         if window is not None and window < 2:
             raise SpecError(f"{path}.window: expected an integer >= 2, got {window}")
-        return cls(name, h, window,
-                   spec_get(d, "amplitude", path, float, 1.0),
-                   spec_get(d, "shrink", path, float, 0.9), spec_get(d, "seed", path, int, 0),
+        amplitude, shrink = (spec_get(d, k, path, float, v)
+                             for k, v in (("amplitude", 1.0), ("shrink", 0.9)))
+        for key, value in (("amplitude", amplitude), ("shrink", shrink)):
+            if not (math.isfinite(value) and value > 0):
+                raise SpecError(f"{path}.{key}: expected a finite number > 0, got {value}")
+        return cls(name, h, window, amplitude, shrink, spec_get(d, "seed", path, int, 0),
                    poles, *mats)
 
     def build(self) -> Plant:
@@ -139,7 +142,33 @@ class MethodSpec:
             raise SpecError(f"{path}.noise_std: expected \"true\" or a list of numbers, got "
                             f"{ns!r}")
         del opts["label"]
+        _check_method(opts, path)
         return cls(label, opts)
+
+
+def _check_method(opts: dict[str, Any], path: str) -> None:
+    """The method, its formulation options and backend as :func:`ddpp_opt.place` would check
+    them (``noise_std = "true"`` stands for a level given per case), so that a typo fails
+    before the first placement."""
+    import inspect
+
+    from ..errors import InvalidParameterError
+    from ..place import place
+    from ..regression import resolve
+
+    own = set(inspect.signature(place).parameters) - {"traj", "target", "method", "options"}
+    method = opts["method"]
+    form = {k: (None if k == "noise_std" and v == "true" else v) for k, v in opts.items()
+            if k not in own and k != "method"}
+    try:
+        if method == "auto":
+            if form:
+                raise InvalidParameterError(f"options: method 'auto' chooses its own options; "
+                                            f"got {sorted(form)}")
+            return
+        resolve(method, form).solver_for(opts.get("backend"), opts.get("solver_options"))
+    except InvalidParameterError as exc:
+        raise SpecError(f"{path}: {exc}") from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,29 +235,40 @@ def load_spec(source: str | Path | dict[str, Any]) -> BatterySpec:
         raise SpecError(f"burn_in: expected an integer >= 0, got {burn_in}")
     bad_tol = spec_get(raw, "bad_tol", "", float, 0.1)
     good_tol = spec_get(raw, "good_tol", "", float, 0.02)
-    plants = tuple(PlantEntry.from_toml(d, f"plants[{i}]").build()
+    plants = tuple(_build(PlantEntry.from_toml(d, f"plants[{i}]"), f"plants[{i}]")
                    for i, d in enumerate(spec_get(raw, "plants", "", list)))
-    for i, p in enumerate(plants):
-        if p.name in [q.name for q in plants[:i]]:
-            raise SpecError(f"plants[{i}].name: duplicate plant name {p.name!r} (rows are "
-                            f"keyed by it)")
     conditions = tuple(Condition.from_toml(d, f"conditions[{i}]")
                        for i, d in enumerate(spec_get(raw, "conditions", "", list)))
+    for key, names in (("plants", [p.name for p in plants]),
+                       ("conditions", [c.name for c in conditions])):
+        for i, name in enumerate(names):
+            if name in names[:i]:
+                raise SpecError(f"{key}[{i}].name: duplicate name {name!r} (rows are keyed "
+                                f"by it)")
     methods: dict[str, dict[str, Any]] = {}
     for i, d in enumerate(spec_get(raw, "methods", "", list)):
         method = MethodSpec.from_toml(d, f"methods[{i}]")
         if method.label in methods:
             raise SpecError(f"methods[{i}].label: duplicate label {method.label!r}")
         methods[method.label] = method.options
-    vlabels, auto = _verdict_and_auto(raw)
+    vlabels, auto = _verdict_and_auto(raw, methods)
     return BatterySpec(title, plants, conditions, tuple(range(seeds)), methods, vlabels,
                        auto[0], auto[1], auto[2], burn_in, bad_tol, good_tol,
                        str(source) if not isinstance(source, dict) else "")
 
 
-def _verdict_and_auto(raw: dict[str, Any]) -> tuple[tuple[str, ...],
-                                                     tuple[str, tuple[str, ...], str]]:
-    """The ``[verdict]`` labels and the ``[auto]`` (label, compare labels, eiv label)."""
+def _build(entry: PlantEntry, path: str) -> Plant:
+    """``entry.build()`` with its errors naming the entry."""
+    try:
+        return entry.build()
+    except SpecError as exc:
+        raise SpecError(str(exc) if str(exc).startswith(path) else f"{path}: {exc}") from None
+
+
+def _verdict_and_auto(raw: dict[str, Any], methods: dict[str, dict[str, Any]]
+                      ) -> tuple[tuple[str, ...], tuple[str, tuple[str, ...], str]]:
+    """The ``[verdict]`` labels and the ``[auto]`` (label, compare labels, eiv label); a label
+    given there must be one of the ``methods`` (the defaults need not)."""
     verdict = spec_get(raw, "verdict", "", dict, {})
     spec_unknown(verdict, ("labels",), "verdict")
     auto = spec_get(raw, "auto", "", dict, {})
@@ -239,5 +279,12 @@ def _verdict_and_auto(raw: dict[str, Any]) -> tuple[tuple[str, ...],
         for lab in labels:
             if not isinstance(lab, str):
                 raise SpecError(f"{key}: expected method labels (strings), got {lab!r}")
+    given = [(f"verdict.{k}", verdict[k]) for k in verdict] + [
+        (f"auto.{k}", auto[k]) for k in auto]
+    for key, value in given:
+        for lab in value if isinstance(value, list) else [value]:
+            if lab not in methods:
+                raise SpecError(f"{key}: {lab!r} is not a method label; valid: "
+                                f"{', '.join(methods) or '(none)'}")
     return vlabels, (spec_get(auto, "label", "auto", str, "auto"), compare,
                      spec_get(auto, "eiv", "auto", str, "eiv-true"))
