@@ -310,7 +310,8 @@ def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
     R11, R12 = R[:q, :q], R[:q, q:]
     G = R11.T @ R11  # Phi Phi^T
     Gc = G - N * M
-    if np.linalg.eigvalsh((Gc + Gc.T) / 2).min() <= 1e-8 * np.linalg.norm(G, 2):
+    w = np.linalg.eigvalsh(np.stack([(Gc + Gc.T) / 2, G]))  # ||G||_2 = lambda_max (G >= 0)
+    if w[0, 0] <= 1e-8 * w[1, -1]:
         return None
     Gi = np.linalg.inv(Gc)
     theta = (R12.T @ R11) @ Gi  # Y Phi^T Gc^-1
