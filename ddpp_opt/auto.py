@@ -14,7 +14,8 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
    process noise) and ``place_poles`` (the robust eigenstructure for m >= 2).
 4. **Measurement noise** found: ``eiv`` with ``noise_std`` = the estimated standard deviations
    (:func:`eiv_noise_std`: every channel its own estimate, at least 5 % of the largest
-   significant one, so that no channel is forced to be exact). ``two-step`` is computed too,
+   significant one, so that no channel is forced to be exact; a channel whose noise the data
+   cannot determine gets the largest significant level). ``two-step`` is computed too,
    and returned instead when ``eiv`` gives no gain, when eiv's gain destabilizes the
    verdict's independent model and two-step's does not, when eiv's estimated noise is not
    white (``info["not_white"]``, :func:`ddpp_opt.regression.eiv.not_white`: the lag-1
@@ -49,7 +50,7 @@ from .regression.eiv import WHITE_Z
 from .scaling import Scaling
 from .window_qr import WindowQR
 
-__all__ = ["eiv_noise_std", "place_auto"]
+__all__ = ["eiv_noise_std", "place_auto", "undetermined"]
 
 FLOOR = 0.05
 """Smallest noise level auto hands to eiv for a channel, relative to the largest significant
@@ -70,19 +71,40 @@ geometric mean 0.84; on the mixed battery and the unseen mixtures (N = 240-1000)
 84, 0.99; thresholds 0.75 and 1 switched too late (7-8 of 30 left)."""
 
 
-def eiv_noise_std(s: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """The ``noise_std`` auto hands to eiv from the estimated variances ``s`` and their
-    z-values (:func:`ddpp_opt.evidence.noise_variance`, internal units).
+UNDETERMINED_SE = 2.0
+"""A channel's noise is undetermined when it is not significant but its estimate plus this many
+standard errors reaches the largest significant estimate (:func:`eiv_noise_std`)."""
+
+
+def eiv_noise_std(s: np.ndarray, z: np.ndarray, se: np.ndarray | None = None) -> np.ndarray:
+    """The ``noise_std`` auto hands to eiv from the estimated variances ``s``, their z-values
+    and standard errors ``se`` (:func:`ddpp_opt.evidence.noise_variance`, internal units).
 
     Every channel keeps its own estimate, raised to at least :data:`FLOOR` times the largest
     significant one (z above :data:`ddpp_opt.evidence.NOISE_Z`; the largest one when none is),
     so that no channel is treated as exact. (Setting the insignificant channels to the floor
     instead made eiv treat channels with z = 3-4 and a real noise 5-20x the floor as nearly
-    exact: docs/stress-battery.md, failure 1.)
+    exact: docs/stress-battery.md, failure 1.) A channel whose noise the data cannot determine
+    (not significant, yet ``s + UNDETERMINED_SE se`` at least the largest significant ``s``:
+    its residuals carry little of its noise, e.g. a state that hardly drives the others) gets
+    the largest significant level, in either direction, instead of its unreliable estimate
+    (the hold-out battery of session 11, docs/real-plants.md: a channel with z = 0 and a true
+    noise 16x the estimate made auto's gain 1.76x the best of four).
     """
-    std = np.sqrt(np.maximum(np.asarray(s, float), 0.0))
+    s = np.maximum(np.asarray(s, float), 0.0)
+    std = np.sqrt(s)
     big = np.where(np.asarray(z) > evidence.NOISE_Z, std, 0.0).max()
-    return np.maximum(std, FLOOR * (big if big > 0 else std.max()))
+    std = np.maximum(std, FLOOR * (big if big > 0 else std.max()))
+    return np.where(undetermined(s, z, se), big, std)
+
+
+def undetermined(s: np.ndarray, z: np.ndarray, se: np.ndarray | None) -> np.ndarray:
+    """The channels :func:`eiv_noise_std` gives the largest significant level (all False
+    without ``se`` or without a significant channel)."""
+    s, sig = np.maximum(np.asarray(s, float), 0.0), np.asarray(z) > evidence.NOISE_Z
+    if se is None or not sig.any():
+        return np.zeros(s.shape, bool)
+    return ~sig & (s + UNDETERMINED_SE * np.asarray(se) >= s[sig].max())
 
 
 def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -> Any:
@@ -128,7 +150,7 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
 
 
 def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
-                            est: tuple[np.ndarray, np.ndarray], sc: Scaling,
+                            est: tuple[np.ndarray, np.ndarray, np.ndarray], sc: Scaling,
                             iv: evidence.ModelFit | None, ref: evidence.ModelFit | None
                             ) -> tuple[Any, str]:
     """Items 4-5 of the module docstring: eiv at the estimated noise level, or two-step or
@@ -136,8 +158,8 @@ def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
     eiv's, when it is not the answer, are named in the decision."""
     from .place import place
 
-    s, z = est
-    std = eiv_noise_std(s, z) * sc.x_scale  # the user's units
+    s, z, se = est
+    std = eiv_noise_std(s, z, se) * sc.x_scale  # the user's units
     warned: dict[int, list[warnings.WarningMessage]] = {}
 
     def attempt(method: str, **extra: Any) -> Any:
@@ -149,8 +171,11 @@ def _with_measurement_noise(traj: Any, target: Any, kw: dict[str, Any],
         return q
 
     p = eiv = attempt("eiv", noise_std=tuple(std))
+    und = np.flatnonzero(undetermined(s, z, se)).tolist()
     decision = (f"measurement noise found (z = {np.round(z, 1).tolist()}): eiv with "
-                f"noise_std = {np.array2string(std, formatter={'float': '{:.3g}'.format})}")
+                f"noise_std = {np.array2string(std, formatter={'float': '{:.3g}'.format})}"
+                + (f" (channels {und} undetermined: the largest significant level)" if und
+                   else ""))
     alt = attempt("two-step")
     white = np.asarray(p.info.get("whiteness", ()))
     bad = np.asarray(p.info.get("not_white", ()), bool)

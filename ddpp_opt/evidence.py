@@ -239,7 +239,7 @@ estimated from 15 samples was 1.3-1.7x worse than two-step)."""
 
 def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
                    offset: bool, wqr: WindowQR | None = None
-                   ) -> tuple[np.ndarray, np.ndarray] | None:
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Per-channel measurement-noise variance and its significance from a raw window.
 
     With a consistent model (the instrumental one) the one-step residual is
@@ -248,11 +248,12 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
     ``Sigma_eps = diag(s)`` each column gives ``s_j = -a_j^T c_j / ||a_j||^2``, with standard
     error ``sqrt(sum_i a_ij^2 C0_ii C0_jj / N) / ||a_j||^2``.
 
-    Returns ``(s, z)``: the estimates (variances, clipped at 0) and ``z_j = s_j / se_j`` (0 for
-    an estimate at the rounding level ``(1e3 eps max_k |x_j(k)|)^2`` of the channel: noiseless
-    data); None without a model. ``wqr``: the window's :class:`WindowQR` (built if not given),
-    from which ``C0`` and ``C1`` are small products (both residuals at a row k >= 1 of its
-    regression matrix D are combinations of D's columns: ``r(k) = D M1``, ``r(k-1) = D M0``).
+    Returns ``(s, z, se)``: the estimates (variances, clipped at 0), ``z_j = s_j / se_j`` (0
+    for an estimate at the rounding level ``(1e3 eps max_k |x_j(k)|)^2`` of the channel:
+    noiseless data) and the standard errors; None without a model. ``wqr``: the window's
+    :class:`WindowQR` (built if not given), from which ``C0`` and ``C1`` are small products
+    (both residuals at a row k >= 1 of its regression matrix D are combinations of D's
+    columns: ``r(k) = D M1``, ``r(k-1) = D M0``).
     """
     if iv is None:
         return None
@@ -274,7 +275,7 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
     # (noiseless data gave z up to 20 for std 1e-15 on states of size 15)
     floor = (1e3 * np.finfo(float).eps * wqr.xmax) ** 2
     z = np.where(s > floor, z, 0.0)
-    return np.maximum(s, 0.0), z
+    return np.maximum(s, 0.0), z, se
 
 
 def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,

@@ -779,6 +779,39 @@ def test_auto_keeps_each_channels_own_noise_estimate():
     assert none[0] == pytest.approx(2e-2) and none[3] == pytest.approx(auto.FLOOR * 2e-2)
 
 
+def test_auto_gives_an_undetermined_channel_the_largest_significant_level():
+    """auto.eiv_noise_std with standard errors: a channel that is not significant but whose
+    estimate + 2 se reaches the largest significant estimate gets that level (up or down);
+    a channel whose data exclude such a level keeps its own estimate (floored)."""
+    from ddpp_opt import auto
+
+    s = np.array([4e-4, 0.0, 9e-4, 1e-8])
+    z = np.array([12.0, 0.0, 1.5, 0.5])
+    se = np.array([3e-5, 3e-4, 6e-4, 2e-8])  # 0 + 6e-4 and 9e-4 + 1.2e-3 reach 4e-4
+    std = auto.eiv_noise_std(s, z, se)
+    assert std[0] == std[1] == std[2] == pytest.approx(2e-2)  # channel 2 lowered from 3e-2
+    assert std[3] == pytest.approx(auto.FLOOR * 2e-2)
+    assert auto.undetermined(s, z, se).tolist() == [False, True, True, False]
+    assert np.array_equal(auto.eiv_noise_std(s, z), auto.eiv_noise_std(s, z, None))
+    assert not auto.undetermined(s, np.zeros(4), se).any()  # nothing significant
+
+
+def test_auto_on_a_channel_whose_noise_the_data_cannot_determine():
+    """The hold-out battery of session 11 (formulations/real-plants-holdout2.toml): on the
+    discrete plant with a pole at -0.95 state 4 hardly drives the others, so its lag-1 noise
+    estimate is 0 (z = 0, true std 1.6e-3). eiv then treated it as nearly exact and auto's
+    gain missed by 3.4e-3, 2.6x eiv's with the true noise (1.29e-3); with the largest
+    significant level it is within 1.25x of it."""
+    spec = bt.load_spec("formulations/real-plants-holdout2.toml")
+    plant = next(p for p in spec.plants if p.name == "discrete-neg-pole")
+    cond = next(c for c in spec.conditions if c.name == "meas-1e-3")
+    case = bt.make_case(plant, cond, seed=4, burn_in=spec.burn_in)
+    p = place(case.traj, case.poles, method="auto")
+    assert "channels [3] undetermined" in p.info["auto"]
+    true = place(case.traj, case.poles, method="eiv", noise_std=case.true_noise_std)
+    assert case.score(p.F)[0] <= 1.25 * case.score(true.F)[0]
+
+
 def _drawn_errors(fit, F, poles, draws):
     """The exact bottleneck pole error on each model evidence.sampled_miss draws (same seed)."""
     n, m = fit.B.shape

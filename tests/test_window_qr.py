@@ -142,15 +142,17 @@ def test_noise_variance_from_the_factor_equals_the_one_from_the_residuals(offset
     V = np.random.default_rng(2).uniform(-1, 1, u.shape) if recorded else None
     w = WindowQR(x, u, V)
     iv = evidence.fit_iv(x, u, V, offset, evidence.fit_ls(x, u, offset, w), w)
-    s1, z1 = evidence.noise_variance(x, u, iv, offset, w)
+    s1, z1, se1 = evidence.noise_variance(x, u, iv, offset, w)
     # the docstring's formulas on the explicit residual r(k) = x(k+1) - A x(k) - B u(k) - c
     N = u.shape[1]
     r = x[:, 1:] - iv.A @ x[:, :-1] - iv.B @ u - iv.c[:, None]
     c0, C1 = np.sum(r * r, axis=1) / N, r[:, 1:] @ r[:, :-1].T / (N - 1)
     a2 = np.sum(iv.A ** 2, axis=0)
     s0 = -np.einsum("ij,ij->j", iv.A, C1) / a2
-    z0 = s0 / (np.sqrt(np.einsum("ij,i,j->j", iv.A ** 2, c0, c0) / N) / a2)
+    se0 = np.sqrt(np.einsum("ij,i,j->j", iv.A ** 2, c0, c0) / N) / a2
+    z0 = s0 / se0
     assert np.allclose(s1, np.maximum(s0, 0), rtol=1e-10, atol=1e-14 * np.abs(s0).max())
+    assert np.allclose(se1, se0, rtol=1e-9, atol=0)
     assert np.allclose(z1, z0, rtol=1e-9, atol=1e-9)
     assert (z0 > evidence.NOISE_Z).any()  # the data do carry measurement noise
 
