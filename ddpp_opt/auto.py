@@ -72,8 +72,8 @@ geometric mean 0.84; on the mixed battery and the unseen mixtures (N = 240-1000)
 
 
 UNDETERMINED_SE = 2.0
-"""A channel's noise is undetermined when it is not significant but its estimate plus this many
-standard errors reaches the largest significant estimate (:func:`eiv_noise_std`)."""
+"""A channel's noise is undetermined when it is not significant but the largest significant
+estimate lies within this many of its standard errors of its estimate (:func:`eiv_noise_std`)."""
 
 
 def eiv_noise_std(s: np.ndarray, z: np.ndarray, se: np.ndarray | None = None) -> np.ndarray:
@@ -85,9 +85,9 @@ def eiv_noise_std(s: np.ndarray, z: np.ndarray, se: np.ndarray | None = None) ->
     so that no channel is treated as exact. (Setting the insignificant channels to the floor
     instead made eiv treat channels with z = 3-4 and a real noise 5-20x the floor as nearly
     exact: docs/stress-battery.md, failure 1.) A channel whose noise the data cannot determine
-    (not significant, yet ``s + UNDETERMINED_SE se`` at least the largest significant ``s``:
-    its residuals carry little of its noise, e.g. a state that hardly drives the others) gets
-    the largest significant level, in either direction, instead of its unreliable estimate
+    (not significant, yet the largest significant ``s`` within ``UNDETERMINED_SE se`` of its
+    estimate: its residuals carry little of its noise, e.g. a state that hardly drives the
+    others) gets that largest level, up or down, instead of its unreliable estimate
     (the hold-out battery of session 11, docs/real-plants.md: a channel with z = 0 and a true
     noise 16x the estimate made auto's gain 1.76x the best of four).
     """
@@ -104,7 +104,8 @@ def undetermined(s: np.ndarray, z: np.ndarray, se: np.ndarray | None) -> np.ndar
     s, sig = np.maximum(np.asarray(s, float), 0.0), np.asarray(z) > evidence.NOISE_Z
     if se is None or not sig.any():
         return np.zeros(s.shape, bool)
-    return ~sig & (s + UNDETERMINED_SE * np.asarray(se) >= s[sig].max())
+    big, half = s[sig].max(), UNDETERMINED_SE * np.asarray(se)
+    return ~sig & (s - half <= big) & (big <= s + half)
 
 
 def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -> Any:

@@ -256,8 +256,9 @@ def check_controllable(name: str, A: np.ndarray, B: np.ndarray, *, tol: float = 
     For each eigenvalue ``s`` of ``A``, ``[A - s I, B]`` must have full row rank; the test uses
     the smallest singular value relative to the norm of ``[A, B]``, after a diagonal balancing
     of the states (``scipy.linalg.matrix_balance`` of ``[[A, B], [0, 0]]``) and every input
-    column of B scaled to the norm of the balanced A. Neither changes the controllability or
-    the modes, so the test does not depend on the units of the channels. (Without it a stiff
+    column of B scaled to the norm of the balanced A (at least 1, the floor of the scale).
+    Neither changes the controllability or the modes, so the test does not depend on the units
+    of the channels. (Without it a stiff
     continuous plant with the states in ill-matched units, poles -10 and -1e4, had a relative
     PBH value of 1e-9 and was rejected; balanced, 2.6e-6.)
     """
@@ -269,7 +270,7 @@ def check_controllable(name: str, A: np.ndarray, B: np.ndarray, *, tol: float = 
         S[:n, :n], S[:n, n:] = A, B
         d = matrix_balance(S, permute=False, separate=True)[1][0][:n]
         A, B = A * d[None, :] / d[:, None], B / d[:, None]
-        a, nb = float(np.linalg.norm(A, 2)) or 1.0, np.linalg.norm(B, axis=0)
+        a, nb = max(1.0, float(np.linalg.norm(A, 2))), np.linalg.norm(B, axis=0)
         B = B * np.where(nb > 0, a / np.where(nb > 0, nb, 1.0), 1.0)
     scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]), 2)))
     lam = np.linalg.eigvals(A)

@@ -381,6 +381,7 @@ def test_run_filters_name_what_the_spec_lacks(kw: dict, key: str) -> None:
      r"verdict\.labels: 'lsq' is not a method label; valid: ls, tls"),
     ({"auto": {"compare": ["ls", "iv"]}}, r"auto\.compare: 'iv' is not a method label"),
     ({"auto": {"label": "auto"}}, r"auto\.label: 'auto' is not a method label"),
+    ({"auto": {"label": {"x": 1}}}, r"auto\.label: expected str"),
 ])
 def test_spec_mistakes_fail_at_load_naming_the_key(over: dict, key: str) -> None:
     """Found by a hold-out run (session 11): each of these was accepted and then failed per

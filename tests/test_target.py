@@ -70,10 +70,12 @@ def test_controllability_test_does_not_depend_on_the_units():
     check_controllable("stiff", A, B)
     S = np.diag([1e-6, 1e6])
     check_controllable("units", np.linalg.solve(S, A @ S), np.linalg.solve(S, B))
-    Au, Bu = np.diag([0.1, 0.2]), np.array([[1.0], [0.0]])
+    Au, Bu = np.array([[0.1, 0.3], [0.0, 0.2]]), np.array([[1.0], [0.0]])
     for s in (1e-6, 1.0, 1e6):
+        S = np.diag([1.0, s])
         with pytest.raises(UncontrollableError, match="the mode at 0.2 cannot be moved"):
-            check_controllable("u", Au * [[1, s], [1 / s, 1]], Bu)
+            check_controllable("u", np.linalg.solve(S, Au @ S), np.linalg.solve(S, Bu))
+    check_controllable("tiny A", np.diag([1e-12, 3e-12]), np.eye(2))  # B alone reaches all
 
 
 def test_validation():

@@ -780,9 +780,9 @@ def test_auto_keeps_each_channels_own_noise_estimate():
 
 
 def test_auto_gives_an_undetermined_channel_the_largest_significant_level():
-    """auto.eiv_noise_std with standard errors: a channel that is not significant but whose
-    estimate + 2 se reaches the largest significant estimate gets that level (up or down);
-    a channel whose data exclude such a level keeps its own estimate (floored)."""
+    """auto.eiv_noise_std with standard errors: a channel that is not significant but within
+    2 se of the largest significant estimate gets that level (up or down); a channel whose
+    data exclude that level keeps its own estimate (floored)."""
     from ddpp_opt import auto
 
     s = np.array([4e-4, 0.0, 9e-4, 1e-8])
@@ -794,6 +794,9 @@ def test_auto_gives_an_undetermined_channel_the_largest_significant_level():
     assert auto.undetermined(s, z, se).tolist() == [False, True, True, False]
     assert np.array_equal(auto.eiv_noise_std(s, z), auto.eiv_noise_std(s, z, None))
     assert not auto.undetermined(s, np.zeros(4), se).any()  # nothing significant
+    # the data exclude the largest significant level (9e-4 - 2 x 2e-4 > 4e-4): its own
+    high = auto.eiv_noise_std(s, z, np.array([3e-5, 3e-4, 2e-4, 2e-8]))
+    assert high[2] == pytest.approx(3e-2) and high[1] == pytest.approx(2e-2)
 
 
 def test_auto_on_a_channel_whose_noise_the_data_cannot_determine():

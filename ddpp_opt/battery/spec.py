@@ -279,12 +279,13 @@ def _verdict_and_auto(raw: dict[str, Any], methods: dict[str, dict[str, Any]]
         for lab in labels:
             if not isinstance(lab, str):
                 raise SpecError(f"{key}: expected method labels (strings), got {lab!r}")
-    given = [(f"verdict.{k}", verdict[k]) for k in verdict] + [
-        (f"auto.{k}", auto[k]) for k in auto]
-    for key, value in given:
-        for lab in value if isinstance(value, list) else [value]:
+    label, eiv = (spec_get(auto, k, "auto", str, v) for k, v in (("label", "auto"),
+                                                                   ("eiv", "eiv-true")))
+    values = {"verdict.labels": vlabels, "auto.compare": compare, "auto.label": (label,),
+              "auto.eiv": (eiv,)}
+    for key in [f"verdict.{k}" for k in verdict] + [f"auto.{k}" for k in auto]:  # given ones
+        for lab in values[key]:
             if lab not in methods:
                 raise SpecError(f"{key}: {lab!r} is not a method label; valid: "
                                 f"{', '.join(methods) or '(none)'}")
-    return vlabels, (spec_get(auto, "label", "auto", str, "auto"), compare,
-                     spec_get(auto, "eiv", "auto", str, "eiv-true"))
+    return vlabels, (label, compare, eiv)
