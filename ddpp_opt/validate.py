@@ -258,9 +258,9 @@ def check_controllable(name: str, A: np.ndarray, B: np.ndarray, *, tol: float = 
     of the states (``scipy.linalg.matrix_balance`` of ``[[A, B], [0, 0]]``) and every input
     column of B scaled to the norm of the balanced A (at least 1, the floor of the scale).
     Neither changes the controllability or the modes, so the test does not depend on the units
-    of the channels. (Without it a stiff
-    continuous plant with the states in ill-matched units, poles -10 and -1e4, had a relative
-    PBH value of 1e-9 and was rejected; balanced, 2.6e-6.)
+    of the channels. (Without it a stiff continuous plant with the states in ill-matched
+    units, poles -10 and -1e4, had a relative PBH value of 1e-9 and was rejected; balanced,
+    2.6e-6.)
     """
     from scipy.linalg import matrix_balance
 
