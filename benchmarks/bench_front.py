@@ -15,7 +15,7 @@
 Each thread setting runs in its own process (``--threads default,1``: default = the
 environment's, 1 = ``OPENBLAS_NUM_THREADS=1``).
 
-``--qr`` prints only the QR table behind :func:`ddpp_opt.identity._r_factor`: LAPACK ``dgeqrf``
+``--qr`` prints only the QR table behind :func:`ddpp_opt.window_qr._r_factor`: LAPACK ``dgeqrf``
 against ``dgeqrt`` (blocks 8 and 32) on the shapes the library factors, one BLAS thread,
 median CPU time of repeated calls.
 
@@ -62,8 +62,8 @@ def qr_table() -> str:
     import numpy as np
     from scipy.linalg import lapack
 
-    from ddpp_opt.identity import _r_factor
     from ddpp_opt.threads import single_blas_thread
+    from ddpp_opt.window_qr import _r_factor
 
     def ms(f, M):
         reps = max(5, min(200, int(2e6 / M.size)))

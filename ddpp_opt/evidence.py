@@ -78,7 +78,7 @@ class ModelFit:
     ----------
     A, B : ndarray
     c : ndarray, shape (n,)
-        Zero without offset.
+        Zero without offset (with ``offset=2`` the trend ``d k / N`` as well, in ``d``).
     sigma : ndarray, shape (n, n)
         Residual covariance.
     ginv : ndarray, shape (n + m (+1), n + m (+1))
@@ -103,11 +103,16 @@ class ModelFit:
     :mod:`ddpp_opt.structure`)."""
     overid_dof: int = field(default=0, repr=False, compare=False)
     """Independent instruments minus regressors (m for the instruments of :func:`fit_iv`)."""
+    d: np.ndarray | None = field(default=None, repr=False, compare=False)
+    """The trend of a fit with ``offset=2`` (:mod:`ddpp_opt.structure`), else None."""
 
 
-def _split(theta: np.ndarray, n: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    c = theta[:, n + m] if theta.shape[1] > n + m else np.zeros(n)
-    return theta[:, :n], theta[:, n:n + m], c
+def _model(theta: np.ndarray, m: int, *args: Any, **kw: Any) -> ModelFit:
+    """The ModelFit of ``theta = [A B (c (d))]`` (further arguments: ModelFit's)."""
+    n, q = theta.shape[0], theta.shape[1]
+    c, d = (theta[:, n + m + i] if q > n + m + i else None for i in (0, 1))
+    return ModelFit(theta[:, :n], theta[:, n:n + m], np.zeros(n) if c is None else c, *args,
+                    **{**kw, "d": d})
 
 
 def _triangular_fit(R: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -119,15 +124,18 @@ def _triangular_fit(R: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray, np.n
     Ri, info = lapack.dtrtri(R11)
     if info != 0:
         raise np.linalg.LinAlgError("singular regressors")
-    Ri = np.triu(Ri)
+    # (dtrtri leaves the lower part as given: zeros, every R here comes from r_factor)
     theta = (Ri @ R[:q, q:]).T
     Re = R[q:, q:]
     return theta, Re.T @ Re, Ri
 
 
-def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: bool = False,
+def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: int = False,
            wqr: WindowQR | None = None) -> ModelFit:
     """Least-squares fit of ``[A B (c)]`` to the raw window (n x (N+1), m x N).
+
+    ``offset``: 0 / False, 1 / True (the constant c), 2 (c and a trend ``d k / N``, for a
+    window that drifts: :mod:`ddpp_opt.structure`); so for every fit here.
 
     From the R factor of ``[Phi^T Y^T]`` (:meth:`WindowQR.r`; ``wqr``: the window's factor if
     the caller has it): ``theta = R11^-1 R12``, the residual Gram ``E E^T = R22^T R22`` and
@@ -136,10 +144,10 @@ def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: bool = False,
     n, m = X0.shape[0], U0.shape[0]
     wqr = WindowQR(X0, U0) if wqr is None else wqr
     q = n + m + int(offset)
-    R = wqr.r(*_phi(offset), "y")
+    R = wqr.r("x", "u", *_terms(offset), "y")
     theta, EE, Rinv = _triangular_fit(R, q)
     dof = max(U0.shape[1] - q, 1)
-    return ModelFit(*_split(theta, n, m), EE / dof, Rinv @ Rinv.T, "ls", R)
+    return _model(theta, m, EE / dof, Rinv @ Rinv.T, "ls", R)
 
 
 def window_ls(problem: Any) -> ModelFit | None:
@@ -161,12 +169,12 @@ def window_ls(problem: Any) -> ModelFit | None:
     return problem._shared("raw_ls", problem.raw, fit)  # type: ignore[no-any-return]
 
 
-def _phi(offset: bool) -> tuple[str, ...]:
-    return ("x", "u", "1") if offset else ("x", "u")
+def _terms(offset: int) -> tuple[str, ...]:  # the deterministic regressors (see fit_ls)
+    return ("1", "t")[: int(offset)]
 
 
 def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
-           offset: bool = False, ls: ModelFit | None = None,
+           offset: int = False, ls: ModelFit | None = None,
            wqr: WindowQR | None = None, extra: tuple[str, ...] = ()) -> ModelFit | None:
     """Two-stage least-squares fit with ``z(k) = [v(k); x0(k-1); u(k-1) (; 1)]``, k >= 1
     (and the ``extra`` columns of ``wqr``, e.g. ``"v3"``, as further instruments).
@@ -181,15 +189,15 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     N = U0.shape[1]
     if wqr is None or (V0 is not None and not wqr.has_v):
         wqr = WindowQR(X0, U0, V0)
-    one = ("1",) if offset else ()
+    one = _terms(offset)
     if V0 is None:
         if ls is not None and ls.R is not None and not offset:
             # [x u] leads the R factor of the LS fit: R_xx^-1 R_xu is u regressed on x
             F0 = _triangular_fit(ls.R[: n + m, : n + m], n)[0]
         else:
             F0 = _triangular_fit(wqr.r("x", *one, "u"), n + len(one))[0]
-        parts = [("u", np.eye(m)), ("x", -F0[:, :n].T)] + ([("1", -F0[:, n:].T)] if offset
-                                                              else [])
+        parts = [("u", np.eye(m)), ("x", -F0[:, :n].T)] + [
+            (t, -F0[:, n + i: n + i + 1].T) for i, t in enumerate(one)]
         Cv = wqr.stack(*parts)  # v = u - F0 [x (; 1)]
     else:
         Cv = wqr.stack(("v", np.eye(m)))
@@ -202,7 +210,7 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     # Phi Q_z Q_z^T have the R factor of R_a[:r, r:r+q] (two-stage least squares without Q);
     # rows of instruments that depend on the previous ones (e.g. v^3 = v for a binary v) only
     # carry rounding directions and are dropped
-    Ra = wqr.r_of(Cv, *zs, *_phi(offset), "y")
+    Ra = wqr.r_of(Cv, *zs, "x", "u", *one, "y")
     keep = np.abs(np.diag(Ra)[:r]) > 1e-10 * np.linalg.norm(Ra[:, :r], axis=0)
     if int(keep.sum()) < q:
         return None
@@ -221,8 +229,8 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     # tested (noiseless data)
     floor = (N - 1) * (1e3 * np.finfo(float).eps * wqr.xmax) ** 2
     overid = (N - 1) * np.sum(K[:r][keep] ** 2, axis=0) / (np.diag(E2) + floor)
-    return ModelFit(*_split(theta, n, m), E2 / dof, Rinv @ Rinv.T, "iv", overid=overid,
-                    overid_dof=int(keep.sum()) - q)
+    return _model(theta, m, E2 / dof, Rinv @ Rinv.T, "iv", overid=overid,
+                  overid_dof=int(keep.sum()) - q)
 
 
 NOISE_Z = 4.0
@@ -238,7 +246,7 @@ estimated from 15 samples was 1.3-1.7x worse than two-step)."""
 
 
 def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
-                   offset: bool, wqr: WindowQR | None = None
+                   offset: int, wqr: WindowQR | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Per-channel measurement-noise variance and its significance from a raw window.
 
@@ -259,11 +267,13 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
         return None
     N = U0.shape[1]
     wqr = WindowQR(X0, U0) if wqr is None else wqr
-    eye, c = np.eye(iv.A.shape[0]), [("1", -iv.c[None])] if offset else []
+    eye, c = np.eye(iv.A.shape[0]), [(t, -b[None]) for t, b in zip(_terms(offset), (iv.c, iv.d))
+                                     if b is not None]
+    c0 = c + ([("1", iv.d[None] / N)] if iv.d is not None else [])  # d (k - 1) / N at k - 1
     M1 = wqr.stack(("y", eye), ("x", -iv.A.T), ("u", -iv.B.T), *c)
-    M0 = wqr.stack(("x", eye), ("xl", -iv.A.T), ("ul", -iv.B.T), *c)
+    M0 = wqr.stack(("x", eye), ("xl", -iv.A.T), ("ul", -iv.B.T), *c0)
     E1, E0 = wqr.R @ M1, wqr.R @ M0
-    e0 = wqr.row0 @ M1[: wqr.row0.size]  # r(0): the first sample, outside D
+    e0 = wqr.row0 @ M1  # r(0): the first sample, outside D
     c0 = (np.sum(E1 * E1, axis=0) + e0 * e0) / N
     C1 = E1.T @ E0 / (N - 1)
     a2 = np.sum(iv.A**2, axis=0)
@@ -279,7 +289,7 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
 
 
 def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
-           offset: bool = False, ls: ModelFit | None = None,
+           offset: int = False, ls: ModelFit | None = None,
            wqr: WindowQR | None = None) -> ModelFit | None:
     """Bias-compensated least squares for measurement noise of variances ``s`` on the states.
 
@@ -295,7 +305,7 @@ def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
     n, m, N = X0.shape[0], U0.shape[0], U0.shape[1]
     if wqr is None or (V0 is not None and not wqr.has_v):
         wqr = WindowQR(X0, U0, V0)
-    one = ("1",) if offset else ()
+    one = _terms(offset)
     R = ls.R if ls is not None and ls.R is not None else fit_ls(X0, U0, offset, wqr).R
     assert R is not None  # fit_ls keeps its factor
     q = n + m + len(one)
@@ -317,7 +327,7 @@ def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
     Gi = np.linalg.inv(Gc)
     theta = (R12.T @ R11) @ Gi  # Y Phi^T Gc^-1
     K = np.vstack([R12 - R11 @ theta.T, R[q:, q:]])  # E^T = Q K
-    return ModelFit(*_split(theta, n, m), K.T @ K / max(N - q, 1), Gi @ G @ Gi.T, "bc")
+    return _model(theta, m, K.T @ K / max(N - q, 1), Gi @ G @ Gi.T, "bc")
 
 
 def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3,
@@ -463,7 +473,7 @@ Models = tuple[ModelFit, "ModelFit | None", "ModelFit | None"]
 
 
 def evidence_models(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
-                    offset: bool, ls: ModelFit | None = None,
+                    offset: int, ls: ModelFit | None = None,
                     wqr: WindowQR | None = None) -> Models | None:
     """The independent models of the module docstring for a raw window: ``(ls, iv, bc)``, the
     last the bias-compensated LS model (:func:`fit_bc`) when :func:`noise_variance` finds
@@ -573,17 +583,16 @@ WHERE = {"ls": "least-squares model of the raw window",
 def _judge(err: float, band: float, radius: float, poles: np.ndarray, use: str, biased: bool,
            miss: float, vouch: float) -> Verdict:
     where = WHERE[use] + (" (the LS one is biased)" if biased and use == "iv" else "")
-    stable = bool(np.all(np.abs(poles) < 1))
+    stable, rest = bool(np.all(np.abs(poles) < 1)), (err, band, use, biased, radius)
     if stable and radius >= 1.0:
         return Verdict(True, f"the gain destabilizes the independent {where}: spectral radius "
-                       f"{radius:.3g}", err, band, use, biased, radius)
+                       f"{radius:.3g}", *rest)
     if err > miss:
         return Verdict(True, f"on the independent {where} the gain misses a target pole by "
-                       f"{err:.3g} (> {miss:g}; band +-{band:.2g})", err, band, use, biased,
-                       radius)
+                       f"{err:.3g} (> {miss:g}; band +-{band:.2g})", *rest)
     if not err + band <= vouch:
         return Verdict(True, f"the data cannot vouch for the gain: on the independent {where} "
                        f"its pole error is {err:.2g} +-{band:.2g}, which does not exclude a miss "
-                       f"of {vouch:g}", err, band, use, biased, radius)
+                       f"of {vouch:g}", *rest)
     return Verdict(False, f"checked on the independent {where}: pole error {err:.2g} "
-                   f"+-{band:.2g}", err, band, use, biased, radius)
+                   f"+-{band:.2g}", *rest)

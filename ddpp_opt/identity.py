@@ -34,6 +34,7 @@ from .errors import DimensionError, RankDeficientError
 from .prefilter import apply_prefilter
 from .target import Target, coupling_bases, family_dim
 from .validate import as_int, check_choice
+from .window_qr import _r_factor
 
 __all__ = [
     "IdentityProblem",
@@ -177,33 +178,6 @@ def _system_matrix(Y1: np.ndarray, Y0: np.ndarray, U0: np.ndarray, target: Targe
     # (1.18), state-major; einsum, not a BLAS call: see _r_factor on the two thread pools
     M[:, -1] = np.einsum("ij,jk->ik", target.Bd, U0).ravel()
     return M
-
-
-def _r_factor(M: np.ndarray) -> np.ndarray:
-    """Upper-triangular R of ``M = Q R`` (``min(M.shape)`` rows), in place when M is
-    Fortran-ordered (no copy: issue 7's memory).
-
-    Tall matrices (``rows >= 2 cols``) by LAPACK ``dgeqrt`` (compact WY; block 8 below 100
-    columns, else 32: 2x faster on 1999 x 69, ``benchmarks/bench_front.py --qr``), the others
-    by the blocked ``dgeqrf`` (faster there). The same R to 2e-16 relative.
-
-    All factorizations of the structured paths go through SciPy's LAPACK: numpy and SciPy
-    wheels load separate OpenBLAS copies, and alternating between their thread pools stalls
-    both when ``OPENBLAS_NUM_THREADS`` > 1 (measured 5x slower on 2 cores, issue 7).
-    """
-    from scipy.linalg import lapack
-
-    rows, cols = M.shape
-    if not rows * cols:
-        return np.zeros((min(rows, cols), cols))
-    if rows >= 2 * cols:
-        qr, _, info = lapack.dgeqrt(min(8 if cols < 100 else 32, cols), M, overwrite_a=True)
-    else:
-        # the workspace of block 32 (what the workspace query returns), without the query
-        qr, _, _, info = lapack.dgeqrf(M, lwork=max(32 * cols, 1), overwrite_a=True)
-    if info != 0:  # pragma: no cover - LAPACK argument error
-        raise np.linalg.LinAlgError(f"QR failed with LAPACK info = {info}")
-    return np.triu(qr[: min(rows, cols)])
 
 
 def _r_by(mode: str, blocks: tuple[np.ndarray, np.ndarray, np.ndarray], target: Target,

@@ -18,7 +18,7 @@ from .realization import REALIZATIONS, refined_target
 from .regression import Formulation, Solution, resolve
 from .result import Placement, Status, Timings
 from .scaling import Scaling
-from .structure import misfit
+from .structure import drift, misfit
 from .target import Target, as_target
 from .threads import blas_limit
 from .validate import as_float, check_choice
@@ -320,15 +320,21 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
     verdict = None
     if verify:
         X0, U0 = problem.raw  # type: ignore[misc]
-        models = evidence.evidence_models(X0, U0, problem.V0, problem.offset,
-                                          ls=evidence.window_ls(problem), wqr=problem.window_qr())
+        wqr = problem.window_qr()
+        drifts = drift(X0, U0, problem.offset, wqr)
+        level = 2 if drifts else problem.offset  # judged on models with the trend
+        models = evidence.evidence_models(X0, U0, problem.V0, level, wqr=wqr, ls=None if drifts
+                                          else evidence.window_ls(problem))
         verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
-        why = misfit(X0, U0, problem.V0, None if models is None else models[1],
-                     problem.offset, problem.window_qr())
+        why = misfit(X0, U0, problem.V0, None if models is None else models[1], level, wqr)
         if why is not None:  # a defect every model shares: outside the verdict's band
             verdict = replace(verdict, suspect=True, reason=(
                 f"the data do not fit x(k+1) = A x + B u (+ c), the structure of every model "
                 f"here, so none can vouch for the gain: {why} ({verdict.reason})"))
+        elif drifts:
+            verdict = replace(verdict, reason=(
+                f"the window drifts ({drifts}), so the gain is judged on models with a trend "
+                f"c + d k / N: {verdict.reason}"))
         elif test_offset:  # the constant the user left out would be missing in every model
             has_c, stat = evidence.offset_test(X0, U0, wqr=problem.window_qr())
             if has_c:  # so judge the gain on models that have it

@@ -23,6 +23,18 @@ each at :data:`LEVEL` over the n state channels (Bonferroni), look for them:
   were: 8 of 8 at N = 20000 with a binary v. The excitation's cubes are exogenous.)
 
 A window shorter than :data:`MIN_SAMPLES` samples per instrument is not tested.
+
+A third test, :func:`drift`, asks whether the window drifts: **the Wald test of a trend**
+``d k / N`` added to the least-squares model with a constant. A sensor bias that drifts (a
+gyro, a thermocouple warming up: ``y = x + b0 + r k``) gives ``y(k+1) = A y + B u + c + d k / N``
+exactly, with ``d = (I - A) r N``, which no constant c accounts for. On the sensor battery
+(``formulations/real-plants-sensors.toml``, docs/real-plants.md "Session 12") a drift of 0.3 of
+the rms over the window left ls / tls / two-step gains that missed a true pole by 0.10-0.14
+and were ``optimal``. A failed drift test is not a verdict on the gain: the verdict then judges
+it on models with the trend (``offset=2`` in :mod:`ddpp_opt.evidence`), which are consistent
+for such a drift, and runs the two tests above on them. Under measurement noise the residual
+is MA(1), whose long-run variance (what the smooth regressor sees) is below its variance, so
+the test is conservative there (tests/test_structure.py).
 """
 
 from __future__ import annotations
@@ -31,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LEVEL", "MIN_SAMPLES", "misfit"]
+__all__ = ["LEVEL", "MIN_SAMPLES", "drift", "misfit"]
 
 LEVEL = 1e-3
 """Significance level of each test over the n state channels (Bonferroni: ``LEVEL / n`` per
@@ -42,7 +54,7 @@ MIN_SAMPLES = 5
 """The tests need at least this many samples per instrument (``N - 1 >= 5 (n + 3m (+1))``)."""
 
 
-def misfit(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offset: bool,
+def misfit(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offset: int,
            wqr: Any, level: float = LEVEL) -> str | None:
     """Why the window does not fit ``x(k+1) = A x + B u (+ c)`` (module docstring), or None.
 
@@ -54,8 +66,9 @@ def misfit(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offse
         The raw window and the recorded excitation, in the units of ``wqr``.
     iv : ModelFit or None
         The instrumental-variable fit of the window (:func:`ddpp_opt.evidence.fit_iv`).
-    offset : bool
-        The model has the constant c.
+    offset : int
+        The model's deterministic terms: 0 none, 1 the constant c, 2 c and the trend
+        (:func:`drift`).
     wqr : WindowQR or None
         The window's factor (:class:`ddpp_opt.window_qr.WindowQR`, with V0's columns).
     level : float
@@ -66,29 +79,78 @@ def misfit(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offse
     str or None
         The first failed test, with its statistic; None when both pass or cannot be run.
     """
+    tests: list[tuple[tuple[str, ...], str, str]] = [(
+        (), "the instruments v(k), x(k-1), u(k-1)", "an input applied late (a computation "
+        "delay) or dynamics the model lacks")]
+    if V0 is not None and wqr is not None and wqr.has_v:
+        tests.append((("v3",), "the cubes of the excitation (v(k) / rms v)^3", "a saturated "
+                      "actuator or another input nonlinearity"))
+    return _sargan(X0, U0, V0, iv, offset, wqr, level, tests)
+
+
+def drift(X0: np.ndarray, U0: np.ndarray, offset: int, wqr: Any,
+          level: float = LEVEL) -> str | None:
+    """Why the window drifts (module docstring), or None: the Wald test of the trend d of the
+    least-squares fit of ``x(k+1) = A x + B u + c + d k / N`` at ``level`` (chi-square with n
+    degrees of freedom when d = 0 and the residuals are white; from the window factor, as
+    :func:`ddpp_opt.evidence.offset_test` tests a constant alone). A model with ``offset=2`` has
+    the trend already and is not tested; nor is a window shorter than 5 samples per parameter.
+    Parameters as :func:`misfit` (``wqr`` None: built here)."""
+    from scipy.special import chdtri
+
+    from .window_qr import WindowQR
+
+    n, m = X0.shape[0], U0.shape[0]
+    q = n + m + 2
+    if int(offset) >= 2 or U0.shape[1] < 5 * q:
+        return None
+    wqr = WindowQR(X0, U0) if wqr is None else wqr
+    # the R factor of [x u 1 t | y]: the row of t holds ||t~|| and t~^T y~ / ||t~|| (t~, y~
+    # the parts orthogonal to [x u 1]), so d = R_ty / R_tt and var(d) = Sigma / R_tt^2
+    R = wqr.r("x", "u", "1", "t", "y")
+    Ryy, r = R[q:, q:], R[q - 1, q:]
+    floor = (1e3 * np.finfo(float).eps * (float(np.max(wqr.xmax)) or 1.0)) ** 2
+    with np.errstate(all="ignore"):
+        try:
+            S = Ryy.T @ Ryy / (U0.shape[1] - q) + floor * np.eye(n)
+            stat = float(r @ np.linalg.solve(S, r))
+        except np.linalg.LinAlgError:
+            return None
+    limit = float(chdtri(n, level))
+    if not stat > limit:
+        return None
+    return (f"the trend d of x(k+1) = A x + B u + c + d k / N is significant (Wald statistic "
+            f"{stat:.3g} > {limit:.3g}, chi2({n})): a drifting sensor bias or a disturbance "
+            f"that changes over the window (the model's constant c is fixed)")
+
+
+def _sargan(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offset: int,
+            wqr: Any, level: float, tests: list[tuple[tuple[str, ...], str, str]]
+            ) -> str | None:
+    """The first of ``tests`` (extra instruments, what they are, what a failure means) that
+    rejects the IV model (``iv`` for no extra instruments) at ``level``."""
     from scipy.special import chdtri
 
     from .evidence import fit_iv
 
     n, m = X0.shape[0], U0.shape[0]
-    N = U0.shape[1]
-    enough = N - 1 >= MIN_SAMPLES * (n + 3 * m + int(offset))
-    fits = [(iv, "the instruments v(k), x(k-1), u(k-1)", "an input applied late (a "
-             "computation delay) or dynamics the model lacks")]
-    if enough and wqr is not None and V0 is not None and wqr.has_v:
-        try:
-            with np.errstate(all="ignore"):
-                cubed = fit_iv(X0, U0, V0, offset, wqr=wqr, extra=("v3",))
-        except np.linalg.LinAlgError:
-            cubed = None
-        fits.append((cubed, "the cubes of the excitation (v(k) / rms v)^3", "a saturated "
-                     "actuator or another input nonlinearity"))
-    for fit, what, why in fits:
-        if not enough or fit is None or fit.overid is None or fit.overid_dof < 1:
+    if U0.shape[1] - 1 < MIN_SAMPLES * (n + 3 * m + int(offset)):
+        return None
+    for extra, what, why in tests:
+        fit = iv
+        if extra:
+            if wqr is None:
+                continue
+            try:
+                with np.errstate(all="ignore"):
+                    fit = fit_iv(X0, U0, V0, offset, wqr=wqr, extra=extra)
+            except np.linalg.LinAlgError:
+                fit = None
+        if fit is None or fit.overid is None or fit.overid_dof < 1:
             continue
         limit = float(chdtri(fit.overid_dof, level / n))
         j = int(np.argmax(fit.overid))
         if fit.overid[j] > limit:  # (the second test includes the first one's instruments)
-            return (f"{what} are correlated with the residual of state {j} (Sargan statistic "
+            return (f"the residual of state {j} is correlated with {what} (Sargan statistic "
                     f"{fit.overid[j]:.3g} > {limit:.3g}, chi2({fit.overid_dof})): {why}")
     return None

@@ -14,6 +14,8 @@ the regressions that use it.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 __all__ = ["WindowQR"]
@@ -22,11 +24,45 @@ CHUNK = 4096
 """Rows per QR chunk (each chunk stacked under the previous R): cache-sized working memory."""
 
 
-def r_factor(M: np.ndarray) -> np.ndarray:
-    """The square (zero-padded) R factor of ``M = Q R`` (:func:`ddpp_opt.identity._r_factor`,
-    Q never formed)."""
-    from .identity import _r_factor
+def _r_factor(M: np.ndarray) -> np.ndarray:
+    """Upper-triangular R of ``M = Q R`` (``min(M.shape)`` rows), in place when M is
+    Fortran-ordered (no copy: issue 7's memory).
 
+    Tall matrices (``rows >= 2 cols``) by LAPACK ``dgeqrt`` (compact WY; block 8 below 100
+    columns, else 32: 2x faster on 1999 x 69, ``benchmarks/bench_front.py --qr``), the others
+    by the blocked ``dgeqrf`` (faster there). The same R to 2e-16 relative.
+
+    All factorizations of the structured paths go through SciPy's LAPACK: numpy and SciPy
+    wheels load separate OpenBLAS copies, and alternating between their thread pools stalls
+    both when ``OPENBLAS_NUM_THREADS`` > 1 (measured 5x slower on 2 cores, issue 7).
+    """
+    from scipy.linalg import lapack
+
+    rows, cols = M.shape
+    if not rows * cols:
+        return np.zeros((min(rows, cols), cols))
+    if rows >= 2 * cols:
+        qr, _, info = lapack.dgeqrt(min(8 if cols < 100 else 32, cols), M, overwrite_a=True)
+    else:
+        # the workspace of block 32 (what the workspace query returns), without the query
+        qr, _, _, info = lapack.dgeqrf(M, lwork=max(32 * cols, 1), overwrite_a=True)
+    if info != 0:  # pragma: no cover - LAPACK argument error
+        raise np.linalg.LinAlgError(f"QR failed with LAPACK info = {info}")
+    k = min(rows, cols)
+    R = qr[:k].copy() if rows > k else qr  # (a view would keep a tall M alive)
+    R[_below(k, cols)] = 0.0  # np.triu, without building its mask each call (3x faster)
+    return R
+
+
+@functools.lru_cache(maxsize=64)
+def _below(rows: int, cols: int) -> np.ndarray:
+    """The mask of the entries below the diagonal of a rows x cols matrix."""
+    return np.tri(rows, cols, -1, dtype=bool)
+
+
+def r_factor(M: np.ndarray) -> np.ndarray:
+    """The square (zero-padded) R factor of ``M = Q R`` (:func:`_r_factor`, Q never
+    formed)."""
     R = _r_factor(np.asfortranarray(M))
     k = M.shape[1]
     return R if R.shape[0] == k else np.vstack([R, np.zeros((k - R.shape[0], k))])
@@ -43,7 +79,8 @@ class WindowQR:
         The recorded excitation, if any (instrument columns).
 
     Columns are named ``"x"``, ``"u"``, ``"1"``, ``"y"`` (x(k+1)), ``"xl"``, ``"ul"`` (x(k-1),
-    u(k-1)), ``"v"`` and ``"v3"`` ((v / rms v)^3 per input); :meth:`cols` gives their indices.
+    u(k-1)), ``"t"`` (the time ``k / N``), ``"v"`` and ``"v3"`` ((v / rms v)^3 per input);
+    :meth:`cols` gives their indices.
     ``xmax`` is ``max_k |x0_i(k)|`` per state over the window (the rounding floors of
     :mod:`ddpp_opt.evidence`).
     """
@@ -53,7 +90,7 @@ class WindowQR:
         N = U0.shape[1]
         self.n, self.m, self.N = n, m, N
         mv = 0 if V0 is None else m
-        sizes = {"x": n, "u": m, "1": 1, "y": n, "xl": n, "ul": m, "v": mv, "v3": mv}
+        sizes = {"x": n, "u": m, "1": 1, "y": n, "xl": n, "ul": m, "t": 1, "v": mv, "v3": mv}
         self._at: dict[str, slice] = {}
         k = 0
         for name, size in sizes.items():
@@ -67,12 +104,16 @@ class WindowQR:
             cube = V0[:, 1:] / np.where(rms > 0, rms, 1.0)
             cube *= cube * cube  # not ** 3 (pow: 20x slower)
             extra = [V0[:, 1:], cube]
-        self.row0 = np.concatenate([a[:, 0] for a in parts])
+        # the first sample (k = 0) of the blocks it has (x, u, 1, y; t(0) = 0), zeros after
+        self.row0 = np.zeros(k)
+        self.row0[: 2 * n + m + 1] = np.concatenate([a[:, 0] for a in parts])
+        self._cols: dict[tuple[str, ...], np.ndarray] = {}
         self.xmax = np.max(np.abs(X0), axis=1)
         # Fortran order: no copy below. The columns are not scaled: Householder QR is
         # columnwise backward stable (Higham, Accuracy and Stability, 2nd ed., Thm 19.4), so
         # channels of any magnitude keep their relative accuracy
-        D = np.vstack([a[:, 1:] for a in parts] + [X0[:, :N - 1], U0[:, :N - 1]] + extra).T
+        t = np.arange(1, N)[None, :] / N  # (structure.py: a drift)
+        D = np.vstack([a[:, 1:] for a in parts] + [X0[:, :N - 1], U0[:, :N - 1], t] + extra).T
         if D.shape[0] <= CHUNK:
             R = r_factor(D)  # in place
         else:
@@ -88,11 +129,20 @@ class WindowQR:
 
     def cols(self, *names: str) -> np.ndarray:
         """The column indices of the named blocks, in the order given."""
-        return np.concatenate([np.arange(self._at[s].start, self._at[s].stop) for s in names])
+        j = self._cols.get(names)
+        if j is None:
+            j = self._cols[names] = np.concatenate([np.arange(self._at[s].start,
+                                                              self._at[s].stop) for s in names])
+        return j
 
     def r(self, *names: str) -> np.ndarray:
-        """R factor of the named first-sample blocks (``"x"``, ``"u"``, ``"1"``, ``"y"``) over
-        all N samples (k = 0 ... N-1)."""
+        """R factor of the named first-sample blocks (``"x"``, ``"u"``, ``"1"``, ``"y"``,
+        ``"t"``) over all N samples (k = 0 ... N-1)."""
+        if not {"x", "u", "1", "y", "t"}.issuperset(names):
+            from .errors import InvalidParameterError
+
+            raise InvalidParameterError(f"names: WindowQR.r has no first sample for {names}; "
+                                        f"use r_of for the lagged and excitation blocks")
         j = self.cols(*names)
         return r_factor(np.vstack([self.R[:, j], self.row0[j]]))
 
@@ -122,8 +172,8 @@ class WindowQR:
             s[self._at[name]] = u_scale
         s[self._at["v3"]] = 1.0  # (v / rms)^3 does not depend on the units of v
         new = object.__new__(WindowQR)
-        new.n, new.m, new.N, new._at = self.n, self.m, self.N, self._at
-        new.R, new.row0 = self.R / s, self.row0 / s[: self.row0.size]
+        new.n, new.m, new.N, new._at, new._cols = self.n, self.m, self.N, self._at, self._cols
+        new.R, new.row0 = self.R / s, self.row0 / s
         new.xmax = self.xmax / x_scale  # |x| / s is monotone in |x|: the same maxima
         return new
 

@@ -171,6 +171,49 @@ def test_process_noise_and_bias_levels() -> None:
     np.testing.assert_allclose(d.std(axis=1), 1e-4 * rms, rtol=0.1)
 
 
+def test_sensor_drift_quantization_and_colour() -> None:
+    """The sensor conditions of formulations/real-plants-sensors.toml, each against its
+    definition (ddpp_opt.battery.Condition)."""
+    plant = bt.make_plant("light-modes", window=4000)
+    clean = bt.make_case(plant, bt.CONDITIONS["none"], 0)
+    rms = np.sqrt(np.mean(clean.traj.x ** 2, axis=1))
+    K = 100 + 4000
+    drift = bt.make_case(plant, bt.Condition("d", drift=0.3), 0)
+    d = drift.traj.x - drift.traj.x_true  # a ramp from 0 at the first simulated sample
+    np.testing.assert_allclose(np.abs(d[:, -1]), 0.3 * rms, rtol=1e-9)
+    np.testing.assert_allclose(np.diff(d, axis=1), np.diff(d, axis=1)[:, :1] * np.ones(4000),
+                               rtol=1e-6)
+    np.testing.assert_allclose(np.abs(d[:, 0]), 0.3 * rms * 100 / K, rtol=1e-9)
+    assert drift.true_noise_std is None
+    quant = bt.make_case(plant, bt.Condition("q", quant=0.1), 0)
+    q = 0.1 * rms[:, None]
+    steps = quant.traj.x / q
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-9)
+    assert np.all(np.abs(quant.traj.x - quant.traj.x_true) <= q / 2 * (1 + 1e-12))
+    np.testing.assert_allclose(quant.meas_std, 0.1 * rms / np.sqrt(12), rtol=1e-12)
+    # feedback from the quantized reading
+    np.testing.assert_allclose(quant.traj.u, quant.F0 @ quant.traj.x[:, :-1] + quant.traj.v,
+                               atol=1e-12)
+    colour = bt.make_case(plant, bt.Condition("c", meas=1e-2, color=0.8), 0)
+    e = colour.traj.x - colour.traj.x_true
+    rho = np.sum(e[:, 1:] * e[:, :-1], axis=1) / np.sum(e ** 2, axis=1)
+    np.testing.assert_allclose(rho, 0.8, atol=0.05)
+    np.testing.assert_allclose(np.std(e, axis=1), 1e-2 * rms, rtol=0.15)
+    with pytest.raises(SpecError, match=r"c\.color"):
+        bt.Condition.from_toml({"name": "x", "color": 1.0}, "c")
+    with pytest.raises(SpecError, match=r"c\.quant"):
+        bt.Condition.from_toml({"name": "x", "quant": -1.0}, "c")
+
+
+def test_sensor_battery_spec() -> None:
+    """formulations/real-plants-sensors.toml: the tuned and stress plants under the three new
+    sensor faults, alone and with process noise; no condition without a fault."""
+    spec = bt.load_spec("formulations/real-plants-sensors.toml")
+    assert len(spec.plants) == 16 and len(spec.conditions) == 9
+    assert all(c.drift or c.quant or c.color for c in spec.conditions)
+    assert {c.name for c in spec.conditions if c.proc} == {"quant-proc", "color-proc"}
+
+
 def test_pole_error_matches_brute_force() -> None:
     rng = np.random.default_rng(7)
     A = rng.standard_normal((4, 4))

@@ -11,7 +11,7 @@ from scipy.special import chdtri
 from ddpp_opt import Status, evidence, place
 from ddpp_opt import battery as bt
 from ddpp_opt.battery.cases import Condition, split_delay
-from ddpp_opt.structure import misfit
+from ddpp_opt.structure import drift, misfit
 from ddpp_opt.window_qr import WindowQR
 
 
@@ -25,6 +25,11 @@ def _misfit(case: bt.Case, offset: bool = False) -> str | None:
     wqr = WindowQR(X0, U0, case.traj.v)
     iv = evidence.fit_iv(X0, U0, case.traj.v, offset, wqr=wqr)
     return misfit(X0, U0, case.traj.v, iv, offset, wqr)
+
+
+def _drift(case: bt.Case, offset: bool = False) -> str | None:
+    X0, U0 = case.traj.window()
+    return drift(X0, U0, offset, WindowQR(X0, U0, case.traj.v))
 
 
 def test_split_delay_is_the_continuous_plant_with_a_late_input():
@@ -76,22 +81,26 @@ def test_sargan_statistic_is_chi_square_under_the_model():
     """Under the model (process and measurement noise, 200 windows of a 2-state plant) the
     Sargan statistic of each channel exceeds its chi2(m) 5 % quantile in about 5 % of the
     windows: the test is calibrated (binomial 99.9 % band of 200 x 2 draws: 1.5 % - 10 %)."""
-    rng = np.random.default_rng(0)
-    A, B, F = np.array([[0.9, 0.2], [-0.1, 0.8]]), np.array([[0.0], [1.0]]), np.array([[0.1, -0.2]])
-    N, hits = 300, 0
+    rng, hits = np.random.default_rng(0), 0
     for _ in range(200):
-        x = np.zeros((2, N + 1))
-        y = np.zeros((2, N + 1))
-        v = rng.uniform(-1, 1, (1, N))
-        u = np.zeros((1, N))
-        for t in range(N):
-            y[:, t] = x[:, t] + 0.02 * rng.standard_normal(2)
-            u[:, t] = F @ y[:, t] + v[:, t]
-            x[:, t + 1] = A @ x[:, t] + B @ u[:, t] + 0.01 * rng.standard_normal(2)
-        y[:, N] = x[:, N] + 0.02 * rng.standard_normal(2)
+        y, u, v = _two_state_window(rng, 0.02)
         iv = evidence.fit_iv(y, u, v, False, wqr=WindowQR(y, u, v))
         hits += int(np.sum(iv.overid > chdtri(1, 0.05)))
     assert 0.015 <= hits / 400 <= 0.10
+
+
+def _two_state_window(rng: np.random.Generator, meas: float, N: int = 300):
+    """A stable 2-state, 1-input loop under feedback from the measured state, excitation
+    U(-1, 1), process noise 0.01 and measurement noise ``meas``: ``(y, u, v)``."""
+    A, B, F = np.array([[0.9, 0.2], [-0.1, 0.8]]), np.array([[0.0], [1.0]]), np.array([[0.1, -0.2]])
+    x, y = np.zeros((2, N + 1)), np.zeros((2, N + 1))
+    v, u = rng.uniform(-1, 1, (1, N)), np.zeros((1, N))
+    for t in range(N):
+        y[:, t] = x[:, t] + meas * rng.standard_normal(2)
+        u[:, t] = F @ y[:, t] + v[:, t]
+        x[:, t + 1] = A @ x[:, t] + B @ u[:, t] + 0.01 * rng.standard_normal(2)
+    y[:, N] = x[:, N] + meas * rng.standard_normal(2)
+    return y, u, v
 
 
 @pytest.mark.parametrize("plant,seed", [("batch-reactor", 0), ("three-mass-chain", 3),
@@ -125,10 +134,64 @@ def test_a_saturated_actuator_with_the_commanded_input_logged_is_not_vouched_for
                                    "three-tank"])
 @pytest.mark.parametrize("levels", [{}, {"meas": 1e-2}, {"proc": 1e-3}, {"bias": 1e-2}])
 def test_the_model_structure_holds_on_clean_data(plant, levels):
-    """No misfit on windows that obey the model: noiseless (residuals at the rounding level),
-    white measurement or process noise, a constant bias (with the offset)."""
+    """No misfit and no drift on windows that obey the model: noiseless (residuals at the
+    rounding level), white measurement or process noise, a constant bias (with the offset;
+    without it a constant is not a drift: that is evidence.offset_test's)."""
     case = _case(plant, 1, **levels)
     assert _misfit(case, offset="bias" in levels) is None
+    assert _drift(case, offset="bias" in levels) is None
+    assert _drift(case, offset=False) is None
+
+
+@pytest.mark.parametrize("meas,lo,hi", [(0.0, 0.015, 0.10), (0.02, 0.0, 0.05)])
+def test_the_drift_test_holds_its_level_under_the_model(meas, lo, hi):
+    """The drift test (the Wald statistic of the trend d of the LS model with a constant) under
+    the model, 400 windows of the 2-state loop of the calibration test above. With process
+    noise alone (a white residual) it exceeds its chi2(n) 5 % quantile in about 5 % of the
+    windows (binomial 99.9 % band of 400 draws: 1.5 % - 10 %). With measurement noise the
+    residual is MA(1), ``w(k) + eps(k+1) - A eps(k)``, whose long-run variance (what a smooth
+    regressor sees) is below its variance: the test is conservative there, never above its
+    level."""
+    rng, hits = np.random.default_rng(1), 0
+    for _ in range(400):
+        y, u, _ = _two_state_window(rng, meas)
+        hits += int(drift(y, u, True, None, level=0.05) is not None)
+    assert lo <= hits / 400 <= hi
+
+
+def test_a_drifting_sensor_is_a_trend_of_the_model():
+    """A sensor bias drifting linearly, noiseless: y = x + b0 + r k gives exactly
+    y(k+1) = A y + B u + c + d k / N with d = (I - A) r N (hand-derived; module docstring of
+    ddpp_opt.structure), which evidence.fit_ls with offset=2 recovers; the drift test finds it
+    where the constant alone (offset_test's model) cannot account for it."""
+    case = _case("two-mass-spring", 0, drift=0.1)
+    X0, U0 = case.traj.window()
+    r = np.diff(X0 - case.traj.x_true, axis=1)[:, 0]  # the drift per sample
+    fit = evidence.fit_ls(X0, U0, 2)
+    N = U0.shape[1]
+    assert np.allclose(fit.A, case.A, rtol=0, atol=1e-8)
+    assert np.allclose(fit.B, case.B, rtol=0, atol=1e-8)
+    assert np.allclose(fit.d, (np.eye(case.A.shape[0]) - case.A) @ r * N, rtol=1e-6, atol=1e-12)
+    assert "the trend d" in (_drift(case) or "")
+    assert _drift(_case("two-mass-spring", 0, bias=0.1), offset=False) is None
+
+
+@pytest.mark.parametrize("seed,method", [(2, "two-step"), (4, "two-step"), (4, "auto")])
+def test_a_drifting_sensor_is_judged_on_models_with_the_trend(seed, method):
+    """The sensor battery's reproducers (formulations/real-plants-sensors.toml, condition
+    drift-3e-1: meas 1e-3, a bias drifting to 0.3 of the rms): on the three-mass chain these
+    gains miss a true pole by 0.12-0.14 and were `optimal`, judged on models with a constant
+    (0.000034 +-0.068). Judged on models with the trend they are suspect; with a drift of 0.03
+    (drift-3e-2) the gain is good and still vouched for."""
+    plant = bt.make_plant("three-mass-chain")
+    case = bt.make_case(plant, Condition("drift-3e-1", meas=1e-3, drift=0.3), seed)
+    p = place(case.traj, case.poles, method=method)
+    assert case.score(p.F)[0] > 0.1
+    assert p.status is Status.SUSPECT and "the window drifts" in p.message
+    mild = bt.make_case(plant, Condition("drift-3e-2", meas=1e-3, drift=0.03), seed)
+    p = place(mild.traj, mild.poles, method=method)
+    assert mild.score(p.F)[0] < 0.02
+    assert p.status is Status.OPTIMAL and "the window drifts" in p.message
 
 
 def _noisy_loop(rng: np.random.Generator, N: int, binary: bool, meas: float):

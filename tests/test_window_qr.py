@@ -8,39 +8,50 @@ import pytest
 from problems import random_closed_loop
 
 from ddpp_opt import evidence
+from ddpp_opt.errors import InvalidParameterError
 from ddpp_opt.identity import compress
 from ddpp_opt.window_qr import WindowQR
 
 
 def _window(n=4, m=2, seed=3, K=250, noise=1e-3, offset=0.0):
+    """With ``offset`` 2: a bias 0.3 and a drift of 0.5 over the window as well."""
     _, _, _, traj = random_closed_loop(n, m, seed=seed, K=K, noise=noise)
-    return traj.x + offset, traj.u
+    ramp = 0.5 * np.arange(K + 1) / K if offset == 2 else 0.0
+    return traj.x + (0.3 if offset else 0.0) + ramp, traj.u
 
 
-@pytest.mark.parametrize("offset", [False, True])
+def _terms(N, offset):
+    """The explicit deterministic regressors of an evidence ``offset`` (1, and k / N)."""
+    return [np.ones((1, N)), np.arange(N)[None, :] / N][: int(offset)]
+
+
+@pytest.mark.parametrize("offset", [False, True, 2])
 def test_least_squares_fit_equals_lstsq(offset):
-    x, u = _window(offset=0.3)
+    x, u = _window(offset=2)
     fit = evidence.fit_ls(x, u, offset)
-    Phi = np.vstack([x[:, :-1], u] + ([np.ones((1, u.shape[1]))] if offset else []))
+    Phi = np.vstack([x[:, :-1], u] + _terms(u.shape[1], offset))
     theta = np.linalg.lstsq(Phi.T, x[:, 1:].T, rcond=None)[0].T
     n, m = x.shape[0], u.shape[0]
     assert np.allclose(np.hstack([fit.A, fit.B]), theta[:, : n + m], rtol=0, atol=1e-10)
     if offset:
-        assert np.allclose(fit.c, theta[:, -1], rtol=0, atol=1e-10)
+        assert np.allclose(fit.c, theta[:, n + m], rtol=0, atol=1e-10)
+    assert (fit.d is None) == (offset != 2)
+    if offset == 2:
+        assert np.allclose(fit.d, theta[:, -1], rtol=0, atol=1e-10)
     E = x[:, 1:] - theta @ Phi
     assert np.allclose(fit.sigma, E @ E.T / (Phi.shape[1] - Phi.shape[0]), rtol=1e-8)
 
 
-@pytest.mark.parametrize("offset", [False, True])
+@pytest.mark.parametrize("offset", [False, True, 2])
 @pytest.mark.parametrize("recorded", [False, True])
 def test_iv_fit_equals_explicit_two_stage_least_squares(recorded, offset):
     """fit_iv from the window factor (the instruments as combinations of its columns) is the
     textbook 2SLS on k = 1 ... N-1: project the regressors on the instruments, then lstsq;
     its covariance factor is (P^T P)^-1 of the projected regressors P."""
-    x, u = _window(noise=1e-2, offset=0.3 if offset else 0.0)
+    x, u = _window(noise=1e-2, offset=offset)
     n, m = x.shape[0], u.shape[0]
     N = u.shape[1]
-    one = [np.ones((1, N))] if offset else []
+    one = _terms(N, offset)
     if recorded:
         V = np.random.default_rng(5).uniform(-1, 1, u.shape)  # any recorded instrument
     else:
@@ -54,7 +65,9 @@ def test_iv_fit_equals_explicit_two_stage_least_squares(recorded, offset):
     theta = np.linalg.lstsq(P, Y.T, rcond=None)[0].T
     assert np.allclose(np.hstack([fit.A, fit.B]), theta[:, : n + m], rtol=0, atol=1e-9)
     if offset:
-        assert np.allclose(fit.c, theta[:, -1], rtol=0, atol=1e-9)
+        assert np.allclose(fit.c, theta[:, n + m], rtol=0, atol=1e-9)
+    if offset == 2:
+        assert np.allclose(fit.d, theta[:, -1], rtol=0, atol=1e-9)
     E = Y - theta @ Phi
     assert np.allclose(fit.sigma, E @ E.T / (N - 1 - Phi.shape[0]), rtol=1e-7)
     G = np.linalg.inv(P.T @ P)
@@ -73,6 +86,8 @@ def test_combinations_of_the_factor_are_the_explicit_columns():
     G = C.T @ C
     assert np.allclose(R.T @ R, G, rtol=0, atol=1e-11 * np.abs(G).max())
     assert np.array_equal(w.xmax, np.abs(x).max(axis=1))
+    with pytest.raises(InvalidParameterError, match="names"):
+        w.r("x", "xl")  # no x(k-1) at the first sample
 
 
 @pytest.mark.parametrize("centre", [False, True])
@@ -128,17 +143,18 @@ def test_long_windows_are_factored_in_chunks():
     w = WindowQR(x, u)
     N = u.shape[1]
     D = np.vstack([x[:, 1:N], u[:, 1:], np.ones((1, N - 1)), x[:, 2:], x[:, : N - 1],
-                   u[:, : N - 1]]).T
+                   u[:, : N - 1], np.arange(1, N)[None, :] / N]).T
     G = D.T @ D
     assert np.allclose(w.R.T @ w.R, G, rtol=0, atol=1e-10 * np.abs(G).max())
 
 
-@pytest.mark.parametrize("offset,recorded", [(False, False), (True, False), (False, True)])
+@pytest.mark.parametrize("offset,recorded", [(False, False), (True, False), (False, True),
+                                             (2, False), (2, True)])
 def test_noise_variance_from_the_factor_equals_the_one_from_the_residuals(offset, recorded):
     """evidence.noise_variance with the window factor (C0, C1 as small products of R) gives
     the estimates and z-values of the explicit residual time series (issue 13: no 2000-sample
     residual in the verdict)."""
-    x, u = _window(noise=1e-2, offset=0.3 if offset else 0.0)
+    x, u = _window(noise=1e-2, offset=offset)
     V = np.random.default_rng(2).uniform(-1, 1, u.shape) if recorded else None
     w = WindowQR(x, u, V)
     iv = evidence.fit_iv(x, u, V, offset, evidence.fit_ls(x, u, offset, w), w)
@@ -146,6 +162,8 @@ def test_noise_variance_from_the_factor_equals_the_one_from_the_residuals(offset
     # the docstring's formulas on the explicit residual r(k) = x(k+1) - A x(k) - B u(k) - c
     N = u.shape[1]
     r = x[:, 1:] - iv.A @ x[:, :-1] - iv.B @ u - iv.c[:, None]
+    if offset == 2:  # and the trend d k / N
+        r -= iv.d[:, None] * np.arange(N)[None, :] / N
     c0, C1 = np.sum(r * r, axis=1) / N, r[:, 1:] @ r[:, :-1].T / (N - 1)
     a2 = np.sum(iv.A ** 2, axis=0)
     s0 = -np.einsum("ij,ij->j", iv.A, C1) / a2
@@ -157,20 +175,21 @@ def test_noise_variance_from_the_factor_equals_the_one_from_the_residuals(offset
     assert (z0 > evidence.NOISE_Z).any()  # the data do carry measurement noise
 
 
-@pytest.mark.parametrize("offset,recorded", [(False, False), (True, False), (False, True)])
+@pytest.mark.parametrize("offset,recorded", [(False, False), (True, False), (False, True),
+                                             (2, False), (2, True)])
 def test_bias_compensated_fit_from_the_factor_equals_the_explicit_formula(offset, recorded):
     """evidence.fit_bc from the R factors (no pass over the data) gives the docstring's
     ``Theta = Y Phi^T (Phi Phi^T - N M)^-1``, residual covariance and sandwich covariance
     computed on the explicit 2000-sample regressors."""
-    x, u = _window(noise=1e-2, offset=0.3 if offset else 0.0)
+    x, u = _window(noise=1e-2, offset=offset)
     F_rec = random_closed_loop(4, 2, seed=3)[2]  # u = F0 x0 + v, x0 the measured state
     V = u - F_rec @ x[:, :-1] if recorded else None
     n, m, N = x.shape[0], u.shape[0], u.shape[1]
     s = np.full(n, 1e-4)
     bc = evidence.fit_bc(x, u, V, s, offset)
-    Phi = np.vstack([x[:, :-1], u] + ([np.ones((1, N))] if offset else []))
+    Phi = np.vstack([x[:, :-1], u] + _terms(N, offset))
     Y, q = x[:, 1:], Phi.shape[0]
-    reg = np.vstack([x[:, :-1]] + ([np.ones((1, N))] if offset else []))
+    reg = np.vstack([x[:, :-1]] + _terms(N, offset))
     F0 = np.linalg.lstsq(reg.T, (u if V is None else u - V).T, rcond=None)[0].T[:, :n]
     M = np.zeros((q, q))
     M[:n, :n], M[:n, n:n + m] = np.diag(s), np.diag(s) @ F0.T
@@ -180,16 +199,18 @@ def test_bias_compensated_fit_from_the_factor_equals_the_explicit_formula(offset
     E = Y - theta @ Phi
     assert np.allclose(np.hstack([bc.A, bc.B]), theta[:, :n + m], rtol=0, atol=1e-9)
     if offset:
-        assert np.allclose(bc.c, theta[:, -1], rtol=0, atol=1e-9)
+        assert np.allclose(bc.c, theta[:, n + m], rtol=0, atol=1e-9)
+    if offset == 2:
+        assert np.allclose(bc.d, theta[:, -1], rtol=0, atol=1e-9)
     assert np.allclose(bc.sigma, E @ E.T / (N - q), rtol=1e-8, atol=0)
     assert np.allclose(bc.ginv, Gi @ G @ Gi.T, rtol=1e-8, atol=1e-14)
 
 
 @pytest.mark.parametrize("shape", [(400, 9), (1999, 69), (70, 45), (45, 70), (300, 150)])
 def test_r_factor_is_the_r_of_numpys_qr(shape):
-    """identity._r_factor (dgeqrt for tall matrices, dgeqrf otherwise) gives numpy's R up to
+    """window_qr._r_factor (dgeqrt for tall matrices, dgeqrf otherwise) gives numpy's R up to
     the signs of its rows, and does not depend on the memory order of its input."""
-    from ddpp_opt.identity import _r_factor
+    from ddpp_opt.window_qr import _r_factor
 
     M = np.random.default_rng(4).standard_normal(shape)
     R0 = np.linalg.qr(M, mode="r")

@@ -42,6 +42,16 @@ class Condition:
     sat : float
         Actuator saturation at ``sat`` x the rms of the noiseless closed-loop input; the log
         records the COMMANDED (unclipped) input. 0: none.
+    drift : float
+        Sensor bias drifting linearly from 0 at the first simulated sample to ``drift`` x rms
+        at the last (random sign per state): a gyro or a thermocouple warming up.
+    quant : float
+        Sensor quantization step, as a fraction of rms (``y = q round(y / q)``, applied last):
+        an encoder or an ADC. Counts as measurement noise of std ``q / sqrt(12)`` for
+        ``noise_std = "true"``.
+    color : float
+        Pole of the measurement noise, in [0, 1): ``e(k) = color e(k-1) + sqrt(1 - color^2)
+        w(k)`` with the std ``meas`` x rms kept (a sensor's own low-pass filter). 0: white.
     """
 
     name: str
@@ -51,11 +61,14 @@ class Condition:
     units: tuple[float, ...] | None = None
     delay: float = 0.0
     sat: float = 0.0
+    drift: float = 0.0
+    quant: float = 0.0
+    color: float = 0.0
 
     @classmethod
     def from_toml(cls, d: Any, path: str) -> Condition:
         """A ``conditions`` entry: a name of :data:`CONDITIONS` or a table
-        ``{name, meas, proc, bias, units}``.
+        ``{name, meas, proc, bias, units, delay, sat, drift, quant, color}``.
 
         Raises
         ------
@@ -71,15 +84,18 @@ class Condition:
             return CONDITIONS[d]
         if not isinstance(d, dict):
             raise SpecError(f"{path}: expected a condition name or a table, got {d!r}")
-        spec_unknown(d, ("name", "meas", "proc", "bias", "units", "delay", "sat"), path)
-        levels = {k: spec_get(d, k, path, float, 0.0) for k in ("meas", "proc", "bias", "delay",
-                                                               "sat")}
+        keys = ("meas", "proc", "bias", "delay", "sat", "drift", "quant", "color")
+        spec_unknown(d, ("name", "units") + keys, path)
+        levels = {k: spec_get(d, k, path, float, 0.0) for k in keys}
         for k, val in levels.items():
             if val < 0:
                 raise SpecError(f"{path}.{k}: expected a level >= 0, got {val}")
         if not levels["delay"] < 1:
             raise SpecError(f"{path}.delay: expected a fraction of the sampling period in "
                             f"[0, 1), got {levels['delay']}")
+        if not levels["color"] < 1:
+            raise SpecError(f"{path}.color: expected a noise pole in [0, 1), got "
+                            f"{levels['color']}")
         units = spec_get(d, "units", path, list, None)
         if units is not None:
             if not units or not all(isinstance(q, (int, float)) and not isinstance(q, bool)
@@ -219,11 +235,16 @@ def make_case(plant: Plant, condition: Condition, seed: int, *, burn_in: int = 1
     e = rng_e.standard_normal((n, K + 1)) * (condition.meas * rms)[:, None]
     w = rng_e.standard_normal((n, K)) * (condition.proc * rms)[:, None]
     b = condition.bias * rms * rng_e.choice([-1.0, 1.0], n)
+    b = b[:, None] + _drift(condition, rms, K, rng_e)
+    if condition.color:  # AR(1) with the same std, started stationary
+        a = condition.color
+        for k in range(1, K + 1):
+            e[:, k] = a * e[:, k - 1] + math.sqrt(1 - a * a) * e[:, k]
     x = np.zeros((n, K + 1))
     y = np.zeros((n, K + 1))
     u = np.zeros((m, K))
     for k in range(K):
-        y[:, k] = x[:, k] + b + e[:, k]
+        y[:, k] = _sensor(x[:, k] + b[:, k] + e[:, k], condition.quant * rms)
         u[:, k] = F0 @ y[:, k] + v[:, k]
         ua = np.clip(u[:, k], -lim, lim) if condition.sat else u[:, k]
         if B2 is None:
@@ -231,7 +252,7 @@ def make_case(plant: Plant, condition: Condition, seed: int, *, burn_in: int = 1
         else:
             up = np.clip(u[:, k - 1], -lim, lim) if k else np.zeros(m)
             x[:, k + 1] = A @ x[:, k] + B1 @ ua + B2 @ up + w[:, k]
-    y[:, K] = x[:, K] + b + e[:, K]
+    y[:, K] = _sensor(x[:, K] + b[:, K] + e[:, K], condition.quant * rms)
     s = np.ones(n)
     if condition.units is not None:
         given = np.asarray(condition.units, dtype=float)[:n]
@@ -240,9 +261,26 @@ def make_case(plant: Plant, condition: Condition, seed: int, *, burn_in: int = 1
     traj = Trajectory(s[:, None] * y[:, sl], u[:, burn_in:], v[:, burn_in:], h=plant.h,
                       x_true=s[:, None] * x[:, sl],
                       meta={"plant": plant.name, "condition": condition.name, "seed": seed})
+    meas = math.hypot(condition.meas, condition.quant / math.sqrt(12.0))
     return Case(plant.name, condition.name, int(seed), traj, s[:, None] * A / s[None, :],
-                s[:, None] * B1, F0 / s[None, :], plant.poles, s * condition.meas * rms,
+                s[:, None] * B1, F0 / s[None, :], plant.poles, s * meas * rms,
                 s * condition.proc * rms, None if B2 is None else s[:, None] * B2)
+
+
+def _drift(condition: Condition, rms: np.ndarray, K: int,
+           rng: np.random.Generator) -> np.ndarray:
+    """The drifting part of the sensor bias, shape (n, K + 1) (zeros without drift)."""
+    if not condition.drift:
+        return np.zeros((rms.size, K + 1))
+    sign = rng.choice([-1.0, 1.0], rms.size)
+    return (condition.drift * rms * sign)[:, None] * (np.arange(K + 1) / K)[None, :]
+
+
+def _sensor(y: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Quantize a reading to the steps ``q`` (no step where ``q`` is 0)."""
+    if not np.any(q):
+        return y
+    return np.where(q > 0, q * np.round(y / np.where(q > 0, q, 1.0)), y)
 
 
 def evaluate_gain(A: np.ndarray, B: np.ndarray, F: np.ndarray,

@@ -182,8 +182,9 @@ def verdict_cost(sizes: Sequence[tuple[int, int, int]] = ((20, 4, 2000), (4, 1, 
     ``noise`` times each state's rms), each timed ``repeats`` times alternately with and
     without the verdict: ``with`` / ``without`` the median wall times of ``place()``,
     ``difference`` their paired median difference, ``own`` the median time of the verdict's
-    own work on the same windows (``evidence.evidence_models`` from the shared window factor,
-    then ``evidence.assess``) and ``own_mean`` its mean (the sampled check of
+    own work on the same windows (from the shared window factor: the drift test,
+    ``evidence.evidence_models``, ``evidence.assess`` and the structure tests, as ``place()``
+    runs them) and ``own_mean`` its mean (the sampled check of
     :func:`~ddpp_opt.evidence.sampled_miss` runs only near the threshold), ``solve`` the
     median :attr:`~ddpp_opt.result.Timings.solve`, ``sampled`` the windows whose verdict ran
     the sampled check.
@@ -192,6 +193,7 @@ def verdict_cost(sizes: Sequence[tuple[int, int, int]] = ((20, 4, 2000), (4, 1, 
     from ..data import Trajectory
     from ..evidence import assess, evidence_models
     from ..place import place
+    from ..structure import drift, misfit
     from ..target import Target
     from ..threads import single_blas_thread
     from ..window_qr import WindowQR
@@ -220,7 +222,10 @@ def verdict_cost(sizes: Sequence[tuple[int, int, int]] = ((20, 4, 2000), (4, 1, 
             with single_blas_thread():
                 for _ in range(repeats):
                     t0 = time.perf_counter()
-                    v = assess(F, tgt.poles, evidence_models(X0, U0, None, False, wqr=wqr))
+                    level = 2 if drift(X0, U0, False, wqr) else False
+                    models = evidence_models(X0, U0, None, level, wqr=wqr)
+                    v = assess(F, tgt.poles, models)
+                    misfit(X0, U0, None, None if models is None else models[1], level, wqr)
                     own.append(time.perf_counter() - t0)
             sampled += int(evidence.near_threshold(v)
                            and (not v.suspect or "drawn from" in v.reason))
