@@ -81,7 +81,7 @@ class ModelFit:
         Zero without offset (with ``offset=2`` the trend ``d k / N`` as well, in ``d``).
     sigma : ndarray, shape (n, n)
         Residual covariance.
-    ginv : ndarray, shape (n + m (+1), n + m (+1))
+    ginv : ndarray, shape (q, q), q = n + m (+1 (+1))
         Inverse (effective) regressor Gram matrix: ``cov(row_i [A B c], row_j) = sigma_ij ginv``.
     method : str
         ``"ls"``, ``"iv"`` or ``"bc"`` (bias-compensated).
@@ -169,6 +169,11 @@ def window_ls(problem: Any) -> ModelFit | None:
     return problem._shared("raw_ls", problem.raw, fit)  # type: ignore[no-any-return]
 
 
+def rounding_floor(xmax: np.ndarray) -> np.ndarray:
+    """Per channel, the variance of rounding ``(1e3 eps max_k |x_i(k)|)^2`` (noiseless data)."""
+    return (1e3 * np.finfo(float).eps * np.where(xmax > 0, xmax, 1.0)) ** 2
+
+
 def _terms(offset: int) -> tuple[str, ...]:  # the deterministic regressors (see fit_ls)
     return ("1", "t")[: int(offset)]
 
@@ -176,7 +181,7 @@ def _terms(offset: int) -> tuple[str, ...]:  # the deterministic regressors (see
 def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
            offset: int = False, ls: ModelFit | None = None,
            wqr: WindowQR | None = None, extra: tuple[str, ...] = ()) -> ModelFit | None:
-    """Two-stage least-squares fit with ``z(k) = [v(k); x0(k-1); u(k-1) (; 1)]``, k >= 1
+    """Two-stage least-squares fit with ``z(k) = [v(k); x0(k-1); u(k-1) (; 1 (; k / N))]``, k >= 1
     (and the ``extra`` columns of ``wqr``, e.g. ``"v3"``, as further instruments).
 
     ``V0 = None`` reconstructs v as the residual of ``u = F0 x0 (+ u0) + v`` with F0 fitted by
@@ -227,8 +232,8 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     # Sargan: the instruments span the kept first r columns of Q_a, so
     # ||P_Z e_j|| = ||K[:r][keep, j]||; a residual at the rounding level of the channel is not
     # tested (noiseless data)
-    floor = (N - 1) * (1e3 * np.finfo(float).eps * wqr.xmax) ** 2
-    overid = (N - 1) * np.sum(K[:r][keep] ** 2, axis=0) / (np.diag(E2) + floor)
+    overid = (N - 1) * np.sum(K[:r][keep] ** 2, axis=0) / (np.diag(E2) + (N - 1)
+                                                          * rounding_floor(wqr.xmax))
     return _model(theta, m, E2 / dof, Rinv @ Rinv.T, "iv", overid=overid,
                   overid_dof=int(keep.sum()) - q)
 
@@ -269,9 +274,9 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
     wqr = WindowQR(X0, U0) if wqr is None else wqr
     eye, c = np.eye(iv.A.shape[0]), [(t, -b[None]) for t, b in zip(_terms(offset), (iv.c, iv.d))
                                      if b is not None]
-    c0 = c + ([("1", iv.d[None] / N)] if iv.d is not None else [])  # d (k - 1) / N at k - 1
+    cl = c + ([("1", iv.d[None] / N)] if iv.d is not None else [])  # d (k - 1) / N at k - 1
     M1 = wqr.stack(("y", eye), ("x", -iv.A.T), ("u", -iv.B.T), *c)
-    M0 = wqr.stack(("x", eye), ("xl", -iv.A.T), ("ul", -iv.B.T), *c0)
+    M0 = wqr.stack(("x", eye), ("xl", -iv.A.T), ("ul", -iv.B.T), *cl)
     E1, E0 = wqr.R @ M1, wqr.R @ M0
     e0 = wqr.row0 @ M1  # r(0): the first sample, outside D
     c0 = (np.sum(E1 * E1, axis=0) + e0 * e0) / N
@@ -283,8 +288,7 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
     z = np.where(se > 0, s / np.where(se > 0, se, 1.0), 0.0)
     # rounding, not noise: a variance at the rounding level of the channel is not significant
     # (noiseless data gave z up to 20 for std 1e-15 on states of size 15)
-    floor = (1e3 * np.finfo(float).eps * wqr.xmax) ** 2
-    z = np.where(s > floor, z, 0.0)
+    z = np.where(s > rounding_floor(wqr.xmax), z, 0.0)
     return np.maximum(s, 0.0), z, se
 
 
@@ -348,9 +352,7 @@ def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3,
         try:
             wqr = WindowQR(X0, U0) if wqr is None else wqr
             fit = fit_ls(X0, U0, offset=True, wqr=wqr)
-            scale = float(np.max(wqr.xmax)) or 1.0
-            floor = (1e3 * np.finfo(float).eps * scale) ** 2
-            S = fit.sigma + floor * np.eye(n)
+            S = fit.sigma + np.diag(rounding_floor(wqr.xmax))
             stat = float(fit.c @ np.linalg.solve(S, fit.c) / fit.ginv[-1, -1])
         except np.linalg.LinAlgError:
             return False, float("nan")

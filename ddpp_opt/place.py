@@ -328,13 +328,14 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
         verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
         why = misfit(X0, U0, problem.V0, None if models is None else models[1], level, wqr)
         if why is not None:  # a defect every model shares: outside the verdict's band
+            form_ = "A x + B u + c + d k / N" if drifts else "A x + B u (+ c)"
             verdict = replace(verdict, suspect=True, reason=(
-                f"the data do not fit x(k+1) = A x + B u (+ c), the structure of every model "
-                f"here, so none can vouch for the gain: {why} ({verdict.reason})"))
+                f"the data do not fit x(k+1) = {form_}, the structure of every model here, "
+                f"so none can vouch for the gain: {why} ({verdict.reason})"))
         elif drifts:
             verdict = replace(verdict, reason=(
-                f"the window drifts ({drifts}), so the gain is judged on models with a trend "
-                f"c + d k / N: {verdict.reason}"))
+                f"the window drifts: {drifts}; so the gain is judged on models with that "
+                f"trend: {verdict.reason}"))
         elif test_offset:  # the constant the user left out would be missing in every model
             has_c, stat = evidence.offset_test(X0, U0, wqr=problem.window_qr())
             if has_c:  # so judge the gain on models that have it

@@ -34,7 +34,11 @@ and were ``optimal``. A failed drift test is not a verdict on the gain: the verd
 it on models with the trend (``offset=2`` in :mod:`ddpp_opt.evidence`), which are consistent
 for such a drift, and runs the two tests above on them. Under measurement noise the residual
 is MA(1), whose long-run variance (what the smooth regressor sees) is below its variance, so
-the test is conservative there (tests/test_structure.py).
+the test is conservative there when the noise is white (tests/test_structure.py). Slowly
+coloured measurement noise (a sensor's own filter) looks like a drift to it: on the sensor
+battery it fires in 195 of 480 windows with AR(1) noise of pole 0.9. The models with a trend
+are valid there too, and no status changed on that battery; the message names the
+possibility.
 """
 
 from __future__ import annotations
@@ -98,6 +102,7 @@ def drift(X0: np.ndarray, U0: np.ndarray, offset: int, wqr: Any,
     Parameters as :func:`misfit` (``wqr`` None: built here)."""
     from scipy.special import chdtri
 
+    from .evidence import rounding_floor
     from .window_qr import WindowQR
 
     n, m = X0.shape[0], U0.shape[0]
@@ -109,19 +114,18 @@ def drift(X0: np.ndarray, U0: np.ndarray, offset: int, wqr: Any,
     # the parts orthogonal to [x u 1]), so d = R_ty / R_tt and var(d) = Sigma / R_tt^2
     R = wqr.r("x", "u", "1", "t", "y")
     Ryy, r = R[q:, q:], R[q - 1, q:]
-    floor = (1e3 * np.finfo(float).eps * (float(np.max(wqr.xmax)) or 1.0)) ** 2
     with np.errstate(all="ignore"):
         try:
-            S = Ryy.T @ Ryy / (U0.shape[1] - q) + floor * np.eye(n)
+            S = Ryy.T @ Ryy / (U0.shape[1] - q) + np.diag(rounding_floor(wqr.xmax))
             stat = float(r @ np.linalg.solve(S, r))
         except np.linalg.LinAlgError:
             return None
     limit = float(chdtri(n, level))
     if not stat > limit:
         return None
-    return (f"the trend d of x(k+1) = A x + B u + c + d k / N is significant (Wald statistic "
-            f"{stat:.3g} > {limit:.3g}, chi2({n})): a drifting sensor bias or a disturbance "
-            f"that changes over the window (the model's constant c is fixed)")
+    return (f"a trend d k / N in x(k+1) = A x + B u + c + d k / N is significant, Wald "
+            f"statistic {stat:.3g} > {limit:.3g} for d = 0, chi2({n}); a drifting sensor bias, "
+            f"a disturbance that changes over the window, or slowly coloured measurement noise")
 
 
 def _sargan(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offset: int,

@@ -56,8 +56,10 @@ def _r_factor(M: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _below(rows: int, cols: int) -> np.ndarray:
-    """The mask of the entries below the diagonal of a rows x cols matrix."""
-    return np.tri(rows, cols, -1, dtype=bool)
+    """The mask of the entries below the diagonal of a rows x cols matrix (read-only: cached)."""
+    mask = np.tri(rows, cols, -1, dtype=bool)
+    mask.setflags(write=False)
+    return mask
 
 
 def r_factor(M: np.ndarray) -> np.ndarray:
@@ -133,6 +135,7 @@ class WindowQR:
         if j is None:
             j = self._cols[names] = np.concatenate([np.arange(self._at[s].start,
                                                               self._at[s].stop) for s in names])
+            j.setflags(write=False)  # cached
         return j
 
     def r(self, *names: str) -> np.ndarray:

@@ -172,8 +172,28 @@ def test_a_drifting_sensor_is_a_trend_of_the_model():
     assert np.allclose(fit.A, case.A, rtol=0, atol=1e-8)
     assert np.allclose(fit.B, case.B, rtol=0, atol=1e-8)
     assert np.allclose(fit.d, (np.eye(case.A.shape[0]) - case.A) @ r * N, rtol=1e-6, atol=1e-12)
-    assert "the trend d" in (_drift(case) or "")
+    assert "a trend d k / N" in (_drift(case) or "")
     assert _drift(_case("two-mass-spring", 0, bias=0.1), offset=False) is None
+
+
+def test_the_drift_and_offset_tests_do_not_depend_on_units():
+    """Review of session 12: one rounding floor for every channel, from the largest, swamped a
+    small channel's residual variance, so the drift statistic of a window with a small ramp
+    fell below its limit with the states in units diag(1e-9, 1, 1e6) (16.0 against 20.9 in
+    unit units) and the offset test moved the same way. Each channel's own floor keeps both
+    statistics equal in any units."""
+    from problems import random_closed_loop
+
+    _, _, _, traj = random_closed_loop(3, 1, seed=3, K=2000, noise=1e-6)
+    x = traj.x + 1.33e-7 * np.arange(traj.x.shape[1]) / traj.x.shape[1]
+    stats = []
+    for units in ([1.0, 1.0, 1.0], [1e-6, 1.0, 1e3], [1e-9, 1.0, 1e6]):
+        xs = x * np.array(units)[:, None]
+        msg = drift(xs, traj.u, True, None, level=1 - 1e-9) or ""  # the statistic, always
+        stats.append((float(msg.split("statistic ")[1].split(" ")[0]),
+                      evidence.offset_test(xs, traj.u)[1]))
+    assert stats[0][0] > 16.3 and drift(x, traj.u, True, None) is not None
+    np.testing.assert_allclose(stats, [stats[0]] * 3, rtol=1e-2)
 
 
 @pytest.mark.parametrize("seed,method", [(2, "two-step"), (4, "two-step"), (4, "auto")])
