@@ -36,8 +36,8 @@ for such a drift, and runs the two tests above on them. Under measurement noise 
 is MA(1), whose long-run variance (what the smooth regressor sees) is below its variance, so
 the test is conservative there when the noise is white (tests/test_structure.py). Slowly
 coloured measurement noise (a sensor's own filter) looks like a drift to it: on the sensor
-battery it fires in 195 of 480 windows with AR(1) noise of pole 0.9. The models with a trend
-are valid there too, and no status changed on that battery; the message names the
+battery it fires in 195 of 480 windows with AR(1) noise of pole 0.9. Judging the gain on
+models with a trend there changed no status on that battery; the message names the
 possibility.
 """
 
