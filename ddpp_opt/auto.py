@@ -4,7 +4,8 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
 ``formulations/real-plants.toml``, docs/real-plants.md):
 
 1. **Offset**: as ``offset="auto"`` of :func:`ddpp_opt.place` (a Wald test on the constant of
-   the least-squares model) unless given.
+   the least-squares model, and the trend ``c + d k / N`` when the window drifts:
+   :func:`ddpp_opt.structure.auto_offset`) unless given.
 2. **Measurement noise**: estimated per channel from the lag-1 covariance of the one-step
    residuals of the instrumental-variable model (:func:`ddpp_opt.evidence.noise_variance`); a
    channel above :data:`ddpp_opt.evidence.NOISE_Z` standard errors carries measurement noise.
@@ -48,6 +49,8 @@ from . import evidence
 from .errors import InvalidParameterError
 from .regression.eiv import WHITE_Z
 from .scaling import Scaling
+from .structure import auto_offset
+from .validate import OFFSET_LEVELS, as_offset
 from .window_qr import WindowQR
 
 __all__ = ["eiv_noise_std", "place_auto", "undetermined"]
@@ -116,26 +119,28 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
         raise InvalidParameterError(
             f"options: method='auto' chooses its own options; got {sorted(options)}")
     X0, U0 = traj.window(common["start"], common["length"])
-    offset = common["offset"]
-    if isinstance(offset, str):
-        if offset != "auto":
-            raise InvalidParameterError(
-                f"offset: expected True, False or 'auto', got {offset!r}")
-        offset = bool(evidence.offset_test(X0, U0)[0]) if np.isfinite(X0).all() else False
+    offset, how = as_offset("offset", common["offset"]), None
+    if offset == "auto":  # as place() decides it: the constant, or the trend of a drift
+        V0 = None if traj.v is None else traj.v[:, int(common["start"]): int(common["start"])
+                                                + U0.shape[1]]
+        level, how = (auto_offset(X0, U0, V0, WindowQR(X0, U0, V0))[:2]
+                      if np.isfinite(X0).all() else (0, "auto: not tested (non-finite states)"))
+        offset = (False, True, "trend")[level]
+    level = OFFSET_LEVELS[offset]
     sc = Scaling.from_window(X0, U0, centre=bool(offset), common_input=False)
     V0 = None if traj.v is None else traj.v[:, int(common["start"]): int(common["start"])
                                             + U0.shape[1]] / sc.u_scale[:, None]
     with np.errstate(all="ignore"):
         Xs, Us = sc.data(X0, U0)
         wqr = WindowQR(Xs, Us, V0) if np.isfinite(X0).all() else None  # one QR for both
-        models = (evidence.evidence_models(Xs, Us, V0, bool(offset), wqr=wqr)
+        models = (evidence.evidence_models(Xs, Us, V0, level, wqr=wqr)
                   if wqr is not None else None)
         iv = None if models is None else models[1]
         ref = None if models is None else (models[2] or models[1])  # bias-compensated, or IV
-        est = evidence.noise_variance(Xs, Us, iv, bool(offset), wqr)
+        est = evidence.noise_variance(Xs, Us, iv, level, wqr)
     kw = {**common, "offset": offset, "raise_on_failure": False}
     decision = "no significant measurement noise: two-step (least-squares model)"
-    q = traj.n + traj.m + int(bool(offset))
+    q = traj.n + traj.m + level
     if U0.shape[1] < evidence.MIN_NOISE_SAMPLES * q:
         est = None  # too few samples for the lag-1 noise estimate (and for eiv's noise level)
         decision = (f"window too short to estimate the measurement noise (N = {U0.shape[1]} < "
@@ -145,6 +150,8 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
     else:
         p = place(traj, target, method="two-step", **kw)
     p.info["auto"] = decision
+    if how is not None:
+        p.info["offset"] = how
     if common["raise_on_failure"]:
         p.raise_for_status()
     return p

@@ -115,7 +115,8 @@ def _cmd_place(args: argparse.Namespace) -> dict[str, Any]:
     if args.states or args.inputs:
         kwargs = {"states": _split(args.states), "inputs": _split(args.inputs)}
     traj = load(args.data, **kwargs)
-    offset: bool | str = "auto" if args.offset == "auto" else args.offset == "true"
+    offset: bool | str = (args.offset if args.offset in ("auto", "trend")
+                          else args.offset == "true")
     result = place(traj, parse_poles(args.poles), method=args.method, prefilter=args.prefilter,
                    start=args.start, length=args.length, backend=args.backend, offset=offset,
                    normalize=not args.no_normalize, realization=args.realization,
@@ -141,10 +142,13 @@ def _cmd_place(args: argparse.Namespace) -> dict[str, Any]:
             v = result.verdict
             lines.append(f"verdict: {'SUSPECT' if v.suspect else 'ok'}: {v.reason}")
         if result.offset:
-            c, x_eq, u_eq = (np.array2string(np.asarray(a, float),
-                                             formatter={"float": "{:.4g}".format})
-                             for a in (result.c, result.x_eq, result.u_eq))  # 1e-5 not 0.
-            lines += [f"offset: c = {c}, equilibrium x* = {x_eq}, u* = {u_eq}"]
+            c, d, x_eq, u_eq = (np.array2string(np.asarray(a, float),
+                                                formatter={"float": "{:.4g}".format})
+                                for a in (result.c, result.d, result.x_eq, result.u_eq))
+            trend = f", trend d = {d} (c + d k / N)" if result.offset == "trend" else ""
+            lines += [f"offset: c = {c}{trend}, equilibrium x* = {x_eq}, u* = {u_eq}"]
+            if "offset" in result.info:
+                lines.append(f"offset decision: {result.info['offset']}")
         print("\n".join(lines))
     return out
 
@@ -379,8 +383,9 @@ def _build_parser() -> tuple[_Parser, dict[str, Callable[[argparse.Namespace], d
     p.add_argument("--length", type=int, default=None, help="window length N (1.9)")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                    help="formulation option (repeatable)")
-    p.add_argument("--offset", choices=("auto", "true", "false"), default="auto",
-                   help="fit an affine plant x(k+1) = A x + B u + c (default: auto)")
+    p.add_argument("--offset", choices=("auto", "true", "false", "trend"), default="auto",
+                   help="fit an affine plant x(k+1) = A x + B u + c (default: auto; trend: "
+                        "c + d k / N, a drifting bias)")
     p.add_argument("--realization", choices=("refined", "canonical"), default="refined",
                    help="reference-model realization (canonical: the dissertation's)")
     p.add_argument("--no-normalize", action="store_true",

@@ -22,7 +22,7 @@ best-conditioned T (:func:`best_member`).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any, TypeVar
@@ -33,7 +33,7 @@ import scipy.optimize
 from .errors import DimensionError, RankDeficientError
 from .prefilter import apply_prefilter
 from .target import Target, coupling_bases, family_dim
-from .validate import as_int, check_choice
+from .validate import as_int, check_choice, offset_level
 from .window_qr import _r_factor
 
 __all__ = [
@@ -241,29 +241,43 @@ def best_member(eta0: np.ndarray, basis: np.ndarray, n: int) -> np.ndarray:
 
 
 def data_rank(Y0: np.ndarray, U0: np.ndarray, rtol: float = 1e-10,
-              R: np.ndarray | None = None) -> int:
+              R: np.ndarray | None = None, scale: np.ndarray | None = None) -> int:
     """Numerical rank of ``[X0 P2; U0]`` for the rank test (4.1) (rows scaled to unit norm).
 
     ``R``: the R factor of ``[X0 P2; U0]^T`` if the caller has it (its singular values are
-    those of the matrix)."""
+    those of the matrix). ``scale``: the rows' norms before centring (:func:`centred`), to
+    scale by instead: a row that centring leaves at the rounding level (a constant input with
+    the offset, an input on a line with the trend) then does not count."""
     if R is None:
         W = np.vstack([Y0, U0])
-        w = np.linalg.norm(W, axis=1)
+        w = np.linalg.norm(W, axis=1) if scale is None else scale
         W = W / np.where(w > 0, w, 1.0)[:, None]
         if W.shape[1] > W.shape[0]:  # the singular values of its R factor: 3x faster, N >> n
             W = _r_factor(np.asfortranarray(W.T)).T
-        R = W.T
-    norms = np.linalg.norm(R, axis=0)  # the row norms of [X0 P2; U0] (1 when scaled above)
+        R, scale = W.T, None if scale is None else np.ones(W.shape[0])
+    # the row norms of [X0 P2; U0] (1 when scaled above), or the given ones
+    norms = np.linalg.norm(R, axis=0) if scale is None else scale
     sv = np.linalg.svd(R / np.where(norms > 0, norms, 1.0), compute_uv=False)
     return int(np.sum(sv > rtol * max(sv[0], np.finfo(float).tiny)))
 
 
+def centred(arrays: Sequence[np.ndarray], offset: int) -> list[np.ndarray]:
+    """The rows of each array (channels x time) with the offset's terms projected out: the
+    mean (``offset`` 1) or the least-squares line ``a + b k`` (2, the trend; Frisch-Waugh)."""
+    if offset <= 1:
+        return [a - a.mean(axis=1, keepdims=True) if offset else a for a in arrays]
+    N = arrays[0].shape[1]
+    Q = np.linalg.qr(np.vstack([np.ones(N), np.arange(N) / N]).T)[0]
+    return [a - (a @ Q) @ Q.T for a in arrays]
+
+
 def _prepared(X0: np.ndarray, U0: np.ndarray, target: Target, prefilter: int | None,
-              offset: bool, wqr: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                               dict[str, Any]]:
+              offset: int, wqr: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                              dict[str, Any]]:
     """``(Y1, Y0, U0, memo)`` of :meth:`IdentityProblem.from_window`: the shapes checked, the
-    prefilter applied, centred for the offset, and the rank test (4.1) passed (its result in
-    the memo; from the window's factor ``wqr`` when given and there is no prefilter)."""
+    prefilter applied, centred for the offset (:func:`centred`), and the rank test (4.1)
+    passed (its result in the memo; from the window's factor ``wqr`` when given and there is
+    no prefilter)."""
     n, m = target.n, target.m
     if X0.shape[0] != n or U0.shape[0] != m:
         raise DimensionError(
@@ -272,25 +286,27 @@ def _prepared(X0: np.ndarray, U0: np.ndarray, target: Target, prefilter: int | N
     N = U0.shape[1]
     if X0.shape[1] != N + 1:
         raise DimensionError(f"X0: expected {N + 1} columns for {N} inputs, got {X0.shape}")
-    if N < n + m:
+    if N < n + m + offset:
+        terms = f" + {offset} (the offset's terms)" if offset else ""
         raise RankDeficientError(
-            f"length: the window needs at least n + m = {n + m} samples for the rank test "
-            f"(4.1), got N = {N}")
+            f"length: the window needs at least n + m{terms} = {n + m + offset} samples for "
+            f"the rank test (4.1), got N = {N}")
     Y1, Y0, Uf = X0[:, 1:], X0[:, :-1], U0
     if prefilter is not None:
-        M = as_int("prefilter", prefilter, lo=1, hi=N - n - m + 1 - bool(offset))
+        M = as_int("prefilter", prefilter, lo=1, hi=N - n - m + 1 - offset)
         Y1, Y0, Uf = (apply_prefilter(a, M) for a in (Y1, Y0, Uf))
-    if offset:
-        Y1, Y0, Uf = (a - a.mean(axis=1, keepdims=True) for a in (Y1, Y0, Uf))
+    raw = np.linalg.norm(np.vstack([Y0, Uf]), axis=1) if offset else None
+    Y1, Y0, Uf = centred((Y1, Y0, Uf), offset)
     R = None
     if wqr is not None and prefilter is None:
-        R = wqr.r("1", "x", "u")[1:, 1:] if offset else wqr.r("x", "u")
-    rank = data_rank(Y0, Uf, R=R)
+        R = wqr.r(*("1", "t")[:offset], "x", "u")[offset:, offset:]
+    rank = data_rank(Y0, Uf, R=R, scale=raw)
     memo: dict[str, Any] = {"rank": ((Y0, Uf), rank)}
     if rank < n + m:
-        centred = " (centred for the offset)" if offset else ""
+        what = ("", " (centred for the offset)", " (centred on a line for the trend; a channel "
+                "on a line cannot be told from it)")[offset]
         raise RankDeficientError(
-            f"window: rank [X0 P2; U0]{centred} = {rank}, the rank test (4.1) needs "
+            f"window: rank [X0 P2; U0]{what} = {rank}, the rank test (4.1) needs "
             f"n + m = {n + m}; the data are not exciting enough (add excitation v or use a "
             f"longer window)")
     return Y1, Y0, Uf, memo
@@ -323,9 +339,8 @@ class _Memo:
 
 @dataclass(frozen=True, eq=False)
 class IdentityProblem(_Memo):
-    """The identity (1.8) for one data window, ready for a regression formulation.
-
-    Build it with :meth:`from_window`; ``X`` and ``U`` (1.17)-(1.18) are formed on first use.
+    """The identity (1.8) for one data window, ready for a regression formulation (build it
+    with :meth:`from_window`; ``X`` and ``U`` (1.17)-(1.18) are formed on first use).
 
     Attributes
     ----------
@@ -352,9 +367,9 @@ class IdentityProblem(_Memo):
         dense QR costs at most about 1.5 ms, the dense one is kept.
     raw : tuple of ndarray
         The unfiltered ``(X0, U0)`` window (for formulations with their own noise model).
-    offset : bool
-        The data were centred for an affine plant (see :meth:`from_window`); formulations with
-        their own noise model on ``raw`` (``eiv``) fit the constant themselves.
+    offset : int
+        The data were centred for 0: nothing, 1: a constant c, 2: ``c + d k / N``
+        (:meth:`from_window`); ``eiv`` fits those terms to ``raw`` itself.
     V0 : ndarray or None, shape (m, N)
         The unfiltered excitation ``v(i) ... v(i+N-1)`` of (1.2) when the trajectory records
         it (instruments for ``iv``).
@@ -368,7 +383,7 @@ class IdentityProblem(_Memo):
     raw: tuple[np.ndarray, np.ndarray] | None = None
     V0: np.ndarray | None = None
     structure: str = "auto"
-    offset: bool = False
+    offset: int = 0
     memo: dict[str, Any] = field(default_factory=dict, repr=False)
     """Results shared with the copies made by ``dataclasses.replace`` (which passes this dict
     on): the R factor per resolved structure and the rank, each stored with the arrays (and
@@ -377,7 +392,7 @@ class IdentityProblem(_Memo):
     @classmethod
     def from_window(cls, X0: np.ndarray, U0: np.ndarray, target: Target,
                     prefilter: int | None = None, V0: np.ndarray | None = None,
-                    structure: str = "auto", offset: bool = False,
+                    structure: str = "auto", offset: bool | int | str = False,
                     window_qr: Any = None) -> IdentityProblem:
         """Set up the identity from ``X0`` (n x (N+1)) and ``U0`` (m x N), (1.9)-(1.13).
 
@@ -385,7 +400,8 @@ class IdentityProblem(_Memo):
         identity gains the n unknowns ``g = T c`` (a constant column per row block of (1.17)),
         which are eliminated exactly by centering every row of ``Y1``, ``Y0`` and ``U0`` (after
         the prefilter, which maps a constant to a constant): the Frisch-Waugh projection onto
-        the complement of the constant, the same for LS, TLS, ridge and the model fits.
+        the complement of the constant, the same for LS, TLS, ridge and the model fits
+        (``offset="trend"``, 2: ``+ c + d k / N``, centred on each row's line, :func:`centred`).
         ``window_qr``: the :class:`~ddpp_opt.window_qr.WindowQR` of ``(X0, U0, V0)``, if the
         caller has one; it is shared with the problem (rank test, compressed data, the fits).
 
@@ -397,15 +413,16 @@ class IdentityProblem(_Memo):
             Prefilter order outside ``[1, N - n - m + 1]`` (fewer filtered columns than the
             ``n + m`` the rank test (4.1) needs).
         RankDeficientError
-            Fewer than ``n + m`` samples, or ``rank [X0 P2; U0] < n + m`` (4.1).
+            Fewer than ``n + m`` (+ offset terms) samples, or ``rank [X0 P2; U0] < n + m`` (4.1).
         """
-        Y1, Y0, Uf, memo = _prepared(X0, U0, target, prefilter, offset, window_qr)
+        level = offset_level(offset)
+        Y1, Y0, Uf, memo = _prepared(X0, U0, target, prefilter, level, window_qr)
         if window_qr is not None:
             memo["window_qr"] = ((X0, U0, V0), window_qr)
         if V0 is not None and V0.shape != U0.shape:
             raise DimensionError(f"V0: expected shape {U0.shape} like U0, got {V0.shape}")
         check_choice("structure", structure, STRUCTURES)
-        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0), V0, structure, bool(offset), memo)
+        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0), V0, structure, level, memo)
 
     @property
     def n(self) -> int:

@@ -18,16 +18,15 @@ from .realization import REALIZATIONS, refined_target
 from .regression import Formulation, Solution, resolve
 from .result import Placement, Status, Timings
 from .scaling import Scaling
-from .structure import drift, misfit
+from .structure import auto_offset, drift, misfit
 from .target import Target, as_target
 from .threads import blas_limit
-from .validate import as_float, check_choice
+from .validate import OFFSET_LEVELS, as_float, as_offset, check_choice
 from .window_qr import WindowQR
 
 __all__ = ["place"]
 
 
-OFFSETS = (False, True, "auto")
 SELF_CHECK_TOL = 1e-6
 """Relative error of the characteristic polynomial of the identified closed loop above which a
 gain is not ``optimal`` even on its own model (issue 12, defect 1)."""
@@ -75,11 +74,12 @@ def place(
         Options of the backend's solver for the formulation's problem kind, e.g.
         ``{"factorization": "normal"}`` for the numpy least-squares and TLS solvers
         (docs/solvers.md; the old backends ``"structured"`` and ``"normal"``).
-    offset : {"auto", True, False}
-        Fit an affine plant ``x(k+1) = A x + B u + c`` (bias, constant disturbance): the
-        unknowns ``T c`` are eliminated by centering the window
-        (:meth:`IdentityProblem.from_window`). ``"auto"`` fits c when a Wald test finds it
-        significant at 1e-3 (:func:`ddpp_opt.evidence.offset_test`, ``info["offset"]``).
+    offset : {"auto", True, False, "trend"}
+        Fit an affine plant ``x(k+1) = A x + B u + c`` (bias, constant disturbance) by
+        centering the window (:meth:`IdentityProblem.from_window`); ``"trend"``: ``c + d k / N``
+        (k = 0 ... N-1), a bias that drifts (a gyro warming up; ``Placement.d``). ``"auto"``
+        fits the trend when the window drifts, else c when a Wald test finds it
+        (:func:`ddpp_opt.structure.auto_offset`; ``info["offset"]`` says which).
     normalize : bool
         Solve in units where every channel has unit rms and map back (:mod:`ddpp_opt.scaling`):
         the gain does not depend on the channels' units (not for hyperparameters that cannot be
@@ -118,8 +118,7 @@ def place(
     >>> A = np.array([[1.1, 0.1], [0.0, 0.9]]); B = np.array([[0.0], [1.0]])
     >>> v = np.random.default_rng(0).uniform(-1, 1, (1, 20))
     >>> x = np.zeros((2, 21)); u = v.copy()
-    >>> for k in range(20):
-    ...     x[:, k + 1] = A @ x[:, k] + B @ u[:, k]
+    >>> for k in range(20): x[:, k + 1] = A @ x[:, k] + B @ u[:, k]
     >>> p = ddpp_opt.place(ddpp_opt.Trajectory(x, u), [0.5, 0.6])
     >>> bool(np.allclose(np.sort(np.linalg.eigvals(A + B @ p.F)), [0.5, 0.6]))
     True
@@ -162,11 +161,7 @@ class _Call:
         for name, flag in (("normalize", self.normalize), ("verify", self.verify)):
             if not isinstance(flag, (bool, np.bool_)):
                 raise InvalidParameterError(f"{name}: expected True or False, got {flag!r}")
-        offset = self.offset
-        if not any(offset is o or (isinstance(offset, str) and offset == o) for o in OFFSETS):
-            raise InvalidParameterError(
-                f"offset: expected True, False or 'auto', got {offset!r}")
-        return replace(self, t_cond_max=t_cond_max)
+        return replace(self, t_cond_max=t_cond_max, offset=as_offset("offset", self.offset))
 
 
 def _window(traj: Trajectory, call: _Call) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -198,20 +193,20 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
     X0, U0, V0 = _window(traj, call)
     info: dict[str, Any] = {}
     # one QR of the raw window for the offset test, the verdict's models and the compressed data
-    wqr = WindowQR(X0, U0, V0) if call.verify or isinstance(call.offset, str) else None
-    if isinstance(call.offset, str):
-        use_offset, stat = evidence.offset_test(X0, U0, wqr=wqr)
-        info["offset"] = (f"auto: Wald statistic {stat:.3g} for c = 0 (chi2, n = {traj.n}, "
-                          f"level 1e-3): {'fitted' if use_offset else 'not fitted'}")
+    wqr = WindowQR(X0, U0, V0) if call.verify or call.offset == "auto" else None
+    tested: tuple[str | None] | None = None  # the drift test, when run here
+    if call.offset == "auto":  # the constant, and the trend of a drifting window
+        use_offset, info["offset"], why = auto_offset(X0, U0, V0, wqr)
+        tested = (why,)
     else:
-        use_offset = bool(call.offset)
+        use_offset = OFFSET_LEVELS[call.offset]
     if solver_opts:
         info["solver_options"] = solver_opts
     given = isinstance(target, Target)
     canonical = as_target(target, traj.m, traj.n)
     scaling, form_i = None, form
     if call.normalize:
-        sc = Scaling.from_window(X0, U0, centre=use_offset, common_input=given)
+        sc = Scaling.from_window(X0, U0, centre=bool(use_offset), common_input=given)
         mapped = form.in_units(sc)
         if mapped is not None:
             scaling, form_i = sc, mapped
@@ -234,7 +229,7 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
         except np.linalg.LinAlgError as exc:
             sol = Solution(None, Status.SOLVER_ERROR, f"linear algebra failure: {exc}")
         result = _assemble(problem, form, backend, sol, call, setup, t0, canonical.poles,
-                           scaling, how, info)
+                           scaling, how, info, tested)
     if call.raise_on_failure and not result.ok:
         raise IllPosedError(f"placement failed with status '{result.status.value}': "
                             f"{result.message}")
@@ -304,7 +299,8 @@ def _from_solution(problem: IdentityProblem, sol: Solution, t_cond_max: float,
 
 
 def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles: np.ndarray,
-                verify: bool, test_offset: bool = False) -> tuple[np.ndarray, float, Any]:
+                verify: bool, test_offset: bool = False,
+                tested: tuple[str | None] | None = None) -> tuple[np.ndarray, float, Any]:
     """The closed-loop eigenvalues of an ok answer, the condition number of its eigenvectors,
     the self-check of its gain on its own model and the independent verdict
     (:func:`ddpp_opt.evidence.assess`), which may make it ``SUSPECT``. With ``test_offset``
@@ -321,21 +317,24 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
     if verify:
         X0, U0 = problem.raw  # type: ignore[misc]
         wqr = problem.window_qr()
-        drifts = drift(X0, U0, problem.offset, wqr)
+        drifts = (None if problem.offset >= 2 else drift(X0, U0, problem.offset, wqr)
+                  if tested is None else tested[0])
         level = 2 if drifts else problem.offset  # judged on models with the trend
         models = evidence.evidence_models(X0, U0, problem.V0, level, wqr=wqr, ls=None if drifts
                                           else evidence.window_ls(problem))
         verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
         why = misfit(X0, U0, problem.V0, None if models is None else models[1], level, wqr)
         if why is not None:  # a defect every model shares: outside the verdict's band
-            form_ = "A x + B u + c + d k / N" if drifts else "A x + B u (+ c)"
+            form_ = "A x + B u + c + d k / N" if level == 2 else "A x + B u (+ c)"
             verdict = replace(verdict, suspect=True, reason=(
                 f"the data do not fit x(k+1) = {form_}, the structure of every model here, "
                 f"so none can vouch for the gain: {why} ({verdict.reason})"))
         elif drifts:
+            hint = ("offset='trend' fits it" if tested is None else "offset='auto' did not "
+                    "fit it: the instrumental-variable test does not confirm it")
             verdict = replace(verdict, reason=(
                 f"the window drifts: {drifts}; so the gain is judged on models with that "
-                f"trend: {verdict.reason}"))
+                f"trend ({hint}): {verdict.reason}"))
         elif test_offset:  # the constant the user left out would be missing in every model
             has_c, stat = evidence.offset_test(X0, U0, wqr=problem.window_qr())
             if has_c:  # so judge the gain on models that have it
@@ -354,22 +353,25 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
 
 def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: Solution,
               call: _Call, setup: float, t0: float, poles: np.ndarray,
-              scaling: Scaling | None, realization: str, info: dict[str, Any]) -> Placement:
-    """The Placement of a solution: recovery, checks, equilibrium, the user's units."""
+              scaling: Scaling | None, realization: str, info: dict[str, Any],
+              tested: tuple[str | None] | None = None) -> Placement:
+    """The Placement of a solution: recovery, checks, equilibrium, the user's units
+    (``tested``: the drift test's result when ``offset="auto"`` ran it)."""
     n, m = problem.n, problem.m
     info = {**info, **sol.info}
     ans = _from_solution(problem, sol, call.t_cond_max, info)
-    c, x_eq, u_eq = np.zeros(n), np.zeros(n), np.zeros(m)
+    c, d, x_eq, u_eq = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(m)
     cond_V, verdict, lam = np.nan, None, None
     if ans.status.ok:
         lam, cond_V, verdict = _check_gain(problem, form, ans, poles, call.verify,
-                                           call.offset is False or call.offset is np.False_)
-        c, x_eq, u_eq = _equilibrium(problem, ans.A, ans.B, ans.F, sol.info.get("c"))
+                                           call.offset is False, tested)
+        c, d, x_eq, u_eq = _equilibrium(problem, ans.A, ans.B, ans.F, sol.info)
     if not (ans.status.ok or ans.status is Status.SUSPECT):
         ans.F, ans.A, ans.B = (np.full((m, n), np.nan), np.full((n, n), np.nan),
                                np.full((n, m), np.nan))
         if problem.offset:
             c, x_eq, u_eq = np.full(n, np.nan), np.full(n, np.nan), np.full(m, np.nan)
+            d = np.full(n, np.nan) if problem.offset == 2 else d
     if lam is not None:  # status ok or suspect since: A, B, F unchanged
         identified = lam
     elif np.isfinite(ans.A).all() and np.isfinite(ans.F).all():
@@ -380,7 +382,8 @@ def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: So
     if scaling is not None:
         F = scaling.gain(F)
         A, B = scaling.model(A, B)
-        c, x_eq, u_eq = scaling.states(c), scaling.states(x_eq), scaling.inputs(u_eq)
+        c, d, x_eq = scaling.states(c), scaling.states(d), scaling.states(x_eq)
+        u_eq = scaling.inputs(u_eq)
     timings = Timings(setup=setup + sol.setup, solve=sol.solve,
                       total=time.perf_counter() - t0)
     window = (int(call.start), problem.raw[1].shape[1] if problem.raw else 0)
@@ -390,23 +393,33 @@ def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: So
         rank_needed=n + m, cond_X=ans.cond_X, cond_T=ans.cond_T,
         family_dim=problem.family_dim, method=form.name, backend=backend, formulation=form,
         prefilter=problem.prefilter, window=window, timings=timings, info=info,
-        offset=problem.offset, c=c, x_eq=x_eq, u_eq=u_eq, scaling=scaling,
-        realization=realization, cond_V=cond_V, verdict=verdict)
+        offset=(False, True, "trend")[problem.offset], c=c, d=d, x_eq=x_eq, u_eq=u_eq,
+        scaling=scaling, realization=realization, cond_V=cond_V, verdict=verdict)
 
 
 def _equilibrium(problem: IdentityProblem, A: np.ndarray, B: np.ndarray, F: np.ndarray,
-                 c: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``c`` (the formulation's, else the mean one-step residual of the raw window) and the
-    equilibrium ``x* = (A + B F) x* + c``, ``u* = F x*`` of the identified closed loop."""
+                 sol_info: dict[str, Any]
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(c, d, x*, u*)``: c and d (the formulation's, ``sol_info["c"]`` / ``["d"]``, else the
+    least-squares fit of ``c + d k / N`` (d = 0 without the trend) to the one-step residual of
+    the raw window) and the equilibrium ``x* = (A + B F) x* + c + d``, ``u* = F x*`` of the
+    identified closed loop (the constant at k = N, the end of the window; d = 0 without the
+    trend)."""
     n = problem.n
+    c, d = sol_info.get("c"), sol_info.get("d", np.zeros(n))
     if not problem.offset:
-        return np.zeros(n), np.zeros(n), np.zeros(problem.m)
+        return np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(problem.m)
     if c is None:
         X0, U0 = problem.raw  # type: ignore[misc]
-        c = np.mean(X0[:, 1:] - A @ X0[:, :-1] - B @ U0, axis=1)
-    c = np.asarray(c, float)
+        E = X0[:, 1:] - A @ X0[:, :-1] - B @ U0
+        if problem.offset == 2:
+            T = np.vstack([np.ones(E.shape[1]), np.arange(E.shape[1]) / E.shape[1]])
+            c, d = np.linalg.lstsq(T.T, E.T, rcond=None)[0]
+        else:
+            c = np.mean(E, axis=1)
+    c, d = np.asarray(c, float), np.asarray(d, float)
     try:
-        x_eq = np.linalg.solve(np.eye(n) - A - B @ F, c)
+        x_eq = np.linalg.solve(np.eye(n) - A - B @ F, c + d)
     except np.linalg.LinAlgError:
         x_eq = np.full(n, np.nan)
-    return c, x_eq, F @ x_eq
+    return c, d, x_eq, F @ x_eq

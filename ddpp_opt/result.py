@@ -126,14 +126,20 @@ class Placement:
     info : dict
         Backend-specific extras (iterations, solver name, ...); ``info["solver_options"]``
         holds the validated ``solver_options`` of :func:`ddpp_opt.place` when given.
-    offset : bool
+    offset : bool or "trend"
         The plant was fitted as affine, ``x(k+1) = A x + B u + c`` (``offset=`` of
-        :func:`ddpp_opt.place`; ``info["offset"]`` says how ``"auto"`` decided).
+        :func:`ddpp_opt.place`; ``info["offset"]`` says how ``"auto"`` decided), or with a
+        drifting term ``c + d k / N`` (``"trend"``, k = 0 ... N-1 in the window).
     c : ndarray, shape (n,)
-        The constant c (zeros without offset; NaN when not ok).
+        The constant c (zeros without offset; NaN when not ok); with the trend its value at
+        the start of the window (k = 0).
+    d : ndarray, shape (n,)
+        The trend d (zeros unless ``offset == "trend"``; NaN when not ok).
     x_eq, u_eq : ndarray
         The equilibrium ``x* = (A + B F) x* + c``, ``u* = F x*`` of the identified closed loop
-        (zeros without offset; NaN when ``I - A - B F`` is singular).
+        (zeros without offset; NaN when ``I - A - B F`` is singular); with the trend, for the
+        constant ``c + d`` it has reached at the end of the window (k = N), where the gain
+        takes over.
     scaling : Scaling or None
         The internal units (:class:`~ddpp_opt.scaling.Scaling`) the problem was solved in;
         None without normalization. ``T``, ``eta``, ``target`` (for poles given as a list: the
@@ -172,8 +178,9 @@ class Placement:
     window: tuple[int, int]
     timings: Timings
     info: dict[str, Any] = field(default_factory=dict)
-    offset: bool = False
+    offset: bool | str = False
     c: np.ndarray | None = None
+    d: np.ndarray | None = None
     x_eq: np.ndarray | None = None
     u_eq: np.ndarray | None = None
     scaling: Any = None
@@ -238,7 +245,7 @@ class Placement:
             "prefilter": self.prefilter, "window": list(self.window),
             "timings": {"setup": self.timings.setup, "solve": self.timings.solve,
                         "total": self.timings.total},
-            "offset": self.offset, "c": mat(self.c), "x_eq": mat(self.x_eq),
+            "offset": self.offset, "c": mat(self.c), "d": mat(self.d), "x_eq": mat(self.x_eq),
             "u_eq": mat(self.u_eq), "realization": self.realization, "cond_V": num(self.cond_V),
             "verdict": None if self.verdict is None else self.verdict.summary(),
         }

@@ -299,7 +299,7 @@ class PlaceOptions:
 
     Attributes
     ----------
-    offset : bool or "auto", optional
+    offset : bool, "auto" or "trend", optional
     normalize : bool, optional
     realization : str, optional
         One of :data:`ddpp_opt.realization.REALIZATIONS`.
@@ -322,7 +322,7 @@ class PlaceOptions:
         Raises
         ------
         SpecError
-            Unknown key, wrong type, ``offset`` other than true/false/"auto" or an unknown
+            Unknown key, wrong type, ``offset`` other than true/false/"auto"/"trend" or an unknown
             ``realization`` (names the key).
         """
         from .realization import REALIZATIONS
@@ -330,9 +330,9 @@ class PlaceOptions:
         spec_table(d, path, tuple(_PLACE_KINDS))
         out = {key: spec_get(d, key, path, kind) for key, kind in _PLACE_KINDS.items()
                if key in d}
-        if isinstance(out.get("offset"), str) and out["offset"] != "auto":
-            raise SpecError(f"{path}.offset: expected true, false or \"auto\", got "
-                            f"{out['offset']!r}")
+        if isinstance(out.get("offset"), str) and out["offset"] not in ("auto", "trend"):
+            raise SpecError(f"{path}.offset: expected true, false, \"auto\" or \"trend\", "
+                            f"got {out['offset']!r}")
         if out.get("realization", "refined") not in REALIZATIONS:
             raise SpecError(f"{path}.realization: expected one of {', '.join(REALIZATIONS)}, "
                             f"got {out['realization']!r}")

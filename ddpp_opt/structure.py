@@ -38,16 +38,18 @@ the test is conservative there when the noise is white (tests/test_structure.py)
 coloured measurement noise (a sensor's own filter) looks like a drift to it: on the sensor
 battery it fires in 195 of 480 windows with AR(1) noise of pole 0.9. Judging the gain on
 models with a trend there changed no status on that battery; the message names the
-possibility.
+possibility. With ``offset="auto"`` (the default of :func:`ddpp_opt.place`) a drifting window
+gets the trend in the formulation too (:func:`auto_offset`; ``offset="trend"`` asks for it).
 """
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import numpy as np
 
-__all__ = ["LEVEL", "MIN_SAMPLES", "drift", "misfit"]
+__all__ = ["LEVEL", "MIN_SAMPLES", "auto_offset", "drift", "misfit"]
 
 LEVEL = 1e-3
 """Significance level of each test over the n state channels (Bonferroni: ``LEVEL / n`` per
@@ -126,6 +128,50 @@ def drift(X0: np.ndarray, U0: np.ndarray, offset: int, wqr: Any,
     return (f"a trend d k / N in x(k+1) = A x + B u + c + d k / N is significant, Wald "
             f"statistic {stat:.3g} > {limit:.3g} for d = 0, chi2({n}); a drifting sensor bias, "
             f"a disturbance that changes over the window, or slowly coloured measurement noise")
+
+
+def auto_offset(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None = None,
+                wqr: Any = None) -> tuple[int, str, str | None]:
+    """The offset level ``offset="auto"`` fits, why, and the result of :func:`drift`.
+
+    The level is 2 (``c + d k / N``) when the window drifts: :func:`drift` fires and the same
+    Wald test on the instrumental-variable fit with the trend (:func:`ddpp_opt.evidence.fit_iv`
+    with ``offset=2``; instruments v, x(k-1), u(k-1), 1, k / N) confirms it; else 1 when the
+    constant is significant (:func:`ddpp_opt.evidence.offset_test`), else 0. The IV test is
+    consistent under measurement noise, the least-squares one is not: on noisy windows of slow
+    or integrating plants the LS model's bias correlates with time (the stress-short battery,
+    planar quadrotor at meas 3e-2: 5 of 10 windows fired, none under IV, and fitting the trend
+    there took every method's median pole error from 0.14-0.33 to 0.66-0.71). On the sensor
+    battery (docs/real-plants.md, session 13) fitting the confirmed trend took the median true
+    pole error of every method 3-60x down under a drifting bias and changed it by 0.9-1.1x
+    under coloured measurement noise, which trips both tests.
+    """
+    from scipy.special import chdtri
+
+    from .evidence import fit_iv, offset_test, rounding_floor
+
+    n = X0.shape[0]
+    has_c, stat = offset_test(X0, U0, wqr=wqr)
+    text = (f"auto: Wald statistic {stat:.3g} for c = 0 (chi2, n = {n}, level 1e-3): "
+            f"{'fitted' if has_c else 'not fitted'}")
+    why = drift(X0, U0, 1, wqr)
+    if why is None:
+        return int(has_c), text, None
+    stat_iv, limit = np.nan, float(chdtri(n, LEVEL))
+    with np.errstate(all="ignore"):
+        iv = fit_iv(X0, U0, V0, 2, wqr=wqr)
+        if iv is not None and iv.d is not None:
+            S = iv.sigma + np.diag(rounding_floor(np.max(np.abs(X0), axis=1)))
+            with contextlib.suppress(np.linalg.LinAlgError):
+                stat_iv = float(iv.d @ np.linalg.solve(S, iv.d) / iv.ginv[-1, -1])
+    if stat_iv > limit:
+        return 2, (f"auto: {why}; the instrumental-variable fit confirms it (statistic "
+                   f"{stat_iv:.3g} > {limit:.3g}): c + d k / N fitted"), why
+    iv_says = ("the instrumental-variable fit is not determined" if np.isnan(stat_iv) else
+               f"the instrumental-variable one does not (statistic {stat_iv:.3g} <= "
+               f"{limit:.3g}; measurement noise on slow states?)")
+    return int(has_c), (f"{text}; the least-squares trend test fires ({why}), {iv_says}: no "
+                        f"trend fitted"), why
 
 
 def _sargan(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offset: int,

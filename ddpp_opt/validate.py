@@ -24,14 +24,17 @@ from .errors import (
 )
 
 __all__ = [
+    "OFFSET_LEVELS",
     "as_float",
     "as_int",
     "as_matrix",
+    "as_offset",
     "as_poles",
     "as_rng",
     "as_vector",
     "check_choice",
     "check_controllable",
+    "offset_level",
     "read_toml",
     "spec_get",
     "spec_indices",
@@ -248,6 +251,31 @@ def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
             f"{name}: unknown value {_describe(value)}; valid: {', '.join(sorted(choices))}"
         )
     return value
+
+
+OFFSET_LEVELS = {False: 0, True: 1, "trend": 2}
+"""The fitted terms of each explicit ``offset`` of :func:`ddpp_opt.place`, as the level the
+internals use: 0 none, 1 a constant c, 2 a constant and a trend, ``c + d k / N``."""
+
+
+def as_offset(name: str, value: Any, auto: bool = True) -> bool | str:
+    """``value`` checked as an ``offset``: True, False (``np.bool_`` reads as bool), "trend"
+    or (with ``auto``) "auto"."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, str) and (value == "trend" or (auto and value == "auto")):
+        return value
+    valid = "True, False, 'trend'" + (" or 'auto'" if auto else "")
+    raise InvalidParameterError(f"{name}: expected {valid}, got {_describe(value)}")
+
+
+def offset_level(value: Any) -> int:
+    """The level (:data:`OFFSET_LEVELS`) of an explicit ``offset``, or an int level 0-2."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        if 0 <= value <= 2:
+            return int(value)
+        raise InvalidParameterError(f"offset: expected a level 0, 1 or 2, got {value!r}")
+    return OFFSET_LEVELS[as_offset("offset", value, auto=False)]
 
 
 def check_controllable(name: str, A: np.ndarray, B: np.ndarray, *, tol: float = 1e-9) -> None:

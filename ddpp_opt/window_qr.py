@@ -180,10 +180,11 @@ class WindowQR:
         new.xmax = self.xmax / x_scale  # |x| / s is monotone in |x|: the same maxima
         return new
 
-    def compressed(self, centre: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:func:`~ddpp_opt.identity.compress` of ``(x(k+1), x(k), u(k))`` (centred: the
-        constant projected out, the trailing block of the factor with the constant first)."""
-        n = self.n
-        R = self.r("1", "y", "x", "u")[1:, 1:] if centre else self.r("y", "x", "u")
+    def compressed(self, centre: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`~ddpp_opt.identity.compress` of ``(x(k+1), x(k), u(k))``, centred for the
+        offset level ``centre`` (1: the constant projected out, the trailing block of the
+        factor with the constant first; 2: the constant and the time k / N)."""
+        n, c = self.n, int(centre)
+        R = self.r(*("1", "t")[:c], "y", "x", "u")[c:, c:]
         Wc = R.T
         return Wc[:n], Wc[n: 2 * n], Wc[2 * n:]

@@ -200,16 +200,20 @@ def test_the_drift_and_offset_tests_do_not_depend_on_units():
 def test_a_drifting_sensor_is_judged_on_models_with_the_trend(seed, method):
     """The sensor battery's reproducers (formulations/real-plants-sensors.toml, condition
     drift-3e-1: meas 1e-3, a bias drifting to 0.3 of the rms): on the three-mass chain these
-    gains miss a true pole by 0.12-0.14 and were `optimal`, judged on models with a constant
-    (0.000034 +-0.068). Judged on models with the trend they are suspect; with a drift of 0.03
-    (drift-3e-2) the gain is good and still vouched for."""
+    gains, fitted with a constant only (``offset=True``), miss a true pole by 0.12-0.14 and
+    were `optimal`, judged on models with a constant (0.000034 +-0.068). Judged on models with
+    the trend they are suspect; with a drift of 0.03 (drift-3e-2) the gain is good and still
+    vouched for. The default ``offset="auto"`` fits the trend (session 13): good gains
+    (true pole error 2e-4 - 1.7e-3), vouched for."""
     plant = bt.make_plant("three-mass-chain")
     case = bt.make_case(plant, Condition("drift-3e-1", meas=1e-3, drift=0.3), seed)
-    p = place(case.traj, case.poles, method=method)
+    p = place(case.traj, case.poles, method=method, offset=True)
     assert case.score(p.F)[0] > 0.1
     assert p.status is Status.SUSPECT and "the window drifts" in p.message
+    p = place(case.traj, case.poles, method=method)
+    assert p.offset == "trend" and case.score(p.F)[0] < 0.005 and p.status is Status.OPTIMAL
     mild = bt.make_case(plant, Condition("drift-3e-2", meas=1e-3, drift=0.03), seed)
-    p = place(mild.traj, mild.poles, method=method)
+    p = place(mild.traj, mild.poles, method=method, offset=True)
     assert mild.score(p.F)[0] < 0.02
     assert p.status is Status.OPTIMAL and "the window drifts" in p.message
 

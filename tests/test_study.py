@@ -286,7 +286,7 @@ def test_place_table_and_poles_name_the_key(tmp_path):
 
     assert PlaceOptions.from_toml({"offset": "auto"}).merged(
         PlaceOptions(normalize=False)).kwargs() == {"offset": "auto", "normalize": False}
-    with pytest.raises(SpecError, match=r'place.offset: expected true, false or "auto"'):
+    with pytest.raises(SpecError, match=r'place.offset: expected true, false, "auto" or "trend"'):
         PlaceOptions.from_toml({"offset": "yes"})
     with pytest.raises(SpecError, match=r"column\[0\].place: unknown key"):
         study.load_spec(small(tmp_path, SMALL.replace('method = "ls"',

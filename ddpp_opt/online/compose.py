@@ -163,6 +163,10 @@ class Pipeline:
 
 def check_offset(offset: Any) -> bool | str:
     """Validate ``offset`` (:data:`OFFSETS`); ``np.bool_`` reads as ``bool``."""
+    if isinstance(offset, str) and offset == "trend":
+        raise InvalidParameterError(
+            "offset: 'trend' is not available online (the recursive estimators carry a "
+            "constant c only); fit a drifting window with ddpp_opt.place(..., offset='trend')")
     if not (isinstance(offset, (bool, np.bool_)) or
             (isinstance(offset, str) and offset == "auto")):
         raise InvalidParameterError(f"offset: expected True, False or 'auto', got {offset!r}")

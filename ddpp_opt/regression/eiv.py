@@ -20,7 +20,8 @@ maximum-likelihood estimate is
 a structured total least squares problem: the correction of ``[X dU]`` in (3.5)-(3.6) is
 built from E alone (``dU = 0``) instead of being an arbitrary matrix as in TLS (3.7)-(3.8).
 With ``offset`` (``IdentityProblem.offset``) the plant is affine, ``x(k+1) = A x(k) + B u(k) +
-c``, and c is estimated as well (``Solution.info["c"]``).
+c``, and c is estimated as well (``Solution.info["c"]``); with the trend (offset level 2)
+``c + d k / N`` (``info["d"]``).
 
 Parametrization: ``(A, B, Z)`` with ``E = diag(sigma) Z`` (noise in units of its standard
 deviation), constraints scaled to the same units. In ``(A, B)`` the constraints are the plant
@@ -73,6 +74,7 @@ from ..result import Status
 from ..validate import as_float, as_int, as_vector, check_choice
 from . import eiv_structured as _eiv_structured  # noqa: F401  (registers its solver)
 from .base import Formulation, Solution
+from .eiv_structured import _terms, initial_terms
 from .kinds import EIVFit, Posed
 from .registry import Kind, register_formulation, register_solver
 from .tls import TLS
@@ -153,8 +155,8 @@ def _cond_v(A: np.ndarray, B: np.ndarray, F: np.ndarray) -> float:
 
 
 def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
-                max_iter: int, offset: bool = False) -> Any:
-    """IPOPT for the EIV problem in ``(A, B[, c], Z, W)``.
+                max_iter: int, offset: int = 0) -> Any:
+    """IPOPT for the EIV problem in ``(A, B[, c[, d]], Z, W)`` (offset level 0, 1, 2).
 
     The parameter is ``(vec X0, vec U0, 1 / sigma (noisy channels), 1 / gamma)``.
     """
@@ -164,7 +166,7 @@ def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
     noisy = [i for i in range(n) if free[i]]
     exact = [i for i in range(n) if not free[i]]
     A, B = ca.SX.sym("A", n, n), ca.SX.sym("B", n, m)
-    c = ca.SX.sym("c", n if offset else 0)
+    c = ca.SX.sym("c", n, int(offset))  # columns c [, d] of the terms [1, k / N]
     Z = ca.SX.sym("Z", len(noisy), N + 1)  # noise of the noisy channels / sigma
     W = ca.SX.sym("W", len(exact), N)  # equation error of the exact rows / gamma
     X0, U0 = ca.SX.sym("X0", n, N + 1), ca.SX.sym("U0", m, N)
@@ -174,10 +176,10 @@ def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
                       else X0[i, :] for i in range(n)])
     Rk = Xt[:, 1:] - ca.mtimes(A, Xt[:, :-1]) - ca.mtimes(B, U0)  # (3.14), n x N
     if offset:
-        Rk = Rk - ca.repmat(c, 1, N)
+        Rk = Rk - ca.mtimes(c, ca.DM(_terms(N, offset)))
     g = ca.vertcat(*[Rk[i, :] * inv_sigma[noisy.index(i)] if free[i]
                      else Rk[i, :] * inv_gamma - W[exact.index(i), :] for i in range(n)])
-    nlp = {"x": ca.vertcat(ca.vec(A), ca.vec(B), c, ca.vec(Z), ca.vec(W)),
+    nlp = {"x": ca.vertcat(ca.vec(A), ca.vec(B), ca.vec(c), ca.vec(Z), ca.vec(W)),
            "p": ca.vertcat(ca.vec(X0), ca.vec(U0), inv_sigma, inv_gamma),
            "f": ca.sumsqr(Z) + ca.sumsqr(W), "g": ca.vec(g)}
     return ca.nlpsol("eiv", "ipopt", nlp, ipopt_options(tol=tol, max_iter=max_iter))
@@ -185,9 +187,9 @@ def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
 
 def eiv_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarray,
             B0: np.ndarray, *, exact_tol: float = 0.03, tol: float = 1e-8,
-            max_iter: int = 200, offset: bool = False,
+            max_iter: int = 200, offset: bool | int = False,
             c0: np.ndarray | None = None) -> dict[str, Any]:
-    """Fit (A, B[, c]) to a raw window by the EIV problem of this module with IPOPT.
+    """Fit (A, B[, c[, d]]) to a raw window by the EIV problem of this module with IPOPT.
 
     The IPOPT solver is built once per ``(n, m, N, noisy channels, tol, max_iter, offset)`` and
     reused (:func:`ddpp_opt.backends.casadi_.get_solver`); the data enter as parameters.
@@ -202,16 +204,18 @@ def eiv_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarra
         The initial model.
     exact_tol, tol, max_iter
         See :class:`EIV`.
-    offset : bool
-        Fit the affine model ``x(k+1) = A x(k) + B u(k) + c``.
-    c0 : ndarray, shape (n,), optional
-        Initial offset (default: the mean equation error of (A0, B0)).
+    offset : bool or int
+        Fit the affine model ``x(k+1) = A x(k) + B u(k) + c`` (True or 1), or with the trend
+        ``c + d k / N`` (2).
+    c0 : ndarray, shape (n,) or (n, offset), optional
+        Initial offset ``[c [, d]]`` (default: the least-squares fit of the terms to the
+        equation error of (A0, B0)).
 
     Returns
     -------
     dict
-        ``A``, ``B``, ``c`` (zeros without ``offset``), ``E`` (n x (N + 1) estimated noise),
-        ``result``
+        ``A``, ``B``, ``c`` and ``d`` (zeros without them), ``E`` (n x (N + 1) estimated
+        noise), ``result``
         (:class:`~ddpp_opt.backends.casadi_.NLPResult`), ``setup`` (seconds to fetch or build
         the solver), ``built`` (bool).
     """
@@ -219,26 +223,28 @@ def eiv_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarra
 
     n, m = B0.shape
     N = U0.shape[1]
+    level = int(offset)
     free = tuple(bool(s > 0) for s in noise_std)
     sig = noise_std[list(free)]
-    key = ("eiv", n, m, N, free, tol, max_iter, offset)
+    key = ("eiv", n, m, N, free, tol, max_iter, level)
     solver, setup, built = cb.get_solver(
-        key, lambda: _eiv_solver(n, m, N, free, tol, max_iter, offset))
-    nc = n if offset else 0
-    if offset and c0 is None:
-        c0 = np.mean(X0[:, 1:] - A0 @ X0[:, :-1] - B0 @ U0, axis=1)
+        key, lambda: _eiv_solver(n, m, N, free, tol, max_iter, level))
+    nc = n * level
+    C0 = initial_terms(X0, U0, A0, B0, level, c0)
     p = np.concatenate([X0.ravel("F"), U0.ravel("F"), 1.0 / sig,
                         [1.0 / (exact_tol * sig.min())]])
-    x0 = np.concatenate([A0.ravel("F"), B0.ravel("F"), c0 if offset else [],
+    x0 = np.concatenate([A0.ravel("F"), B0.ravel("F"), C0.ravel("F"),
                          np.zeros(len(sig) * (N + 1) + (n - len(sig)) * N)])
     res = cb.solve_nlp(solver, x0, p)
     A = res.x[: n * n].reshape(n, n, order="F")
     B = res.x[n * n: n * n + n * m].reshape(n, m, order="F")
-    c = res.x[n * n + n * m: n * n + n * m + nc] if offset else np.zeros(n)
+    C = np.zeros((n, 2))
+    C[:, :level] = res.x[n * n + n * m: n * n + n * m + nc].reshape(n, level, order="F")
     E = np.zeros((n, N + 1))
     z = res.x[n * n + n * m + nc: n * n + n * m + nc + len(sig) * (N + 1)]
     E[list(free)] = sig[:, None] * z.reshape(len(sig), N + 1, order="F")
-    return {"A": A, "B": B, "c": c, "E": E, "result": res, "setup": setup, "built": built}
+    return {"A": A, "B": B, "c": C[:, 0], "d": C[:, 1], "E": E, "result": res,
+            "setup": setup, "built": built}
 
 
 @register_solver(Kind.STRUCTURED_EIV, "casadi")
@@ -252,6 +258,8 @@ def solve_eiv_casadi(posed: EIVFit, options: Mapping[str, Any]) -> Solution:
     info = {**res.info, "cached": not fit["built"], "E": fit["E"]}
     if posed.offset:
         info["c"] = fit["c"]
+    if posed.offset == 2:
+        info["d"] = fit["d"]
     return Solution(None, res.status, res.message, A=fit["A"], B=fit["B"], setup=fit["setup"],
                     solve=res.seconds, info=info)
 
@@ -269,7 +277,8 @@ class EIV(Formulation):
     autocorrelation per channel in standard errors (:func:`whiteness`) and
     ``info["not_white"]`` the channels where it says the noise model does not hold
     (:func:`not_white`; the message then says so), ``info["c"]`` the
-    offset when the problem has one (``IdentityProblem.offset``). Backends: ``structured``
+    offset when the problem has one (``IdentityProblem.offset``; with the trend also
+    ``info["d"]``). Backends: ``structured``
     (default, variable projection, :mod:`~ddpp_opt.regression.eiv_structured`) and ``casadi``
     (IPOPT); both reach the same optimum.
 
@@ -343,12 +352,13 @@ class EIV(Formulation):
                 f"{len(self.noise_std)}")
         return np.asarray(self.noise_std)
 
-    def initial_model(self, problem: IdentityProblem, offset: bool = False
+    def initial_model(self, problem: IdentityProblem, offset: int = 0
                       ) -> tuple[np.ndarray, np.ndarray] | None:
         """(A0, B0) from TLS or LS on the prefiltered window (None if both fail).
 
         With ``offset`` the LS fit has a constant regressor (the prefilter (3.11) passes a
-        constant unchanged); the offset itself is left to the solvers.
+        constant unchanged), with level 2 the time k / N as well (a line stays a line); the
+        terms themselves are left to the solvers.
         """
         X0, U0 = problem.raw if problem.raw is not None else (None, None)
         pre = problem
@@ -370,7 +380,7 @@ class EIV(Formulation):
 
         def ls() -> tuple[np.ndarray, np.ndarray] | None:
             if offset:
-                W = np.vstack([pre.Y0, pre.U0, np.ones((1, pre.U0.shape[1]))])
+                W = np.vstack([pre.Y0, pre.U0, _terms(pre.U0.shape[1], offset)])
                 AB = np.linalg.lstsq(W.T, pre.Y1.T, rcond=None)[0].T
                 A0, B0 = AB[:, : pre.n], AB[:, pre.n: pre.n + pre.m]
             else:
@@ -388,7 +398,7 @@ class EIV(Formulation):
             raise InvalidParameterError(
                 "problem: eiv needs the raw window (build it with IdentityProblem.from_window)")
         X0, U0 = problem.raw
-        offset = bool(problem.offset)
+        offset = problem.offset
         with np.errstate(all="ignore"):
             start = self.initial_model(problem, offset)
         if start is None:

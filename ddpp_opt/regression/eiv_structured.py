@@ -69,7 +69,7 @@ from .base import Solution
 from .kinds import EIVFit
 from .registry import Kind, register_solver
 
-__all__ = ["CHUNK", "REUSE", "eiv_vp_fit", "projected_cost", "single_blas_thread",
+__all__ = ["CHUNK", "REUSE", "eiv_vp_fit", "initial_terms", "projected_cost", "single_blas_thread",
            "solve_eiv_structured"]
 
 REUSE = 0.1
@@ -135,16 +135,39 @@ def _tri(chol: np.ndarray, b: np.ndarray, trans: str = "N") -> np.ndarray:
     return x
 
 
+def _terms(N: int, offset: int) -> np.ndarray:
+    """The rows ``[1; k / N]`` (k = 0 ... N-1) of the offset's terms, the first ``offset``."""
+    return np.vstack([np.ones(N), np.arange(N) / N])[:offset]
+
+
+def initial_terms(X0: np.ndarray, U0: np.ndarray, A0: np.ndarray, B0: np.ndarray,
+                  offset: int, c0: np.ndarray | None = None) -> np.ndarray:
+    """The initial ``[c [, d]]`` (n x offset) of the EIV fits: ``c0`` when given, else the
+    least-squares fit of the offset's terms ``[1; k / N]`` to the equation error of
+    (A0, B0)."""
+    n = X0.shape[0]
+    if not offset:
+        return np.zeros((n, 0))
+    if c0 is not None:  # (n,): c alone, d starts at 0
+        C0 = np.zeros((n, offset))
+        C0[:, : 1 if np.ndim(c0) == 1 else offset] = np.reshape(np.asarray(c0, float), (n, -1))
+        return C0
+    E = X0[:, 1:] - A0 @ X0[:, :-1] - B0 @ U0
+    if offset == 1:
+        return np.mean(E, axis=1)[:, None]
+    return np.linalg.lstsq(_terms(U0.shape[1], offset).T, E.T, rcond=None)[0].T
+
+
 class _Data:
     """The window (time x channel) and the scaling; f, the corrections, Gauss-Newton."""
 
     def __init__(self, X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray,
-                 exact_tol: float, offset: bool) -> None:
+                 exact_tol: float, offset: int) -> None:
         self.n, self.m, self.N = X0.shape[0], U0.shape[0], U0.shape[1]
         self.offset = offset
         self.X = np.ascontiguousarray(np.asarray(X0, float).T)  # (N + 1) x n
-        cols = [np.asarray(U0, float).T] + ([np.ones((self.N, 1))] if offset else [])
-        self.V = np.ascontiguousarray(np.hstack(cols))  # N x (m [+ 1]): u(k) [, 1]
+        cols = [np.asarray(U0, float).T] + ([_terms(self.N, offset).T] if offset else [])
+        self.V = np.ascontiguousarray(np.hstack(cols))  # N x (m [+ 1 [+ 1]]): u(k) [, 1, k/N]
         self.d, self.sigma = _scales(noise_std, exact_tol)
         self.s = (self.sigma > 0).astype(float)
         self.buffers: list[np.ndarray] = []  # two band buffers: accepted point and trial
@@ -221,7 +244,7 @@ def projected_cost(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A: np.
         ``f``; ``grad_A``, ``grad_B``, ``grad_c`` (the exact gradient); ``E`` (the optimal
         noise estimate for this model, n x (N + 1)).
     """
-    offset = c is not None
+    offset = int(c is not None)
     data = _Data(X0, U0, noise_std, exact_tol, offset)
     Theta = np.hstack([A, B] + ([np.reshape(c, (-1, 1))] if c is not None else []))
     with single_blas_thread():
@@ -234,10 +257,10 @@ def projected_cost(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A: np.
 
 
 def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarray,
-               B0: np.ndarray, c0: np.ndarray | None = None, *, offset: bool = False,
+               B0: np.ndarray, c0: np.ndarray | None = None, *, offset: bool | int = False,
                exact_tol: float = 0.03, tol: float = 1e-8, max_iter: int = 200,
                reuse: float = REUSE) -> dict[str, Any]:
-    """Fit (A, B[, c]) to a raw window by variable projection + Levenberg-Marquardt.
+    """Fit (A, B[, c[, d]]) to a raw window by variable projection + Levenberg-Marquardt.
 
     Parameters
     ----------
@@ -247,10 +270,12 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
         Standard deviation per state channel, >= 0, not all zero (0: exact channel).
     A0, B0 : ndarray
         The initial model.
-    c0 : ndarray, shape (n,), optional
-        Initial offset (with ``offset``; default: the mean equation error of (A0, B0)).
-    offset : bool
-        Fit the affine model ``x(k+1) = A x(k) + B u(k) + c``.
+    c0 : ndarray, shape (n,) or (n, offset), optional
+        Initial ``[c [, d]]`` (shape (n,): c, d from 0; with ``offset``; default:
+        :func:`initial_terms`).
+    offset : bool or int
+        Fit the affine model ``x(k+1) = A x(k) + B u(k) + c`` (True or 1), or with the trend
+        ``c + d k / N`` (2).
     exact_tol : float
         ``gamma / min sigma`` (see :class:`~ddpp_opt.regression.eiv.EIV`).
     tol : float
@@ -264,8 +289,8 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
     Returns
     -------
     dict
-        ``A``, ``B``, ``c`` (zeros without ``offset``), ``E`` (n x (N + 1) estimated noise),
-        ``f`` (the objective ``||Z||^2 + ||W||^2``), ``status``, ``message``,
+        ``A``, ``B``, ``c`` and ``d`` (zeros without them), ``E`` (n x (N + 1) estimated
+        noise), ``f`` (the objective ``||Z||^2 + ||W||^2``), ``status``, ``message``,
         ``iterations``.
 
     Warns
@@ -282,23 +307,24 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
             f"{U0.shape}")
     if len(noise_std) != n:
         raise DimensionError(f"noise_std: expected {n} entries, got {len(noise_std)}")
-    data = _Data(X0, U0, noise_std, exact_tol, offset)
+    level = int(offset)
+    data = _Data(X0, U0, noise_std, exact_tol, level)
     cols = [A0, B0]
-    if offset:
-        if c0 is None:
-            c0 = np.mean(X0[:, 1:] - A0 @ X0[:, :-1] - B0 @ U0, axis=1)
-        cols.append(np.reshape(c0, (n, 1)))
+    if level:
+        cols.append(initial_terms(X0, U0, A0, B0, level, c0))
     Theta = np.hstack(cols).astype(float)
     with single_blas_thread():
         try:
             pt, E, status, it = _levenberg_marquardt(data, Theta, tol, max_iter, reuse)
         except np.linalg.LinAlgError as exc:  # a singular Gauss-Newton matrix (poor start)
             return {"A": np.full((n, n), np.nan), "B": np.full((n, m), np.nan),
-                    "c": np.full(n, np.nan), "E": np.full(X0.shape, np.nan), "f": np.nan,
+                    "c": np.full(n, np.nan), "d": np.full(n, np.nan),
+                    "E": np.full(X0.shape, np.nan), "f": np.nan,
                     "status": Status.SOLVER_ERROR, "message": f"structured: {exc}",
                     "iterations": 0}
     Theta = pt.Theta
-    c = Theta[:, n + m] if offset else np.zeros(n)
+    C = np.zeros((n, 2))
+    C[:, :level] = Theta[:, n + m:]
     messages = {Status.OPTIMAL: f"structured: converged in {it} iterations",
                 Status.MAX_ITER: f"structured: iteration limit max_iter = {max_iter} reached",
                 Status.INACCURATE: f"structured: f at its rounding floor after {it} "
@@ -308,7 +334,8 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
                                      f"backend='casadi')"}
     if status is Status.INACCURATE:
         warnings.warn(messages[status], InaccurateSolutionWarning, stacklevel=2)
-    return {"A": Theta[:, :n], "B": Theta[:, n: n + m], "c": c, "E": E.T, "f": pt.f,
+    return {"A": Theta[:, :n], "B": Theta[:, n: n + m], "c": C[:, 0], "d": C[:, 1], "E": E.T,
+            "f": pt.f,
             "status": status, "message": messages[status], "iterations": it}
 
 
@@ -392,5 +419,7 @@ def solve_eiv_structured(posed: EIVFit, options: Mapping[str, Any]) -> Solution:
     info = {"iterations": fit["iterations"], "f": fit["f"], "E": fit["E"]}
     if posed.offset:
         info["c"] = fit["c"]
+    if posed.offset == 2:
+        info["d"] = fit["d"]
     return Solution(None, fit["status"], fit["message"], A=fit["A"], B=fit["B"],
                     solve=time.perf_counter() - t0, info=info)

@@ -94,7 +94,7 @@ class EIVFit(Posed):
     """The errors-in-variables fit of (A, B[, c]) to the raw window (X0, U0), started from
     (A0, B0); ``noise_std`` per state channel; ``exact_tol``, ``tol``, ``max_iter`` and
     ``offset`` as in :class:`~ddpp_opt.regression.eiv.EIV`. The solution carries A, B and in
-    ``info`` the noise estimate ``E`` and the offset ``c``."""
+    ``info`` the noise estimate ``E``, the offset ``c`` and the trend ``d`` (offset level 2)."""
 
     kind: ClassVar[Kind] = Kind.STRUCTURED_EIV
     X0: np.ndarray
@@ -105,4 +105,4 @@ class EIVFit(Posed):
     exact_tol: float = 0.03
     tol: float = 1e-8
     max_iter: int = 200
-    offset: bool = False
+    offset: int = 0
