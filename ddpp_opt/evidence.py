@@ -6,14 +6,11 @@ built from the raw window with models the formulations do not use to build their
 
 * the direct least-squares fit of ``x(k+1) = A x(k) + B u(k) [+ c]`` (consistent under process
   noise, biased under measurement noise: the regressors carry the noise);
-* an instrumental-variable fit of the same model with the instruments
-  ``z(k) = [v(k); x0(k-1); u(k-1) (; 1)]`` (the excitation v of (1.2), recorded or
-  reconstructed, and the previous sample), consistent under white measurement noise and
-  process noise alike, at a higher variance;
-* when the lag-1 covariance of the IV residuals shows measurement noise
-  (:func:`noise_variance`), a bias-compensated least-squares fit (:func:`fit_bc`) with that
-  noise level: consistent under measurement noise at nearly the variance of least squares. It
-  is then the trusted model.
+* an instrumental-variable fit of it, instruments ``z(k) = [v(k); x0(k-1); u(k-1) (; 1)]``
+  (v of (1.2), recorded or reconstructed), consistent under white measurement and process
+  noise alike, at a higher variance;
+* when the lag-1 covariance of the IV residuals shows measurement noise (:func:`noise_variance`),
+  a bias-compensated least-squares fit (:func:`fit_bc`), then the trusted model.
 
 For a gain F the closed loop ``A + B F`` of each model is compared with the target poles
 (bottleneck pairing), and a first-order band is predicted from the models' covariance and the
@@ -105,14 +102,15 @@ class ModelFit:
     """Independent instruments minus regressors (m for the instruments of :func:`fit_iv`)."""
     d: np.ndarray | None = field(default=None, repr=False, compare=False)
     """The trend of a fit with ``offset=2`` (:mod:`ddpp_opt.structure`), else None."""
+    e: np.ndarray | None = field(default=None, repr=False, compare=False)  # offset=3: e (k/N)^2
 
 
 def _model(theta: np.ndarray, m: int, *args: Any, **kw: Any) -> ModelFit:
     """The ModelFit of ``theta = [A B (c (d))]`` (further arguments: ModelFit's)."""
     n, q = theta.shape[0], theta.shape[1]
-    c, d = (theta[:, n + m + i] if q > n + m + i else None for i in (0, 1))
+    c, d, e = (theta[:, n + m + i] if q > n + m + i else None for i in (0, 1, 2))
     return ModelFit(theta[:, :n], theta[:, n:n + m], np.zeros(n) if c is None else c, *args,
-                    **{**kw, "d": d})
+                    **{**kw, "d": d, "e": e})
 
 
 def _triangular_fit(R: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -135,7 +133,7 @@ def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: int = False,
     """Least-squares fit of ``[A B (c)]`` to the raw window (n x (N+1), m x N).
 
     ``offset``: 0 / False, 1 / True (the constant c), 2 (c and a trend ``d k / N``, for a
-    window that drifts: :mod:`ddpp_opt.structure`); so for every fit here.
+    window that drifts: :mod:`ddpp_opt.structure`), 3 (and ``e (k / N)^2``); so for every fit.
 
     From the R factor of ``[Phi^T Y^T]`` (:meth:`WindowQR.r`; ``wqr``: the window's factor if
     the caller has it): ``theta = R11^-1 R12``, the residual Gram ``E E^T = R22^T R22`` and
@@ -175,7 +173,7 @@ def rounding_floor(xmax: np.ndarray) -> np.ndarray:
 
 
 def _terms(offset: int) -> tuple[str, ...]:  # the deterministic regressors (see fit_ls)
-    return ("1", "t")[: int(offset)]
+    return ("1", "t", "t2")[: int(offset)]
 
 
 def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
@@ -272,9 +270,11 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
         return None
     N = U0.shape[1]
     wqr = WindowQR(X0, U0) if wqr is None else wqr
-    eye, c = np.eye(iv.A.shape[0]), [(t, -b[None]) for t, b in zip(_terms(offset), (iv.c, iv.d))
-                                     if b is not None]
-    cl = c + ([("1", iv.d[None] / N)] if iv.d is not None else [])  # d (k - 1) / N at k - 1
+    eye, c = np.eye(iv.A.shape[0]), [(t, -b[None]) for t, b in
+                                     zip(_terms(offset), (iv.c, iv.d, iv.e)) if b is not None]
+    # at k - 1: d (k - 1) / N = d t - d / N, e (k - 1)^2 / N^2 = e (t2 - 2 t / N + 1 / N^2)
+    cl = c + ([("1", iv.d[None] / N)] if iv.d is not None else []) + (
+        [("t", 2 * iv.e[None] / N), ("1", -iv.e[None] / N**2)] if iv.e is not None else [])
     M1 = wqr.stack(("y", eye), ("x", -iv.A.T), ("u", -iv.B.T), *c)
     M0 = wqr.stack(("x", eye), ("xl", -iv.A.T), ("ul", -iv.B.T), *cl)
     E1, E0 = wqr.R @ M1, wqr.R @ M0

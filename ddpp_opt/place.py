@@ -18,7 +18,7 @@ from .realization import REALIZATIONS, refined_target
 from .regression import Formulation, Solution, resolve
 from .result import Placement, Status, Timings
 from .scaling import Scaling
-from .structure import auto_offset, drift, misfit
+from .structure import auto_offset, curvature, drift, misfit
 from .target import Target, as_target
 from .threads import blas_limit
 from .validate import OFFSET_LEVELS, as_float, as_offset, check_choice
@@ -316,25 +316,23 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
     verdict = None
     if verify:
         X0, U0 = problem.raw  # type: ignore[misc]
-        wqr = problem.window_qr()
-        drifts = (None if problem.offset >= 2 else drift(X0, U0, problem.offset, wqr)
-                  if tested is None else tested[0])
-        level = 2 if drifts else problem.offset  # judged on models with the trend
-        models = evidence.evidence_models(X0, U0, problem.V0, level, wqr=wqr, ls=None if drifts
-                                          else evidence.window_ls(problem))
+        level, wqr, drifts, bend = _judged_on(problem, tested)
+        models = evidence.evidence_models(X0, U0, problem.V0, level, wqr=wqr, ls=(
+            evidence.window_ls(problem) if level == problem.offset else None))
         verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
         why = misfit(X0, U0, problem.V0, None if models is None else models[1], level, wqr)
         if why is not None:  # a defect every model shares: outside the verdict's band
-            form_ = "A x + B u + c + d k / N" if level == 2 else "A x + B u (+ c)"
             verdict = replace(verdict, suspect=True, reason=(
-                f"the data do not fit x(k+1) = {form_}, the structure of every model here, "
-                f"so none can vouch for the gain: {why} ({verdict.reason})"))
-        elif drifts:
-            hint = ("offset='trend' fits it" if tested is None else "offset='auto' did not "
-                    "fit it: the instrumental-variable test does not confirm it")
+                f"the data do not fit x(k+1) = {_FORMS[level]}, the structure of every model "
+                f"here, so none can vouch for the gain: {why} ({verdict.reason})"))
+        elif drifts or bend:
+            hint = ("offset='trend' fits the trend" if tested is None else "offset='auto' did "
+                    "not fit it: the instrumental-variable test does not confirm it")
+            said = "; ".join(f"the window drifts: {drifts} ({hint})" if w is drifts else w
+                             for w in (drifts, bend) if w)
             verdict = replace(verdict, reason=(
-                f"the window drifts: {drifts}; so the gain is judged on models with that "
-                f"trend ({hint}): {verdict.reason}"))
+                f"{said}; so the gain is judged on models with {_FORMS[level][12:]}: "
+                f"{verdict.reason}"))
         elif test_offset:  # the constant the user left out would be missing in every model
             has_c, stat = evidence.offset_test(X0, U0, wqr=problem.window_qr())
             if has_c:  # so judge the gain on models that have it
@@ -349,6 +347,31 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
         elif ans.status.ok:
             ans.message = f"{ans.message}; {verdict.reason}"
     return lam, float(np.linalg.cond(V)), verdict
+
+
+_FORMS = ("A x + B u", "A x + B u + c", "A x + B u + c + d k / N",
+          "A x + B u + c + d k / N + e (k / N)^2")
+"""The model structure of each offset level (the verdict's messages)."""
+
+
+def _judged_on(problem: IdentityProblem, tested: tuple[str | None] | None
+               ) -> tuple[int, Any, str | None, str | None]:
+    """``(level, wqr, drifts, bend)``: the offset level of the verdict's models and their
+    window factor. The problem's own, or 2 when the window drifts (:func:`drift`; ``tested``:
+    its result when ``offset="auto"`` ran it), or 3 when a trend is in play (fitted or found)
+    and the drift is not linear (:func:`~ddpp_opt.structure.curvature`, on the factor with the
+    column ``(k / N)^2`` added, only then)."""
+    X0, U0 = problem.raw  # type: ignore[misc]
+    wqr = problem.window_qr()
+    drifts = (None if problem.offset >= 2 else drift(X0, U0, problem.offset, wqr)
+              if tested is None else tested[0])
+    level, bend = 2 if drifts else problem.offset, None
+    if level == 2 and wqr is not None:
+        curved = wqr.with_curve(X0, U0, problem.V0)
+        bend = curvature(X0, U0, curved)
+        if bend is not None:
+            level, wqr = 3, curved
+    return level, wqr, drifts, bend
 
 
 def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: Solution,

@@ -40,6 +40,8 @@ battery it fires in 195 of 480 windows with AR(1) noise of pole 0.9. Judging the
 models with a trend there changed no status on that battery; the message names the
 possibility. With ``offset="auto"`` (the default of :func:`ddpp_opt.place`) a drifting window
 gets the trend in the formulation too (:func:`auto_offset`; ``offset="trend"`` asks for it).
+When a trend is in play, :func:`curvature` tests a term ``e (k / N)^2`` (a bias that settles
+exponentially leaves it after the linear trend); if it fires the verdict's models get it too.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LEVEL", "MIN_SAMPLES", "auto_offset", "drift", "misfit"]
+__all__ = ["LEVEL", "MIN_SAMPLES", "auto_offset", "curvature", "drift", "misfit"]
 
 LEVEL = 1e-3
 """Significance level of each test over the n state channels (Bonferroni: ``LEVEL / n`` per
@@ -102,32 +104,59 @@ def drift(X0: np.ndarray, U0: np.ndarray, offset: int, wqr: Any,
     :func:`ddpp_opt.evidence.offset_test` tests a constant alone). A model with ``offset=2`` has
     the trend already and is not tested; nor is a window shorter than 5 samples per parameter.
     Parameters as :func:`misfit` (``wqr`` None: built here)."""
+    from .window_qr import WindowQR
+
+    if int(offset) >= 2:
+        return None
+    wqr = WindowQR(X0, U0) if wqr is None else wqr
+    stat, limit = _last_term(X0, U0, wqr, ("1", "t"), level)
+    if not stat > limit:
+        return None
+    return (f"a trend d k / N in x(k+1) = A x + B u + c + d k / N is significant, Wald "
+            f"statistic {stat:.3g} > {limit:.3g} for d = 0, chi2({X0.shape[0]}); a drifting sensor "
+            f"bias, a disturbance that changes over the window, or slowly coloured measurement "
+            f"noise")
+
+
+def curvature(X0: np.ndarray, U0: np.ndarray, wqr: Any, level: float = LEVEL) -> str | None:
+    """Why a drifting window's drift is not linear, or None: the Wald test of ``e`` in the
+    least-squares fit of ``x(k+1) = A x + B u + c + d k / N + e (k / N)^2``, as :func:`drift`
+    tests d (``wqr``: a factor with the column ``"t2"``, ``WindowQR.with_curve``). A sensor
+    warming up exponentially leaves that curvature after the linear trend (docs/
+    real-plants.md, session 13); so does slowly coloured measurement noise."""
+    stat, limit = _last_term(X0, U0, wqr, ("1", "t", "t2"), level)
+    if not stat > limit:
+        return None
+    return (f"the drift is not linear: a term e (k / N)^2 is significant, Wald statistic "
+            f"{stat:.3g} > {limit:.3g} for e = 0, chi2({X0.shape[0]}); a bias that settles (a "
+            f"sensor warming up) or slowly coloured measurement noise")
+
+
+def _last_term(X0: np.ndarray, U0: np.ndarray, wqr: Any, terms: tuple[str, ...],
+               level: float) -> tuple[float, float]:
+    """The Wald statistic of the last of ``terms`` in the least-squares fit of ``x(k+1)`` on
+    ``[x u terms]`` and its chi2(n) limit at ``level`` (NaN for a window shorter than 5 samples
+    per parameter or singular). From the window factor: the row of the last term in the R
+    factor of ``[x u terms | y]`` holds ``||t~||`` and ``t~^T y~ / ||t~||`` (t~, y~ the parts
+    orthogonal to the regressors before it), so its coefficient is ``R_ty / R_tt`` with
+    variance ``Sigma / R_tt^2``."""
     from scipy.special import chdtri
 
     from .evidence import rounding_floor
-    from .window_qr import WindowQR
 
     n, m = X0.shape[0], U0.shape[0]
-    q = n + m + 2
-    if int(offset) >= 2 or U0.shape[1] < 5 * q:
-        return None
-    wqr = WindowQR(X0, U0) if wqr is None else wqr
-    # the R factor of [x u 1 t | y]: the row of t holds ||t~|| and t~^T y~ / ||t~|| (t~, y~
-    # the parts orthogonal to [x u 1]), so d = R_ty / R_tt and var(d) = Sigma / R_tt^2
-    R = wqr.r("x", "u", "1", "t", "y")
+    q = n + m + len(terms)
+    limit = float(chdtri(n, level))
+    if U0.shape[1] < 5 * q:
+        return np.nan, limit
+    R = wqr.r("x", "u", *terms, "y")
     Ryy, r = R[q:, q:], R[q - 1, q:]
     with np.errstate(all="ignore"):
         try:
             S = Ryy.T @ Ryy / (U0.shape[1] - q) + np.diag(rounding_floor(wqr.xmax))
-            stat = float(r @ np.linalg.solve(S, r))
+            return float(r @ np.linalg.solve(S, r)), limit
         except np.linalg.LinAlgError:
-            return None
-    limit = float(chdtri(n, level))
-    if not stat > limit:
-        return None
-    return (f"a trend d k / N in x(k+1) = A x + B u + c + d k / N is significant, Wald "
-            f"statistic {stat:.3g} > {limit:.3g} for d = 0, chi2({n}); a drifting sensor bias, "
-            f"a disturbance that changes over the window, or slowly coloured measurement noise")
+            return np.nan, limit
 
 
 def auto_offset(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None = None,

@@ -70,6 +70,26 @@ def r_factor(M: np.ndarray) -> np.ndarray:
     return R if R.shape[0] == k else np.vstack([R, np.zeros((k - R.shape[0], k))])
 
 
+def _design(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None
+            ) -> tuple[list[np.ndarray], np.ndarray]:
+    """The first-sample blocks ``[x, u, 1, y]`` and the regression matrix D (rows k = 1 ...
+    N-1, the columns of :class:`WindowQR` in order) of a window."""
+    N = U0.shape[1]
+    parts = [X0[:, :-1], U0, np.ones((1, N)), X0[:, 1:]]
+    extra = []
+    if V0 is not None:  # the excitation and its cubes (v / rms v)^3 (structure.py)
+        rms = np.sqrt(np.mean(V0 * V0, axis=1, keepdims=True))
+        cube = V0[:, 1:] / np.where(rms > 0, rms, 1.0)
+        cube *= cube * cube  # not ** 3 (pow: 20x slower)
+        extra = [V0[:, 1:], cube]
+    # Fortran order: no copy in the QR. The columns are not scaled: Householder QR is
+    # columnwise backward stable (Higham, Accuracy and Stability, 2nd ed., Thm 19.4), so
+    # channels of any magnitude keep their relative accuracy
+    t = np.arange(1, N)[None, :] / N  # (structure.py: a drift)
+    D = np.vstack([a[:, 1:] for a in parts] + [X0[:, :N - 1], U0[:, :N - 1], t] + extra).T
+    return parts, D
+
+
 class WindowQR:
     """The R factor of a window's regression columns (module docstring).
 
@@ -92,30 +112,19 @@ class WindowQR:
         N = U0.shape[1]
         self.n, self.m, self.N = n, m, N
         mv = 0 if V0 is None else m
-        sizes = {"x": n, "u": m, "1": 1, "y": n, "xl": n, "ul": m, "t": 1, "v": mv, "v3": mv}
+        sizes = {"x": n, "u": m, "1": 1, "y": n, "xl": n, "ul": m, "t": 1, "t2": 0, "v": mv,
+                 "v3": mv}  # "t2": only in with_curve()
         self._at: dict[str, slice] = {}
         k = 0
         for name, size in sizes.items():
             self._at[name] = slice(k, k + size)
             k += size
-        ones = np.ones((1, N))
-        parts = [X0[:, :-1], U0, ones, X0[:, 1:]]
-        extra = []
-        if V0 is not None:  # the excitation and its cubes (v / rms v)^3 (structure.py)
-            rms = np.sqrt(np.mean(V0 * V0, axis=1, keepdims=True))
-            cube = V0[:, 1:] / np.where(rms > 0, rms, 1.0)
-            cube *= cube * cube  # not ** 3 (pow: 20x slower)
-            extra = [V0[:, 1:], cube]
+        parts, D = _design(X0, U0, V0)
         # the first sample (k = 0) of the blocks it has (x, u, 1, y; t(0) = 0), zeros after
         self.row0 = np.zeros(k)
         self.row0[: 2 * n + m + 1] = np.concatenate([a[:, 0] for a in parts])
         self._cols: dict[tuple[str, ...], np.ndarray] = {}
         self.xmax = np.max(np.abs(X0), axis=1)
-        # Fortran order: no copy below. The columns are not scaled: Householder QR is
-        # columnwise backward stable (Higham, Accuracy and Stability, 2nd ed., Thm 19.4), so
-        # channels of any magnitude keep their relative accuracy
-        t = np.arange(1, N)[None, :] / N  # (structure.py: a drift)
-        D = np.vstack([a[:, 1:] for a in parts] + [X0[:, :N - 1], U0[:, :N - 1], t] + extra).T
         if D.shape[0] <= CHUNK:
             R = r_factor(D)  # in place
         else:
@@ -123,6 +132,29 @@ class WindowQR:
             for i in range(0, D.shape[0], CHUNK):
                 R = r_factor(np.vstack([R, D[i: i + CHUNK]]))
         self.R = R
+
+    def with_curve(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None = None
+                   ) -> WindowQR:
+        """This factor (of the same X0, U0, V0, in its units) with the column ``"t2"`` =
+        ``(k / N)^2`` appended (a drift's curvature, :func:`ddpp_opt.structure.curvature`): its
+        part in the span of the others is ``R^-T D^T t2``, and the norm of the rest closes
+        the column, so no new QR of the window (a rank-deficient R is factored anew)."""
+        from scipy.linalg import solve_triangular
+
+        D = _design(X0, U0, V0)[1]
+        t2 = (np.arange(1, self.N) / self.N) ** 2
+        k, diag = self.R.shape[1], np.abs(np.diag(self.R))
+        new = object.__new__(WindowQR)
+        new.n, new.m, new.N, new.xmax = self.n, self.m, self.N, self.xmax
+        new._at, new._cols = {**self._at, "t2": slice(k, k + 1)}, {}
+        new.row0 = np.append(self.row0, 0.0)  # t2(0) = 0
+        if self.R.shape[0] == k and diag.min() > 1e-10 * diag.max():
+            r12 = solve_triangular(self.R, D.T @ t2, trans="T")
+            rest = t2 - D @ solve_triangular(self.R, r12)
+            new.R = np.block([[self.R, r12[:, None]], [np.zeros((1, k)), np.linalg.norm(rest)]])
+        else:
+            new.R = r_factor(np.column_stack([D, t2]))
+        return new
 
     @property
     def has_v(self) -> bool:
@@ -140,8 +172,8 @@ class WindowQR:
 
     def r(self, *names: str) -> np.ndarray:
         """R factor of the named first-sample blocks (``"x"``, ``"u"``, ``"1"``, ``"y"``,
-        ``"t"``) over all N samples (k = 0 ... N-1)."""
-        if not {"x", "u", "1", "y", "t"}.issuperset(names):
+        ``"t"``, ``"t2"``) over all N samples (k = 0 ... N-1)."""
+        if not {"x", "u", "1", "y", "t", "t2"}.issuperset(names):
             from .errors import InvalidParameterError
 
             raise InvalidParameterError(f"names: WindowQR.r has no first sample for {names}; "

@@ -210,6 +210,125 @@ def test_eiv_start_accepts_a_constant_alone_at_the_trend_level():
     assert np.allclose(initial_terms(X0, U0, plant.A, plant.B, 2), np.column_stack([c, d]))
 
 
+def warming_case(plant_name="maglev-fast", seed=4, amp=0.3):
+    """The sensor battery's plant at meas 1e-3 with a bias that settles exponentially over
+    the log, ``b (1 - exp(-3 k / K))`` at ``amp`` of each state's rms (added to the logged
+    states; docs/real-plants.md, session 13)."""
+    spec = bt.load_spec("formulations/real-plants-sensors.toml")
+    plant = next(p for p in spec.plants if p.name == plant_name)
+    case = bt.make_case(plant, bt.Condition("meas", meas=1e-3), seed, burn_in=spec.burn_in)
+    x = case.traj.x
+    K = x.shape[1]
+    rng = np.random.default_rng(100 + seed)
+    rms = np.sqrt(np.mean(case.traj.x_true ** 2, axis=1))
+    b = amp * rms * rng.choice([-1, 1], x.shape[0])
+    bias = b[:, None] * (1 - np.exp(-np.arange(K) / (K / 3)))[None, :]
+    return case, Trajectory(x + bias, case.traj.u, case.traj.v)
+
+
+def test_a_drift_that_settles_is_judged_on_models_with_its_curvature():
+    """The fast maglev with a sensor warming up (seed 4): the fitted trend leaves the drift's
+    curvature, and two-step's gain missed a true pole by 0.102 while vouched for at
+    0.0058 +-0.062 on models with the trend alone. The curvature test fires, the verdict
+    judges on models with ``e (k / N)^2`` and no longer vouches for it."""
+    case, traj = warming_case()
+    p = place(traj, case.poles, method="two-step")
+    assert p.offset == "trend" and case.score(p.F)[0] > 0.1
+    assert p.status is Status.SUSPECT and "the drift is not linear" in p.message
+    assert "e (k / N)^2" in p.message
+
+
+def test_curvature_statistic_is_the_explicit_wald_statistic():
+    """:func:`structure.curvature` against the explicit least-squares fit with the regressors
+    ``[x u 1 t t^2]``: its statistic ``e^T Sigma^-1 e / (G^-1)_ee``."""
+    from ddpp_opt.structure import curvature
+    from ddpp_opt.window_qr import WindowQR
+
+    case, traj = warming_case(seed=1)
+    X0, U0 = traj.window(0, None)
+    N = U0.shape[1]
+    t = np.arange(N) / N
+    Phi = np.vstack([X0[:, :-1], U0, np.ones(N), t, t * t])
+    theta = np.linalg.lstsq(Phi.T, X0[:, 1:].T, rcond=None)[0].T
+    E = X0[:, 1:] - theta @ Phi
+    Sigma = E @ E.T / (N - Phi.shape[0])
+    Gi = np.linalg.inv(Phi @ Phi.T)
+    stat = theta[:, -1] @ np.linalg.solve(Sigma, theta[:, -1]) / Gi[-1, -1]
+    msg = curvature(X0, U0, WindowQR(X0, U0).with_curve(X0, U0), level=1 - 1e-12)
+    assert msg is not None
+    assert float(msg.split("statistic ")[1].split(" ")[0]) == pytest.approx(stat, rel=1e-2)
+    X1, U1 = drifting_case()[3].window(0, None)  # a linear drift
+    assert curvature(X1, U1, WindowQR(X1, U1).with_curve(X1, U1)) is None
+
+
+def test_the_curvature_column_is_added_without_a_new_qr():
+    """``WindowQR.with_curve`` appends ``(k / N)^2`` to the factor by its projection: the
+    R factors of named blocks with it equal (in absolute value) those of a QR of the explicit
+    columns, to 1e-12 relative, with and without the recorded excitation; the other blocks
+    are unchanged."""
+    from ddpp_opt.window_qr import WindowQR, r_factor
+
+    _, _, _, traj = drifting_case()
+    X0, U0 = traj.window(0, None)
+    N = U0.shape[1]
+    t = np.arange(N) / N
+    for V0 in (None, traj.v):
+        a = WindowQR(X0, U0, V0)
+        b = a.with_curve(X0, U0, V0)
+        D = np.vstack([X0[:, :-1], U0, np.ones(N), t, t * t, X0[:, 1:]]).T
+        want = np.abs(r_factor(D))
+        got = np.abs(b.r("x", "u", "1", "t", "t2", "y"))
+        assert np.linalg.norm(got - want) <= 1e-12 * np.linalg.norm(want)
+        np.testing.assert_allclose(np.abs(b.r("x", "u", "y")), np.abs(a.r("x", "u", "y")),
+                                   rtol=1e-12, atol=1e-12)
+
+
+def test_fits_with_the_curvature_recover_a_quadratic_drift():
+    """Noiseless data with ``c + d k / N + e (k / N)^2`` in the plant equation: the LS and IV
+    fits with ``offset=3`` recover A, B and e exactly."""
+    from ddpp_opt import evidence
+    from ddpp_opt.window_qr import WindowQR
+
+    plant = bt.make_plant("batch-reactor")
+    rng = np.random.default_rng(3)
+    n, m, N = plant.n, plant.m, 300
+    c, d, e = (0.1 * rng.standard_normal(n) for _ in range(3))
+    x, u = np.zeros((n, N + 1)), np.zeros((m, N))
+    v = rng.uniform(-1, 1, (m, N))
+    for k in range(N):
+        u[:, k] = plant.F0 @ x[:, k] + v[:, k]
+        x[:, k + 1] = plant.A @ x[:, k] + plant.B @ u[:, k] + c + d * k / N + e * (k / N) ** 2
+    w = WindowQR(x, u, v).with_curve(x, u, v)
+    for fit in (evidence.fit_ls(x, u, 3, w), evidence.fit_iv(x, u, v, 3, wqr=w)):
+        assert np.allclose(fit.A, plant.A, atol=1e-9) and np.allclose(fit.B, plant.B, atol=1e-9)
+        assert np.allclose(fit.e, e, atol=1e-8) and np.allclose(fit.d, d, atol=1e-8)
+
+
+def test_noise_estimate_with_the_curvature_sees_no_measurement_noise_under_process_noise():
+    """The lag-1 noise estimate (:func:`evidence.noise_variance`) on models with ``offset=3``
+    must shift the terms to sample k - 1 (``e (k - 1)^2 / N^2``): with process noise only no
+    channel is significant; without that shift (``e`` dropped) two channels were (z 46, 35)."""
+    from dataclasses import replace
+
+    from ddpp_opt import evidence
+    from ddpp_opt.window_qr import WindowQR
+
+    plant = bt.make_plant("batch-reactor")
+    rng = np.random.default_rng(3)
+    n, m, N = plant.n, plant.m, 3000
+    c, d, e = (rng.standard_normal(n) for _ in range(3))
+    x, u = np.zeros((n, N + 1)), np.zeros((m, N))
+    v = rng.uniform(-1, 1, (m, N))
+    for k in range(N):
+        u[:, k] = plant.F0 @ x[:, k] + v[:, k]
+        x[:, k + 1] = (plant.A @ x[:, k] + plant.B @ u[:, k] + c + d * k / N
+                       + e * (k / N) ** 2 + 1e-2 * rng.standard_normal(n))
+    w = WindowQR(x, u, v).with_curve(x, u, v)
+    iv = evidence.fit_iv(x, u, v, 3, wqr=w)
+    assert (evidence.noise_variance(x, u, iv, 3, w)[1] < evidence.NOISE_Z).all()
+    assert (evidence.noise_variance(x, u, replace(iv, e=None), 3, w)[1] > evidence.NOISE_Z).any()
+
+
 def test_centred_is_the_least_squares_residual_on_a_line():
     """:func:`centred` at level 2 against the explicit least-squares fit of ``a + b k``."""
     rng = np.random.default_rng(1)
