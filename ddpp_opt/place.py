@@ -432,14 +432,12 @@ def _equilibrium(problem: IdentityProblem, A: np.ndarray, B: np.ndarray, F: np.n
     c, d = sol_info.get("c"), sol_info.get("d", np.zeros(n))
     if not problem.offset:
         return np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(problem.m)
-    if c is None:
+    if c is None:  # the least-squares fit of the terms to the equation error (eiv's start)
+        from .regression.eiv_structured import initial_terms
+
         X0, U0 = problem.raw  # type: ignore[misc]
-        E = X0[:, 1:] - A @ X0[:, :-1] - B @ U0
-        if problem.offset == 2:
-            T = np.vstack([np.ones(E.shape[1]), np.arange(E.shape[1]) / E.shape[1]])
-            c, d = np.linalg.lstsq(T.T, E.T, rcond=None)[0]
-        else:
-            c = np.mean(E, axis=1)
+        C = initial_terms(X0, U0, A, B, problem.offset)
+        c, d = C[:, 0], (C[:, 1] if problem.offset == 2 else d)
     c, d = np.asarray(c, float), np.asarray(d, float)
     try:
         x_eq = np.linalg.solve(np.eye(n) - A - B @ F, c + d)
