@@ -32,10 +32,14 @@ from typing import Any
 import numpy as np
 
 from .metrics import bottleneck
+from .result import Verdict
 from .window_qr import WindowQR, r_factor
 
+Offset = int | tuple[str, ...]  # an offset level 0 - 3, or the regressors' names (terms_of)
+
 __all__ = ["ModelFit", "Verdict", "assess", "bottleneck", "fit_bc", "fit_iv", "fit_ls",
-           "near_threshold", "noise_variance", "offset_test", "sampled_miss", "window_ls"]
+           "near_threshold", "noise_variance", "offset_test", "residual_parts", "sampled_miss",
+           "terms_of", "window_ls"]
 
 MISS = 0.05
 """A gain whose closed loop on the trusted independent model misses a target pole by more than
@@ -51,12 +55,11 @@ pole error (the worst pole of n, and the curvature of the eigenvalues). Measured
 batteries' scipy-tricky-b1 plant under process noise: a 3-sigma band of 0.086-0.099 against a
 99.7 % sampled quantile of 0.14, and true errors of 0.11-0.14 (bad gains called ``optimal``)."""
 SAMPLE_NEAR = 0.5
-"""... and only when its pole error + band is at least this times :data:`VOUCH`: further from
-the threshold the tail would have to be understated more than twofold. Measured on the 3449
-checks of seven batteries (formulations/real-plants*.toml, 10 seeds; ls, tls, two-step, iv,
-eiv given the true noise) without this condition: in none of the 1497 below 0.5 x VOUCH did a
-single drawn model miss; the lowest that found more than 1 % was at 0.66 x. Each check costs
-400 eigenvalue problems (30-45 ms at n = 20)."""
+"""... and only when its pole error + band is at least this times :data:`VOUCH` (further away
+the tail would have to be understated twofold). Measured on 3449 checks of seven batteries (10
+seeds; ls, tls, two-step, iv, eiv-true) without it: no drawn model missed in the 1497 below
+0.5 x VOUCH, the lowest finding over 1 % was at 0.66 x. A check costs 400 eigenvalue problems
+(30-45 ms at n = 20)."""
 SAMPLE_DRAWS = 400
 """Models drawn by :func:`sampled_miss` (fixed seed: the verdict is deterministic)."""
 SAMPLE_Q = 0.99
@@ -75,13 +78,27 @@ class ModelFit:
     ----------
     A, B : ndarray
     c : ndarray, shape (n,)
-        Zero without offset (with ``offset=2`` the trend ``d k / N`` as well, in ``d``).
+        Zero without offset.
+    d, e : ndarray or None
+        The coefficients of the trend ``k / N`` and its curvature ``(k / N)^2`` when the fit
+        has them (:func:`terms_of`), else None.
+    s : dict or None
+        The coefficients of the steps of the constant, ``[k >= kb_i]``, by name (``"s1"``,
+        ...), when the fit has them.
     sigma : ndarray, shape (n, n)
         Residual covariance.
     ginv : ndarray, shape (q, q), q = n + m (+1 (+1))
         Inverse (effective) regressor Gram matrix: ``cov(row_i [A B c], row_j) = sigma_ij ginv``.
     method : str
         ``"ls"``, ``"iv"`` or ``"bc"`` (bias-compensated).
+    R : ndarray or None
+        The R factor of ``[Phi^T Y^T]`` of a least-squares fit (regressors first), reused by
+        :func:`fit_iv` and :func:`fit_bc`.
+    overid, overid_dof : ndarray or None, int
+        Of an instrumental-variable fit: per state channel the Sargan statistic
+        ``(N - 1) ||P_Z e_j||^2 / ||e_j||^2`` of its residual e_j, chi-square with
+        ``overid_dof`` (instruments minus regressors) degrees of freedom when the instruments
+        are valid (:mod:`ddpp_opt.structure`).
     """
 
     A: np.ndarray
@@ -91,26 +108,21 @@ class ModelFit:
     ginv: np.ndarray
     method: str
     R: np.ndarray | None = field(default=None, repr=False, compare=False)
-    """The R factor of ``[Phi^T Y^T]`` of a least-squares fit (regressors x, u (, 1) first),
-    reused by :func:`fit_iv`."""
     overid: np.ndarray | None = field(default=None, repr=False, compare=False)
-    """Of an instrumental-variable fit: per state channel the Sargan statistic
-    ``(N - 1) ||P_Z e_j||^2 / ||e_j||^2`` of its residual e_j (chi-square with
-    :attr:`overid_dof` degrees of freedom when the instruments are valid;
-    :mod:`ddpp_opt.structure`)."""
     overid_dof: int = field(default=0, repr=False, compare=False)
-    """Independent instruments minus regressors (m for the instruments of :func:`fit_iv`)."""
     d: np.ndarray | None = field(default=None, repr=False, compare=False)
-    """The trend of a fit with ``offset=2`` (:mod:`ddpp_opt.structure`), else None."""
-    e: np.ndarray | None = field(default=None, repr=False, compare=False)  # offset=3: e (k/N)^2
+    e: np.ndarray | None = field(default=None, repr=False, compare=False)
+    s: dict[str, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
 
-def _model(theta: np.ndarray, m: int, *args: Any, **kw: Any) -> ModelFit:
-    """The ModelFit of ``theta = [A B (c (d))]`` (further arguments: ModelFit's)."""
-    n, q = theta.shape[0], theta.shape[1]
-    c, d, e = (theta[:, n + m + i] if q > n + m + i else None for i in (0, 1, 2))
-    return ModelFit(theta[:, :n], theta[:, n:n + m], np.zeros(n) if c is None else c, *args,
-                    **{**kw, "d": d, "e": e})
+def _model(theta: np.ndarray, m: int, terms: tuple[str, ...], *args: Any, **kw: Any
+           ) -> ModelFit:
+    """The ModelFit of ``theta = [A B terms]`` (further arguments: ModelFit's)."""
+    n = theta.shape[0]
+    coef = {t: theta[:, n + m + i] for i, t in enumerate(terms)}
+    return ModelFit(theta[:, :n], theta[:, n:n + m], coef.get("1", np.zeros(n)), *args,
+                    **{**kw, "d": coef.get("t"), "e": coef.get("t2"),
+                       "s": {t: b for t, b in coef.items() if t[0] == "s"} or None})
 
 
 def _triangular_fit(R: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -128,7 +140,7 @@ def _triangular_fit(R: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray, np.n
     return theta, Re.T @ Re, Ri
 
 
-def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: int = False,
+def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: Offset = False,
            wqr: WindowQR | None = None) -> ModelFit:
     """Least-squares fit of ``[A B (c)]`` to the raw window (n x (N+1), m x N).
 
@@ -141,11 +153,12 @@ def fit_ls(X0: np.ndarray, U0: np.ndarray, offset: int = False,
     """
     n, m = X0.shape[0], U0.shape[0]
     wqr = WindowQR(X0, U0) if wqr is None else wqr
-    q = n + m + int(offset)
-    R = wqr.r("x", "u", *_terms(offset), "y")
+    terms = terms_of(offset)
+    q = n + m + len(terms)
+    R = wqr.r("x", "u", *terms, "y")
     theta, EE, Rinv = _triangular_fit(R, q)
     dof = max(U0.shape[1] - q, 1)
-    return _model(theta, m, EE / dof, Rinv @ Rinv.T, "ls", R)
+    return _model(theta, m, terms, EE / dof, Rinv @ Rinv.T, "ls", R)
 
 
 def window_ls(problem: Any) -> ModelFit | None:
@@ -172,12 +185,23 @@ def rounding_floor(xmax: np.ndarray) -> np.ndarray:
     return (1e3 * np.finfo(float).eps * np.where(xmax > 0, xmax, 1.0)) ** 2
 
 
-def _terms(offset: int) -> tuple[str, ...]:  # the deterministic regressors (see fit_ls)
-    return ("1", "t", "t2")[: int(offset)]
+def terms_of(offset: Offset) -> tuple[str, ...]:
+    """The deterministic regressors (WindowQR columns) of an offset level (:func:`fit_ls`), or
+    the names themselves (a tuple: e.g. the steps ``"s1"``, ``"s2"`` of
+    ``structure.offset_step``)."""
+    return offset if isinstance(offset, tuple) else ("1", "t", "t2")[: int(offset)]
+
+
+def residual_parts(fit: ModelFit, offset: Offset) -> list[tuple[str, np.ndarray]]:
+    """The residual ``y - A x - B u - terms`` of a fit as :meth:`WindowQR.stack` parts (a term
+    whose coefficient the fit lacks is left out)."""
+    coef = {"1": fit.c, "t": fit.d, "t2": fit.e, **(fit.s or {})}
+    return [("y", np.eye(fit.A.shape[0])), ("x", -fit.A.T), ("u", -fit.B.T)] + [
+        (t, -b[None]) for t in terms_of(offset) if (b := coef.get(t)) is not None]
 
 
 def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
-           offset: int = False, ls: ModelFit | None = None,
+           offset: Offset = False, ls: ModelFit | None = None,
            wqr: WindowQR | None = None, extra: tuple[str, ...] = ()) -> ModelFit | None:
     """Two-stage least-squares fit with ``z(k) = [v(k); x0(k-1); u(k-1) (; 1 (; k / N))]``, k >= 1
     (and the ``extra`` columns of ``wqr``, e.g. ``"v3"``, as further instruments).
@@ -192,9 +216,9 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     N = U0.shape[1]
     if wqr is None or (V0 is not None and not wqr.has_v):
         wqr = WindowQR(X0, U0, V0)
-    one = _terms(offset)
+    one = terms_of(offset)
     if V0 is None:
-        if ls is not None and ls.R is not None and not offset:
+        if ls is not None and ls.R is not None and not one:
             # [x u] leads the R factor of the LS fit: R_xx^-1 R_xu is u regressed on x
             F0 = _triangular_fit(ls.R[: n + m, : n + m], n)[0]
         else:
@@ -232,7 +256,7 @@ def fit_iv(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
     # tested (noiseless data)
     overid = (N - 1) * np.sum(K[:r][keep] ** 2, axis=0) / (np.diag(E2) + (N - 1)
                                                           * rounding_floor(wqr.xmax))
-    return _model(theta, m, E2 / dof, Rinv @ Rinv.T, "iv", overid=overid,
+    return _model(theta, m, one, E2 / dof, Rinv @ Rinv.T, "iv", overid=overid,
                   overid_dof=int(keep.sum()) - q)
 
 
@@ -249,7 +273,7 @@ estimated from 15 samples was 1.3-1.7x worse than two-step)."""
 
 
 def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
-                   offset: int, wqr: WindowQR | None = None
+                   offset: Offset, wqr: WindowQR | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Per-channel measurement-noise variance and its significance from a raw window.
 
@@ -270,12 +294,14 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
         return None
     N = U0.shape[1]
     wqr = WindowQR(X0, U0) if wqr is None else wqr
-    eye, c = np.eye(iv.A.shape[0]), [(t, -b[None]) for t, b in
-                                     zip(_terms(offset), (iv.c, iv.d, iv.e)) if b is not None]
-    # at k - 1: d (k - 1) / N = d t - d / N, e (k - 1)^2 / N^2 = e (t2 - 2 t / N + 1 / N^2)
-    cl = c + ([("1", iv.d[None] / N)] if iv.d is not None else []) + (
+    parts = residual_parts(iv, offset)
+    eye, c = parts[0][1], parts[3:]
+    # at k - 1: d (k - 1) / N = d t - d / N, e (k - 1)^2 / N^2 = e (t2 - 2 t / N + 1 / N^2), and
+    # a step [k - 1 >= kb] is the column "s<i>l"
+    cl = [(t + "l" if t[0] == "s" else t, b) for t, b in c] + (
+        [("1", iv.d[None] / N)] if iv.d is not None else []) + (
         [("t", 2 * iv.e[None] / N), ("1", -iv.e[None] / N**2)] if iv.e is not None else [])
-    M1 = wqr.stack(("y", eye), ("x", -iv.A.T), ("u", -iv.B.T), *c)
+    M1 = wqr.stack(*parts)
     M0 = wqr.stack(("x", eye), ("xl", -iv.A.T), ("ul", -iv.B.T), *cl)
     E1, E0 = wqr.R @ M1, wqr.R @ M0
     e0 = wqr.row0 @ M1  # r(0): the first sample, outside D
@@ -293,7 +319,7 @@ def noise_variance(X0: np.ndarray, U0: np.ndarray, iv: ModelFit | None,
 
 
 def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
-           offset: int = False, ls: ModelFit | None = None,
+           offset: Offset = False, ls: ModelFit | None = None,
            wqr: WindowQR | None = None) -> ModelFit | None:
     """Bias-compensated least squares for measurement noise of variances ``s`` on the states.
 
@@ -309,11 +335,11 @@ def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
     n, m, N = X0.shape[0], U0.shape[0], U0.shape[1]
     if wqr is None or (V0 is not None and not wqr.has_v):
         wqr = WindowQR(X0, U0, V0)
-    one = _terms(offset)
+    one = terms_of(offset)
     R = ls.R if ls is not None and ls.R is not None else fit_ls(X0, U0, offset, wqr).R
     assert R is not None  # fit_ls keeps its factor
     q = n + m + len(one)
-    if V0 is None and not offset:  # [x u] leads R (as in fit_iv)
+    if V0 is None and not one:  # [x u] leads R (as in fit_iv)
         F0 = _triangular_fit(R[: n + m, : n + m], n)[0]
     else:
         Rf = wqr.r("x", *one, "u") if V0 is None else wqr.r_of(  # u - v on [x (1)]
@@ -331,7 +357,7 @@ def fit_bc(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, s: np.ndarray,
     Gi = np.linalg.inv(Gc)
     theta = (R12.T @ R11) @ Gi  # Y Phi^T Gc^-1
     K = np.vstack([R12 - R11 @ theta.T, R[q:, q:]])  # E^T = Q K
-    return _model(theta, m, K.T @ K / max(N - q, 1), Gi @ G @ Gi.T, "bc")
+    return _model(theta, m, one, K.T @ K / max(N - q, 1), Gi @ G @ Gi.T, "bc")
 
 
 def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3,
@@ -422,49 +448,6 @@ def sampled_miss(fit: ModelFit, F: np.ndarray, poles: np.ndarray, tol: float,
     return float(np.mean(miss))
 
 
-@dataclass(frozen=True)
-class Verdict:
-    """The independent check of a gain (see the module docstring).
-
-    Attributes
-    ----------
-    suspect : bool
-        The evidence says the gain is likely wrong, or cannot vouch for it.
-    reason : str
-        Why (or what was checked, when not suspect).
-    pole_error : float
-        Bottleneck distance between the target poles and ``eig(A + B F)`` of the trusted
-        independent model: the predicted true pole error.
-    band : float
-        Three predicted standard deviations of that estimate.
-    model : str
-        The trusted independent model, ``"ls"`` or ``"iv"``.
-    biased : bool
-        The LS model was found biased (its closed loop disagrees with the IV one): measurement
-        noise or another errors-in-variables effect is present.
-    radius : float
-        Spectral radius of the trusted model's closed loop.
-    """
-
-    suspect: bool
-    reason: str
-    pole_error: float
-    band: float
-    model: str
-    biased: bool
-    radius: float
-
-    def summary(self) -> dict[str, object]:
-        """JSON-ready dictionary."""
-
-        def num(x: float) -> float | None:
-            return float(x) if np.isfinite(x) else None
-
-        return {"suspect": self.suspect, "reason": self.reason, "pole_error": num(self.pole_error),
-                "band": num(self.band), "model": self.model, "biased": self.biased,
-                "radius": num(self.radius)}
-
-
 MIN_DOF = 5
 """The independent LS model needs at least ``max(q, MIN_DOF)`` residual degrees of freedom
 (``N >= q + max(q, MIN_DOF)`` for q = n + m (+1) parameters per row) for its covariance to mean
@@ -475,14 +458,14 @@ Models = tuple[ModelFit, "ModelFit | None", "ModelFit | None"]
 
 
 def evidence_models(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
-                    offset: int, ls: ModelFit | None = None,
+                    offset: Offset, ls: ModelFit | None = None,
                     wqr: WindowQR | None = None) -> Models | None:
     """The independent models of the module docstring for a raw window: ``(ls, iv, bc)``, the
     last the bias-compensated LS model (:func:`fit_bc`) when :func:`noise_variance` finds
     measurement noise (else None); None when the window is too short (see :data:`MIN_DOF`).
     ``ls``: :func:`fit_ls` of this window if the caller has it already, ``wqr`` its
     :class:`WindowQR`."""
-    q = X0.shape[0] + U0.shape[0] + int(offset)
+    q = X0.shape[0] + U0.shape[0] + len(terms_of(offset))
     if U0.shape[1] < q + max(q, MIN_DOF):
         return None
     with np.errstate(all="ignore"):

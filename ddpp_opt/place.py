@@ -18,7 +18,7 @@ from .realization import REALIZATIONS, refined_target
 from .regression import Formulation, Solution, resolve
 from .result import Placement, Status, Timings
 from .scaling import Scaling
-from .structure import auto_offset, curvature, drift, misfit
+from .structure import auto_offset, curvature, drift, misfit, offset_step
 from .target import Target, as_target
 from .threads import blas_limit
 from .validate import OFFSET_LEVELS, as_float, as_offset, check_choice
@@ -316,22 +316,21 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
     verdict = None
     if verify:
         X0, U0 = problem.raw  # type: ignore[misc]
-        level, wqr, drifts, bend = _judged_on(problem, tested)
+        level, wqr, drifts, notes = _judged_on(problem, tested)
         models = evidence.evidence_models(X0, U0, problem.V0, level, wqr=wqr, ls=(
             evidence.window_ls(problem) if level == problem.offset else None))
         verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
         why = misfit(X0, U0, problem.V0, None if models is None else models[1], level, wqr)
         if why is not None:  # a defect every model shares: outside the verdict's band
             verdict = replace(verdict, suspect=True, reason=(
-                f"the data do not fit x(k+1) = {_FORMS[level]}, the structure of every model "
+                f"the data do not fit x(k+1) = {_form(level)}, the structure of every model "
                 f"here, so none can vouch for the gain: {why} ({verdict.reason})"))
-        elif drifts or bend:
+        elif drifts or notes:
             hint = ("offset='trend' fits the trend" if tested is None else "offset='auto' did "
                     "not fit it: the instrumental-variable test does not confirm it")
-            said = "; ".join(f"the window drifts: {drifts} ({hint})" if w is drifts else w
-                             for w in (drifts, bend) if w)
+            said = "; ".join([f"the window drifts: {drifts} ({hint})"] * bool(drifts) + notes)
             verdict = replace(verdict, reason=(
-                f"{said}; so the gain is judged on models with {_FORMS[level][12:]}: "
+                f"{said}; so the gain is judged on models with {_form(level)[12:]}: "
                 f"{verdict.reason}"))
         elif test_offset:  # the constant the user left out would be missing in every model
             has_c, stat = evidence.offset_test(X0, U0, wqr=problem.window_qr())
@@ -349,29 +348,54 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
     return lam, float(np.linalg.cond(V)), verdict
 
 
-_FORMS = ("A x + B u", "A x + B u + c", "A x + B u + c + d k / N",
-          "A x + B u + c + d k / N + e (k / N)^2")
-"""The model structure of each offset level (the verdict's messages)."""
+_TERMS = {"1": "c", "t": "d k / N", "t2": "e (k / N)^2"}
+"""The deterministic terms of the models (:func:`ddpp_opt.evidence.terms_of`) in messages (the
+steps ``"s<i>"``: ``c_<i> [k >= k_<i>]``)."""
+MAX_STEPS = 3
+"""The verdict looks for at most this many steps of the constant, one after the other
+(:func:`_judged_on`)."""
+
+
+def _form(level: evidence.Offset) -> str:
+    """The model structure ``A x + B u + ...`` of an offset level or terms (messages)."""
+    return " + ".join(["A x", "B u"] + [_TERMS.get(t, f"c_{t[1:]} [k >= k_{t[1:]}]")
+                                        for t in evidence.terms_of(level)])
 
 
 def _judged_on(problem: IdentityProblem, tested: tuple[str | None] | None
-               ) -> tuple[int, Any, str | None, str | None]:
-    """``(level, wqr, drifts, bend)``: the offset level of the verdict's models and their
-    window factor. The problem's own, or 2 when the window drifts (:func:`drift`; ``tested``:
-    its result when ``offset="auto"`` ran it), or 3 when a trend is in play (fitted or found)
-    and the drift is not linear (:func:`~ddpp_opt.structure.curvature`, on the factor with the
-    column ``(k / N)^2`` added, only then)."""
+               ) -> tuple[evidence.Offset, Any, str | None, list[str]]:
+    """``(level, wqr, drifts, notes)``: the offset level (or terms) of the verdict's models and
+    their window factor. The problem's own, or 2 when the window drifts (:func:`drift`;
+    ``tested``: its result when ``offset="auto"`` ran it), or 3 when a trend is in play (fitted
+    or found) and the drift is not linear (:func:`~ddpp_opt.structure.curvature`, on the factor
+    with the column ``(k / N)^2`` added, only then); and steps of the constant at the samples
+    :func:`~ddpp_opt.structure.offset_step` finds, one after the other on top of the ones before
+    (and of the trend: a drift is not a step), up to :data:`MAX_STEPS`, on the factor with
+    their columns. ``notes`` say what these tests found."""
     X0, U0 = problem.raw  # type: ignore[misc]
     wqr = problem.window_qr()
     drifts = (None if problem.offset >= 2 else drift(X0, U0, problem.offset, wqr)
               if tested is None else tested[0])
-    level, bend = 2 if drifts else problem.offset, None
-    if level == 2 and wqr is not None:
+    level: evidence.Offset = 2 if drifts else problem.offset
+    notes: list[str] = []
+    if wqr is None:
+        return level, wqr, drifts, notes
+    if level == 2:
         curved = wqr.with_curve(X0, U0, problem.V0)
         bend = curvature(X0, U0, curved)
         if bend is not None:
             level, wqr = 3, curved
-    return level, wqr, drifts, bend
+            notes.append(bend)
+    for i in range(1, MAX_STEPS + 1):
+        terms = evidence.terms_of(level)
+        step = offset_step(X0, U0, problem.V0, wqr, tuple(dict.fromkeys(("1", "t") + terms)))
+        if step is None:
+            break
+        # with the constant: a step of it comes with one, whatever the options said
+        level = tuple(dict.fromkeys(terms + ("1", f"s{i}")))
+        wqr = wqr.with_step(X0, U0, problem.V0, step[1])
+        notes.append(step[0])
+    return level, wqr, drifts, notes
 
 
 def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: Solution,

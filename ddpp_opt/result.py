@@ -13,7 +13,7 @@ from .errors import IllPosedError
 if TYPE_CHECKING:
     from .target import Target
 
-__all__ = ["Placement", "Status", "Timings"]
+__all__ = ["Placement", "Status", "Timings", "Verdict"]
 
 
 class Status(str, enum.Enum):
@@ -249,3 +249,46 @@ class Placement:
             "u_eq": mat(self.u_eq), "realization": self.realization, "cond_V": num(self.cond_V),
             "verdict": None if self.verdict is None else self.verdict.summary(),
         }
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The independent check of a gain (:func:`ddpp_opt.evidence.assess`).
+
+    Attributes
+    ----------
+    suspect : bool
+        The evidence says the gain is likely wrong, or cannot vouch for it.
+    reason : str
+        Why (or what was checked, when not suspect).
+    pole_error : float
+        Bottleneck distance between the target poles and ``eig(A + B F)`` of the trusted
+        independent model: the predicted true pole error.
+    band : float
+        Three predicted standard deviations of that estimate.
+    model : str
+        The trusted independent model, ``"ls"`` or ``"iv"``.
+    biased : bool
+        The LS model was found biased (its closed loop disagrees with the IV one): measurement
+        noise or another errors-in-variables effect is present.
+    radius : float
+        Spectral radius of the trusted model's closed loop.
+    """
+
+    suspect: bool
+    reason: str
+    pole_error: float
+    band: float
+    model: str
+    biased: bool
+    radius: float
+
+    def summary(self) -> dict[str, object]:
+        """JSON-ready dictionary."""
+
+        def num(x: float) -> float | None:
+            return float(x) if np.isfinite(x) else None
+
+        return {"suspect": self.suspect, "reason": self.reason, "pole_error": num(self.pole_error),
+                "band": num(self.band), "model": self.model, "biased": self.biased,
+                "radius": num(self.radius)}

@@ -42,6 +42,9 @@ possibility. With ``offset="auto"`` (the default of :func:`ddpp_opt.place`) a dr
 gets the trend in the formulation too (:func:`auto_offset`; ``offset="trend"`` asks for it).
 When a trend is in play, :func:`curvature` tests a term ``e (k / N)^2`` (a bias that settles
 exponentially leaves it after the linear trend); if it fires the verdict's models get it too.
+Last, :func:`offset_step` looks for one step of the constant mid-window (a load that changes,
+a sensor that jumps), on top of the constant and the trend; if it finds one the verdict's
+models get that step.
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LEVEL", "MIN_SAMPLES", "auto_offset", "curvature", "drift", "misfit"]
+__all__ = ["LEVEL", "MIN_SAMPLES", "auto_offset", "curvature", "drift", "misfit", "offset_step"]
 
 LEVEL = 1e-3
 """Significance level of each test over the n state channels (Bonferroni: ``LEVEL / n`` per
@@ -62,8 +65,8 @@ MIN_SAMPLES = 5
 """The tests need at least this many samples per instrument (``N - 1 >= 5 (n + 3m (+1))``)."""
 
 
-def misfit(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offset: int,
-           wqr: Any, level: float = LEVEL) -> str | None:
+def misfit(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any,
+           offset: int | tuple[str, ...], wqr: Any, level: float = LEVEL) -> str | None:
     """Why the window does not fit ``x(k+1) = A x + B u (+ c)`` (module docstring), or None.
 
     Parameters
@@ -74,9 +77,10 @@ def misfit(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offse
         The raw window and the recorded excitation, in the units of ``wqr``.
     iv : ModelFit or None
         The instrumental-variable fit of the window (:func:`ddpp_opt.evidence.fit_iv`).
-    offset : int
+    offset : int or tuple of str
         The model's deterministic terms: 0 none, 1 the constant c, 2 c and the trend
-        (:func:`drift`).
+        (:func:`drift`), 3 and its curvature, or their names
+        (:func:`ddpp_opt.evidence.terms_of`).
     wqr : WindowQR or None
         The window's factor (:class:`ddpp_opt.window_qr.WindowQR`, with V0's columns).
     level : float
@@ -130,6 +134,60 @@ def curvature(X0: np.ndarray, U0: np.ndarray, wqr: Any, level: float = LEVEL) ->
     return (f"the drift is not linear: a term e (k / N)^2 is significant, Wald statistic "
             f"{stat:.3g} > {limit:.3g} for e = 0, chi2({X0.shape[0]}); a bias that settles (a "
             f"sensor warming up) or slowly coloured measurement noise")
+
+
+def offset_step(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
+                terms: tuple[str, ...], level: float = LEVEL) -> tuple[str, int] | None:
+    """``(why, kb)`` when the window's constant steps at sample kb, else None.
+
+    The sup-Wald test (Andrews 1993) of a step ``c_s [k >= kb]`` added to the least-squares fit
+    of ``x(k+1)`` on ``[x u terms]`` (``terms``: columns of ``wqr``, e.g. ``("1", "t")``, so
+    that a linear drift is not taken for a step), over the candidates kb of ``wqr.grid``:
+    ``W(kb) = e^T Sigma^-1 e / ||s~||^2`` with e the sum of the residuals from kb on and
+    ``s~`` the step's part orthogonal to the regressors, both from the sums the factor kept
+    (:attr:`WindowQR.tails`), so no pass over the data; the limit is chi2(n) at ``level`` over
+    the candidates (Bonferroni). When it fires, kb is moved to the sample that maximises W
+    between the neighbouring candidates (one pass over the rows from there). A load that
+    changes or a sensor that jumps mid-window gives such a step, which no constant or trend
+    accounts for: on 19 plants under a load step of 3e-2 - 1e-1 of the rms or a sensor jump of
+    0.1 - 0.3 (docs/real-plants.md, session 14) 14 bad gains were ``optimal``. Slowly coloured
+    measurement noise fires it too. Windows shorter than 5 samples per parameter are not
+    tested."""
+    from scipy.special import chdtri
+
+    from .evidence import fit_ls, residual_parts, rounding_floor
+
+    n, m, N = X0.shape[0], U0.shape[0], U0.shape[1]
+    grid, q = wqr.grid, n + m + len(terms)
+    if not grid.size or N < 5 * (q + 1):
+        return None
+    with np.errstate(all="ignore"):
+        try:
+            fit = fit_ls(X0, U0, terms, wqr)
+            Si = np.linalg.inv(fit.sigma + np.diag(rounding_floor(wqr.xmax)))
+        except np.linalg.LinAlgError:
+            return None
+        M, cols = wqr.stack(*residual_parts(fit, terms)), wqr.cols("x", "u", *terms)
+
+        def wald(E: np.ndarray, P: np.ndarray, kb: np.ndarray) -> np.ndarray:
+            ss = (N - kb) - np.sum((P @ fit.ginv) * P, axis=1)
+            return np.sum((E @ Si) * E, axis=1) / np.where(ss > 0, ss, np.inf)
+
+        W = wald(wqr.tails @ M, wqr.tails[:, cols], grid)
+    limit = float(chdtri(n, level / grid.size))
+    j = int(np.argmax(W))
+    if not W[j] > limit:
+        return None
+    lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
+    D = wqr.design(X0, U0, V0)[lo - 1:]  # rows k = lo ... N-1
+    sums = np.cumsum(np.hstack([D @ M, D[:, cols]])[::-1], axis=0)[::-1][: hi - lo + 1]
+    with np.errstate(all="ignore"):
+        Wk = wald(sums[:, :n], sums[:, n:], np.arange(lo, hi + 1))
+    kb = lo + int(np.argmax(Wk))
+    return (f"the constant steps at k = {kb} of {N}: sup-Wald statistic {float(Wk.max()):.3g} "
+            f"> {limit:.3g} for no step (chi2({n}) over {grid.size} candidates); a load that "
+            f"changes, a sensor that jumps (the samples on one side of it, start= or length= "
+            f"of place(), have none), or slowly coloured measurement noise"), kb
 
 
 def _last_term(X0: np.ndarray, U0: np.ndarray, wqr: Any, terms: tuple[str, ...],
@@ -203,17 +261,18 @@ def auto_offset(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None = None,
                         f"trend fitted"), why
 
 
-def _sargan(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any, offset: int,
-            wqr: Any, level: float, tests: list[tuple[tuple[str, ...], str, str]]
+def _sargan(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, iv: Any,
+            offset: int | tuple[str, ...], wqr: Any, level: float,
+            tests: list[tuple[tuple[str, ...], str, str]]
             ) -> str | None:
     """The first of ``tests`` (extra instruments, what they are, what a failure means) that
     rejects the IV model (``iv`` for no extra instruments) at ``level``."""
     from scipy.special import chdtri
 
-    from .evidence import fit_iv
+    from .evidence import fit_iv, terms_of
 
     n, m = X0.shape[0], U0.shape[0]
-    if U0.shape[1] - 1 < MIN_SAMPLES * (n + 3 * m + int(offset)):
+    if U0.shape[1] - 1 < MIN_SAMPLES * (n + 3 * m + len(terms_of(offset))):
         return None
     for extra, what, why in tests:
         fit = iv

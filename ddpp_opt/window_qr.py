@@ -62,6 +62,35 @@ def _below(rows: int, cols: int) -> np.ndarray:
     return mask
 
 
+BREAK_TRIM = 0.15
+"""The candidate steps of :func:`break_grid` lie in ``[BREAK_TRIM N, (1 - BREAK_TRIM) N]`` (the
+usual trimming of a sup-Wald test: a step near an end is a few outlying samples)."""
+BREAK_GRID = 40
+"""At most this many candidate steps (:func:`break_grid`)."""
+
+
+@functools.lru_cache(maxsize=64)
+def break_grid(N: int) -> np.ndarray:
+    """The candidate samples ``kb`` of a step in a window of N samples, at least 2 apart:
+    :data:`BREAK_GRID` evenly spaced in the trimmed range (:data:`BREAK_TRIM`), within
+    ``2 <= kb <= N - 2`` (the step and its lag both start inside the rows k = 1 ... N-1);
+    empty for windows too short to have one. Cached per N (read-only)."""
+    lo, hi = max(int(np.ceil(BREAK_TRIM * N)), 2), min(int((1 - BREAK_TRIM) * N), N - 2)
+    grid = (np.zeros(0, dtype=int) if hi < lo else np.unique(
+        np.linspace(lo, hi, min(BREAK_GRID, (hi - lo) // 2 + 1)).round()).astype(int))
+    grid.setflags(write=False)  # cached
+    return grid
+
+
+def _tails(D: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Per candidate kb of ``grid``, the sum of the rows k >= kb of D (rows k = 1 ... N-1):
+    ``D^T [k >= kb]``, the products with a step of every column (one pass over D)."""
+    if not grid.size:
+        return np.zeros((0, D.shape[1]))
+    seg = np.add.reduceat(D, grid - 1, axis=0)  # rows kb_j ... kb_{j+1} - 1
+    return np.cumsum(seg[::-1], axis=0)[::-1]
+
+
 def r_factor(M: np.ndarray) -> np.ndarray:
     """The square (zero-padded) R factor of ``M = Q R`` (:func:`_r_factor`, Q never
     formed)."""
@@ -113,7 +142,7 @@ class WindowQR:
         self.n, self.m, self.N = n, m, N
         mv = 0 if V0 is None else m
         sizes = {"x": n, "u": m, "1": 1, "y": n, "xl": n, "ul": m, "t": 1, "t2": 0, "v": mv,
-                 "v3": mv}  # "t2": only in with_curve()
+                 "v3": mv}  # "t2": with_curve(); steps "s<i>", "s<i>l": with_step()
         self._at: dict[str, slice] = {}
         k = 0
         for name, size in sizes.items():
@@ -124,7 +153,11 @@ class WindowQR:
         self.row0 = np.zeros(k)
         self.row0[: 2 * n + m + 1] = np.concatenate([a[:, 0] for a in parts])
         self._cols: dict[tuple[str, ...], np.ndarray] = {}
+        self._r: dict[tuple[str, ...], np.ndarray] = {}  # r() by names (read-only)
         self.xmax = np.max(np.abs(X0), axis=1)
+        self.grid = break_grid(N)
+        self.tails = _tails(D, self.grid)  # before the QR overwrites D
+        self._extra = np.zeros((N - 1, 0))  # the columns _appended adds (unit-free)
         if D.shape[0] <= CHUNK:
             R = r_factor(D)  # in place
         else:
@@ -136,24 +169,55 @@ class WindowQR:
     def with_curve(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None = None
                    ) -> WindowQR:
         """This factor (of the same X0, U0, V0, in its units) with the column ``"t2"`` =
-        ``(k / N)^2`` appended (a drift's curvature, :func:`ddpp_opt.structure.curvature`): its
-        part in the span of the others is ``R^-T D^T t2``, and the norm of the rest closes
-        the column, so no new QR of the window (a rank-deficient R is factored anew)."""
+        ``(k / N)^2`` appended (a drift's curvature, :func:`ddpp_opt.structure.curvature`)."""
+        return self._appended(X0, U0, V0, {"t2": (np.arange(1, self.N) / self.N) ** 2})
+
+    @property
+    def steps(self) -> int:
+        """The number of steps :meth:`with_step` appended."""
+        return sum(1 for name in self._at if name[0] == "s" and name[-1] != "l")
+
+    def with_step(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, kb: int
+                  ) -> WindowQR:
+        """This factor with the columns ``"s<i>"`` = ``[k >= kb]`` (i = :attr:`steps` + 1: a
+        step of the constant at sample kb, :func:`ddpp_opt.structure.offset_step`) and
+        ``"s<i>l"`` = ``[k - 1 >= kb]`` (the same step one sample later: the lagged residual of
+        :func:`ddpp_opt.evidence.noise_variance`) appended; both are 0 at k = 0."""
+        k, name = np.arange(1, self.N), f"s{self.steps + 1}"
+        return self._appended(X0, U0, V0, {name: (k >= kb).astype(float),
+                                            name + "l": (k >= kb + 1).astype(float)})
+
+    def design(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None = None
+               ) -> np.ndarray:
+        """The regression matrix D of this factor (rows k = 1 ... N-1, every column of R in
+        order) from its window (X0, U0, V0 in its units): ``D = Q R``."""
+        return np.hstack([_design(X0, U0, V0)[1], self._extra])
+
+    def _appended(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
+                  new_cols: dict[str, np.ndarray]) -> WindowQR:
+        """The factor with columns (rows k = 1 ... N-1, 0 at k = 0) appended by name: their
+        part in the span of the window's columns D is ``R^-T D^T C``, the QR of the rest closes
+        them, so no new QR of the window (a rank-deficient R is factored anew)."""
         from scipy.linalg import solve_triangular
 
-        D = _design(X0, U0, V0)[1]
-        t2 = (np.arange(1, self.N) / self.N) ** 2
+        D = self.design(X0, U0, V0)
+        C = np.column_stack(list(new_cols.values()))
         k, diag = self.R.shape[1], np.abs(np.diag(self.R))
         new = object.__new__(WindowQR)
-        new.n, new.m, new.N, new.xmax = self.n, self.m, self.N, self.xmax
-        new._at, new._cols = {**self._at, "t2": slice(k, k + 1)}, {}
-        new.row0 = np.append(self.row0, 0.0)  # t2(0) = 0
+        new.n, new.m, new.N, new.xmax, new.grid = self.n, self.m, self.N, self.xmax, self.grid
+        new._at, new._cols, new._r = dict(self._at), {}, {}
+        for i, name in enumerate(new_cols):
+            new._at[name] = slice(k + i, k + i + 1)
+        new.row0 = np.append(self.row0, np.zeros(C.shape[1]))
+        new._extra = np.hstack([self._extra, C])
+        new.tails = np.hstack([self.tails, _tails(C, self.grid)])
         if self.R.shape[0] == k and diag.min() > 1e-10 * diag.max():
-            r12 = solve_triangular(self.R, D.T @ t2, trans="T")
-            rest = t2 - D @ solve_triangular(self.R, r12)
-            new.R = np.block([[self.R, r12[:, None]], [np.zeros((1, k)), np.linalg.norm(rest)]])
+            r12 = solve_triangular(self.R, D.T @ C, trans="T")
+            rest = C - D @ solve_triangular(self.R, r12)
+            rr = np.linalg.norm(rest, axis=0)[:, None] if C.shape[1] == 1 else r_factor(rest)
+            new.R = np.block([[self.R, r12], [np.zeros((C.shape[1], k)), rr]])
         else:
-            new.R = r_factor(np.column_stack([D, t2]))
+            new.R = r_factor(np.column_stack([D, C]))
         return new
 
     @property
@@ -172,14 +236,20 @@ class WindowQR:
 
     def r(self, *names: str) -> np.ndarray:
         """R factor of the named first-sample blocks (``"x"``, ``"u"``, ``"1"``, ``"y"``,
-        ``"t"``, ``"t2"``) over all N samples (k = 0 ... N-1)."""
-        if not {"x", "u", "1", "y", "t", "t2"}.issuperset(names):
+        ``"t"``, ``"t2"``, the steps ``"s<i>"``) over all N samples (k = 0 ... N-1); computed
+        once per names (read-only)."""
+        if not all(n in ("x", "u", "1", "y", "t", "t2") or n[0] == "s" and n[-1] != "l"
+                   for n in names):
             from .errors import InvalidParameterError
 
             raise InvalidParameterError(f"names: WindowQR.r has no first sample for {names}; "
                                         f"use r_of for the lagged and excitation blocks")
-        j = self.cols(*names)
-        return r_factor(np.vstack([self.R[:, j], self.row0[j]]))
+        R = self._r.get(names)
+        if R is None:  # the offset, drift and step tests and the LS fits ask for the same ones
+            j = self.cols(*names)
+            R = self._r[names] = r_factor(np.vstack([self.R[:, j], self.row0[j]]))
+            R.setflags(write=False)
+        return R
 
     def stack(self, *parts: tuple[str, np.ndarray]) -> np.ndarray:
         """The matrix M with ``D M = sum_b D_b M_b`` for ``(name b, M_b)`` pairs (M_b: a row per
@@ -208,7 +278,9 @@ class WindowQR:
         s[self._at["v3"]] = 1.0  # (v / rms)^3 does not depend on the units of v
         new = object.__new__(WindowQR)
         new.n, new.m, new.N, new._at, new._cols = self.n, self.m, self.N, self._at, self._cols
-        new.R, new.row0 = self.R / s, self.row0 / s
+        new._r = {}
+        new._extra = self._extra
+        new.R, new.row0, new.tails, new.grid = self.R / s, self.row0 / s, self.tails / s, self.grid
         new.xmax = self.xmax / x_scale  # |x| / s is monotone in |x|: the same maxima
         return new
 

@@ -52,6 +52,13 @@ class Condition:
     color : float
         Pole of the measurement noise, in [0, 1): ``e(k) = color e(k-1) + sqrt(1 - color^2)
         w(k)`` with the std ``meas`` x rms kept (a sensor's own low-pass filter). 0: white.
+    step : float
+        A load that changes mid-window: a constant disturbance of ``step`` x rms (random sign
+        per state) added to x(k+1) from a sample drawn uniformly in the middle 30-70 % of the
+        window on.
+    jump : float
+        A sensor that jumps mid-window: a bias of ``jump`` x rms (random sign per state) on the
+        recorded states from that sample on (the same sample as ``step``).
     """
 
     name: str
@@ -64,11 +71,13 @@ class Condition:
     drift: float = 0.0
     quant: float = 0.0
     color: float = 0.0
+    step: float = 0.0
+    jump: float = 0.0
 
     @classmethod
     def from_toml(cls, d: Any, path: str) -> Condition:
         """A ``conditions`` entry: a name of :data:`CONDITIONS` or a table
-        ``{name, meas, proc, bias, units, delay, sat, drift, quant, color}``.
+        ``{name, meas, proc, bias, units, delay, sat, drift, quant, color, step, jump}``.
 
         Raises
         ------
@@ -84,7 +93,7 @@ class Condition:
             return CONDITIONS[d]
         if not isinstance(d, dict):
             raise SpecError(f"{path}: expected a condition name or a table, got {d!r}")
-        keys = ("meas", "proc", "bias", "delay", "sat", "drift", "quant", "color")
+        keys = ("meas", "proc", "bias", "delay", "sat", "drift", "quant", "color", "step", "jump")
         spec_unknown(d, ("name", "units") + keys, path)
         levels = {k: spec_get(d, k, path, float, 0.0) for k in keys}
         for k, val in levels.items():
@@ -240,6 +249,7 @@ def make_case(plant: Plant, condition: Condition, seed: int, *, burn_in: int = 1
         a = condition.color
         for k in range(1, K + 1):
             e[:, k] = a * e[:, k - 1] + math.sqrt(1 - a * a) * e[:, k]
+    w, b = _steps(condition, rms, burn_in, plant.window, w, b, rng_e)
     x = np.zeros((n, K + 1))
     y = np.zeros((n, K + 1))
     u = np.zeros((m, K))
@@ -274,6 +284,20 @@ def _drift(condition: Condition, rms: np.ndarray, K: int,
         return np.zeros((rms.size, K + 1))
     sign = rng.choice([-1.0, 1.0], rms.size)
     return (condition.drift * rms * sign)[:, None] * (np.arange(K + 1) / K)[None, :]
+
+
+def _steps(condition: Condition, rms: np.ndarray, burn_in: int, window: int, w: np.ndarray,
+           b: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The process noise w and the sensor bias b with the condition's load step and sensor
+    jump added from one sample in the middle 30-70 % of the window on (no draw without
+    them: the other conditions' data are unchanged)."""
+    if not (condition.step or condition.jump):
+        return w, b
+    ks = burn_in + int(rng.uniform(0.3, 0.7) * window)
+    w, b = w.copy(), b.copy()
+    w[:, ks:] += (condition.step * rms * rng.choice([-1.0, 1.0], rms.size))[:, None]
+    b[:, ks:] += (condition.jump * rms * rng.choice([-1.0, 1.0], rms.size))[:, None]
+    return w, b
 
 
 def _sensor(y: np.ndarray, q: np.ndarray) -> np.ndarray:

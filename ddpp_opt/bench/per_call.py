@@ -182,7 +182,7 @@ def verdict_cost(sizes: Sequence[tuple[int, int, int]] = ((20, 4, 2000), (4, 1, 
     ``noise`` times each state's rms), each timed ``repeats`` times alternately with and
     without the verdict: ``with`` / ``without`` the median wall times of ``place()``,
     ``difference`` their paired median difference, ``own`` the median time of the verdict's
-    own work on the same windows (from the shared window factor: the drift test,
+    own work on the same windows (from the shared window factor: the drift and step tests,
     ``evidence.evidence_models``, ``evidence.assess`` and the structure tests, as ``place()``
     runs them) and ``own_mean`` its mean (the sampled check of
     :func:`~ddpp_opt.evidence.sampled_miss` runs only near the threshold), ``solve`` the
@@ -193,7 +193,7 @@ def verdict_cost(sizes: Sequence[tuple[int, int, int]] = ((20, 4, 2000), (4, 1, 
     from ..data import Trajectory
     from ..evidence import assess, evidence_models
     from ..place import place
-    from ..structure import drift, misfit
+    from ..structure import drift, misfit, offset_step
     from ..target import Target
     from ..threads import single_blas_thread
     from ..window_qr import WindowQR
@@ -223,6 +223,7 @@ def verdict_cost(sizes: Sequence[tuple[int, int, int]] = ((20, 4, 2000), (4, 1, 
                 for _ in range(repeats):
                     t0 = time.perf_counter()
                     level = 2 if drift(X0, U0, False, wqr) else False
+                    offset_step(X0, U0, None, wqr, ("1", "t"))
                     models = evidence_models(X0, U0, None, level, wqr=wqr)
                     v = assess(F, tgt.poles, models)
                     misfit(X0, U0, None, None if models is None else models[1], level, wqr)

@@ -1,0 +1,214 @@
+"""A constant that steps mid-window (a load that changes, a sensor that jumps): the sup-Wald
+test :func:`ddpp_opt.structure.offset_step` and the verdict's models with the step
+(docs/real-plants.md, session 14)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ddpp_opt import Status, Trajectory, evidence, place
+from ddpp_opt import battery as bt
+from ddpp_opt.errors import SpecError
+from ddpp_opt.structure import offset_step
+from ddpp_opt.window_qr import WindowQR, break_grid, r_factor
+
+
+def stepping_case(N=400, step=0.05, kb=170, meas=0.0, proc=0.0, seed=0, kb2=None):
+    """Batch-reactor data under feedback, ``x(k+1) = A x + B u + c + c_s [k >= kb] + w``
+    (a load that changes at kb; with ``kb2`` once more there, by ``-2 c_s``), recorded with
+    white measurement noise ``meas``."""
+    plant = bt.make_plant("batch-reactor")
+    rng = np.random.default_rng(seed)
+    n, m = plant.n, plant.m
+    c, cs = 0.01 * rng.standard_normal(n), step * rng.standard_normal(n)
+    kb2 = N + 1 if kb2 is None else kb2
+    x, y = np.zeros((n, N + 1)), np.zeros((n, N + 1))
+    v, u = rng.uniform(-1, 1, (m, N)), np.zeros((m, N))
+    for k in range(N + 1):
+        y[:, k] = x[:, k] + meas * rng.standard_normal(n)
+        if k < N:
+            u[:, k] = plant.F0 @ y[:, k] + v[:, k]
+            x[:, k + 1] = (plant.A @ x[:, k] + plant.B @ u[:, k] + c + cs * (k >= kb)
+                           - 2 * cs * (k >= kb2) + proc * rng.standard_normal(n))
+    return plant, cs, Trajectory(y, u, v)
+
+
+def explicit_scores(X0, U0, terms_t=True):
+    """Per candidate kb (every sample of the trimmed range) the score statistic of a step
+    ``[k >= kb]`` added to the explicit least-squares fit on ``[x u 1 t]``."""
+    N, n = U0.shape[1], X0.shape[0]
+    k = np.arange(N)
+    Phi = np.vstack([X0[:, :-1], U0, np.ones(N)] + ([k / N] if terms_t else []))
+    theta = np.linalg.lstsq(Phi.T, X0[:, 1:].T, rcond=None)[0].T
+    E = X0[:, 1:] - theta @ Phi
+    Si = np.linalg.inv(E @ E.T / (N - Phi.shape[0]) + np.diag(
+        evidence.rounding_floor(np.max(np.abs(X0), axis=1))))
+    G = Phi @ Phi.T
+    out = {}
+    grid = break_grid(N)
+    for kb in range(grid[0], grid[-1] + 1):
+        s = (k >= kb).astype(float)
+        ss = s @ s - (Phi @ s) @ np.linalg.solve(G, Phi @ s)
+        out[kb] = (E @ s) @ Si @ (E @ s) / ss
+    return out, n
+
+
+def test_tails_are_the_sums_of_the_rows_from_each_candidate():
+    """``WindowQR.tails``: per candidate kb of ``break_grid(N)`` the sum of the regression
+    matrix's rows k >= kb, computed before the QR overwrote it."""
+    _, _, traj = stepping_case(meas=1e-3)
+    X0, U0 = traj.window(0, None)
+    for V0 in (None, traj.v):
+        w = WindowQR(X0, U0, V0)
+        D = w.design(X0, U0, V0)
+        want = np.array([D[kb - 1:].sum(axis=0) for kb in w.grid])
+        np.testing.assert_allclose(w.tails, want, rtol=1e-12, atol=1e-12 * np.abs(D).max())
+        assert np.allclose(D.T @ D, w.R.T @ w.R, rtol=1e-10, atol=1e-9)  # D = Q R
+
+
+def test_break_grid_is_trimmed_and_spaced():
+    """Candidates in [0.15 N, 0.85 N], at most 40, at least 2 apart; none for tiny windows."""
+    for N in (15, 60, 240, 2000):
+        g = break_grid(N)
+        assert g.size <= 40 and g[0] >= 0.15 * N and g[-1] <= 0.85 * N
+        assert np.all(np.diff(g) >= 2)
+    assert break_grid(3).size == 0
+
+
+def test_the_step_columns_are_added_without_a_new_qr():
+    """``WindowQR.with_step`` appends ``[k >= kb]`` and ``[k - 1 >= kb]`` by their projection:
+    the Gram matrix of the new factor equals the explicit columns' (1e-12 relative), also on a
+    factor that already has the curvature column (the columns appended before are kept), and
+    the new columns' tails are their sums from each candidate."""
+    _, _, traj = stepping_case(meas=1e-3)
+    X0, U0 = traj.window(0, None)
+    N, kb = U0.shape[1], 170
+    k = np.arange(1, N)
+    s, sl = (k >= kb).astype(float), (k >= kb + 1).astype(float)
+    for base in (WindowQR(X0, U0, traj.v), WindowQR(X0, U0, traj.v).with_curve(X0, U0, traj.v)):
+        b = base.with_step(X0, U0, traj.v, kb)
+        C = np.column_stack([base.design(X0, U0, traj.v), s, sl])
+        np.testing.assert_allclose(b.R.T @ b.R, C.T @ C, rtol=1e-12, atol=1e-12 * N)
+        assert np.allclose(b.tails[:, -2:], [[s[j - 1:].sum(), sl[j - 1:].sum()]
+                                             for j in b.grid])
+        want = np.abs(r_factor(np.column_stack([
+            np.vstack([X0[:, :-1], U0, np.ones(N), (np.arange(N) >= kb), X0[:, 1:]]).T])))
+        got = np.abs(b.r("x", "u", "1", "s1", "y"))
+        assert np.linalg.norm(got - want) <= 1e-10 * np.linalg.norm(want)
+
+
+def test_step_statistic_is_the_explicit_score_statistic():
+    """:func:`offset_step` against the explicit least-squares fit: the step it reports is the
+    sample of the largest score statistic near the best candidate (here: the true step), with
+    that statistic; a window without a step, or with a linear drift, does not trip it."""
+    _, _, traj = stepping_case(step=0.02, meas=1e-3)
+    X0, U0 = traj.window(0, None)
+    wqr = WindowQR(X0, U0)
+    why, kb = offset_step(X0, U0, None, wqr, ("1", "t"))
+    scores, _ = explicit_scores(X0, U0)
+    assert kb == 170 == max(scores, key=scores.get)
+    assert float(why.split("statistic ")[1].split(" ")[0]) == pytest.approx(scores[kb], rel=1e-2)
+    _, _, clean = stepping_case(step=0.0, meas=1e-3)
+    X1, U1 = clean.window(0, None)
+    assert offset_step(X1, U1, None, WindowQR(X1, U1), ("1", "t")) is None
+    rng = np.random.default_rng(5)
+    drift = X1 + np.outer(0.05 * rng.standard_normal(X1.shape[0]), np.arange(X1.shape[1]))
+    assert offset_step(drift, U1, None, WindowQR(drift, U1), ("1", "t")) is None
+
+
+def test_clean_windows_do_not_trip_the_step_test():
+    """White measurement or process noise, no step: the test stays silent in all of 48
+    battery windows (6 plants x 2 conditions x 4 seeds)."""
+    fired = 0
+    for name in ("batch-reactor", "two-mass-spring", "light-modes", "random-6x2", "scipy-car",
+                 "cartpole-fast"):
+        plant = bt.make_plant(name)
+        for cond in (bt.Condition("m", meas=1e-2), bt.Condition("p", proc=1e-3)):
+            for seed in range(4):
+                X0, U0 = bt.make_case(plant, cond, seed).traj.window(0, None)
+                fired += offset_step(X0, U0, None, WindowQR(X0, U0), ("1", "t")) is not None
+    assert fired == 0
+
+
+def test_fits_with_the_step_recover_it_and_the_noise_estimate_lags_it():
+    """Noiseless data with a load step: LS and IV fits with the step recover A, B and c_s.
+    Under process noise only, the lag-1 noise estimate on models with the step sees no
+    measurement noise; with the step left out of its residuals it does."""
+    plant, cs, traj = stepping_case()
+    X0, U0 = traj.window(0, None)
+    w = WindowQR(X0, U0, traj.v).with_step(X0, U0, traj.v, 170)
+    for fit in (evidence.fit_ls(X0, U0, ("1", "s1"), w),
+                evidence.fit_iv(X0, U0, traj.v, ("1", "s1"), wqr=w)):
+        assert np.allclose(fit.A, plant.A, atol=1e-9) and np.allclose(fit.B, plant.B, atol=1e-9)
+        assert np.allclose(fit.s["s1"], cs, atol=1e-9)
+    plant, cs, traj = stepping_case(N=3000, kb=1300, step=0.2, proc=1e-2, seed=2)
+    X0, U0 = traj.window(0, None)
+    w = WindowQR(X0, U0, traj.v).with_step(X0, U0, traj.v, 1300)
+    iv = evidence.fit_iv(X0, U0, traj.v, ("1", "s1"), wqr=w)
+    assert (evidence.noise_variance(X0, U0, iv, ("1", "s1"), w)[1] < evidence.NOISE_Z).all()
+    assert (evidence.noise_variance(X0, U0, replace(iv, s=None), ("1", "s1"), w)[1]
+            > evidence.NOISE_Z).any()
+
+
+def test_battery_conditions_step_and_jump():
+    """``Condition.step`` adds ``step x rms`` to x(k+1) and ``jump`` to the recorded states
+    from one sample in the middle of the window on; the other draws are unchanged, and a
+    negative level is rejected with the key named."""
+    plant = bt.make_plant("batch-reactor")
+    clean = bt.make_case(plant, bt.Condition("c", meas=1e-3), 3)
+    jump = bt.make_case(plant, bt.Condition("c", meas=1e-3, jump=0.1), 3)
+    step = bt.make_case(plant, bt.Condition("c", step=0.1), 3)
+    d = (jump.traj.x - jump.traj.x_true) - (clean.traj.x - clean.traj.x_true)
+    ks = int(np.argmax(np.abs(d[0]) > 0))
+    N = d.shape[1] - 1
+    assert 0.3 * N - 1 <= ks <= 0.7 * N + 1
+    assert np.allclose(d[:, :ks], 0) and np.allclose(d[:, ks:], d[:, -1:])
+    rms = np.sqrt(np.mean(clean.traj.x_true ** 2, axis=1))
+    assert np.allclose(np.abs(d[:, -1]), 0.1 * rms, rtol=0.3)
+    xt, u = step.traj.x_true, step.traj.u
+    r = xt[:, 1:] - plant.A @ xt[:, :-1] - plant.B @ u
+    jumps = np.flatnonzero(np.abs(np.diff(r[0])) > 1e-9)
+    assert jumps.size == 1 and np.allclose(r[:, : jumps[0] + 1], 0, atol=1e-12)
+    with pytest.raises(SpecError, match="step"):
+        bt.Condition.from_toml({"name": "x", "step": -1.0}, "conditions[0]")
+
+
+def test_a_load_step_is_judged_on_models_with_the_step():
+    """A load that changes mid-window: the verdict says where, and judges the gain on models
+    with the step (:func:`offset_step`); a gain that is good on the true plant stays vouched
+    for on such noiseless data."""
+    plant, _, traj = stepping_case(step=0.02, meas=1e-4)
+    p = place(traj, plant.poles, method="two-step")
+    assert "the constant steps at k = 170" in p.message and "c_1 [k >= k_1]" in p.message
+    assert bt.evaluate_gain(plant.A, plant.B, p.F, plant.poles)[0] < 0.02
+    assert p.status is Status.OPTIMAL
+
+
+def test_a_bad_gain_under_a_load_step_is_no_longer_vouched_for():
+    """The sensor battery's DC-motor servo (N = 120) with a load step of 0.1 of the rms
+    (seed 3): two-step's gain misses a true pole by 0.11 and was vouched for on the
+    instrumental-variable model (the step biases every model without it alike). The step
+    test finds it, and on models with the step the verdict no longer vouches."""
+    spec = bt.load_spec("formulations/real-plants-sensors.toml")
+    plant = next(p for p in spec.plants if p.name == "dc-motor-servo")
+    case = bt.make_case(plant, bt.Condition("loadstep-1e-1", meas=1e-3, step=1e-1), 3,
+                        burn_in=spec.burn_in)
+    p = place(case.traj, case.poles, method="two-step")
+    assert case.score(p.F)[0] > 0.1
+    assert p.status is Status.SUSPECT and "the constant steps at k = " in p.message
+
+
+def test_two_steps_are_found_one_after_the_other():
+    """A load that changes twice: the second step is found on top of the first, and the
+    verdict's models have both (``c_1 [k >= k_1] + c_2 [k >= k_2]``); each column is appended
+    to the factor by name."""
+    plant, _, traj = stepping_case(step=0.02, meas=1e-4, kb=120, kb2=290)
+    p = place(traj, plant.poles, method="two-step")
+    assert "steps at k = 120" in p.message and "steps at k = 290" in p.message
+    assert "c_1 [k >= k_1] + c_2 [k >= k_2]" in p.message
+    X0, U0 = traj.window(0, None)
+    w = WindowQR(X0, U0).with_step(X0, U0, None, 120).with_step(X0, U0, None, 290)
+    assert w.steps == 2 and {"s1", "s1l", "s2", "s2l"} <= set(w._at)
