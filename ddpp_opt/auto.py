@@ -7,8 +7,10 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
    the least-squares model, and the trend ``c + d k / N`` when the window drifts:
    :func:`ddpp_opt.structure.auto_offset`) unless given.
 2. **Measurement noise**: estimated per channel from the lag-1 covariance of the one-step
-   residuals of the instrumental-variable model (:func:`ddpp_opt.evidence.noise_variance`); a
-   channel above :data:`ddpp_opt.evidence.NOISE_Z` standard errors carries measurement noise.
+   residuals of the instrumental-variable model (:func:`ddpp_opt.evidence.noise_variance`;
+   with the steps of the constant the window has, :func:`ddpp_opt.structure.steps_in`, whose
+   residual would look like noise); a channel above :data:`ddpp_opt.evidence.NOISE_Z` standard
+   errors carries measurement noise.
 3. **No measurement noise** found (or a window shorter than
    :data:`ddpp_opt.evidence.MIN_NOISE_SAMPLES` samples per parameter, too short to estimate
    it): ``two-step``, the least-squares model (the maximum-likelihood estimate under white
@@ -49,7 +51,7 @@ from . import evidence
 from .errors import InvalidParameterError
 from .regression.eiv import WHITE_Z
 from .scaling import Scaling
-from .structure import auto_offset
+from .structure import auto_offset, steps_in
 from .validate import OFFSET_LEVELS, as_offset
 from .window_qr import WindowQR
 
@@ -133,14 +135,17 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
     with np.errstate(all="ignore"):
         Xs, Us = sc.data(X0, U0)
         wqr = WindowQR(Xs, Us, V0) if np.isfinite(X0).all() else None  # one QR for both
-        models = (evidence.evidence_models(Xs, Us, V0, level, wqr=wqr)
+        terms: Any = level  # with the steps of the constant the window has (as the verdict)
+        if wqr is not None:
+            terms, wqr, _ = steps_in(Xs, Us, V0, wqr, level)
+        models = (evidence.evidence_models(Xs, Us, V0, terms, wqr=wqr)
                   if wqr is not None else None)
         iv = None if models is None else models[1]
         ref = None if models is None else (models[2] or models[1])  # bias-compensated, or IV
-        est = evidence.noise_variance(Xs, Us, iv, level, wqr)
+        est = evidence.noise_variance(Xs, Us, iv, terms, wqr)
     kw = {**common, "offset": offset, "raise_on_failure": False}
     decision = "no significant measurement noise: two-step (least-squares model)"
-    q = traj.n + traj.m + level
+    q = traj.n + traj.m + len(evidence.terms_of(terms))
     if U0.shape[1] < evidence.MIN_NOISE_SAMPLES * q:
         est = None  # too few samples for the lag-1 noise estimate (and for eiv's noise level)
         decision = (f"window too short to estimate the measurement noise (N = {U0.shape[1]} < "

@@ -18,7 +18,7 @@ from .realization import REALIZATIONS, refined_target
 from .regression import Formulation, Solution, resolve
 from .result import Placement, Status, Timings
 from .scaling import Scaling
-from .structure import auto_offset, curvature, drift, misfit, offset_step
+from .structure import auto_offset, curvature, drift, misfit, steps_in
 from .target import Target, as_target
 from .threads import blas_limit
 from .validate import OFFSET_LEVELS, as_float, as_offset, check_choice
@@ -322,13 +322,16 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
         verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
         why = misfit(X0, U0, problem.V0, None if models is None else models[1], level, wqr)
         if why is not None:  # a defect every model shares: outside the verdict's band
+            found = "".join(f"; {w}" for w in notes)
             verdict = replace(verdict, suspect=True, reason=(
                 f"the data do not fit x(k+1) = {_form(level)}, the structure of every model "
-                f"here, so none can vouch for the gain: {why} ({verdict.reason})"))
+                f"here, so none can vouch for the gain: {why} ({verdict.reason}{found})"))
         elif drifts or notes:
             hint = ("offset='trend' fits the trend" if tested is None else "offset='auto' did "
                     "not fit it: the instrumental-variable test does not confirm it")
-            said = "; ".join([f"the window drifts: {drifts} ({hint})"] * bool(drifts) + notes)
+            said = "; ".join([f"the window drifts: {drifts} ({hint})"] * bool(drifts) + notes + [
+                "offset=False was given, but these models have a constant: pass offset=True "
+                "or 'auto'"] * (test_offset and "1" in evidence.terms_of(level)))
             verdict = replace(verdict, reason=(
                 f"{said}; so the gain is judged on models with {_form(level)[12:]}: "
                 f"{verdict.reason}"))
@@ -351,9 +354,6 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
 _TERMS = {"1": "c", "t": "d k / N", "t2": "e (k / N)^2"}
 """The deterministic terms of the models (:func:`ddpp_opt.evidence.terms_of`) in messages (the
 steps ``"s<i>"``: ``c_<i> [k >= k_<i>]``)."""
-MAX_STEPS = 3
-"""The verdict looks for at most this many steps of the constant, one after the other
-(:func:`_judged_on`)."""
 
 
 def _form(level: evidence.Offset) -> str:
@@ -368,10 +368,9 @@ def _judged_on(problem: IdentityProblem, tested: tuple[str | None] | None
     their window factor. The problem's own, or 2 when the window drifts (:func:`drift`;
     ``tested``: its result when ``offset="auto"`` ran it), or 3 when a trend is in play (fitted
     or found) and the drift is not linear (:func:`~ddpp_opt.structure.curvature`, on the factor
-    with the column ``(k / N)^2`` added, only then); and steps of the constant at the samples
-    :func:`~ddpp_opt.structure.offset_step` finds, one after the other on top of the ones before
-    (and of the trend: a drift is not a step), up to :data:`MAX_STEPS`, on the factor with
-    their columns. ``notes`` say what these tests found."""
+    with the column ``(k / N)^2`` added, only then); and the steps of the constant that
+    :func:`~ddpp_opt.structure.steps_in` finds, on the factor with their columns. ``notes`` say
+    what these tests found."""
     X0, U0 = problem.raw  # type: ignore[misc]
     wqr = problem.window_qr()
     drifts = (None if problem.offset >= 2 else drift(X0, U0, problem.offset, wqr)
@@ -386,16 +385,8 @@ def _judged_on(problem: IdentityProblem, tested: tuple[str | None] | None
         if bend is not None:
             level, wqr = 3, curved
             notes.append(bend)
-    for i in range(1, MAX_STEPS + 1):
-        terms = evidence.terms_of(level)
-        step = offset_step(X0, U0, problem.V0, wqr, tuple(dict.fromkeys(("1", "t") + terms)))
-        if step is None:
-            break
-        # with the constant: a step of it comes with one, whatever the options said
-        level = tuple(dict.fromkeys(terms + ("1", f"s{i}")))
-        wqr = wqr.with_step(X0, U0, problem.V0, step[1])
-        notes.append(step[0])
-    return level, wqr, drifts, notes
+    level, wqr, found = steps_in(X0, U0, problem.V0, wqr, level)
+    return level, wqr, drifts, notes + found
 
 
 def _assemble(problem: IdentityProblem, form: Formulation, backend: str, sol: Solution,

@@ -42,9 +42,10 @@ possibility. With ``offset="auto"`` (the default of :func:`ddpp_opt.place`) a dr
 gets the trend in the formulation too (:func:`auto_offset`; ``offset="trend"`` asks for it).
 When a trend is in play, :func:`curvature` tests a term ``e (k / N)^2`` (a bias that settles
 exponentially leaves it after the linear trend); if it fires the verdict's models get it too.
-Last, :func:`offset_step` looks for one step of the constant mid-window (a load that changes,
-a sensor that jumps), on top of the constant and the trend; if it finds one the verdict's
-models get that step.
+Last, :func:`offset_step` looks for a step of the constant mid-window (a load that changes, a
+sensor that jumps), on top of the constant and the trend, and again on top of each one found
+(:func:`steps_in`, at most :data:`MAX_STEPS`); the verdict's models, and ``method="auto"``'s
+noise estimate, get the steps found.
 """
 
 from __future__ import annotations
@@ -54,7 +55,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LEVEL", "MIN_SAMPLES", "auto_offset", "curvature", "drift", "misfit", "offset_step"]
+__all__ = ["LEVEL", "MAX_STEPS", "MIN_SAMPLES", "auto_offset", "curvature", "drift", "misfit",
+           "offset_step", "steps_in"]
 
 LEVEL = 1e-3
 """Significance level of each test over the n state channels (Bonferroni: ``LEVEL / n`` per
@@ -150,9 +152,11 @@ def offset_step(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
     between the neighbouring candidates (one pass over the rows from there). A load that
     changes or a sensor that jumps mid-window gives such a step, which no constant or trend
     accounts for: on 19 plants under a load step of 3e-2 - 1e-1 of the rms or a sensor jump of
-    0.1 - 0.3 (docs/real-plants.md, session 14) 14 bad gains were ``optimal``. Slowly coloured
+    0.3 (docs/real-plants.md, session 14) 14 bad gains were ``optimal``. Slowly coloured
     measurement noise fires it too. Windows shorter than 5 samples per parameter are not
-    tested."""
+    tested. A candidate within one sample of a step the factor has (:attr:`WindowQR.step_at`)
+    has no part of its own and is skipped; the residual covariance gets a floor relative to
+    its trace (:data:`STEP_SIGMA_FLOOR`)."""
     from scipy.special import chdtri
 
     from .evidence import fit_ls, residual_parts, rounding_floor
@@ -164,14 +168,21 @@ def offset_step(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
     with np.errstate(all="ignore"):
         try:
             fit = fit_ls(X0, U0, terms, wqr)
-            Si = np.linalg.inv(fit.sigma + np.diag(rounding_floor(wqr.xmax)))
+            S = fit.sigma + np.diag(rounding_floor(wqr.xmax))
+            # relative floor: a window whose only residual is the step has a rank-1 Sigma
+            Si = np.linalg.inv(S + STEP_SIGMA_FLOOR * np.trace(S) / n * np.eye(n))
         except np.linalg.LinAlgError:
             return None
         M, cols = wqr.stack(*residual_parts(fit, terms)), wqr.cols("x", "u", *terms)
+        known = np.array(wqr.step_at, dtype=float)
 
         def wald(E: np.ndarray, P: np.ndarray, kb: np.ndarray) -> np.ndarray:
             ss = (N - kb) - np.sum((P @ fit.ginv) * P, axis=1)
-            return np.sum((E @ Si) * E, axis=1) / np.where(ss > 0, ss, np.inf)
+            # a step already in the model (or next to one) has no part of its own
+            ok = (ss > 1e-9 * (N - kb)) & (np.min(np.abs(kb[:, None] - known), axis=1,
+                                                  initial=np.inf) > 1)
+            return np.where(ok, np.maximum(np.sum((E @ Si) * E, axis=1), 0.0)
+                            / np.where(ok, ss, 1.0), 0.0)
 
         W = wald(wqr.tails @ M, wqr.tails[:, cols], grid)
     limit = float(chdtri(n, level / grid.size))
@@ -184,10 +195,41 @@ def offset_step(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
     with np.errstate(all="ignore"):
         Wk = wald(sums[:, :n], sums[:, n:], np.arange(lo, hi + 1))
     kb = lo + int(np.argmax(Wk))
-    return (f"the constant steps at k = {kb} of {N}: sup-Wald statistic {float(Wk.max()):.3g} "
-            f"> {limit:.3g} for no step (chi2({n}) over {grid.size} candidates); a load that "
-            f"changes, a sensor that jumps (the samples on one side of it, start= or length= "
-            f"of place(), have none), or slowly coloured measurement noise"), kb
+    if not Wk.max() > limit:  # the sums from the rows disagree with the factor's: rounding
+        return None
+    return (f"the constant steps at k = {kb} of the window's {N}: sup-Wald statistic "
+            f"{float(Wk.max()):.3g} > {limit:.3g} for no step (chi2({n}) over {grid.size} "
+            f"candidates); a load that changes, a sensor that jumps (the samples on one side of "
+            f"it, start= or length= of place(), have none), or slowly coloured measurement "
+            f"noise"), kb
+
+
+STEP_SIGMA_FLOOR = 1e-10
+"""Relative floor of the residual covariance in :func:`offset_step` (times its mean
+eigenvalue): noiseless data whose only residual is the step have a rank-1 covariance."""
+MAX_STEPS = 3
+""":func:`steps_in` looks for at most this many steps of the constant, one after the other."""
+
+
+def steps_in(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
+             offset: int | tuple[str, ...]) -> tuple[int | tuple[str, ...], Any, list[str]]:
+    """``(offset, wqr, notes)``: the model terms with the steps of the constant
+    :func:`offset_step` finds, one after the other on top of the ones before (and of the
+    constant and the trend: a drift is not a step), up to :data:`MAX_STEPS`; the window factor
+    with their columns (:meth:`WindowQR.with_step`); what the tests found. With no step: the
+    arguments as given, no notes. A model with a step has the constant too."""
+    from .evidence import terms_of
+
+    notes: list[str] = []
+    for i in range(1, MAX_STEPS + 1):
+        terms = terms_of(offset)
+        step = offset_step(X0, U0, V0, wqr, tuple(dict.fromkeys(("1", "t") + terms)))
+        if step is None:
+            break
+        offset = tuple(dict.fromkeys(terms + ("1", f"s{i}")))
+        wqr = wqr.with_step(X0, U0, V0, step[1])
+        notes.append(step[0])
+    return offset, wqr, notes
 
 
 def _last_term(X0: np.ndarray, U0: np.ndarray, wqr: Any, terms: tuple[str, ...],

@@ -41,6 +41,8 @@ def _r_factor(M: np.ndarray) -> np.ndarray:
     rows, cols = M.shape
     if not rows * cols:
         return np.zeros((min(rows, cols), cols))
+    if not M.flags.writeable:  # LAPACK would overwrite it anyway (f2py ignores the flag)
+        M = np.array(M, order="F")
     if rows >= 2 * cols:
         qr, _, info = lapack.dgeqrt(min(8 if cols < 100 else 32, cols), M, overwrite_a=True)
     else:
@@ -158,6 +160,7 @@ class WindowQR:
         self.grid = break_grid(N)
         self.tails = _tails(D, self.grid)  # before the QR overwrites D
         self._extra = np.zeros((N - 1, 0))  # the columns _appended adds (unit-free)
+        self.step_at: tuple[int, ...] = ()  # the samples of the steps with_step added
         if D.shape[0] <= CHUNK:
             R = r_factor(D)  # in place
         else:
@@ -172,26 +175,25 @@ class WindowQR:
         ``(k / N)^2`` appended (a drift's curvature, :func:`ddpp_opt.structure.curvature`)."""
         return self._appended(X0, U0, V0, {"t2": (np.arange(1, self.N) / self.N) ** 2})
 
-    @property
-    def steps(self) -> int:
-        """The number of steps :meth:`with_step` appended."""
-        return sum(1 for name in self._at if name[0] == "s" and name[-1] != "l")
-
     def with_step(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, kb: int
                   ) -> WindowQR:
-        """This factor with the columns ``"s<i>"`` = ``[k >= kb]`` (i = :attr:`steps` + 1: a
+        """This factor with the columns ``"s<i>"`` = ``[k >= kb]`` (a
         step of the constant at sample kb, :func:`ddpp_opt.structure.offset_step`) and
         ``"s<i>l"`` = ``[k - 1 >= kb]`` (the same step one sample later: the lagged residual of
-        :func:`ddpp_opt.evidence.noise_variance`) appended; both are 0 at k = 0."""
-        k, name = np.arange(1, self.N), f"s{self.steps + 1}"
-        return self._appended(X0, U0, V0, {name: (k >= kb).astype(float),
-                                            name + "l": (k >= kb + 1).astype(float)})
+        :func:`ddpp_opt.evidence.noise_variance`) appended, i the number of steps before plus
+        one (:attr:`step_at` gets kb); both are 0 at k = 0."""
+        k, name = np.arange(1, self.N), f"s{len(self.step_at) + 1}"
+        new = self._appended(X0, U0, V0, {name: (k >= kb).astype(float),
+                                          name + "l": (k >= kb + 1).astype(float)})
+        new.step_at = (*self.step_at, int(kb))
+        return new
 
     def design(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None = None
                ) -> np.ndarray:
         """The regression matrix D of this factor (rows k = 1 ... N-1, every column of R in
-        order) from its window (X0, U0, V0 in its units): ``D = Q R``."""
-        return np.hstack([_design(X0, U0, V0)[1], self._extra])
+        order; Fortran order) from its window (X0, U0, V0 in its units): ``D = Q R``."""
+        D = _design(X0, U0, V0)[1]
+        return D if not self._extra.shape[1] else np.vstack([D.T, self._extra.T]).T
 
     def _appended(self, X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None,
                   new_cols: dict[str, np.ndarray]) -> WindowQR:
@@ -205,6 +207,7 @@ class WindowQR:
         k, diag = self.R.shape[1], np.abs(np.diag(self.R))
         new = object.__new__(WindowQR)
         new.n, new.m, new.N, new.xmax, new.grid = self.n, self.m, self.N, self.xmax, self.grid
+        new.step_at = self.step_at
         new._at, new._cols, new._r = dict(self._at), {}, {}
         for i, name in enumerate(new_cols):
             new._at[name] = slice(k + i, k + i + 1)
@@ -279,7 +282,7 @@ class WindowQR:
         new = object.__new__(WindowQR)
         new.n, new.m, new.N, new._at, new._cols = self.n, self.m, self.N, self._at, self._cols
         new._r = {}
-        new._extra = self._extra
+        new._extra, new.step_at = self._extra, self.step_at
         new.R, new.row0, new.tails, new.grid = self.R / s, self.row0 / s, self.tails / s, self.grid
         new.xmax = self.xmax / x_scale  # |x| / s is monotone in |x|: the same maxima
         return new

@@ -211,4 +211,31 @@ def test_two_steps_are_found_one_after_the_other():
     assert "c_1 [k >= k_1] + c_2 [k >= k_2]" in p.message
     X0, U0 = traj.window(0, None)
     w = WindowQR(X0, U0).with_step(X0, U0, None, 120).with_step(X0, U0, None, 290)
-    assert w.steps == 2 and {"s1", "s1l", "s2", "s2l"} <= set(w._at)
+    assert w.step_at == (120, 290) and {"s1", "s1l", "s2", "s2l"} <= set(w._at)
+
+
+def test_a_step_in_the_model_is_not_found_again():
+    """Low noise, a step on a candidate of the grid: the next round's statistic at that
+    candidate is rounding over rounding. It must not report the step again or one next to it
+    (the review of session 14 found 132, 133, 131 here), and the verdict predicts the true
+    pole error of the (biased) gain."""
+    from ddpp_opt.structure import steps_in
+
+    plant, _, traj = stepping_case(kb=132, meas=1e-9, seed=1)
+    p = place(traj, plant.poles, method="two-step")
+    assert p.message.count("the constant steps at") == 1 and "at k = 132 " in p.message
+    X0, U0 = traj.window(0, None)
+    assert steps_in(X0, U0, None, WindowQR(X0, U0), 1)[1].step_at == (132,)
+
+
+@pytest.mark.parametrize("kb", [132, 170])
+def test_a_noiseless_step_is_found_in_any_units(kb):
+    """Noiseless data whose only residual is the step (a rank-1 residual covariance): the step
+    is found at its sample in raw units and with the channels in units 1e-3 ... 1e2."""
+    from ddpp_opt.structure import steps_in
+
+    _, _, traj = stepping_case(kb=kb)
+    X0, U0 = traj.window(0, None)
+    for S in (np.ones(X0.shape[0]), np.array([1e-3, 1.0, 1e2, 1.0])):
+        Xs = S[:, None] * X0
+        assert steps_in(Xs, U0, None, WindowQR(Xs, U0), 1)[1].step_at == (kb,)
