@@ -35,8 +35,8 @@ from .errors import DDPPError
 from .metrics import char_poly_error
 from .target import Target
 
-__all__ = ["REALIZATIONS", "SENSITIVE_BAND_MIN", "SENSITIVE_COND", "SENSITIVE_GAIN",
-           "least_sensitive_gain", "refined_target", "robust_gain"]
+__all__ = ["PLACE_TOL", "REALIZATIONS", "SENSITIVE_BAND_MIN", "SENSITIVE_COND", "SENSITIVE_GAIN",
+           "accurate_gain", "least_sensitive_gain", "refined_target", "robust_gain"]
 
 REALIZATIONS = ("refined", "canonical")
 PLACE_ITER = 3
@@ -132,16 +132,12 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
     # real poles only: real bases, the same sweeps in real arithmetic (4x fewer flops)
     Q, G, smin = (np.concatenate(a) for a in zip(*parts))
     lead = list(range(nr)) + list(range(nr, n, 2))  # real poles, first of each pair
-    C = np.zeros((n, m), Q.dtype)
-    count: dict[tuple[float, float], int] = {}
     keys = list(zip(np.round(lam.real, 9).tolist(), np.round(lam.imag, 9).tolist()))
-    for i in lead:
-        key = keys[i]
-        C[i, count.get(key, 0) % m] = 1.0  # repeated poles: different basis vectors
-        count[key] = count.get(key, 0) + 1
-        if i >= nr:
-            C[i + 1] = C[i]  # Q[i + 1] = conj(Q[i]): the conjugate vector
-    V = np.einsum("inm,im->ni", Q, C)
+    for generic in (False, True):
+        C = _start(keys, lead, nr, m, Q.dtype, generic)
+        V = np.einsum("inm,im->ni", Q, C)
+        if generic or np.linalg.matrix_rank(V) == n:
+            break
     QH = np.ascontiguousarray(Q.conj().transpose(0, 2, 1))  # c = Q_i^H y
     if weight is not None:
         M = np.concatenate([Q, G], axis=1)  # [v_i; F v_i] = M_i c_i
@@ -165,6 +161,30 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
     W = np.einsum("imk,ik->mi", G, C)
     scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]), 2)))
     return np.real(W @ np.linalg.inv(V)), float(smin.min()) / scale
+
+
+def _start(keys: list[tuple[float, float]], lead: list[int], nr: int, m: int, dtype: Any,
+           generic: bool) -> np.ndarray:
+    """The initial coordinates C (n x m) of :func:`robust_gain`'s eigenvectors ``v_i = Q_i
+    c_i``: the first basis vector of each ``S_i``, the next ones for a repeated pole; with
+    ``generic`` unit rows of a fixed Gaussian draw (seed 0) instead. The first choice can span
+    too little on structured pairs: a plant of decoupled single-input parts (diagonal A, each
+    state driven by one input) gave a singular V, the basis vectors of every ``S_i`` lying in
+    those parts (docs/real-plants.md, session 15); a generic start mixes them."""
+    n = len(keys)
+    if generic:
+        C = np.random.default_rng(0).standard_normal((n, m)).astype(dtype)
+        C /= np.linalg.norm(C, axis=1, keepdims=True)
+    else:
+        C = np.zeros((n, m), dtype)
+        count: dict[tuple[float, float], int] = {}
+        for i in lead:
+            C[i, count.get(keys[i], 0) % m] = 1.0  # repeated poles: different basis vectors
+            count[keys[i]] = count.get(keys[i], 0) + 1
+    for i in lead:
+        if i >= nr:
+            C[i + 1] = C[i]  # Q[i + 1] = conj(Q[i]): the conjugate vector
+    return C
 
 
 def _tits_yang(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray:
@@ -242,6 +262,45 @@ def least_sensitive_gain(fit: Any, poles: np.ndarray, F: np.ndarray) -> tuple[np
     if band_w < SENSITIVE_GAIN * band and cond_w <= SENSITIVE_COND * cond:
         return Fw, True
     return F, False
+
+
+PLACE_TOL = 1e-11
+""":func:`accurate_gain` looks for another gain only when the given one misses a pole on the
+model by more than this (and more than the model's band)."""
+
+
+def accurate_gain(fit: Any, poles: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, str]:
+    """``F`` (a gain placing ``poles`` on the fitted model, e.g. ``scipy.signal.place_poles``'),
+    or :func:`robust_gain`'s when F misses a pole on the model itself by more than the model's
+    1-sigma band (:func:`ddpp_opt.evidence.closed_loop`) and :data:`PLACE_TOL`, and the robust
+    gain's predicted pole error on the model (its miss plus 3 bands, the verdict's bound) is
+    smaller. Returns ``(gain, note)``, the note empty when F is kept.
+
+    Why: the placement's own rounding must be negligible against what the data leave
+    uncertain. On noiseless data of a 10 x 3 plant of decoupled single-input parts
+    (docs/real-plants.md, session 15) place_poles' gains missed the poles of the exact model by
+    2e-10 - 3e-8, the robust gain by 1e-14 (with eigenvectors conditioned 2.1x worse, which
+    on noiseless data costs nothing); m = 1 keeps F (the gain is unique)."""
+    from .evidence import closed_loop
+
+    A, B = fit.A, fit.B
+    if B.shape[1] == 1 or not np.isfinite(F).all():
+        return F, ""
+    try:
+        eig = np.linalg.eig(A + B @ F)
+        err, band = closed_loop(fit, F, poles, eig)[:2]
+        if not err > max(band, PLACE_TOL):
+            return F, ""
+        Fr = robust_gain(A, B, poles)[0]
+        eig_r = np.linalg.eig(A + B @ Fr)
+        err_r, band_r = closed_loop(fit, Fr, poles, eig_r)[:2]
+        better = err_r + 3.0 * band_r < err + 3.0 * band
+    except (ValueError, np.linalg.LinAlgError):
+        return F, ""
+    if not better:
+        return F, ""
+    return Fr, (f"the library's robust gain instead (the first one missed a pole of the model "
+                f"by {err:.1e})")
 
 
 def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,

@@ -455,6 +455,24 @@ def test_unseen_spec_declares_its_plants() -> None:
     assert len(spec.conditions) == 12
 
 
+def test_holdout3_spec_declares_its_plants() -> None:
+    """formulations/real-plants-holdout3.toml (session 15): twelve plants by their matrices,
+    none from the catalogue or the unseen battery, the five conditions of issue 11 among its
+    nine; the distillation column is ten first-order lags in three decoupled single-input
+    parts (the structure behind tests/test_realization.py), sampled at h = 1."""
+    spec = bt.load_spec("formulations/real-plants-holdout3.toml")
+    unseen = {p.name for p in bt.load_spec("formulations/real-plants-unseen.toml").plants}
+    names = {p.name for p in spec.plants}
+    assert len(names) == 12 and not names & (set(bt.PLANTS) | unseen)
+    assert {"meas-1e-3", "meas-1e-2", "proc-1e-3", "bias-1e-2", "units"} <= {
+        c.name for c in spec.conditions}
+    col = next(p for p in spec.plants if p.name == "distillation-olmr-3x3")
+    assert np.max(np.abs(col.A - np.diag(np.diag(col.A)))) < 1e-15  # expm: rounding only
+    assert [int(np.argmax(np.abs(row))) for row in col.B] == [0] * 3 + [1] * 3 + [2] * 4
+    assert np.sum(np.abs(col.B) > 1e-15 * np.abs(col.B).max()) == 10
+    assert all(np.max(np.abs(p.poles)) < 1 for p in spec.plants)
+
+
 def test_spec_tables_are_typed() -> None:
     entry = bt.PlantEntry.from_toml({"name": "batch-reactor", "poles": [0.1, [0.2, 0.1],
                                                                         [0.2, -0.1], 0.3]},

@@ -149,6 +149,21 @@ at most this many times that of ``place_poles``' gain (issue 11, item 3); else t
 placed on the model directly."""
 
 
+def _accurate(problem: IdentityProblem, A: np.ndarray, B: np.ndarray, F: np.ndarray
+              ) -> tuple[np.ndarray, str]:
+    """:func:`~ddpp_opt.realization.accurate_gain` for the fitted model (A, B), with the band of
+    the window's LS fit (no raw window: F as given): a gain that misses the poles of its own
+    noiseless model by more than the data leave uncertain is replaced by the robust one (on a
+    10 x 3 plant of decoupled single-input parts the identity's gain missed them by 2e-8)."""
+    from ..evidence import window_ls
+    from ..realization import accurate_gain
+
+    fit = window_ls(problem) if problem.prefilter is None else None
+    if fit is None:
+        return F, ""
+    return accurate_gain(replace(fit, A=A, B=B), problem.target.poles, F)
+
+
 def _cond_v(A: np.ndarray, B: np.ndarray, F: np.ndarray) -> float:
     """The eigenvector condition number of ``A + B F``."""
     return float(np.linalg.cond(np.linalg.eig(A + B @ F)[1]))
@@ -436,8 +451,13 @@ class EIV(Formulation):
         if F_id is not None:
             c_id, c_pp = _cond_v(A, B, F_id), _cond_v(A, B, F)
             if c_id <= ROBUST_RATIO * c_pp:
-                return replace(sol, eta=eta, A=None, B=None)
+                F_acc, note = _accurate(problem, A, B, F_id)
+                if not note:
+                    return replace(sol, eta=eta, A=None, B=None)
+                return replace(sol, message=f"{sol.message}; gain by {note}", F=F_acc)
             how += (f" (the target's realization gives eigenvector condition {c_id:.3g} > "
                     f"{ROBUST_RATIO:g} x {c_pp:.3g})")
+        F, note = _accurate(problem, A, B, F)
+        how += f"; {note}" if note else ""
         return replace(sol, message=f"{sol.message}; gain by {how} on the fitted model", F=F)
 

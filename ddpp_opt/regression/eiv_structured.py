@@ -320,7 +320,10 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
             return {"A": np.full((n, n), np.nan), "B": np.full((n, m), np.nan),
                     "c": np.full(n, np.nan), "d": np.full(n, np.nan),
                     "E": np.full(X0.shape, np.nan), "f": np.nan,
-                    "status": Status.SOLVER_ERROR, "message": f"structured: {exc}",
+                    "status": Status.SOLVER_ERROR, "message": (
+                        f"structured: the Gauss-Newton system at the initial model is singular "
+                        f"({exc}): the data do not determine the model from that start (try "
+                        f"backend='casadi', a longer window or more excitation)"),
                     "iterations": 0}
     Theta = pt.Theta
     C = np.zeros((n, 2))
@@ -328,7 +331,9 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
     messages = {Status.OPTIMAL: f"structured: converged in {it} iterations",
                 Status.MAX_ITER: f"structured: iteration limit max_iter = {max_iter} reached",
                 Status.INACCURATE: f"structured: f at its rounding floor after {it} "
-                                   f"iterations, the step still above tol",
+                                   f"iterations, the step still above tol (no further "
+                                   f"progress is possible in double precision: the model and "
+                                   f"gain are returned, judged by the verdict as any other)",
                 Status.SOLVER_ERROR: f"structured: no descent after {it} iterations far from "
                                      f"a stationary point (a poor initial model; try "
                                      f"backend='casadi')"}

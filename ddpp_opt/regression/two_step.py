@@ -12,7 +12,7 @@ from ..backends.numpy_ import model_identity
 from ..evidence import window_ls
 from ..identity import IdentityProblem, recover
 from ..metrics import char_poly_error
-from ..realization import least_sensitive_gain
+from ..realization import accurate_gain, least_sensitive_gain
 from ..target import Target
 from .base import Formulation, Solution
 from .kinds import ModelFit, Posed
@@ -106,8 +106,10 @@ class TwoStep(Formulation):
     ``u = F x + v``). If place_poles refuses (a pole repeated more than rank B times), the
     model-based identity gives F instead. For m >= 2 (no prefilter) the gain within the family
     that places the poles is :func:`~ddpp_opt.realization.least_sensitive_gain`'s: place_poles'
-    robust one, or the covariance-weighted one when its predicted pole-error band on the model
-    is clearly smaller. A Target you built yourself (not :meth:`Target.from_poles`, not the
+    robust one (the library's, :func:`~ddpp_opt.realization.accurate_gain`, when place_poles'
+    misses the poles on the model by more than the model's uncertainty), or the
+    covariance-weighted one when its predicted pole-error band on the model is clearly
+    smaller. A Target you built yourself (not :meth:`Target.from_poles`, not the
     library's refined one) fixes the eigenstructure instead: for m >= 2 the gain is then the
     model-based identity's (:func:`exact_identity_gain`), as for the identity formulations,
     when the fitted model admits that realization. No T is produced.
@@ -136,6 +138,8 @@ class TwoStep(Formulation):
         F, how = place_on_model(sol.A, sol.B, target)
         fit = window_ls(problem) if problem.prefilter is None else None  # the same model
         if fit is not None and np.isfinite(F).all():
+            F, note_ = accurate_gain(fit, problem.target.poles, F)
             F, weighted = least_sensitive_gain(fit, problem.target.poles, F)
-            how += "; covariance-weighted eigenstructure" if weighted else ""
+            how += "".join(f"; {w}" for w in (note_, "covariance-weighted eigenstructure"
+                                               * weighted) if w)
         return replace(sol, message=f"solved ({how}){note}", F=F)
