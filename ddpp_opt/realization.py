@@ -103,7 +103,9 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
     i of ``V^-1``, kept up to date by Sherman-Morrison), which lowers ``cond(V)``. Conjugate
     poles get conjugate vectors and real poles real ones, so ``F = W V^-1`` is real (sign
     convention ``u = F x``, ``F = -K`` of ``scipy.signal.place_poles``). Repeated poles (at most
-    m times each) start from different basis vectors of their common ``S_i``. With ``weight``
+    m times each) start from different basis vectors of their common ``S_i``; a start whose
+    vectors are linearly dependent (a structured pair) is replaced by a generic one
+    (:func:`_start`). With ``weight``
     (the metric ``G^-1`` of ``[x; u]``, (n + m) x (n + m)) each sweep minimises the predicted
     variance of pole i instead (:func:`least_sensitive_gain`).
 
@@ -133,17 +135,22 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
     Q, G, smin = (np.concatenate(a) for a in zip(*parts))
     lead = list(range(nr)) + list(range(nr, n, 2))  # real poles, first of each pair
     keys = list(zip(np.round(lam.real, 9).tolist(), np.round(lam.imag, 9).tolist()))
+    sweeps = sweeps if m > 1 else 0  # m = 1: each S_i is a line, nothing to choose
     for generic in (False, True):
         C = _start(keys, lead, nr, m, Q.dtype, generic)
         V = np.einsum("inm,im->ni", Q, C)
-        if generic or np.linalg.matrix_rank(V) == n:
+        try:
+            Y = np.linalg.inv(V) if sweeps else V  # the first sweep's inverse
             break
+        except np.linalg.LinAlgError:  # a start that spans too little (structured pairs)
+            if generic:
+                raise
     QH = np.ascontiguousarray(Q.conj().transpose(0, 2, 1))  # c = Q_i^H y
     if weight is not None:
         M = np.concatenate([Q, G], axis=1)  # [v_i; F v_i] = M_i c_i
         QH = np.linalg.solve(np.einsum("iak,ab,ibl->ikl", M.conj(), weight, M), QH)  # P_i^-1
-    for _ in range(sweeps if m > 1 else 0):  # m = 1: each S_i is a line, nothing to choose
-        Y = np.linalg.inv(V)
+    for sweep in range(sweeps):
+        Y = Y if sweep == 0 else np.linalg.inv(V)
         for i in lead:
             c = QH[i] @ (Y[i].conj() if i >= nr else Y[i].real)  # real poles: real vectors
             norm = math.sqrt(np.vdot(c, c).real)
