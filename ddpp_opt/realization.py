@@ -136,21 +136,17 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
     lead = list(range(nr)) + list(range(nr, n, 2))  # real poles, first of each pair
     keys = list(zip(np.round(lam.real, 9).tolist(), np.round(lam.imag, 9).tolist()))
     sweeps = sweeps if m > 1 else 0  # m = 1: each S_i is a line, nothing to choose
-    for generic in (False, True):
+    for generic in (False, True):  # a start that spans too little: structured pairs
         C = _start(keys, lead, nr, m, Q.dtype, generic)
         V = np.einsum("inm,im->ni", Q, C)
-        try:
-            Y = np.linalg.inv(V) if sweeps else V  # the first sweep's inverse
+        if generic or not sweeps or np.linalg.matrix_rank(V) == n:
             break
-        except np.linalg.LinAlgError:  # a start that spans too little (structured pairs)
-            if generic:
-                raise
     QH = np.ascontiguousarray(Q.conj().transpose(0, 2, 1))  # c = Q_i^H y
     if weight is not None:
         M = np.concatenate([Q, G], axis=1)  # [v_i; F v_i] = M_i c_i
         QH = np.linalg.solve(np.einsum("iak,ab,ibl->ikl", M.conj(), weight, M), QH)  # P_i^-1
-    for sweep in range(sweeps):
-        Y = Y if sweep == 0 else np.linalg.inv(V)
+    for _ in range(sweeps):
+        Y = np.linalg.inv(V)
         for i in lead:
             c = QH[i] @ (Y[i].conj() if i >= nr else Y[i].real)  # real poles: real vectors
             norm = math.sqrt(np.vdot(c, c).real)
@@ -167,7 +163,20 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
                 V[:, j] = v
     W = np.einsum("imk,ik->mi", G, C)
     scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]), 2)))
-    return np.real(W @ np.linalg.inv(V)), float(smin.min()) / scale
+    F = np.real(W @ np.linalg.inv(V))
+    if generic and not char_poly_error(A + B @ F, p) <= GENERIC_PLACED * scale ** n:
+        # exactly singular from the first start, numerically not from the generic one: a pole
+        # repeated more than m times or an uncontrollable pair, which no gain places
+        raise np.linalg.LinAlgError("robust_gain: the poles cannot be placed on this pair (a "
+                                    "pole repeated more than rank B times, or uncontrollable)")
+    return F, float(smin.min()) / scale
+
+
+GENERIC_PLACED = 1e-9
+"""The generic start of :func:`robust_gain` (taken only when the first one is rank-deficient,
+``numpy.linalg.matrix_rank``; 0.04 ms at n = 20, m >= 2) must place
+the poles to this relative characteristic-polynomial error (times ``||[A B]||^n``, as
+:func:`refined_target`'s check), else it raises as the first start did."""
 
 
 def _start(keys: list[tuple[float, float]], lead: list[int], nr: int, m: int, dtype: Any,
@@ -276,12 +285,14 @@ PLACE_TOL = 1e-11
 model by more than this (and more than the model's band)."""
 
 
-def accurate_gain(fit: Any, poles: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, str]:
+def accurate_gain(fit: Any, poles: np.ndarray, F: np.ndarray, name: str = "the gain"
+                  ) -> tuple[np.ndarray, str]:
     """``F`` (a gain placing ``poles`` on the fitted model, e.g. ``scipy.signal.place_poles``'),
     or :func:`robust_gain`'s when F misses a pole on the model itself by more than the model's
     1-sigma band (:func:`ddpp_opt.evidence.closed_loop`) and :data:`PLACE_TOL`, and the robust
     gain's predicted pole error on the model (its miss plus 3 bands, the verdict's bound) is
-    smaller. Returns ``(gain, note)``, the note empty when F is kept.
+    smaller than F's. Returns ``(gain, note)``, the note (naming F as ``name``) empty when F
+    is kept.
 
     Why: the placement's own rounding must be negligible against what the data leave
     uncertain. On noiseless data of a 10 x 3 plant of decoupled single-input parts
@@ -306,8 +317,8 @@ def accurate_gain(fit: Any, poles: np.ndarray, F: np.ndarray) -> tuple[np.ndarra
         return F, ""
     if not better:
         return F, ""
-    return Fr, (f"the library's robust gain instead (the first one missed a pole of the model "
-                f"by {err:.1e})")
+    return Fr, (f"{name} missed a pole of the fitted model by {err:.1e}, more than its 1-sigma "
+                f"band {band:.1e}: the library's robust gain instead")
 
 
 def refined_target(A0: np.ndarray, B0: np.ndarray, poles: np.ndarray,

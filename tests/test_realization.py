@@ -50,15 +50,44 @@ def test_robust_gain_on_decoupled_parts_against_place_poles():
     assert cond <= 2.0 * np.linalg.cond(np.linalg.eig(A - B @ K.gain_matrix)[1])
 
 
+@pytest.mark.parametrize("poles", [[0.1, 0.2, 0.3, 0.4], [0.3, 0.3, 0.3, 0.5]])
+def test_robust_gain_raises_where_no_gain_places_the_poles(poles):
+    """An uncontrollable mode (0.06, unreachable), or a pole repeated more than m = 2 times on
+    it: the first start is singular and the generic one is not numerically, but no gain
+    places these poles; robust_gain raises as before (the review of session 15 found it
+    returning eig(A + B F) = [0.1, 0.299, 0.419, 0.06])."""
+    rng = np.random.default_rng(5)
+    A = 0.3 * rng.standard_normal((4, 4))
+    A[0, 1:] = A[1:, 0] = 0.0
+    A[0, 0] = 0.06
+    B = rng.standard_normal((4, 2))
+    B[0] = 0.0
+    with pytest.raises(np.linalg.LinAlgError):
+        robust_gain(A, B, np.array(poles))
+
+
 def test_two_step_places_the_poles_of_an_exact_model_to_rounding():
-    """Noiseless data: place_poles' gain misses the poles of the (exact) LS model by about
-    1e-9 here; two-step then takes the robust gain, and the true closed loop is at rounding."""
+    """Noiseless data: place_poles' gain misses the true poles by about 1e-9 here (the LS
+    model is exact to rounding, so it misses the model's poles as much); two-step then takes
+    the robust gain, and the true closed loop is at rounding."""
     A, B = decoupled()
     K = place_poles(A, B, POLES)
-    assert pole_error(A, B, -K.gain_matrix) > 10 * PLACE_TOL  # 9e-10: the defect this guards
+    assert pole_error(A, B, -K.gain_matrix) > PLACE_TOL  # 9e-10 with SciPy 1.17: the defect
     p = place(open_loop(A, B), POLES, method="two-step")
     assert p.status.ok and "robust gain instead" in p.message
     assert pole_error(A, B, p.F) < 1e-11
+
+
+def test_eiv_places_the_poles_of_an_exact_model_to_rounding():
+    """eiv (m = 2, the library's realization) on the same noiseless data: the model-based
+    identity's gain misses the fitted model's poles by 3e-11 here, the robust gain then taken
+    by 1.6e-12; with the constant fitted the identity's gain (6e-12) is kept."""
+    A, B = decoupled()
+    p = place(open_loop(A, B), POLES, method="eiv", noise_std=[1e-9] * 6, offset=False)
+    assert p.status.ok and "robust gain instead" in p.message
+    assert pole_error(A, B, p.F) < 1e-11
+    p = place(open_loop(A, B), POLES, method="eiv", noise_std=[1e-9] * 6, offset=True)
+    assert p.status.ok and pole_error(A, B, p.F) < 1e-10
 
 
 @pytest.mark.parametrize("noise", [1e-3, 1e-2])

@@ -149,8 +149,8 @@ at most this many times that of ``place_poles``' gain (issue 11, item 3); else t
 placed on the model directly."""
 
 
-def _accurate(problem: IdentityProblem, A: np.ndarray, B: np.ndarray, F: np.ndarray
-              ) -> tuple[np.ndarray, str]:
+def _accurate(problem: IdentityProblem, A: np.ndarray, B: np.ndarray, F: np.ndarray,
+              name: str) -> tuple[np.ndarray, str]:
     """:func:`~ddpp_opt.realization.accurate_gain` for the fitted model (A, B), with the band of
     the window's LS fit (no raw window: F as given): a gain that misses the poles of its own
     noiseless model by more than the data leave uncertain is replaced by the robust one (on a
@@ -161,7 +161,7 @@ def _accurate(problem: IdentityProblem, A: np.ndarray, B: np.ndarray, F: np.ndar
     fit = window_ls(problem) if problem.prefilter is None else None
     if fit is None:
         return F, ""
-    return accurate_gain(replace(fit, A=A, B=B), problem.target.poles, F)
+    return accurate_gain(replace(fit, A=A, B=B), problem.target.poles, F, name)
 
 
 def _cond_v(A: np.ndarray, B: np.ndarray, F: np.ndarray) -> float:
@@ -451,13 +451,13 @@ class EIV(Formulation):
         if F_id is not None:
             c_id, c_pp = _cond_v(A, B, F_id), _cond_v(A, B, F)
             if c_id <= ROBUST_RATIO * c_pp:
-                F_acc, note = _accurate(problem, A, B, F_id)
+                F_acc, note = _accurate(problem, A, B, F_id, "the model-based identity's gain")
                 if not note:
                     return replace(sol, eta=eta, A=None, B=None)
-                return replace(sol, message=f"{sol.message}; gain by {note}", F=F_acc)
+                return replace(sol, message=f"{sol.message}; {note}", F=F_acc)
             how += (f" (the target's realization gives eigenvector condition {c_id:.3g} > "
                     f"{ROBUST_RATIO:g} x {c_pp:.3g})")
-        F, note = _accurate(problem, A, B, F)
-        how += f"; {note}" if note else ""
-        return replace(sol, message=f"{sol.message}; gain by {how} on the fitted model", F=F)
+        F, note = _accurate(problem, A, B, F, "place_poles' gain")
+        return replace(sol, message=f"{sol.message}; gain by {how} on the fitted model"
+                       + (f"; {note}" if note else ""), F=F)
 

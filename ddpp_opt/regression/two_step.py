@@ -138,7 +138,8 @@ class TwoStep(Formulation):
         F, how = place_on_model(sol.A, sol.B, target)
         fit = window_ls(problem) if problem.prefilter is None else None  # the same model
         if fit is not None and np.isfinite(F).all():
-            F, note_ = accurate_gain(fit, problem.target.poles, F)
+            name = "place_poles' gain" if how.startswith("scipy") else "the identity's gain"
+            F, note_ = accurate_gain(fit, problem.target.poles, F, name)
             F, weighted = least_sensitive_gain(fit, problem.target.poles, F)
             how += "".join(f"; {w}" for w in (note_, "covariance-weighted eigenstructure"
                                                * weighted) if w)
