@@ -289,6 +289,29 @@ def test_summarize_counts() -> None:
     assert a["ratio_best"] == 1.0 and a["ratio_eiv"] == 1.0
 
 
+def test_summarize_counts_the_auto_criteria_per_block_of_seeds() -> None:
+    """Ten seeds of one cell: auto at 2x ls in seeds 0-4 (its block median too), equal in
+    5-9, eiv at 1/3 of auto in seeds 5-9 only; over all ten seeds auto's median is 1.36x, so
+    the cell misses, and per block of five: 1 then 0 above 1.25x, 0 then 1 worse than 2x eiv.
+    Nine seeds give no blocks."""
+    rows = []
+    for seed in range(10):
+        ls = 0.01 * (1 + seed)
+        auto = 2 * ls if seed < 5 else ls
+        eiv = auto if seed < 5 else auto / 3
+        for method, e in (("ls", ls), ("tls", 10 * ls), ("two-step", 10 * ls), ("iv", 10 * ls),
+                          ("auto", auto), ("eiv-true", eiv)):
+            rows.append({"plant": "p", "condition": "c", "seed": seed, "method": method,
+                         "status": "optimal", "pole_error": e, "bad": False, "good": True})
+    a = bt.summarize(rows)["auto"]
+    assert a["within_1.25_best"] == 0
+    assert a["blocks"] == [{"seeds": [0, 4], "above_1.25_best": 1, "worse_2x_eiv": 0},
+                           {"seeds": [5, 9], "above_1.25_best": 0, "worse_2x_eiv": 1}]
+    assert "per block of 5 seeds (0-4, 5-9): cells above 1.25x best 1, 0" in bt.markdown(
+        bt.summarize(rows))
+    assert "blocks" not in bt.summarize([r for r in rows if r["seed"] < 9])["auto"]
+
+
 def test_noise_std_true_is_passed_to_eiv(monkeypatch: pytest.MonkeyPatch) -> None:
     seen = []
 

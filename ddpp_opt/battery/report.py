@@ -34,7 +34,14 @@ def _verdict(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "false_alarm_rate": good_flag / len(good) if good else math.nan}
 
 
-def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None) -> dict[str, Any]:
+BLOCK = 5
+"""With at least two blocks of this many seeds, :func:`summarize` also counts the ``auto``
+criteria per block of seeds (issue 11 measured with five seeds per cell: the per-cell
+"best of four" is then the luckiest of four noisy medians, docs/real-plants.md session 15)."""
+
+
+def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None,
+              blocks: bool = True) -> dict[str, Any]:
     """Per-cell medians, verdict hit rates and the ``auto`` ratios.
 
     Parameters
@@ -54,7 +61,9 @@ def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None) -> di
         <= 0.10)} over the verdict labels, with the same per condition (``by_condition``) and
         per plant (``by_plant``);
         ``auto``: per (plant, condition) ratios of the auto median to the best compare median
-        and to the eiv median, with counts (None when the rows hold no auto label).
+        and to the eiv median, with counts (None when the rows hold no auto label), and with
+        ``blocks`` and at least ``2 BLOCK`` seeds, ``blocks``: per block of :data:`BLOCK`
+        consecutive seeds, ``{seeds: [first, last], above_1.25_best, worse_2x_eiv}``.
     """
     vlabels = spec.verdict_labels if spec else ("ls", "tls")
     alabel = spec.auto_label if spec else "auto"
@@ -92,6 +101,16 @@ def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None) -> di
         auto = {"label": alabel, "cells": per,
                 "within_1.25_best": sum(c["ratio_best"] <= 1.25 for c in per),
                 "worse_2x_eiv": sum(c["ratio_eiv"] > 2 for c in per), "n_cells": len(per)}
+        seeds = sorted({r["seed"] for r in rows})
+        if blocks and len(seeds) >= 2 * BLOCK:
+            per_block: list[dict[str, Any]] = []
+            for b in range(len(seeds) // BLOCK):
+                some = set(seeds[b * BLOCK: (b + 1) * BLOCK])
+                a = summarize([r for r in rows if r["seed"] in some], spec, False)["auto"]
+                per_block.append({"seeds": [min(some), max(some)],
+                                  "above_1.25_best": a["n_cells"] - a["within_1.25_best"],
+                                  "worse_2x_eiv": a["worse_2x_eiv"]})
+            auto["blocks"] = per_block
     return {"cells": cells, "verdict": verdict, "auto": auto}
 
 
@@ -157,6 +176,13 @@ def markdown(summary: dict[str, Any]) -> str:
                 for c in a["cells"]]
         out += ["", f"within 1.25x best: {a['within_1.25_best']} of {a['n_cells']} cells; "
                 f"worse than 2x eiv: {a['worse_2x_eiv']} (target <= 2)"]
+        if a.get("blocks"):
+            bl = a["blocks"]
+            out += ["", f"per block of {BLOCK} seeds ("
+                    + ", ".join(f"{b['seeds'][0]}-{b['seeds'][1]}" for b in bl)
+                    + "): cells above 1.25x best "
+                    + ", ".join(str(b["above_1.25_best"]) for b in bl)
+                    + "; worse than 2x eiv " + ", ".join(str(b["worse_2x_eiv"]) for b in bl)]
     return "\n".join(out) + "\n"
 
 
