@@ -5,7 +5,8 @@ The choice follows the noise model the data show (issue 11, item 5; measured on 
 
 1. **Offset**: as ``offset="auto"`` of :func:`ddpp_opt.place` (a Wald test on the constant of
    the least-squares model, and the trend ``c + d k / N`` when the window drifts:
-   :func:`ddpp_opt.structure.auto_offset`) unless given.
+   :func:`ddpp_opt.structure.auto_offset`; the chosen formulation is then called with
+   ``offset="auto"``, so that it also fits the confirmed steps of the constant) unless given.
 2. **Measurement noise**: estimated per channel from the lag-1 covariance of the one-step
    residuals of the instrumental-variable model (:func:`ddpp_opt.evidence.noise_variance`;
    with the steps of the constant the window has, :func:`ddpp_opt.structure.steps_in`, whose
@@ -143,7 +144,8 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
         iv = None if models is None else models[1]
         ref = None if models is None else (models[2] or models[1])  # bias-compensated, or IV
         est = evidence.noise_variance(Xs, Us, iv, terms, wqr)
-    kw = {**common, "offset": offset, "raise_on_failure": False}
+    # "auto" stays "auto": place() then also fits the steps of the constant it finds
+    kw = {**common, "offset": "auto" if how is not None else offset, "raise_on_failure": False}
     decision = "no significant measurement noise: two-step (least-squares model)"
     q = traj.n + traj.m + len(evidence.terms_of(terms))
     if U0.shape[1] < evidence.MIN_NOISE_SAMPLES * q:
@@ -156,7 +158,7 @@ def place_auto(traj: Any, target: Any, options: dict[str, Any], **common: Any) -
         p = place(traj, target, method="two-step", **kw)
     p.info["auto"] = decision
     if how is not None:
-        p.info["offset"] = how
+        p.info.setdefault("offset", how)
     if common["raise_on_failure"]:
         p.raise_for_status()
     return p

@@ -173,7 +173,7 @@ def window_ls(problem: Any) -> ModelFit | None:
     def fit() -> ModelFit | None:
         try:
             with np.errstate(all="ignore"):
-                return fit_ls(X0, U0, problem.offset, problem.window_qr())
+                return fit_ls(X0, U0, problem_terms(problem), problem.window_qr())
         except np.linalg.LinAlgError:
             return None
 
@@ -190,6 +190,16 @@ def terms_of(offset: Offset) -> tuple[str, ...]:
     the names themselves (a tuple: e.g. the steps ``"s1"``, ``"s2"`` of
     ``structure.offset_step``)."""
     return offset if isinstance(offset, tuple) else ("1", "t", "t2")[: int(offset)]
+
+
+def problem_terms(problem: Any) -> Offset:
+    """The model terms of an :class:`~ddpp_opt.identity.IdentityProblem`: its offset level, or
+    with steps of the constant the names of the level's terms and of the steps (``"s1"``, ...:
+    the columns :meth:`WindowQR.with_step` adds for ``problem.steps``)."""
+    steps = getattr(problem, "steps", ())
+    if not steps:
+        return int(problem.offset)
+    return (*terms_of(problem.offset), *(f"s{i}" for i in range(1, len(steps) + 1)))
 
 
 def residual_parts(fit: ModelFit, offset: Offset) -> list[tuple[str, np.ndarray]]:

@@ -33,6 +33,7 @@ import scipy.optimize
 from .errors import DimensionError, RankDeficientError
 from .prefilter import apply_prefilter
 from .target import Target, coupling_bases, family_dim
+from .terms import centred, term_rows
 from .validate import as_int, check_choice, offset_level
 from .window_qr import _r_factor
 
@@ -53,6 +54,12 @@ __all__ = [
 STRUCTURES = ("auto", "dense", "compressed", "normal")
 """How :attr:`IdentityProblem.R` is computed (see there)."""
 AUTO_COMPRESS_ENTRIES = 100_000
+"""``structure="auto"`` compresses above this many entries of the explicit ``[X U]``. Measured
+(docs/benchmarks.md): the compressed QR is faster from about 10^4 entries and 3-30x faster from
+10^5 (n = 8, m = 2, N = 1000: 0.33 against 8.9 ms), but on ill-conditioned noiseless data it
+loses up to one digit against the dense QR (pole error 1.1e-8 against 1.2e-9 on a random
+n = 8, m = 2 plant), so below 10^5 entries, where the dense QR costs at most about 1.5 ms, the
+dense one is kept."""
 NORMAL_RCOND_MIN = 1e-5
 """``structure="normal"`` falls back to the compressed QR when the Cholesky factor's reciprocal
 condition estimate (LAPACK ``dtrcon``) is below this."""
@@ -261,19 +268,9 @@ def data_rank(Y0: np.ndarray, U0: np.ndarray, rtol: float = 1e-10,
     return int(np.sum(sv > rtol * max(sv[0], np.finfo(float).tiny)))
 
 
-def centred(arrays: Sequence[np.ndarray], offset: int) -> list[np.ndarray]:
-    """The rows of each array (channels x time) with the offset's terms projected out: the
-    mean (``offset`` 1) or the least-squares line ``a + b k`` (2, the trend; Frisch-Waugh)."""
-    if offset <= 1:
-        return [a - a.mean(axis=1, keepdims=True) if offset else a for a in arrays]
-    N = arrays[0].shape[1]
-    Q = np.linalg.qr(np.vstack([np.ones(N), np.arange(N) / N]).T)[0]
-    return [a - (a @ Q) @ Q.T for a in arrays]
-
-
 def _prepared(X0: np.ndarray, U0: np.ndarray, target: Target, prefilter: int | None,
-              offset: int, wqr: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                              dict[str, Any]]:
+              offset: int, wqr: Any, steps: tuple[int, ...] = ()
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
     """``(Y1, Y0, U0, memo)`` of :meth:`IdentityProblem.from_window`: the shapes checked, the
     prefilter applied, centred for the offset (:func:`centred`), and the rank test (4.1)
     passed (its result in the memo; from the window's factor ``wqr`` when given and there is
@@ -286,20 +283,24 @@ def _prepared(X0: np.ndarray, U0: np.ndarray, target: Target, prefilter: int | N
     N = U0.shape[1]
     if X0.shape[1] != N + 1:
         raise DimensionError(f"X0: expected {N + 1} columns for {N} inputs, got {X0.shape}")
-    if N < n + m + offset:
-        terms = f" + {offset} (the offset's terms)" if offset else ""
+    q = offset + len(steps)
+    if N < n + m + q:
+        terms = f" + {q} (the offset's terms)" if q else ""
         raise RankDeficientError(
-            f"length: the window needs at least n + m{terms} = {n + m + offset} samples for "
+            f"length: the window needs at least n + m{terms} = {n + m + q} samples for "
             f"the rank test (4.1), got N = {N}")
     Y1, Y0, Uf = X0[:, 1:], X0[:, :-1], U0
+    rows = term_rows(N, offset, steps) if steps else None
     if prefilter is not None:
-        M = as_int("prefilter", prefilter, lo=1, hi=N - n - m + 1 - offset)
+        M = as_int("prefilter", prefilter, lo=1, hi=N - n - m + 1 - q)
         Y1, Y0, Uf = (apply_prefilter(a, M) for a in (Y1, Y0, Uf))
+        rows = None if rows is None else apply_prefilter(rows, M)  # a step is not kept by it
     raw = np.linalg.norm(np.vstack([Y0, Uf]), axis=1) if offset else None
-    Y1, Y0, Uf = centred((Y1, Y0, Uf), offset)
+    Y1, Y0, Uf = centred((Y1, Y0, Uf), offset, rows)
     R = None
-    if wqr is not None and prefilter is None:
-        R = wqr.r(*("1", "t")[:offset], "x", "u")[offset:, offset:]
+    if wqr is not None and prefilter is None and tuple(wqr.step_at) == tuple(steps):
+        names = (*("1", "t")[:offset], *(f"s{i}" for i in range(1, len(steps) + 1)))
+        R = wqr.r(*names, "x", "u")[q:, q:]
     rank = data_rank(Y0, Uf, R=R, scale=raw)
     memo: dict[str, Any] = {"rank": ((Y0, Uf), rank)}
     if rank < n + m:
@@ -359,17 +360,15 @@ class IdentityProblem(_Memo):
         number; falls back to ``"compressed"`` if the Gram matrix is not numerically positive
         definite);
         ``"auto"`` compresses when the explicit ``[X U]`` would hold more than
-        ``AUTO_COMPRESS_ENTRIES`` (10^5) entries and ``N > 2 (2n + m)``, and uses the dense path
-        otherwise. Measured (docs/benchmarks.md): the compressed QR is faster from about 10^4
-        entries and 3-30x faster from 10^5 (n = 8, m = 2, N = 1000: 0.33 against 8.9 ms), but on
-        ill-conditioned noiseless data it loses up to one digit against the dense QR (pole error
-        1.1e-8 against 1.2e-9 on a random n = 8, m = 2 plant), so below 10^5 entries, where the
-        dense QR costs at most about 1.5 ms, the dense one is kept.
+        :data:`AUTO_COMPRESS_ENTRIES` entries and ``N > 2 (2n + m)``, and uses the dense path
+        otherwise.
     raw : tuple of ndarray
         The unfiltered ``(X0, U0)`` window (for formulations with their own noise model).
     offset : int
         The data were centred for 0: nothing, 1: a constant c, 2: ``c + d k / N``
         (:meth:`from_window`); ``eiv`` fits those terms to ``raw`` itself.
+    steps : tuple of int
+        And steps of the constant ``c_i [k >= kb_i]`` at these samples (:func:`term_rows`).
     V0 : ndarray or None, shape (m, N)
         The unfiltered excitation ``v(i) ... v(i+N-1)`` of (1.2) when the trajectory records
         it (instruments for ``iv``).
@@ -384,6 +383,7 @@ class IdentityProblem(_Memo):
     V0: np.ndarray | None = None
     structure: str = "auto"
     offset: int = 0
+    steps: tuple[int, ...] = ()
     memo: dict[str, Any] = field(default_factory=dict, repr=False)
     """Results shared with the copies made by ``dataclasses.replace`` (which passes this dict
     on): the R factor per resolved structure and the rank, each stored with the arrays (and
@@ -393,7 +393,7 @@ class IdentityProblem(_Memo):
     def from_window(cls, X0: np.ndarray, U0: np.ndarray, target: Target,
                     prefilter: int | None = None, V0: np.ndarray | None = None,
                     structure: str = "auto", offset: bool | int | str = False,
-                    window_qr: Any = None) -> IdentityProblem:
+                    window_qr: Any = None, steps: Sequence[int] = ()) -> IdentityProblem:
         """Set up the identity from ``X0`` (n x (N+1)) and ``U0`` (m x N), (1.9)-(1.13).
 
         With ``offset=True`` the plant is affine, ``x(k+1) = A x(k) + B u(k) + c``: the
@@ -404,6 +404,7 @@ class IdentityProblem(_Memo):
         (``offset="trend"``, 2: ``+ c + d k / N``, centred on each row's line, :func:`centred`).
         ``window_qr``: the :class:`~ddpp_opt.window_qr.WindowQR` of ``(X0, U0, V0)``, if the
         caller has one; it is shared with the problem (rank test, compressed data, the fits).
+        ``steps``: samples of steps of the constant, centred out too (:func:`term_rows`).
 
         Raises
         ------
@@ -416,13 +417,16 @@ class IdentityProblem(_Memo):
             Fewer than ``n + m`` (+ offset terms) samples, or ``rank [X0 P2; U0] < n + m`` (4.1).
         """
         level = offset_level(offset)
-        Y1, Y0, Uf, memo = _prepared(X0, U0, target, prefilter, level, window_qr)
+        steps = tuple(int(kb) for kb in steps)
+        level = max(level, int(bool(steps)))  # a step of the constant comes with the constant
+        Y1, Y0, Uf, memo = _prepared(X0, U0, target, prefilter, level, window_qr, steps)
         if window_qr is not None:
             memo["window_qr"] = ((X0, U0, V0), window_qr)
         if V0 is not None and V0.shape != U0.shape:
             raise DimensionError(f"V0: expected shape {U0.shape} like U0, got {V0.shape}")
         check_choice("structure", structure, STRUCTURES)
-        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0), V0, structure, level, memo)
+        return cls(Y1, Y0, Uf, target, prefilter, (X0, U0), V0, structure, level, steps,
+                   memo)
 
     @property
     def n(self) -> int:
@@ -497,13 +501,10 @@ class IdentityProblem(_Memo):
         the raw window's :class:`~ddpp_opt.window_qr.WindowQR` when a caller has shared one
         (``memo["window_qr"]``) and there is no prefilter (no new QR)."""
 
-        def compute() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            wqr = self.window_qr()
-            if self.prefilter is None and wqr is not None:
-                return wqr.compressed(self.offset)  # type: ignore[no-any-return]
-            return compress(self.Y1, self.Y0, self.U0)
-
-        return self._shared("compressed", (self.Y1, self.Y0, self.U0), compute)
+        wqr = None if self.prefilter is not None else self.window_qr()
+        return self._shared("compressed", (self.Y1, self.Y0, self.U0), lambda: (
+            wqr.compressed(self.offset) if wqr is not None and wqr.step_at == self.steps
+            else compress(self.Y1, self.Y0, self.U0)))
 
     def window_qr(self) -> Any:
         """The :class:`~ddpp_opt.window_qr.WindowQR` of :attr:`raw` (and V0) that a caller

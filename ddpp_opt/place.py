@@ -18,7 +18,7 @@ from .realization import REALIZATIONS, refined_target
 from .regression import Formulation, Solution, resolve
 from .result import Placement, Status, Timings
 from .scaling import Scaling
-from .structure import auto_offset, curvature, drift, misfit, steps_in
+from .structure import auto_offset, curvature, drift, iv_confirmed, misfit, steps_in
 from .target import Target, as_target
 from .threads import blas_limit
 from .validate import OFFSET_LEVELS, as_float, as_offset, check_choice
@@ -77,9 +77,9 @@ def place(
     offset : {"auto", True, False, "trend"}
         Fit an affine plant ``x(k+1) = A x + B u + c`` (bias, constant disturbance) by
         centering the window (:meth:`IdentityProblem.from_window`); ``"trend"``: ``c + d k / N``
-        (k = 0 ... N-1), a bias that drifts (a gyro warming up; ``Placement.d``). ``"auto"``
-        fits the trend when the window drifts, else c when a Wald test finds it
-        (:func:`ddpp_opt.structure.auto_offset`; ``info["offset"]`` says which).
+        (k = 0 ... N-1), a bias that drifts (a gyro warming up; ``Placement.d``). ``"auto"``:
+        the trend when the window drifts, else c when a Wald test finds it, and confirmed steps
+        of the constant (:func:`ddpp_opt.structure.auto_offset`, :func:`_auto_steps`).
     normalize : bool
         Solve in units where every channel has unit rms and map back (:mod:`ddpp_opt.scaling`):
         the gain does not depend on the channels' units (not for hyperparameters that cannot be
@@ -195,9 +195,12 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
     # one QR of the raw window for the offset test, the verdict's models and the compressed data
     wqr = WindowQR(X0, U0, V0) if call.verify or call.offset == "auto" else None
     tested: tuple[str | None] | None = None  # the drift test, when run here
+    steps: tuple[int, ...] = ()
     if call.offset == "auto":  # the constant, and the trend of a drifting window
         use_offset, info["offset"], why = auto_offset(X0, U0, V0, wqr)
         tested = (why,)
+        if wqr is not None and call.prefilter is None and form.fits_steps:
+            wqr, steps, use_offset = _auto_steps(X0, U0, V0, wqr, use_offset, info)
     else:
         use_offset = OFFSET_LEVELS[call.offset]
     if solver_opts:
@@ -214,7 +217,7 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
             V0 = None if V0 is None else V0 / sc.u_scale[:, None]
             wqr = None if wqr is None else wqr.scaled(sc.x_scale, sc.u_scale)
     problem = IdentityProblem.from_window(X0, U0, canonical, call.prefilter, V0,
-                                          offset=use_offset, window_qr=wqr)
+                                          offset=use_offset, window_qr=wqr, steps=steps)
     how = "given" if given else "canonical"
     if (not given and call.realization == "refined" and form_i.uses_realization
             and not form_i.fixed_target()):
@@ -234,6 +237,35 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
         raise IllPosedError(f"placement failed with status '{result.status.value}': "
                             f"{result.message}")
     return result
+
+
+def _auto_steps(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: WindowQR,
+                level: int, info: dict[str, Any]) -> tuple[WindowQR, tuple[int, ...], int]:
+    """``offset="auto"``'s steps of the constant: those :func:`~ddpp_opt.structure.steps_in`
+    finds on top of the level :func:`auto_offset` chose (a load that changes, a sensor that
+    jumps) and the instrumental-variable fit confirms
+    (:func:`~ddpp_opt.structure.iv_confirmed`), fitted with the constant
+    (``IdentityProblem.steps``; not with a prefilter, nor for a formulation without
+    ``fits_steps``: eiv; ``Placement.c`` is then the constant at the window's end). Returns the
+    window factor with their columns, the samples and the level; ``info["offset"]`` says what
+    was found."""
+    terms, stepped, notes = steps_in(X0, U0, V0, wqr, level)
+    if not notes:
+        return wqr, (), level
+    kept = [stepped.step_at[i - 1]
+            for i in iv_confirmed(X0, U0, V0, stepped, evidence.terms_of(terms))]
+    if not kept:
+        info["offset"] = (f"{info['offset']}; " + "; ".join(notes) + "; the instrumental-"
+                          "variable fit confirms no step: none fitted")
+        return wqr, (), level
+    if len(kept) < len(stepped.step_at):
+        stepped = wqr
+        for kb in kept:
+            stepped = stepped.with_step(X0, U0, V0, kb)
+    info["offset"] = (f"{info['offset']}; and {len(kept)} step(s) of the constant fitted "
+                      f"(at k = {', '.join(map(str, kept))}, confirmed by the instrumental-"
+                      f"variable fit): " + "; ".join(notes))
+    return stepped, tuple(kept), max(level, 1)
 
 
 def _first_estimate(problem: IdentityProblem
@@ -318,7 +350,7 @@ def _check_gain(problem: IdentityProblem, form: Formulation, ans: _Answer, poles
         X0, U0 = problem.raw  # type: ignore[misc]
         level, wqr, drifts, notes = _judged_on(problem, tested)
         models = evidence.evidence_models(X0, U0, problem.V0, level, wqr=wqr, ls=(
-            evidence.window_ls(problem) if level == problem.offset else None))
+            evidence.window_ls(problem) if level == evidence.problem_terms(problem) else None))
         verdict = evidence.assess(ans.F, poles, models, ls_is_own=form.uses_ls_model)
         why = misfit(X0, U0, problem.V0, None if models is None else models[1], level, wqr)
         if why is not None:  # a defect every model shares: outside the verdict's band
@@ -385,6 +417,8 @@ def _judged_on(problem: IdentityProblem, tested: tuple[str | None] | None
         if bend is not None:
             level, wqr = 3, curved
             notes.append(bend)
+    if problem.steps:  # the fitted steps (the factor has their columns), then any further
+        level = (*evidence.terms_of(level), *(f"s{i}" for i in range(1, len(problem.steps) + 1)))
     level, wqr, found = steps_in(X0, U0, problem.V0, wqr, level)
     return level, wqr, drifts, notes + found
 
@@ -439,8 +473,9 @@ def _equilibrium(problem: IdentityProblem, A: np.ndarray, B: np.ndarray, F: np.n
                  sol_info: dict[str, Any]
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(c, d, x*, u*)``: c and d (the formulation's, ``sol_info["c"]`` / ``["d"]``, else the
-    least-squares fit of ``c + d k / N`` (d = 0 without the trend) to the one-step residual of
-    the raw window) and the equilibrium ``x* = (A + B F) x* + c + d``, ``u* = F x*`` of the
+    least-squares fit of ``c + d k / N`` (d = 0 without the trend; with steps of the constant,
+    c at the end of the window: c plus every step) to the one-step residual of the raw window)
+    and the equilibrium ``x* = (A + B F) x* + c + d``, ``u* = F x*`` of the
     identified closed loop (the constant at k = N, the end of the window; d = 0 without the
     trend)."""
     n = problem.n
@@ -449,9 +484,16 @@ def _equilibrium(problem: IdentityProblem, A: np.ndarray, B: np.ndarray, F: np.n
         return np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(problem.m)
     if c is None:  # the least-squares fit of the terms to the equation error (eiv's start)
         from .regression.eiv_structured import initial_terms
+        from .terms import term_rows
 
         X0, U0 = problem.raw  # type: ignore[misc]
-        C = initial_terms(X0, U0, A, B, problem.offset)
+        if problem.steps:  # the constant at the end of the window: c + the steps' c_i
+            rows = term_rows(U0.shape[1], problem.offset, problem.steps)
+            E = X0[:, 1:] - A @ X0[:, :-1] - B @ U0
+            C = np.linalg.lstsq(rows.T, E.T, rcond=None)[0].T
+            C = np.column_stack([C[:, 0] + C[:, problem.offset:].sum(axis=1), C[:, 1:]])
+        else:
+            C = initial_terms(X0, U0, A, B, problem.offset)
         c, d = C[:, 0], (C[:, 1] if problem.offset == 2 else d)
     c, d = np.asarray(c, float), np.asarray(d, float)
     try:

@@ -45,7 +45,8 @@ exponentially leaves it after the linear trend); if it fires the verdict's model
 Last, :func:`offset_step` looks for a step of the constant mid-window (a load that changes, a
 sensor that jumps), on top of the constant and the trend, and again on top of each one found
 (:func:`steps_in`, at most :data:`MAX_STEPS`); the verdict's models, and ``method="auto"``'s
-noise estimate, get the steps found.
+noise estimate, get the steps found, and with ``offset="auto"`` the formulations fit them
+(``IdentityProblem.steps``: centred out with the constant; session 15).
 """
 
 from __future__ import annotations
@@ -55,8 +56,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LEVEL", "MAX_STEPS", "MIN_SAMPLES", "auto_offset", "curvature", "drift", "misfit",
-           "offset_step", "steps_in"]
+__all__ = ["LEVEL", "MAX_STEPS", "MIN_SAMPLES", "auto_offset", "curvature", "drift",
+           "iv_confirmed", "misfit", "offset_step", "steps_in"]
 
 LEVEL = 1e-3
 """Significance level of each test over the n state channels (Bonferroni: ``LEVEL / n`` per
@@ -230,6 +231,34 @@ def steps_in(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
         wqr = wqr.with_step(X0, U0, V0, step[1])
         notes.append(step[0])
     return offset, wqr, notes
+
+
+def iv_confirmed(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
+                 terms: tuple[str, ...], level: float = LEVEL) -> tuple[int, ...]:
+    """The numbers i of the steps ``"s<i>"`` among ``terms`` whose coefficient in the
+    instrumental-variable fit with all of ``terms`` (:func:`ddpp_opt.evidence.fit_iv`, on the
+    factor with their columns) is significant: Wald statistic above the chi2(n) limit at
+    ``level``. ``offset="auto"`` fits only these, as :func:`auto_offset` fits a trend only
+    when the IV test confirms it: under strong measurement noise on slow plants the
+    least-squares model's bias trips the least-squares step test (the unseen battery's
+    quadruple tank and aircraft pitch at meas 3e-2, 10 seeds: fitting those steps took ls, tls,
+    two-step and iv from 0.1 to 0.2-0.5, docs/real-plants.md, session 15)."""
+    from scipy.special import chdtri
+
+    from .evidence import fit_iv, rounding_floor
+
+    n, q = X0.shape[0], X0.shape[0] + U0.shape[0]
+    with np.errstate(all="ignore"):
+        iv = fit_iv(X0, U0, V0, terms, wqr=wqr)
+        if iv is None or not iv.s:
+            return ()
+        limit = float(chdtri(n, level))
+        try:
+            Si = np.linalg.inv(iv.sigma + np.diag(rounding_floor(wqr.xmax)))
+        except np.linalg.LinAlgError:
+            return ()
+        return tuple(int(t[1:]) for i, t in enumerate(terms) if t in iv.s and float(
+            iv.s[t] @ Si @ iv.s[t]) / iv.ginv[q + i, q + i] > limit)
 
 
 def _last_term(X0: np.ndarray, U0: np.ndarray, wqr: Any, terms: tuple[str, ...],

@@ -290,8 +290,11 @@ class WindowQR:
     def compressed(self, centre: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:func:`~ddpp_opt.identity.compress` of ``(x(k+1), x(k), u(k))``, centred for the
         offset level ``centre`` (1: the constant projected out, the trailing block of the
-        factor with the constant first; 2: the constant and the time k / N)."""
-        n, c = self.n, int(centre)
-        R = self.r(*("1", "t")[:c], "y", "x", "u")[c:, c:]
+        factor with the constant first; 2: the constant and the time k / N) and for the steps
+        this factor has (:meth:`with_step`)."""
+        n = self.n
+        names = (*("1", "t")[:int(centre)], *(f"s{i}" for i in range(1, len(self.step_at) + 1)))
+        c = len(names)
+        R = self.r(*names, "y", "x", "u")[c:, c:]
         Wc = R.T
         return Wc[:n], Wc[n: 2 * n], Wc[2 * n:]

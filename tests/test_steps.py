@@ -181,7 +181,7 @@ def test_a_load_step_is_judged_on_models_with_the_step():
     with the step (:func:`offset_step`); a gain that is good on the true plant stays vouched
     for on such noiseless data."""
     plant, _, traj = stepping_case(step=0.02, meas=1e-4)
-    p = place(traj, plant.poles, method="two-step")
+    p = place(traj, plant.poles, method="two-step", offset=True)  # not fitted: judged
     assert "the constant steps at k = 170" in p.message and "c_1 [k >= k_1]" in p.message
     assert bt.evaluate_gain(plant.A, plant.B, p.F, plant.poles)[0] < 0.02
     assert p.status is Status.OPTIMAL
@@ -196,7 +196,7 @@ def test_a_bad_gain_under_a_load_step_is_no_longer_vouched_for():
     plant = next(p for p in spec.plants if p.name == "dc-motor-servo")
     case = bt.make_case(plant, bt.Condition("loadstep-1e-1", meas=1e-3, step=1e-1), 3,
                         burn_in=spec.burn_in)
-    p = place(case.traj, case.poles, method="two-step")
+    p = place(case.traj, case.poles, method="two-step", offset=True)  # not fitted: judged
     assert case.score(p.F)[0] > 0.1
     assert p.status is Status.SUSPECT and "the constant steps at k = " in p.message
 
@@ -206,7 +206,7 @@ def test_two_steps_are_found_one_after_the_other():
     verdict's models have both (``c_1 [k >= k_1] + c_2 [k >= k_2]``); each column is appended
     to the factor by name."""
     plant, _, traj = stepping_case(step=0.02, meas=1e-4, kb=120, kb2=290)
-    p = place(traj, plant.poles, method="two-step")
+    p = place(traj, plant.poles, method="two-step", offset=True)  # not fitted: judged
     assert "steps at k = 120" in p.message and "steps at k = 290" in p.message
     assert "c_1 [k >= k_1] + c_2 [k >= k_2]" in p.message
     X0, U0 = traj.window(0, None)
@@ -222,8 +222,11 @@ def test_a_step_in_the_model_is_not_found_again():
     from ddpp_opt.structure import steps_in
 
     plant, _, traj = stepping_case(kb=132, meas=1e-9, seed=1)
-    p = place(traj, plant.poles, method="two-step")
+    p = place(traj, plant.poles, method="two-step", offset=True)  # not fitted: judged
     assert p.message.count("the constant steps at") == 1 and "at k = 132 " in p.message
+    p = place(traj, plant.poles, method="two-step")  # fitted; the verdict finds no other
+    assert p.info["offset"].count("the constant steps at") == 1 and "at k = 132 " in p.info[
+        "offset"] and "the constant steps at" not in p.message
     X0, U0 = traj.window(0, None)
     assert steps_in(X0, U0, None, WindowQR(X0, U0), 1)[1].step_at == (132,)
 
@@ -239,3 +242,105 @@ def test_a_noiseless_step_is_found_in_any_units(kb):
     for S in (np.ones(X0.shape[0]), np.array([1e-3, 1.0, 1e2, 1.0])):
         Xs = S[:, None] * X0
         assert steps_in(Xs, U0, None, WindowQR(Xs, U0), 1)[1].step_at == (kb,)
+
+
+def true_constant(n=4, step=0.05, seed=0):
+    """``(c, c_s)`` of :func:`stepping_case` (its first draws)."""
+    rng = np.random.default_rng(seed)
+    return 0.01 * rng.standard_normal(n), step * rng.standard_normal(n)
+
+
+@pytest.mark.parametrize("method", ["ls", "tls", "two-step", "iv", "auto"])
+def test_offset_auto_fits_a_load_step(method):
+    """Noiseless affine data with a load step at k = 132 (session 15): ``offset="auto"`` fits
+    the step with the constant (``IdentityProblem.steps``), the true closed loop has the target
+    poles to 1e-9 (with the step left in the residual: 0.1-0.3), and ``p.c`` is the constant
+    at the end of the window, ``c + c_s``."""
+    plant, _, traj = stepping_case(kb=132, step=0.1, seed=1)
+    p = place(traj, plant.poles, method=method)
+    assert p.ok and bt.evaluate_gain(plant.A, plant.B, p.F, plant.poles)[0] < 1e-9
+    assert "1 step(s) of the constant fitted" in p.info["offset"] and "k = 132 " in p.info[
+        "offset"]
+    c, cs = true_constant(step=0.1, seed=1)
+    np.testing.assert_allclose(p.c, c + cs, rtol=1e-7, atol=1e-10)
+
+
+def test_offset_auto_fits_no_step_where_there_is_none_and_eiv_fits_none():
+    """Without a step nothing is fitted (the problem has no steps, the message no step);
+    eiv's own model has c [, d] only, so it leaves a step to the verdict."""
+    plant, _, traj = stepping_case(step=0.0, meas=1e-3)
+    p = place(traj, plant.poles, method="ls")
+    assert "step" not in p.info["offset"]
+    import warnings
+
+    from ddpp_opt.errors import InaccurateSolutionWarning
+
+    plant, _, traj = stepping_case(kb=132, step=0.1, seed=1, meas=1e-3)
+    with warnings.catch_warnings():  # eiv's exact dynamics cannot follow the step
+        warnings.simplefilter("ignore", InaccurateSolutionWarning)
+        p = place(traj, plant.poles, method="eiv", noise_std=[1e-3] * 4)
+    assert "step(s) of the constant fitted" not in p.info["offset"]
+    assert "the constant steps at k = 13" in p.message  # judged on models with it
+
+
+def test_steps_are_centred_out_with_a_prefilter_too():
+    """The identity with a step and the FIR prefilter (3.11) on noiseless data: the filtered
+    step rows are projected out (a prefilter does not keep a step), so LS is exact."""
+    from ddpp_opt import LS, Target
+    from ddpp_opt.identity import IdentityProblem, recover, term_rows
+
+    plant, _, traj = stepping_case(kb=150, step=0.1, seed=2)
+    X0, U0 = traj.window(0, None)
+    target = Target.from_poles(plant.poles, plant.m)
+    for M in (None, 5):
+        prob = IdentityProblem.from_window(X0, U0, target, M, offset=True, steps=(150,))
+        rows = term_rows(prob.N + (M or 1) - 1, 1, (150,))
+        assert rows.shape == (2, U0.shape[1]) and prob.steps == (150,)
+        F = recover(LS().solve(prob).eta, target)[1]
+        assert bt.evaluate_gain(plant.A, plant.B, F, plant.poles)[0] < 1e-8
+
+
+def test_a_step_the_instrumental_variable_fit_does_not_confirm_is_not_fitted():
+    """The unseen battery's quadruple tank under measurement noise 3e-2 (seed 1): the
+    least-squares model's bias (slow plant, strong noise) trips the least-squares step test;
+    fitting that step took ls from 0.098 to 0.23 and tls to 25. The instrumental-variable fit
+    (:func:`ddpp_opt.structure.iv_confirmed`) does not confirm it, so none is fitted: the gain
+    is the one of the same offset level without steps."""
+    spec = bt.load_spec("formulations/real-plants-unseen.toml")
+    plant = next(p for p in spec.plants if p.name == "quadruple-tank")
+    cond = next(c for c in spec.conditions if c.name == "meas-3e-2")
+    case = bt.make_case(plant, cond, 1, burn_in=spec.burn_in)
+    p = place(case.traj, case.poles, method="ls")
+    assert "the constant steps at" in p.info["offset"]
+    assert "confirms no step: none fitted" in p.info["offset"]
+    q = place(case.traj, case.poles, method="ls", offset=p.offset)
+    np.testing.assert_array_equal(p.F, q.F)
+
+
+def test_iv_confirmed_is_the_explicit_two_stage_wald_statistic():
+    """:func:`structure.iv_confirmed` against the explicit two-stage least squares with
+    regressors ``[x u 1 s]`` and instruments ``[v x(k-1) u(k-1) 1 s]`` (rows k >= 1, s the
+    step ``[k >= kb]``): the step is confirmed exactly when ``s^T Sigma^-1 s / (G^-1)_ss``
+    exceeds the chi2(n) limit at LEVEL, here for a real load step (0.05 of the constant's
+    scale) and not for no step."""
+    from scipy.special import chdtri
+
+    from ddpp_opt.structure import LEVEL, iv_confirmed
+
+    for step, want in ((0.05, (1,)), (0.0, ())):
+        _, _, traj = stepping_case(step=step, kb=170, meas=1e-3, seed=3)
+        X0, U0, V0 = traj.x, traj.u, traj.v
+        w = WindowQR(X0, U0, V0).with_step(X0, U0, V0, 170)
+        k = np.arange(1, U0.shape[1])
+        s = (k >= 170).astype(float)[:, None]
+        one = np.ones((k.size, 1))
+        Phi = np.hstack([X0[:, k].T, U0[:, k].T, one, s])
+        Z = np.hstack([V0[:, k].T, X0[:, k - 1].T, U0[:, k - 1].T, one, s])
+        Pz = Z @ np.linalg.lstsq(Z, Phi, rcond=None)[0]
+        theta = np.linalg.lstsq(Pz, X0[:, k + 1].T, rcond=None)[0]
+        E = X0[:, k + 1].T - Phi @ theta
+        Sigma = E.T @ E / (k.size - Phi.shape[1])
+        g = np.linalg.inv(Pz.T @ Pz)[-1, -1]
+        stat = theta[-1] @ np.linalg.solve(Sigma, theta[-1]) / g
+        assert (stat > chdtri(4, LEVEL)) == bool(want)
+        assert iv_confirmed(X0, U0, V0, w, ("1", "s1")) == want

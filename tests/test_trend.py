@@ -232,7 +232,7 @@ def test_a_drift_that_settles_is_judged_on_models_with_its_curvature():
     0.0058 +-0.062 on models with the trend alone. The curvature test fires, the verdict
     judges on models with ``e (k / N)^2`` and no longer vouches for it."""
     case, traj = warming_case()
-    p = place(traj, case.poles, method="two-step")
+    p = place(traj, case.poles, method="two-step", offset="trend")  # no step fitted
     assert p.offset == "trend" and case.score(p.F)[0] > 0.1
     assert p.status is Status.SUSPECT and "the drift is not linear" in p.message
     assert "e (k / N)^2" in p.message

@@ -321,6 +321,7 @@ class EIV(Formulation):
     """
 
     name: ClassVar[str] = "eiv"
+    fits_steps: ClassVar[bool] = False  # its own model of the raw window has c [, d] only
     poses: ClassVar[Mapping[str, Kind]] = {"structured": Kind.STRUCTURED_EIV,
                                            "casadi": Kind.STRUCTURED_EIV}
 

@@ -137,7 +137,9 @@ def _tri(chol: np.ndarray, b: np.ndarray, trans: str = "N") -> np.ndarray:
 
 def _terms(N: int, offset: int) -> np.ndarray:
     """The rows ``[1; k / N]`` (k = 0 ... N-1) of the offset's terms, the first ``offset``."""
-    return np.vstack([np.ones(N), np.arange(N) / N])[:offset]
+    from ..terms import term_rows
+
+    return term_rows(N, offset)
 
 
 def initial_terms(X0: np.ndarray, U0: np.ndarray, A0: np.ndarray, B0: np.ndarray,
