@@ -171,9 +171,14 @@ def window_ls(problem: Any) -> ModelFit | None:
     X0, U0 = problem.raw
 
     def fit() -> ModelFit | None:
+        wqr, steps = problem.window_qr(), tuple(getattr(problem, "steps", ()))
+        if steps and (wqr is None or wqr.step_at != steps):  # a factor with the step columns
+            wqr = WindowQR(X0, U0, problem.V0)
+            for kb in steps:
+                wqr = wqr.with_step(X0, U0, problem.V0, kb)
         try:
             with np.errstate(all="ignore"):
-                return fit_ls(X0, U0, problem_terms(problem), problem.window_qr())
+                return fit_ls(X0, U0, problem_terms(problem), wqr)
         except np.linalg.LinAlgError:
             return None
 

@@ -262,7 +262,8 @@ def _auto_steps(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Wind
         stepped = wqr
         for kb in kept:
             stepped = stepped.with_step(X0, U0, V0, kb)
-    info["offset"] = (f"{info['offset']}; and {len(kept)} step(s) of the constant fitted "
+    with_c = "" if level else " and, with them, the constant c"
+    info["offset"] = (f"{info['offset']}; {len(kept)} step(s) of the constant fitted{with_c} "
                       f"(at k = {', '.join(map(str, kept))}, confirmed by the instrumental-"
                       f"variable fit): " + "; ".join(notes))
     return stepped, tuple(kept), max(level, 1)

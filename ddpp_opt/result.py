@@ -132,7 +132,9 @@ class Placement:
         drifting term ``c + d k / N`` (``"trend"``, k = 0 ... N-1 in the window).
     c : ndarray, shape (n,)
         The constant c (zeros without offset; NaN when not ok); with the trend its value at
-        the start of the window (k = 0).
+        the start of the window (k = 0); with steps of the constant fitted (``offset="auto"``,
+        ``info["offset"]``) c plus every step (with the trend too: its start value plus the
+        steps).
     d : ndarray, shape (n,)
         The trend d (zeros unless ``offset == "trend"``; NaN when not ok).
     x_eq, u_eq : ndarray

@@ -190,7 +190,10 @@ def offset_step(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
     j = int(np.argmax(W))
     if not W[j] > limit:
         return None
-    lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
+    # between the neighbouring candidates; beyond the trimmed range from its first or last
+    # (a step just outside it would be put at the grid's end, a sample or more off)
+    lo = int(grid[j - 1]) if j > 0 else 2
+    hi = int(grid[j + 1]) if j + 1 < grid.size else N - 2
     D = wqr.design(X0, U0, V0)[lo - 1:]  # rows k = lo ... N-1
     sums = np.cumsum(np.hstack([D @ M, D[:, cols]])[::-1], axis=0)[::-1][: hi - lo + 1]
     with np.errstate(all="ignore"):

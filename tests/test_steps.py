@@ -344,3 +344,31 @@ def test_iv_confirmed_is_the_explicit_two_stage_wald_statistic():
         stat = theta[-1] @ np.linalg.solve(Sigma, theta[-1]) / g
         assert (stat > chdtri(4, LEVEL)) == bool(want)
         assert iv_confirmed(X0, U0, V0, w, ("1", "s1")) == want
+
+
+def test_two_step_on_a_problem_with_steps_and_no_window_factor():
+    """``IdentityProblem.from_window(..., steps=...)`` without a shared window factor: the
+    window's LS fit builds one with the step columns (the review of session 15: KeyError 's1'),
+    and two-step recovers the noiseless gain."""
+    from ddpp_opt import Target
+    from ddpp_opt.identity import IdentityProblem
+    from ddpp_opt.regression import resolve
+
+    plant, _, traj = stepping_case(kb=97, step=0.1, seed=4)
+    X0, U0 = traj.window(0, None)
+    prob = IdentityProblem.from_window(X0, U0, Target.from_poles(plant.poles, plant.m),
+                                       offset=True, steps=(97,))
+    assert evidence.window_ls(prob).s is not None
+    sol = resolve("two-step", {}).solve(prob)
+    assert bt.evaluate_gain(plant.A, plant.B, sol.F, plant.poles)[0] < 1e-9
+
+
+@pytest.mark.parametrize("kb", [35, 213, 231])
+def test_a_step_just_outside_the_trimmed_range_is_found_at_its_sample(kb):
+    """The candidates lie in [0.15 N, 0.85 N] (36 ... 204 for N = 240); a step outside them is
+    refined beyond the grid's end to its own sample, not put at the end (0.05-0.19 off, some
+    `optimal`, before), and the noiseless gain is exact."""
+    plant, _, traj = stepping_case(N=240, kb=kb, step=0.1, seed=1)
+    p = place(traj, plant.poles, method="two-step")
+    assert f"k = {kb} " in p.info["offset"]
+    assert bt.evaluate_gain(plant.A, plant.B, p.F, plant.poles)[0] < 1e-9
