@@ -250,6 +250,8 @@ class Placement:
             "offset": self.offset, "c": mat(self.c), "d": mat(self.d), "x_eq": mat(self.x_eq),
             "u_eq": mat(self.u_eq), "realization": self.realization, "cond_V": num(self.cond_V),
             "verdict": None if self.verdict is None else self.verdict.summary(),
+            # what offset="auto" and method="auto" decided (e.g. steps of the constant fitted)
+            "offset_decision": self.info.get("offset"), "auto": self.info.get("auto"),
         }
 
 

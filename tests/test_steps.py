@@ -263,6 +263,7 @@ def test_offset_auto_fits_a_load_step(method):
         "offset"]
     c, cs = true_constant(step=0.1, seed=1)
     np.testing.assert_allclose(p.c, c + cs, rtol=1e-7, atol=1e-10)
+    assert p.summary()["offset_decision"] == p.info["offset"]  # what `ddpp place --json` prints
 
 
 def test_offset_auto_fits_no_step_where_there_is_none_and_eiv_fits_none():
