@@ -394,6 +394,7 @@ def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3,
             wqr = WindowQR(X0, U0) if wqr is None else wqr
             fit = fit_ls(X0, U0, offset=True, wqr=wqr)
             S = fit.sigma + np.diag(rounding_floor(wqr.xmax))
+            S = S + np.diag(1e-10 * np.diag(S))  # unit-free floor: a rank-1 Sigma (a step)
             stat = float(fit.c @ np.linalg.solve(S, fit.c) / fit.ginv[-1, -1])
         except np.linalg.LinAlgError:
             return False, float("nan")

@@ -157,7 +157,7 @@ def offset_step(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
     measurement noise fires it too. Windows shorter than 5 samples per parameter are not
     tested. A candidate within one sample of a step the factor has (:attr:`WindowQR.step_at`)
     has no part of its own and is skipped; the residual covariance gets a floor relative to
-    its trace (:data:`STEP_SIGMA_FLOOR`)."""
+    each channel's variance (:data:`STEP_SIGMA_FLOOR`)."""
     from scipy.special import chdtri
 
     from .evidence import fit_ls, residual_parts, rounding_floor
@@ -170,8 +170,9 @@ def offset_step(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
         try:
             fit = fit_ls(X0, U0, terms, wqr)
             S = fit.sigma + np.diag(rounding_floor(wqr.xmax))
-            # relative floor: a window whose only residual is the step has a rank-1 Sigma
-            Si = np.linalg.inv(S + STEP_SIGMA_FLOOR * np.trace(S) / n * np.eye(n))
+            # relative floor per channel (unit-free): a window whose only residual is the step
+            # has a rank-1 Sigma
+            Si = np.linalg.inv(S + np.diag(STEP_SIGMA_FLOOR * np.diag(S)))
         except np.linalg.LinAlgError:
             return None
         M, cols = wqr.stack(*residual_parts(fit, terms)), wqr.cols("x", "u", *terms)
@@ -209,8 +210,9 @@ def offset_step(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
 
 
 STEP_SIGMA_FLOOR = 1e-10
-"""Relative floor of the residual covariance in :func:`offset_step` (times its mean
-eigenvalue): noiseless data whose only residual is the step have a rank-1 covariance."""
+"""Relative floor of the residual covariance in :func:`offset_step` (times each channel's own
+variance, so that it does not depend on the channels' units): noiseless data whose only
+residual is the step have a rank-1 covariance."""
 MAX_STEPS = 3
 """:func:`steps_in` looks for at most this many steps of the constant, one after the other."""
 

@@ -373,3 +373,31 @@ def test_a_step_just_outside_the_trimmed_range_is_found_at_its_sample(kb):
     p = place(traj, plant.poles, method="two-step")
     assert f"k = {kb} " in p.info["offset"]
     assert bt.evaluate_gain(plant.A, plant.B, p.F, plant.poles)[0] < 1e-9
+
+
+def test_the_constant_test_is_finite_when_a_step_is_the_only_residual():
+    """Noiseless data with a constant and a step (the review of session 15): the residual of
+    the fit with the constant alone is the step, a rank-1 covariance, which gave a NaN
+    statistic and "not fitted"; with the relative floor the constant is found."""
+    _, _, traj = stepping_case(kb=120, step=0.05)
+    X0, U0 = traj.window(0, None)
+    has_c, stat = evidence.offset_test(X0, U0)
+    assert has_c and np.isfinite(stat)
+
+
+def test_the_constant_and_step_tests_do_not_depend_on_the_units():
+    """The relative floors of the covariance are per channel: with the states in units
+    1e-4 ... 1e4 (the hold-out 2 battery's odd units) the constant test's statistic and the
+    step found are those of the unscaled window (a floor relative to the trace, the first
+    version, changed two windows' decisions there)."""
+    from ddpp_opt.structure import offset_step
+
+    for meas in (0.0, 1e-3):
+        _, _, traj = stepping_case(kb=150, step=0.05, meas=meas, seed=5)
+        X0, U0 = traj.window(0, None)
+        S = np.array([1e-4, 1e4, 1e2, 1e-2])[:, None]
+        a, b = evidence.offset_test(X0, U0), evidence.offset_test(S * X0, U0)
+        assert a[0] == b[0] and b[1] == pytest.approx(a[1], rel=1e-6)
+        sa = offset_step(X0, U0, None, WindowQR(X0, U0), ("1", "t"))
+        sb = offset_step(S * X0, U0, None, WindowQR(S * X0, U0), ("1", "t"))
+        assert sa is not None and sb is not None and sa[1] == sb[1] == 150
