@@ -33,6 +33,8 @@ import numpy as np
 
 from .metrics import bottleneck
 from .result import Verdict
+from .structure import STEP_SIGMA_FLOOR
+from .terms import step_names
 from .window_qr import WindowQR, r_factor
 
 Offset = int | tuple[str, ...]  # an offset level 0 - 3, or the regressors' names (terms_of)
@@ -199,12 +201,11 @@ def terms_of(offset: Offset) -> tuple[str, ...]:
 
 def problem_terms(problem: Any) -> Offset:
     """The model terms of an :class:`~ddpp_opt.identity.IdentityProblem`: its offset level, or
-    with steps of the constant the names of the level's terms and of the steps (``"s1"``, ...:
-    the columns :meth:`WindowQR.with_step` adds for ``problem.steps``)."""
+    with ``problem.steps`` the level's terms and the steps' (:func:`~ddpp_opt.terms.step_names`)."""
     steps = getattr(problem, "steps", ())
     if not steps:
         return int(problem.offset)
-    return (*terms_of(problem.offset), *(f"s{i}" for i in range(1, len(steps) + 1)))
+    return (*terms_of(problem.offset), *step_names(len(steps)))
 
 
 def residual_parts(fit: ModelFit, offset: Offset) -> list[tuple[str, np.ndarray]]:
@@ -394,7 +395,7 @@ def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3,
             wqr = WindowQR(X0, U0) if wqr is None else wqr
             fit = fit_ls(X0, U0, offset=True, wqr=wqr)
             S = fit.sigma + np.diag(rounding_floor(wqr.xmax))
-            S = S + np.diag(1e-10 * np.diag(S))  # unit-free floor: a rank-1 Sigma (a step)
+            S = S + np.diag(STEP_SIGMA_FLOOR * np.diag(S))  # unit-free: a rank-1 Sigma
             stat = float(fit.c @ np.linalg.solve(S, fit.c) / fit.ginv[-1, -1])
         except np.linalg.LinAlgError:
             return False, float("nan")

@@ -33,7 +33,7 @@ import scipy.optimize
 from .errors import DimensionError, RankDeficientError
 from .prefilter import apply_prefilter
 from .target import Target, coupling_bases, family_dim
-from .terms import centred, term_rows
+from .terms import centred, step_names, term_rows
 from .validate import as_int, check_choice, offset_level
 from .window_qr import _r_factor
 
@@ -299,7 +299,7 @@ def _prepared(X0: np.ndarray, U0: np.ndarray, target: Target, prefilter: int | N
     Y1, Y0, Uf = centred((Y1, Y0, Uf), offset, rows)
     R = None
     if wqr is not None and prefilter is None and tuple(wqr.step_at) == tuple(steps):
-        names = (*("1", "t")[:offset], *(f"s{i}" for i in range(1, len(steps) + 1)))
+        names = (*("1", "t")[:offset], *step_names(len(steps)))
         R = wqr.r(*names, "x", "u")[q:, q:]
     rank = data_rank(Y0, Uf, R=R, scale=raw)
     memo: dict[str, Any] = {"rank": ((Y0, Uf), rank)}

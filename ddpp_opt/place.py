@@ -20,6 +20,7 @@ from .result import Placement, Status, Timings
 from .scaling import Scaling
 from .structure import auto_offset, curvature, drift, iv_confirmed, misfit, steps_in
 from .target import Target, as_target
+from .terms import step_names
 from .threads import blas_limit
 from .validate import OFFSET_LEVELS, as_float, as_offset, check_choice
 from .window_qr import WindowQR
@@ -419,7 +420,7 @@ def _judged_on(problem: IdentityProblem, tested: tuple[str | None] | None
             level, wqr = 3, curved
             notes.append(bend)
     if problem.steps:  # the fitted steps (the factor has their columns), then any further
-        level = (*evidence.terms_of(level), *(f"s{i}" for i in range(1, len(problem.steps) + 1)))
+        level = (*evidence.terms_of(level), *step_names(len(problem.steps)))
     level, wqr, found = steps_in(X0, U0, problem.V0, wqr, level)
     return level, wqr, drifts, notes + found
 

@@ -9,7 +9,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["centred", "term_rows"]
+__all__ = ["centred", "step_names", "term_rows"]
+
+
+def step_names(count: int) -> tuple[str, ...]:
+    """The window-factor names ``"s1"`` ... of ``count`` steps of the constant
+    (:meth:`ddpp_opt.window_qr.WindowQR.with_step`; the model terms of
+    :func:`ddpp_opt.evidence.terms_of`)."""
+    return tuple(f"s{i}" for i in range(1, count + 1))
 
 
 def term_rows(N: int, offset: int, steps: Sequence[int] = ()) -> np.ndarray:

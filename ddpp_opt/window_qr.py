@@ -18,6 +18,8 @@ import functools
 
 import numpy as np
 
+from .terms import step_names
+
 __all__ = ["WindowQR"]
 
 CHUNK = 4096
@@ -293,7 +295,7 @@ class WindowQR:
         factor with the constant first; 2: the constant and the time k / N) and for the steps
         this factor has (:meth:`with_step`)."""
         n = self.n
-        names = (*("1", "t")[:int(centre)], *(f"s{i}" for i in range(1, len(self.step_at) + 1)))
+        names = (*("1", "t")[:int(centre)], *step_names(len(self.step_at)))
         c = len(names)
         R = self.r(*names, "y", "x", "u")[c:, c:]
         Wc = R.T
