@@ -200,7 +200,7 @@ def _place(traj: Trajectory, target: Target | Sequence[complex] | np.ndarray,
     if call.offset == "auto":  # the constant, and the trend of a drifting window
         use_offset, info["offset"], why = auto_offset(X0, U0, V0, wqr)
         tested = (why,)
-        if wqr is not None and call.prefilter is None and form.fits_steps:
+        if wqr is not None and call.prefilter is None:
             wqr, steps, use_offset = _auto_steps(X0, U0, V0, wqr, use_offset, info)
     else:
         use_offset = OFFSET_LEVELS[call.offset]
@@ -246,8 +246,8 @@ def _auto_steps(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Wind
     finds on top of the level :func:`auto_offset` chose (a load that changes, a sensor that
     jumps) and the instrumental-variable fit confirms
     (:func:`~ddpp_opt.structure.iv_confirmed`), fitted with the constant
-    (``IdentityProblem.steps``; not with a prefilter, nor for a formulation without
-    ``fits_steps``: eiv; ``Placement.c`` is then the constant at the window's end). Returns the
+    (``IdentityProblem.steps``, every formulation; not with a prefilter; ``Placement.c`` is
+    then the constant at the window's end). Returns the
     window factor with their columns, the samples and the level; ``info["offset"]`` says what
     was found."""
     terms, stepped, notes = steps_in(X0, U0, V0, wqr, level)

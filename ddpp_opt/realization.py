@@ -144,7 +144,7 @@ def robust_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray, sweeps: int = P
     QH = np.ascontiguousarray(Q.conj().transpose(0, 2, 1))  # c = Q_i^H y
     if weight is not None:
         M = np.concatenate([Q, G], axis=1)  # [v_i; F v_i] = M_i c_i
-        QH = np.linalg.solve(np.einsum("iak,ab,ibl->ikl", M.conj(), weight, M), QH)  # P_i^-1
+        QH = np.linalg.solve(M.conj().transpose(0, 2, 1) @ weight @ M, QH)  # P_i^-1 Q_i^H
     for _ in range(sweeps):
         Y = np.linalg.inv(V)
         for i in lead:

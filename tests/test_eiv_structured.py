@@ -107,6 +107,40 @@ def test_noiseless_offset_data_are_recovered_exactly():
         assert rel(fit["c"], c) <= 1e-8
 
 
+def stepped_closed_loop(n, m, seed, steps, K=150):
+    """:func:`affine_closed_loop` (noiseless) with steps of the constant ``s_i [k >= kb_i]``
+    at the samples ``steps``; returns ``(A, B, c, S, X, U)`` (S: n x len(steps))."""
+    A, B, F0, lin = random_closed_loop(n, m, seed, K=K)
+    rng = np.random.default_rng(seed + 200)
+    c, S = rng.uniform(-0.5, 0.5, n), rng.uniform(-0.5, 0.5, (n, len(steps)))
+    x, u = np.zeros((n, K + 1)), np.zeros((m, K))
+    for k in range(K):
+        u[:, k] = F0 @ x[:, k] + lin.v[:, k]
+        x[:, k + 1] = A @ x[:, k] + B @ u[:, k] + c + S @ (k >= np.array(steps))
+    return A, B, c, S, x, u
+
+
+def test_noiseless_stepped_data_are_recovered_exactly_by_both_backends():
+    """Steps of the constant are known regressors of the EIV model (session 16): on noiseless
+    data with two steps both backends recover A, B, c and the steps' coefficients from a
+    perturbed start (the property: exact data, exact model; ``tol`` 1e-10, as the default
+    1e-8 stops the structured iteration at a step of that size: 1.5e-8 in A)."""
+    A, B, c, S, X, U = stepped_closed_loop(4, 2, 9, (50, 101))
+    std = np.array([1e-3, 0.0, 1e-3, 1e-3])
+    for fit in (eiv_vp_fit(X, U, std, 0.8 * A, 1.2 * B, steps=(50, 101), tol=1e-10),
+                eiv_fit(X, U, std, 0.8 * A, 1.2 * B, offset=True, steps=[50, 101])):
+        assert rel(fit["A"], A) <= 1e-8 and rel(fit["B"], B) <= 1e-8
+        assert rel(fit["c"], c) <= 1e-8 and rel(fit["s"], S) <= 1e-8
+
+
+@pytest.mark.parametrize("steps", [(0,), (150,), (40, 40), (-3,)])
+def test_steps_outside_the_window_are_refused(steps):
+    A, B, _, _, X, U = stepped_closed_loop(3, 1, 2, (60,))
+    for fit in (eiv_vp_fit, eiv_fit):
+        with pytest.raises(InvalidParameterError, match="steps: expected distinct samples"):
+            fit(X, U, np.ones(3), A, B, offset=True, steps=steps)
+
+
 @pytest.mark.parametrize("offset,exact", [(False, ()), (True, (1,)), (False, (0, 2))])
 def test_gradient_by_finite_differences(offset, exact):
     """The gradient of the projected cost (module docstring of eiv_structured) is exact."""

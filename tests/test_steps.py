@@ -250,7 +250,7 @@ def true_constant(n=4, step=0.05, seed=0):
     return 0.01 * rng.standard_normal(n), step * rng.standard_normal(n)
 
 
-@pytest.mark.parametrize("method", ["ls", "tls", "two-step", "iv", "auto"])
+@pytest.mark.parametrize("method", ["ls", "tls", "two-step", "iv", "eiv", "auto"])
 def test_offset_auto_fits_a_load_step(method):
     """Noiseless affine data with a load step at k = 132 (session 15): ``offset="auto"`` fits
     the step with the constant (``IdentityProblem.steps``), the true closed loop has the target
@@ -266,22 +266,29 @@ def test_offset_auto_fits_a_load_step(method):
     assert p.summary()["offset_decision"] == p.info["offset"]  # what `ddpp place --json` prints
 
 
-def test_offset_auto_fits_no_step_where_there_is_none_and_eiv_fits_none():
-    """Without a step nothing is fitted (the problem has no steps, the message no step);
-    eiv's own model has c [, d] only, so it leaves a step to the verdict."""
+def test_offset_auto_fits_no_step_where_there_is_none():
+    """Without a step nothing is fitted (the problem has no steps, the message no step)."""
     plant, _, traj = stepping_case(step=0.0, meas=1e-3)
     p = place(traj, plant.poles, method="ls")
     assert "step" not in p.info["offset"]
-    import warnings
 
-    from ddpp_opt.errors import InaccurateSolutionWarning
 
+def test_eiv_fits_a_load_step_under_measurement_noise_with_both_backends():
+    """eiv's model of the raw window takes the steps as known regressors (session 16): with
+    meas 1e-3 and a load step of 0.1 at k = 132 both backends fit it, agree (F to 1e-6
+    relative, the optimum is the same) and the true pole error is at the noise's scale (4e-4;
+    eiv without the step, before: `suspect`, 'the constant steps at k = 13x'); ``p.c`` is the
+    constant at the window's end to the noise's scale."""
     plant, _, traj = stepping_case(kb=132, step=0.1, seed=1, meas=1e-3)
-    with warnings.catch_warnings():  # eiv's exact dynamics cannot follow the step
-        warnings.simplefilter("ignore", InaccurateSolutionWarning)
-        p = place(traj, plant.poles, method="eiv", noise_std=[1e-3] * 4)
-    assert "step(s) of the constant fitted" not in p.info["offset"]
-    assert "the constant steps at k = 13" in p.message  # judged on models with it
+    ps = [place(traj, plant.poles, method="eiv", noise_std=[1e-3] * 4, backend=b)
+          for b in ("structured", "casadi")]
+    for p in ps:
+        assert p.ok and "1 step(s) of the constant fitted" in p.info["offset"]
+        assert "the constant steps" not in p.message
+        assert bt.evaluate_gain(plant.A, plant.B, p.F, plant.poles)[0] < 2e-3
+    np.testing.assert_allclose(ps[0].F, ps[1].F, rtol=1e-6)
+    c, cs = true_constant(step=0.1, seed=1)
+    np.testing.assert_allclose(ps[0].c, c + cs, atol=3e-3)
 
 
 def test_steps_are_centred_out_with_a_prefilter_too():

@@ -81,11 +81,6 @@ class Formulation:
     """True when the gain comes from the least-squares model of the window (``two-step``): the
     verdict then checks it on the instrumental model only (:func:`ddpp_opt.evidence.assess`)."""
 
-    fits_steps: ClassVar[bool] = True
-    """True when the formulation handles :attr:`IdentityProblem.steps` (steps of the constant
-    centred out with the offset: every formulation that works on the problem's centred data);
-    ``offset="auto"`` fits the steps the step test finds only for these."""
-
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
         cls.backends = tuple(cls.poses)

@@ -21,7 +21,9 @@ a structured total least squares problem: the correction of ``[X dU]`` in (3.5)-
 built from E alone (``dU = 0``) instead of being an arbitrary matrix as in TLS (3.7)-(3.8).
 With ``offset`` (``IdentityProblem.offset``) the plant is affine, ``x(k+1) = A x(k) + B u(k) +
 c``, and c is estimated as well (``Solution.info["c"]``); with the trend (offset level 2)
-``c + d k / N`` (``info["d"]``).
+``c + d k / N`` (``info["d"]``); with steps of the constant (``IdentityProblem.steps``, which
+``offset="auto"`` fits when the data confirm them) ``+ sum_i s_i [k >= kb_i]`` (``info["c"]``
+is then the constant at the window's end), as exactly known regressors like u.
 
 Parametrization: ``(A, B, Z)`` with ``E = diag(sigma) Z`` (noise in units of its standard
 deviation), constraints scaled to the same units. In ``(A, B)`` the constraints are the plant
@@ -61,7 +63,7 @@ does not converge (a status, not a wrong answer; see :mod:`~.eiv_structured`)).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
@@ -70,11 +72,12 @@ import numpy as np
 from ..backends.numpy_ import two_step_model
 from ..errors import DimensionError, InvalidParameterError
 from ..identity import IdentityProblem, recover
+from ..prefilter import apply_prefilter
 from ..result import Status
 from ..validate import as_float, as_int, as_vector, check_choice
 from . import eiv_structured as _eiv_structured  # noqa: F401  (registers its solver)
 from .base import Formulation, Solution
-from .eiv_structured import _terms, initial_terms
+from .eiv_structured import _terms, fit_terms, initial_terms, step_samples
 from .kinds import EIVFit, Posed
 from .registry import Kind, register_formulation, register_solver
 from .tls import TLS
@@ -170,8 +173,9 @@ def _cond_v(A: np.ndarray, B: np.ndarray, F: np.ndarray) -> float:
 
 
 def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
-                max_iter: int, offset: int = 0) -> Any:
-    """IPOPT for the EIV problem in ``(A, B[, c[, d]], Z, W)`` (offset level 0, 1, 2).
+                max_iter: int, offset: int = 0, steps: tuple[int, ...] = ()) -> Any:
+    """IPOPT for the EIV problem in ``(A, B[, c[, d]][, s], Z, W)`` (offset level 0, 1, 2;
+    ``s``: the coefficients of steps of the constant at the samples ``steps``).
 
     The parameter is ``(vec X0, vec U0, 1 / sigma (noisy channels), 1 / gamma)``.
     """
@@ -181,7 +185,7 @@ def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
     noisy = [i for i in range(n) if free[i]]
     exact = [i for i in range(n) if not free[i]]
     A, B = ca.SX.sym("A", n, n), ca.SX.sym("B", n, m)
-    c = ca.SX.sym("c", n, int(offset))  # columns c [, d] of the terms [1, k / N]
+    c = ca.SX.sym("c", n, int(offset) + len(steps))  # of the terms [1, k / N, steps]
     Z = ca.SX.sym("Z", len(noisy), N + 1)  # noise of the noisy channels / sigma
     W = ca.SX.sym("W", len(exact), N)  # equation error of the exact rows / gamma
     X0, U0 = ca.SX.sym("X0", n, N + 1), ca.SX.sym("U0", m, N)
@@ -191,7 +195,7 @@ def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
                       else X0[i, :] for i in range(n)])
     Rk = Xt[:, 1:] - ca.mtimes(A, Xt[:, :-1]) - ca.mtimes(B, U0)  # (3.14), n x N
     if offset:
-        Rk = Rk - ca.mtimes(c, ca.DM(_terms(N, offset)))
+        Rk = Rk - ca.mtimes(c, ca.DM(_terms(N, offset, steps)))
     g = ca.vertcat(*[Rk[i, :] * inv_sigma[noisy.index(i)] if free[i]
                      else Rk[i, :] * inv_gamma - W[exact.index(i), :] for i in range(n)])
     nlp = {"x": ca.vertcat(ca.vec(A), ca.vec(B), ca.vec(c), ca.vec(Z), ca.vec(W)),
@@ -203,11 +207,12 @@ def _eiv_solver(n: int, m: int, N: int, free: tuple[bool, ...], tol: float,
 def eiv_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarray,
             B0: np.ndarray, *, exact_tol: float = 0.03, tol: float = 1e-8,
             max_iter: int = 200, offset: bool | int = False,
-            c0: np.ndarray | None = None) -> dict[str, Any]:
+            c0: np.ndarray | None = None, steps: Sequence[int] = ()) -> dict[str, Any]:
     """Fit (A, B[, c[, d]]) to a raw window by the EIV problem of this module with IPOPT.
 
-    The IPOPT solver is built once per ``(n, m, N, noisy channels, tol, max_iter, offset)`` and
-    reused (:func:`ddpp_opt.backends.casadi_.get_solver`); the data enter as parameters.
+    The IPOPT solver is built once per ``(n, m, N, noisy channels, tol, max_iter, offset,
+    steps)`` and reused (:func:`ddpp_opt.backends.casadi_.get_solver`); the data enter as
+    parameters.
 
     Parameters
     ----------
@@ -225,27 +230,37 @@ def eiv_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarra
     c0 : ndarray, shape (n,) or (n, offset), optional
         Initial offset ``[c [, d]]`` (default: the least-squares fit of the terms to the
         equation error of (A0, B0)).
+    steps : sequence of int
+        Also steps of the constant at these samples, with the constant
+        (:func:`~ddpp_opt.regression.eiv_structured.eiv_vp_fit`).
 
     Returns
     -------
     dict
-        ``A``, ``B``, ``c`` and ``d`` (zeros without them), ``E`` (n x (N + 1) estimated
-        noise), ``result``
+        ``A``, ``B``, ``c`` and ``d`` (zeros without them), ``s`` (the steps'
+        coefficients, n x len(steps)), ``E`` (n x (N + 1) estimated noise), ``result``
         (:class:`~ddpp_opt.backends.casadi_.NLPResult`), ``setup`` (seconds to fetch or build
         the solver), ``built`` (bool).
+
+    Raises
+    ------
+    InvalidParameterError
+        ``steps`` outside the window
+        (:func:`~ddpp_opt.regression.eiv_structured.step_samples`).
     """
     from ..backends import casadi_ as cb
 
     n, m = B0.shape
     N = U0.shape[1]
-    level = int(offset)
+    level, steps = step_samples(steps, N, offset)
     free = tuple(bool(s > 0) for s in noise_std)
     sig = noise_std[list(free)]
-    key = ("eiv", n, m, N, free, tol, max_iter, level)
+    key = ("eiv", n, m, N, free, tol, max_iter, level, steps)
     solver, setup, built = cb.get_solver(
-        key, lambda: _eiv_solver(n, m, N, free, tol, max_iter, level))
-    nc = n * level
-    C0 = initial_terms(X0, U0, A0, B0, level, c0)
+        key, lambda: _eiv_solver(n, m, N, free, tol, max_iter, level, steps))
+    q = level + len(steps)
+    nc = n * q
+    C0 = initial_terms(X0, U0, A0, B0, level, c0, steps)
     p = np.concatenate([X0.ravel("F"), U0.ravel("F"), 1.0 / sig,
                         [1.0 / (exact_tol * sig.min())]])
     x0 = np.concatenate([A0.ravel("F"), B0.ravel("F"), C0.ravel("F"),
@@ -254,11 +269,12 @@ def eiv_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarra
     A = res.x[: n * n].reshape(n, n, order="F")
     B = res.x[n * n: n * n + n * m].reshape(n, m, order="F")
     C = np.zeros((n, 2))
-    C[:, :level] = res.x[n * n + n * m: n * n + n * m + nc].reshape(n, level, order="F")
+    Cq = res.x[n * n + n * m: n * n + n * m + nc].reshape(n, q, order="F")
+    C[:, :level] = Cq[:, :level]
     E = np.zeros((n, N + 1))
     z = res.x[n * n + n * m + nc: n * n + n * m + nc + len(sig) * (N + 1)]
     E[list(free)] = sig[:, None] * z.reshape(len(sig), N + 1, order="F")
-    return {"A": A, "B": B, "c": C[:, 0], "d": C[:, 1], "E": E, "result": res,
+    return {"A": A, "B": B, "c": C[:, 0], "d": C[:, 1], "s": Cq[:, level:], "E": E, "result": res,
             "setup": setup, "built": built}
 
 
@@ -268,13 +284,9 @@ def solve_eiv_casadi(posed: EIVFit, options: Mapping[str, Any]) -> Solution:
     cached per size). ``setup`` is fetching (or, once per size, building) the solver."""
     fit = eiv_fit(posed.X0, posed.U0, posed.noise_std, posed.A0, posed.B0,
                   exact_tol=posed.exact_tol, tol=posed.tol, max_iter=posed.max_iter,
-                  offset=posed.offset)
+                  offset=posed.offset, steps=posed.steps)
     res = fit["result"]
-    info = {**res.info, "cached": not fit["built"], "E": fit["E"]}
-    if posed.offset:
-        info["c"] = fit["c"]
-    if posed.offset == 2:
-        info["d"] = fit["d"]
+    info = {**res.info, "cached": not fit["built"], "E": fit["E"], **fit_terms(posed, fit)}
     return Solution(None, res.status, res.message, A=fit["A"], B=fit["B"], setup=fit["setup"],
                     solve=res.seconds, info=info)
 
@@ -321,7 +333,6 @@ class EIV(Formulation):
     """
 
     name: ClassVar[str] = "eiv"
-    fits_steps: ClassVar[bool] = False  # its own model of the raw window has c [, d] only
     poses: ClassVar[Mapping[str, Kind]] = {"structured": Kind.STRUCTURED_EIV,
                                            "casadi": Kind.STRUCTURED_EIV}
 
@@ -373,17 +384,20 @@ class EIV(Formulation):
         """(A0, B0) from TLS or LS on the prefiltered window (None if both fail).
 
         With ``offset`` the LS fit has a constant regressor (the prefilter (3.11) passes a
-        constant unchanged), with level 2 the time k / N as well (a line stays a line); the
-        terms themselves are left to the solvers.
+        constant unchanged), with level 2 the time k / N as well (a line stays a line), with
+        the problem's steps of the constant their rows, prefiltered as the data; the terms
+        themselves are left to the solvers.
         """
         X0, U0 = problem.raw if problem.raw is not None else (None, None)
         pre = problem
         if problem.prefilter is None and X0 is not None and U0 is not None:
             n, m, N = problem.n, problem.m, U0.shape[1]
             M = min(self.init_prefilter, N - n - m + 1)
+            rows = _terms(N, offset, problem.steps) if problem.steps else None
             if M > 1:
                 try:
                     pre = IdentityProblem.from_window(X0, U0, problem.target, M)
+                    rows = None if rows is None else apply_prefilter(rows, M)
                 except ValueError:  # the prefiltered window fails the rank test (4.1)
                     pre = problem
 
@@ -396,7 +410,8 @@ class EIV(Formulation):
 
         def ls() -> tuple[np.ndarray, np.ndarray] | None:
             if offset:
-                W = np.vstack([pre.Y0, pre.U0, _terms(pre.U0.shape[1], offset)])
+                W = np.vstack([pre.Y0, pre.U0, _terms(pre.U0.shape[1], offset)
+                               if rows is None else rows])
                 AB = np.linalg.lstsq(W.T, pre.Y1.T, rcond=None)[0].T
                 A0, B0 = AB[:, : pre.n], AB[:, pre.n: pre.n + pre.m]
             else:
@@ -421,7 +436,7 @@ class EIV(Formulation):
             return Solution(None, Status.SOLVER_ERROR,
                             "eiv: no initial model (TLS and LS on the prefiltered window failed)")
         return EIVFit(problem, X0, U0, std, *start, exact_tol=self.exact_tol, tol=self.tol,
-                      max_iter=self.max_iter, offset=offset)
+                      max_iter=self.max_iter, offset=offset, steps=problem.steps)
 
     def finish(self, problem: IdentityProblem, posed: Posed, sol: Solution) -> Solution:
         """eta of the model-based identity of the fitted (A, B), or, when that identity is

@@ -56,7 +56,7 @@ from __future__ import annotations
 import contextlib
 import time
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -135,41 +135,61 @@ def _tri(chol: np.ndarray, b: np.ndarray, trans: str = "N") -> np.ndarray:
     return x
 
 
-def _terms(N: int, offset: int) -> np.ndarray:
-    """The rows ``[1; k / N]`` (k = 0 ... N-1) of the offset's terms, the first ``offset``."""
+def _terms(N: int, offset: int, steps: Sequence[int] = ()) -> np.ndarray:
+    """The rows ``[1; k / N]`` (k = 0 ... N-1) of the offset's terms, the first ``offset``,
+    then a step ``[k >= kb]`` per sample of ``steps`` (:func:`ddpp_opt.terms.term_rows`)."""
     from ..terms import term_rows
 
-    return term_rows(N, offset)
+    return term_rows(N, offset, steps)
+
+
+def step_samples(steps: Sequence[int], N: int, offset: bool | int) -> tuple[int, tuple[int, ...]]:
+    """``(level, steps)`` of the EIV fits: the offset level (at least 1 with steps: a step of
+    the constant comes with the constant, as in
+    :meth:`~ddpp_opt.identity.IdentityProblem.from_window`) and the samples as ints.
+
+    Raises
+    ------
+    InvalidParameterError
+        A sample outside ``1 ... N - 1`` (a step there is no step within the window), or one
+        given twice.
+    """
+    kbs = tuple(int(kb) for kb in steps)
+    if any(not 0 < kb < N for kb in kbs) or len(set(kbs)) < len(kbs):
+        raise InvalidParameterError(
+            f"steps: expected distinct samples in 1 ... {N - 1} (N = {N}), got {list(kbs)}")
+    return max(int(offset), int(bool(kbs))), kbs
 
 
 def initial_terms(X0: np.ndarray, U0: np.ndarray, A0: np.ndarray, B0: np.ndarray,
-                  offset: int, c0: np.ndarray | None = None) -> np.ndarray:
-    """The initial ``[c [, d]]`` (n x offset) of the EIV fits: ``c0`` when given, else the
-    least-squares fit of the offset's terms ``[1; k / N]`` to the equation error of
-    (A0, B0)."""
-    n = X0.shape[0]
+                  offset: int, c0: np.ndarray | None = None, steps: Sequence[int] = ()
+                  ) -> np.ndarray:
+    """The initial coefficients ``[c [, d] [, s_1 ...]]`` (n x (offset + len(steps))) of the
+    EIV fits' terms (:func:`_terms`): ``c0`` (c, or c and d) when given, the others from 0,
+    else the least-squares fit of the terms to the equation error of (A0, B0)."""
+    n, q = X0.shape[0], offset + len(steps)
     if not offset:
         return np.zeros((n, 0))
     if c0 is not None:  # (n,): c alone, d starts at 0
-        C0 = np.zeros((n, offset))
+        C0 = np.zeros((n, q))
         C0[:, : 1 if np.ndim(c0) == 1 else offset] = np.reshape(np.asarray(c0, float), (n, -1))
         return C0
     E = X0[:, 1:] - A0 @ X0[:, :-1] - B0 @ U0
-    if offset == 1:
+    if q == 1:
         return np.mean(E, axis=1)[:, None]
-    return np.linalg.lstsq(_terms(U0.shape[1], offset).T, E.T, rcond=None)[0].T
+    return np.linalg.lstsq(_terms(U0.shape[1], offset, steps).T, E.T, rcond=None)[0].T
 
 
 class _Data:
     """The window (time x channel) and the scaling; f, the corrections, Gauss-Newton."""
 
     def __init__(self, X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray,
-                 exact_tol: float, offset: int) -> None:
+                 exact_tol: float, offset: int, steps: Sequence[int] = ()) -> None:
         self.n, self.m, self.N = X0.shape[0], U0.shape[0], U0.shape[1]
         self.offset = offset
         self.X = np.ascontiguousarray(np.asarray(X0, float).T)  # (N + 1) x n
-        cols = [np.asarray(U0, float).T] + ([_terms(self.N, offset).T] if offset else [])
-        self.V = np.ascontiguousarray(np.hstack(cols))  # N x (m [+ 1 [+ 1]]): u(k) [, 1, k/N]
+        cols = [np.asarray(U0, float).T] + ([_terms(self.N, offset, steps).T] if offset else [])
+        self.V = np.ascontiguousarray(np.hstack(cols))  # N x (m + terms): u(k) [, 1, k/N, ...]
         self.d, self.sigma = _scales(noise_std, exact_tol)
         self.s = (self.sigma > 0).astype(float)
         self.buffers: list[np.ndarray] = []  # two band buffers: accepted point and trial
@@ -261,7 +281,7 @@ def projected_cost(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A: np.
 def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.ndarray,
                B0: np.ndarray, c0: np.ndarray | None = None, *, offset: bool | int = False,
                exact_tol: float = 0.03, tol: float = 1e-8, max_iter: int = 200,
-               reuse: float = REUSE) -> dict[str, Any]:
+               reuse: float = REUSE, steps: Sequence[int] = ()) -> dict[str, Any]:
     """Fit (A, B[, c[, d]]) to a raw window by variable projection + Levenberg-Marquardt.
 
     Parameters
@@ -287,13 +307,23 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
     reuse : float
         Keep the Gauss-Newton matrix while each step is below ``reuse`` times the last one
         (0: recompute it at every iteration).
+    steps : sequence of int
+        Also steps of the constant ``s_i [k >= kb_i]`` at these samples (a load that changes
+        mid-window; :func:`ddpp_opt.structure.steps_in`), with the constant.
 
     Returns
     -------
     dict
-        ``A``, ``B``, ``c`` and ``d`` (zeros without them), ``E`` (n x (N + 1) estimated
-        noise), ``f`` (the objective ``||Z||^2 + ||W||^2``), ``status``, ``message``,
-        ``iterations``.
+        ``A``, ``B``, ``c`` and ``d`` (zeros without them), ``s`` (n x len(steps), the steps'
+        coefficients), ``E`` (n x (N + 1) estimated noise), ``f`` (the objective
+        ``||Z||^2 + ||W||^2``), ``status``, ``message``, ``iterations``.
+
+    Raises
+    ------
+    DimensionError
+        Shapes that do not match.
+    InvalidParameterError
+        ``steps`` outside the window (:func:`step_samples`).
 
     Warns
     -----
@@ -309,11 +339,11 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
             f"{U0.shape}")
     if len(noise_std) != n:
         raise DimensionError(f"noise_std: expected {n} entries, got {len(noise_std)}")
-    level = int(offset)
-    data = _Data(X0, U0, noise_std, exact_tol, level)
+    level, steps = step_samples(steps, U0.shape[1], offset)
+    data = _Data(X0, U0, noise_std, exact_tol, level, steps)
     cols = [A0, B0]
     if level:
-        cols.append(initial_terms(X0, U0, A0, B0, level, c0))
+        cols.append(initial_terms(X0, U0, A0, B0, level, c0, steps))
     Theta = np.hstack(cols).astype(float)
     with single_blas_thread():
         try:
@@ -321,6 +351,7 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
         except np.linalg.LinAlgError as exc:  # a singular Gauss-Newton matrix (poor start)
             return {"A": np.full((n, n), np.nan), "B": np.full((n, m), np.nan),
                     "c": np.full(n, np.nan), "d": np.full(n, np.nan),
+                    "s": np.full((n, len(steps)), np.nan),
                     "E": np.full(X0.shape, np.nan), "f": np.nan,
                     "status": Status.SOLVER_ERROR, "message": (
                         f"structured: the Gauss-Newton system at the initial model is singular "
@@ -329,7 +360,7 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
                     "iterations": 0}
     Theta = pt.Theta
     C = np.zeros((n, 2))
-    C[:, :level] = Theta[:, n + m:]
+    C[:, :level] = Theta[:, n + m: n + m + level]
     messages = {Status.OPTIMAL: f"structured: converged in {it} iterations",
                 Status.MAX_ITER: f"structured: iteration limit max_iter = {max_iter} reached",
                 Status.INACCURATE: f"structured: f at its rounding floor after {it} "
@@ -341,8 +372,8 @@ def eiv_vp_fit(X0: np.ndarray, U0: np.ndarray, noise_std: np.ndarray, A0: np.nda
                                      f"backend='casadi')"}
     if status is Status.INACCURATE:
         warnings.warn(messages[status], InaccurateSolutionWarning, stacklevel=2)
-    return {"A": Theta[:, :n], "B": Theta[:, n: n + m], "c": C[:, 0], "d": C[:, 1], "E": E.T,
-            "f": pt.f,
+    return {"A": Theta[:, :n], "B": Theta[:, n: n + m], "c": C[:, 0], "d": C[:, 1],
+            "s": Theta[:, n + m + level:], "E": E.T, "f": pt.f,
             "status": status, "message": messages[status], "iterations": it}
 
 
@@ -414,6 +445,18 @@ def single_blas_thread() -> Any:
     return _CONTROLLER.limit(limits=1)
 
 
+def fit_terms(posed: EIVFit, fit: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """The solution's ``info`` entries of the fitted terms: ``c`` (with steps the constant at
+    the window's end, ``c + sum_i s_i``, as ``Placement.c``) and ``d`` (the trend), those the
+    fit has."""
+    out: dict[str, np.ndarray] = {}
+    if posed.offset:
+        out["c"] = fit["c"] + np.sum(fit["s"], axis=1) if posed.steps else fit["c"]
+    if posed.offset == 2:
+        out["d"] = fit["d"]
+    return out
+
+
 @register_solver(Kind.STRUCTURED_EIV, "structured")
 def solve_eiv_structured(posed: EIVFit, options: Mapping[str, Any]) -> Solution:
     """The registered variable-projection solver of the EIV fit (:func:`eiv_vp_fit`), with
@@ -422,11 +465,8 @@ def solve_eiv_structured(posed: EIVFit, options: Mapping[str, Any]) -> Solution:
     with single_blas_thread():
         fit = eiv_vp_fit(posed.X0, posed.U0, posed.noise_std, posed.A0, posed.B0,
                          offset=posed.offset, exact_tol=posed.exact_tol, tol=posed.tol,
-                         max_iter=posed.max_iter)
-    info = {"iterations": fit["iterations"], "f": fit["f"], "E": fit["E"]}
-    if posed.offset:
-        info["c"] = fit["c"]
-    if posed.offset == 2:
-        info["d"] = fit["d"]
+                         max_iter=posed.max_iter, steps=posed.steps)
+    info = {"iterations": fit["iterations"], "f": fit["f"], "E": fit["E"],
+            **fit_terms(posed, fit)}
     return Solution(None, fit["status"], fit["message"], A=fit["A"], B=fit["B"],
                     solve=time.perf_counter() - t0, info=info)

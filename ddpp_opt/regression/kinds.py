@@ -93,8 +93,10 @@ class ModelFit(Posed):
 class EIVFit(Posed):
     """The errors-in-variables fit of (A, B[, c]) to the raw window (X0, U0), started from
     (A0, B0); ``noise_std`` per state channel; ``exact_tol``, ``tol``, ``max_iter`` and
-    ``offset`` as in :class:`~ddpp_opt.regression.eiv.EIV`. The solution carries A, B and in
-    ``info`` the noise estimate ``E``, the offset ``c`` and the trend ``d`` (offset level 2)."""
+    ``offset`` as in :class:`~ddpp_opt.regression.eiv.EIV`, ``steps`` the samples of steps of
+    the constant (:attr:`~ddpp_opt.identity.IdentityProblem.steps`). The solution carries A,
+    B and in ``info`` the noise estimate ``E``, the offset ``c`` (with steps: the constant at
+    the window's end) and the trend ``d`` (offset level 2)."""
 
     kind: ClassVar[Kind] = Kind.STRUCTURED_EIV
     X0: np.ndarray
@@ -106,3 +108,4 @@ class EIVFit(Posed):
     tol: float = 1e-8
     max_iter: int = 200
     offset: int = 0
+    steps: tuple[int, ...] = ()
