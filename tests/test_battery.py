@@ -293,7 +293,8 @@ def test_summarize_counts_the_auto_criteria_per_block_of_seeds() -> None:
     """Ten seeds of one cell: auto at 2x ls in seeds 0-4 (its block median too), equal in
     5-9, eiv at 1/3 of auto in seeds 5-9 only; over all ten seeds auto's median is 1.36x, so
     the cell misses, and per block of five: 1 then 0 above 1.25x, 0 then 1 worse than 2x eiv.
-    Nine seeds give no blocks."""
+    The per-cell best method over all seeds is ls (auto's median is 1.36x), which misses in
+    no block. Nine seeds give no blocks."""
     rows = []
     for seed in range(10):
         ls = 0.01 * (1 + seed)
@@ -305,11 +306,29 @@ def test_summarize_counts_the_auto_criteria_per_block_of_seeds() -> None:
                          "status": "optimal", "pole_error": e, "bad": False, "good": True})
     a = bt.summarize(rows)["auto"]
     assert a["within_1.25_best"] == 0
-    assert a["blocks"] == [{"seeds": [0, 4], "above_1.25_best": 1, "worse_2x_eiv": 0},
-                           {"seeds": [5, 9], "above_1.25_best": 0, "worse_2x_eiv": 1}]
-    assert "per block of 5 seeds (0-4, 5-9): cells above 1.25x best 1, 0" in bt.markdown(
-        bt.summarize(rows))
+    assert a["blocks"] == [
+        {"seeds": [0, 4], "above_1.25_best": 1, "oracle_above_1.25_best": 0, "worse_2x_eiv": 0},
+        {"seeds": [5, 9], "above_1.25_best": 0, "oracle_above_1.25_best": 0, "worse_2x_eiv": 1}]
+    assert ("per block of 5 seeds (0-4, 5-9): cells above 1.25x best 1, 0 (the per-cell best "
+            "method of all seeds: 0, 0)") in bt.markdown(bt.summarize(rows))
     assert "blocks" not in bt.summarize([r for r in rows if r["seed"] < 9])["auto"]
+
+
+def test_the_best_method_in_hindsight_misses_a_block_where_another_is_luckier() -> None:
+    """Ten seeds, auto = ls seed for seed; tls is 10x ls in seeds 0-4 and half of it in 5-9.
+    Over all seeds ls (and auto) have the smallest median, so ls is the oracle; in block 5-9
+    tls's median is half of ls's: auto and the oracle both miss there (2x), neither in 0-4."""
+    rows = []
+    for seed in range(10):
+        ls = 0.01 * (1 + seed)
+        tls = 10 * ls if seed < 5 else ls / 2
+        for method, e in (("ls", ls), ("tls", tls), ("two-step", 10 * ls), ("iv", 10 * ls),
+                          ("auto", ls), ("eiv-true", ls)):
+            rows.append({"plant": "p", "condition": "c", "seed": seed, "method": method,
+                         "status": "optimal", "pole_error": e, "bad": False, "good": True})
+    blocks = bt.summarize(rows)["auto"]["blocks"]
+    assert [b["above_1.25_best"] for b in blocks] == [0, 1]
+    assert [b["oracle_above_1.25_best"] for b in blocks] == [0, 1]
 
 
 def test_noise_std_true_is_passed_to_eiv(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -37,7 +37,8 @@ def _verdict(rows: list[dict[str, Any]]) -> dict[str, Any]:
 BLOCK = 5
 """With at least two blocks of this many seeds, :func:`summarize` also counts the ``auto``
 criteria per block of seeds (issue 11 measured with five seeds per cell: the per-cell
-"best of four" is then the luckiest of four noisy medians, docs/real-plants.md session 15)."""
+"best of four" is then the luckiest of four noisy medians, docs/real-plants.md session 15),
+and the same count for the per-cell best method in hindsight (session 16)."""
 
 
 def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None,
@@ -63,7 +64,10 @@ def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None,
         ``auto``: per (plant, condition) ratios of the auto median to the best compare median
         and to the eiv median, with counts (None when the rows hold no auto label), and with
         ``blocks`` and at least ``2 BLOCK`` seeds, ``blocks``: per block of :data:`BLOCK`
-        consecutive seeds, ``{seeds: [first, last], above_1.25_best, worse_2x_eiv}``.
+        consecutive seeds, ``{seeds: [first, last], above_1.25_best, oracle_above_1.25_best,
+        worse_2x_eiv}``; the oracle is, per cell, the label (of the compare labels and auto)
+        with the smallest median over all seeds, the best fixed choice in hindsight: its
+        count says how many of auto's block misses any choice of method would have.
     """
     vlabels = spec.verdict_labels if spec else ("ls", "tls")
     alabel = spec.auto_label if spec else "auto"
@@ -103,15 +107,35 @@ def summarize(rows: list[dict[str, Any]], spec: BatterySpec | None = None,
                 "worse_2x_eiv": sum(c["ratio_eiv"] > 2 for c in per), "n_cells": len(per)}
         seeds = sorted({r["seed"] for r in rows})
         if blocks and len(seeds) >= 2 * BLOCK:
+            oracle = _best_in_hindsight(per, (*clabels, alabel), med)
             per_block: list[dict[str, Any]] = []
             for b in range(len(seeds) // BLOCK):
                 some = set(seeds[b * BLOCK: (b + 1) * BLOCK])
-                a = summarize([r for r in rows if r["seed"] in some], spec, False)["auto"]
+                sub = summarize([r for r in rows if r["seed"] in some], spec, False)
+                a = sub["auto"]
+                bmed = {(c["plant"], c["condition"], c["method"]): c["median_pole_error"]
+                        for c in sub["cells"]}
                 per_block.append({"seeds": [min(some), max(some)],
                                   "above_1.25_best": a["n_cells"] - a["within_1.25_best"],
+                                  "oracle_above_1.25_best": sum(_ratio(bmed[(
+                                      c["plant"], c["condition"],
+                                      oracle[(c["plant"], c["condition"])])], c["best"]) > 1.25
+                                      for c in a["cells"]),
                                   "worse_2x_eiv": a["worse_2x_eiv"]})
             auto["blocks"] = per_block
     return {"cells": cells, "verdict": verdict, "auto": auto}
+
+
+def _best_in_hindsight(cells: list[dict[str, Any]], labels: tuple[str, ...],
+                       med: dict[tuple[str, str, str], float]) -> dict[tuple[str, str], str]:
+    """Per (plant, condition) the label with the smallest median over all the seeds: the best
+    fixed choice in hindsight, which :func:`summarize` judges per block of seeds like auto."""
+    out = {}
+    for c in cells:
+        key = (c["plant"], c["condition"])
+        have = [m for m in labels if (*key, m) in med]
+        out[key] = min(have, key=lambda m: med[(*key, m)])  # noqa: B023  (used at once)
+    return out
 
 
 EXACT = 1e-9
@@ -182,7 +206,9 @@ def markdown(summary: dict[str, Any]) -> str:
                     + ", ".join(f"{b['seeds'][0]}-{b['seeds'][1]}" for b in bl)
                     + "): cells above 1.25x best "
                     + ", ".join(str(b["above_1.25_best"]) for b in bl)
-                    + "; worse than 2x eiv " + ", ".join(str(b["worse_2x_eiv"]) for b in bl)]
+                    + " (the per-cell best method of all seeds: "
+                    + ", ".join(str(b["oracle_above_1.25_best"]) for b in bl)
+                    + "); worse than 2x eiv " + ", ".join(str(b["worse_2x_eiv"]) for b in bl)]
     return "\n".join(out) + "\n"
 
 
