@@ -273,7 +273,10 @@ def _last_term(X0: np.ndarray, U0: np.ndarray, wqr: Any, terms: tuple[str, ...],
     per parameter or singular). From the window factor: the row of the last term in the R
     factor of ``[x u terms | y]`` holds ``||t~||`` and ``t~^T y~ / ||t~||`` (t~, y~ the parts
     orthogonal to the regressors before it), so its coefficient is ``R_ty / R_tt`` with
-    variance ``Sigma / R_tt^2``."""
+    variance ``Sigma / R_tt^2``. Sigma gets the rounding floor and the relative floor of
+    :func:`offset_step` per channel (:data:`STEP_SIGMA_FLOOR`): on noiseless data whose
+    residual is a few unmodelled steps Sigma has rank < n, and the statistic depended on the
+    channels' units (NaN in one set of units, 410 in another; session 16)."""
     from scipy.special import chdtri
 
     from .evidence import rounding_floor
@@ -288,6 +291,7 @@ def _last_term(X0: np.ndarray, U0: np.ndarray, wqr: Any, terms: tuple[str, ...],
     with np.errstate(all="ignore"):
         try:
             S = Ryy.T @ Ryy / (U0.shape[1] - q) + np.diag(rounding_floor(wqr.xmax))
+            S = S + np.diag(STEP_SIGMA_FLOOR * np.diag(S))  # unit-free, as offset_step's
             return float(r @ np.linalg.solve(S, r)), limit
         except np.linalg.LinAlgError:
             return np.nan, limit

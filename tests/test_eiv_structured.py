@@ -133,12 +133,25 @@ def test_noiseless_stepped_data_are_recovered_exactly_by_both_backends():
         assert rel(fit["c"], c) <= 1e-8 and rel(fit["s"], S) <= 1e-8
 
 
-@pytest.mark.parametrize("steps", [(0,), (150,), (40, 40), (-3,)])
-def test_steps_outside_the_window_are_refused(steps):
+@pytest.mark.parametrize("steps", [(0,), (150,), (40, 40), (-3,), (5.7,), (True,)])
+def test_steps_outside_the_window_or_not_integers_are_refused(steps):
     A, B, _, _, X, U = stepped_closed_loop(3, 1, 2, (60,))
     for fit in (eiv_vp_fit, eiv_fit):
-        with pytest.raises(InvalidParameterError, match="steps: expected distinct samples"):
+        with pytest.raises(InvalidParameterError, match="steps: expected distinct integer"):
             fit(X, U, np.ones(3), A, B, offset=True, steps=steps)
+
+
+def test_eiv_with_a_prefilter_and_the_constant():
+    """The review's defect (session 16): eiv with ``prefilter`` and an offset raised NameError
+    (the step rows of the LS start were defined only without a prefilter). Noiseless affine
+    data: the constant and the trend are fitted, the true closed loop has the target poles."""
+    A, B, c, _, U0, X, std = affine_closed_loop(4, 2, 8, K=150)
+    poles = spread_poles(np.random.default_rng(8), 4)
+    for offset in (True, "trend", "auto"):
+        p = place(Trajectory(X, U0), poles, method="eiv", prefilter=3, offset=offset,
+                  noise_std=np.full(4, 1e-3))
+        assert p.ok and metrics.char_poly_error(A + B @ p.F, poles) < 1e-9
+        assert rel(p.c, c) < 1e-8
 
 
 @pytest.mark.parametrize("offset,exact", [(False, ()), (True, (1,)), (False, (0, 2))])

@@ -244,6 +244,33 @@ def test_a_noiseless_step_is_found_in_any_units(kb):
         assert steps_in(Xs, U0, None, WindowQR(Xs, U0), 1)[1].step_at == (kb,)
 
 
+def test_drift_and_curvature_statistics_do_not_depend_on_units():
+    """The review's case (session 16): noiseless data of the random 6x2 plant with two load
+    steps, which the constant, trend and curvature tests (no step columns) see as a drift;
+    their residual covariance then has rank 2 < n, and with only the rounding floor the Wald
+    statistics depended on the channels' units (before: NaN in unit scales, -9e17 / 3.1e3 /
+    410 in units 1e-3 ... 1e3). With the relative floor of the step test they are finite and
+    the same in any units (to 1e-6)."""
+    from ddpp_opt.structure import _last_term
+
+    plant = bt.make_plant("random-6x2")
+    rng = np.random.default_rng(0)
+    N, (n, m) = 400, plant.B.shape
+    c, (s1, s2) = 0.01 * rng.standard_normal(n), 0.05 * rng.standard_normal((2, n))
+    x, v, u = np.zeros((n, N + 1)), rng.uniform(-1, 1, (m, N)), np.zeros((m, N))
+    for k in range(N):
+        u[:, k] = plant.F0 @ x[:, k] + v[:, k]
+        x[:, k + 1] = plant.A @ x[:, k] + plant.B @ u[:, k] + c + s1 * (k >= 120) + s2 * (k >= 260)
+    stats = []
+    for S in (np.ones(n), np.logspace(-3, 3, n)):
+        Xs = S[:, None] * x
+        wqr = WindowQR(Xs, u).with_curve(Xs, u)
+        stats.append([_last_term(Xs, u, wqr, t, 1e-3)[0]
+                      for t in (("1",), ("1", "t"), ("1", "t", "t2"))])
+    assert np.all(np.isfinite(stats)) and np.all(np.asarray(stats) > 0)
+    np.testing.assert_allclose(stats[0], stats[1], rtol=1e-6)
+
+
 def true_constant(n=4, step=0.05, seed=0):
     """``(c, c_s)`` of :func:`stepping_case` (its first draws)."""
     rng = np.random.default_rng(seed)

@@ -389,7 +389,7 @@ class EIV(Formulation):
         themselves are left to the solvers.
         """
         X0, U0 = problem.raw if problem.raw is not None else (None, None)
-        pre = problem
+        pre, rows = problem, None  # rows: the step rows of the LS start (as pre's columns)
         if problem.prefilter is None and X0 is not None and U0 is not None:
             n, m, N = problem.n, problem.m, U0.shape[1]
             M = min(self.init_prefilter, N - n - m + 1)

@@ -54,6 +54,7 @@ stopping test are always exact) and recomputed otherwise or after a rejected ste
 from __future__ import annotations
 
 import contextlib
+import operator
 import time
 import warnings
 from collections.abc import Mapping, Sequence
@@ -151,13 +152,17 @@ def step_samples(steps: Sequence[int], N: int, offset: bool | int) -> tuple[int,
     Raises
     ------
     InvalidParameterError
-        A sample outside ``1 ... N - 1`` (a step there is no step within the window), or one
-        given twice.
+        A sample that is not an integer, outside ``1 ... N - 1`` (a step there is no step
+        within the window), or given twice.
     """
-    kbs = tuple(int(kb) for kb in steps)
-    if any(not 0 < kb < N for kb in kbs) or len(set(kbs)) < len(kbs):
+    given = list(steps)
+    try:  # integers only: a float sample (5.7) is not silently truncated
+        kbs = tuple(operator.index(kb) for kb in given if not isinstance(kb, bool))
+    except TypeError:
+        kbs = ()
+    if len(kbs) < len(given) or any(not 0 < kb < N for kb in kbs) or len(set(kbs)) < len(kbs):
         raise InvalidParameterError(
-            f"steps: expected distinct samples in 1 ... {N - 1} (N = {N}), got {list(kbs)}")
+            f"steps: expected distinct integer samples in 1 ... {N - 1} (N = {N}), got {given}")
     return max(int(offset), int(bool(kbs))), kbs
 
 
