@@ -244,6 +244,22 @@ def test_a_noiseless_step_is_found_in_any_units(kb):
         assert steps_in(Xs, U0, None, WindowQR(Xs, U0), 1)[1].step_at == (kb,)
 
 
+@pytest.mark.parametrize("backend", ["structured", "casadi"])
+def test_eiv_tls_start_fits_the_constant_and_the_step(backend):
+    """eiv's ``init="tls"`` start fits the offset and the steps too (session 16: it was TLS on
+    the prefiltered window without them, a start off by the constant; the structured backend
+    then stopped up to 4.8e-9 from the exact gain on these noiseless windows, and at max_iter on
+    one in odd units): noiseless data with a load step, every seed exact to 1e-9."""
+    errs = []
+    for seed in range(8):
+        plant, _, traj = stepping_case(kb=170, step=0.05, seed=seed)
+        p = place(traj, plant.poles, method="eiv", backend=backend, init="tls",
+                  noise_std=[1e-6] * 4)
+        assert p.ok and "1 step(s) of the constant fitted" in p.info["offset"]
+        errs.append(bt.evaluate_gain(plant.A, plant.B, p.F, plant.poles)[0])
+    assert max(errs) < 1e-9, errs
+
+
 def test_drift_and_curvature_statistics_do_not_depend_on_units():
     """The review's case (session 16): noiseless data of the random 6x2 plant with two load
     steps, which the constant, trend and curvature tests (no step columns) see as a drift;

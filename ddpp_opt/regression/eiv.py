@@ -72,7 +72,6 @@ import numpy as np
 from ..backends.numpy_ import two_step_model
 from ..errors import DimensionError, InvalidParameterError
 from ..identity import IdentityProblem, recover
-from ..prefilter import apply_prefilter
 from ..result import Status
 from ..validate import as_float, as_int, as_vector, check_choice
 from . import eiv_structured as _eiv_structured  # noqa: F401  (registers its solver)
@@ -383,21 +382,20 @@ class EIV(Formulation):
                       ) -> tuple[np.ndarray, np.ndarray] | None:
         """(A0, B0) from TLS or LS on the prefiltered window (None if both fail).
 
-        With ``offset`` the LS fit has a constant regressor (the prefilter (3.11) passes a
-        constant unchanged), with level 2 the time k / N as well (a line stays a line), with
-        the problem's steps of the constant their rows, prefiltered as the data; the terms
+        The prefiltered problem has the problem's offset level and steps of the constant
+        (centred out of the prefiltered data, :meth:`IdentityProblem.from_window`), so that
+        both starts fit them (session 16: the TLS start had ignored them); the terms
         themselves are left to the solvers.
         """
         X0, U0 = problem.raw if problem.raw is not None else (None, None)
-        pre, rows = problem, None  # rows: the step rows of the LS start (as pre's columns)
+        pre = problem
         if problem.prefilter is None and X0 is not None and U0 is not None:
             n, m, N = problem.n, problem.m, U0.shape[1]
             M = min(self.init_prefilter, N - n - m + 1)
-            rows = _terms(N, offset, problem.steps) if problem.steps else None
             if M > 1:
                 try:
-                    pre = IdentityProblem.from_window(X0, U0, problem.target, M)
-                    rows = None if rows is None else apply_prefilter(rows, M)
+                    pre = IdentityProblem.from_window(X0, U0, problem.target, M, offset=offset,
+                                                      steps=problem.steps)
                 except ValueError:  # the prefiltered window fails the rank test (4.1)
                     pre = problem
 
@@ -409,13 +407,7 @@ class EIV(Formulation):
             return A0, B0
 
         def ls() -> tuple[np.ndarray, np.ndarray] | None:
-            if offset:
-                W = np.vstack([pre.Y0, pre.U0, _terms(pre.U0.shape[1], offset)
-                               if rows is None else rows])
-                AB = np.linalg.lstsq(W.T, pre.Y1.T, rcond=None)[0].T
-                A0, B0 = AB[:, : pre.n], AB[:, pre.n: pre.n + pre.m]
-            else:
-                A0, B0 = two_step_model(pre)
+            A0, B0 = two_step_model(pre)  # on the centred data: LS with the terms
             return (A0, B0) if np.isfinite(A0).all() and np.isfinite(B0).all() else None
 
         first, second = (tls, ls) if self.init == "tls" else (ls, tls)
