@@ -33,7 +33,7 @@ import numpy as np
 
 from .metrics import bottleneck
 from .result import Verdict
-from .structure import STEP_SIGMA_FLOOR
+from .structure import floored
 from .terms import step_names
 from .window_qr import WindowQR, r_factor
 
@@ -394,8 +394,7 @@ def offset_test(X0: np.ndarray, U0: np.ndarray, level: float = 1e-3,
         try:
             wqr = WindowQR(X0, U0) if wqr is None else wqr
             fit = fit_ls(X0, U0, offset=True, wqr=wqr)
-            S = fit.sigma + np.diag(rounding_floor(wqr.xmax))
-            S = S + np.diag(STEP_SIGMA_FLOOR * np.diag(S))  # unit-free: a rank-1 Sigma
+            S = floored(fit.sigma, wqr.xmax)  # unit-free: a rank-1 Sigma
             stat = float(fit.c @ np.linalg.solve(S, fit.c) / fit.ginv[-1, -1])
         except np.linalg.LinAlgError:
             return False, float("nan")

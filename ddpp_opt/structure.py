@@ -160,7 +160,7 @@ def offset_step(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
     each channel's variance (:data:`STEP_SIGMA_FLOOR`)."""
     from scipy.special import chdtri
 
-    from .evidence import fit_ls, residual_parts, rounding_floor
+    from .evidence import fit_ls, residual_parts
 
     n, m, N = X0.shape[0], U0.shape[0], U0.shape[1]
     grid, q = wqr.grid, n + m + len(terms)
@@ -169,10 +169,7 @@ def offset_step(X0: np.ndarray, U0: np.ndarray, V0: np.ndarray | None, wqr: Any,
     with np.errstate(all="ignore"):
         try:
             fit = fit_ls(X0, U0, terms, wqr)
-            S = fit.sigma + np.diag(rounding_floor(wqr.xmax))
-            # relative floor per channel (unit-free): a window whose only residual is the step
-            # has a rank-1 Sigma
-            Si = np.linalg.inv(S + np.diag(STEP_SIGMA_FLOOR * np.diag(S)))
+            Si = np.linalg.inv(floored(fit.sigma, wqr.xmax))  # a lone step: rank-1 Sigma
         except np.linalg.LinAlgError:
             return None
         M, cols = wqr.stack(*residual_parts(fit, terms)), wqr.cols("x", "u", *terms)
@@ -213,6 +210,19 @@ STEP_SIGMA_FLOOR = 1e-10
 """Relative floor of the residual covariance in :func:`offset_step` (times each channel's own
 variance, so that it does not depend on the channels' units): noiseless data whose only
 residual is the step have a rank-1 covariance."""
+
+
+def floored(sigma: np.ndarray, xmax: np.ndarray) -> np.ndarray:
+    """A residual covariance with the rounding floor of each channel
+    (:func:`ddpp_opt.evidence.rounding_floor`) and the relative floor
+    :data:`STEP_SIGMA_FLOOR` of its own variance: unit-free and positive definite where the
+    residual is a few unmodelled steps (rank < n on noiseless data)."""
+    from .evidence import rounding_floor
+
+    S = sigma + np.diag(rounding_floor(xmax))
+    return S + np.diag(STEP_SIGMA_FLOOR * np.diag(S))
+
+
 MAX_STEPS = 3
 """:func:`steps_in` looks for at most this many steps of the constant, one after the other."""
 
@@ -279,7 +289,6 @@ def _last_term(X0: np.ndarray, U0: np.ndarray, wqr: Any, terms: tuple[str, ...],
     channels' units (NaN in one set of units, 410 in another; session 16)."""
     from scipy.special import chdtri
 
-    from .evidence import rounding_floor
 
     n, m = X0.shape[0], U0.shape[0]
     q = n + m + len(terms)
@@ -290,8 +299,7 @@ def _last_term(X0: np.ndarray, U0: np.ndarray, wqr: Any, terms: tuple[str, ...],
     Ryy, r = R[q:, q:], R[q - 1, q:]
     with np.errstate(all="ignore"):
         try:
-            S = Ryy.T @ Ryy / (U0.shape[1] - q) + np.diag(rounding_floor(wqr.xmax))
-            S = S + np.diag(STEP_SIGMA_FLOOR * np.diag(S))  # unit-free, as offset_step's
+            S = floored(Ryy.T @ Ryy / (U0.shape[1] - q), wqr.xmax)
             return float(r @ np.linalg.solve(S, r)), limit
         except np.linalg.LinAlgError:
             return np.nan, limit
